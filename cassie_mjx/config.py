@@ -1,0 +1,157 @@
+"""Configs as data: frozen dataclasses, filled from YAML and validated early.
+
+``from_dict(Cls, mapping)`` builds a (nested) dataclass from plain data and
+stops with a ``ConfigError`` that names the offending key (``scene.ball.mass``)
+and what is allowed, before anything is compiled. Dataclasses validate their
+value ranges in ``__post_init__`` (raising ``ValueError``), which is reported
+with the key path too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import types
+import typing
+from typing import Any, Mapping
+
+import yaml
+
+
+class ConfigError(ValueError):
+  """A config value is missing, unknown, of the wrong type or out of range."""
+
+
+def _type_name(tp) -> str:
+  return getattr(tp, "__name__", str(tp))
+
+
+def _convert(tp, value, path: str):
+  origin = typing.get_origin(tp)
+  args = typing.get_args(tp)
+  if tp is Any:
+    return value
+  if origin in (typing.Union, types.UnionType):
+    if value is None and type(None) in args:
+      return None
+    errors = []
+    for a in args:
+      if a is type(None):
+        continue
+      try:
+        return _convert(a, value, path)
+      except ConfigError as e:
+        errors.append(str(e))
+    raise ConfigError(f"{path}: expected {' or '.join(_type_name(a) for a in args)}, got {value!r}")
+  if dataclasses.is_dataclass(tp):
+    if isinstance(value, tp):
+      return value
+    if not isinstance(value, Mapping):
+      raise ConfigError(f"{path}: expected a mapping of {tp.__name__} fields, got {value!r}")
+    return from_dict(tp, value, path)
+  if origin is tuple:
+    if not isinstance(value, (list, tuple)):
+      raise ConfigError(f"{path}: expected a list, got {value!r}")
+    if len(args) == 2 and args[1] is Ellipsis:
+      return tuple(_convert(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
+    if len(value) != len(args):
+      raise ConfigError(f"{path}: expected a list of {len(args)} values, got {len(value)}: {value!r}")
+    return tuple(_convert(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+  if origin is dict:
+    if not isinstance(value, Mapping):
+      raise ConfigError(f"{path}: expected a mapping, got {value!r}")
+    return {str(k): _convert(args[1], v, f"{path}.{k}") for k, v in value.items()}
+  if tp is bool:
+    if not isinstance(value, bool):
+      raise ConfigError(f"{path}: expected true or false, got {value!r}")
+    return value
+  if tp is int:
+    if isinstance(value, bool) or not isinstance(value, int):
+      raise ConfigError(f"{path}: expected an integer, got {value!r}")
+    return value
+  if tp is float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+      raise ConfigError(f"{path}: expected a number, got {value!r}")
+    return float(value)
+  if tp is str:
+    if not isinstance(value, str):
+      raise ConfigError(f"{path}: expected a string, got {value!r}")
+    return value
+  if isinstance(tp, type) and not isinstance(value, tp):
+    raise ConfigError(f"{path}: expected {tp.__name__}, got {value!r}")
+  return value
+
+
+def from_dict(cls, data: Mapping[str, Any], path: str = ""):
+  """Builds dataclass ``cls`` from ``data``; unknown keys are errors."""
+  if data is None:
+    data = {}
+  if not isinstance(data, Mapping):
+    raise ConfigError(f"{path or 'config'}: expected a mapping, got {data!r}")
+  hints = typing.get_type_hints(cls)
+  fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+  unknown = sorted(set(data) - set(fields))
+  if unknown:
+    where = f"{path}." if path else ""
+    raise ConfigError(f"unknown key {where}{unknown[0]!s}; allowed keys: {', '.join(sorted(fields))}")
+  kwargs = {}
+  for name, value in data.items():
+    kwargs[name] = _convert(hints[name], value, f"{path}.{name}" if path else name)
+  missing = [n for n, f in fields.items() if n not in kwargs
+             and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+  if missing:
+    where = f"{path}." if path else ""
+    raise ConfigError(f"missing key {where}{missing[0]}")
+  try:
+    return cls(**kwargs)
+  except ConfigError:
+    raise
+  except (ValueError, TypeError) as e:
+    raise ConfigError(f"{path}: {e}" if path else str(e)) from None
+
+
+def to_dict(obj) -> Any:
+  """Plain-data (YAML-ready) form of a config dataclass."""
+  if dataclasses.is_dataclass(obj):
+    return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+  if isinstance(obj, (list, tuple)):
+    return [to_dict(v) for v in obj]
+  if isinstance(obj, dict):
+    return {k: to_dict(v) for k, v in obj.items()}
+  return obj
+
+
+def load_yaml(path: str | pathlib.Path) -> dict:
+  path = pathlib.Path(path)
+  if not path.is_file():
+    raise ConfigError(f"config file not found: {path}")
+  try:
+    data = yaml.safe_load(path.read_text())
+  except yaml.YAMLError as e:
+    mark = getattr(e, "problem_mark", None)
+    where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+    raise ConfigError(f"{path}: malformed YAML{where}: {getattr(e, 'problem', e)}") from None
+  if data is None:
+    return {}
+  if not isinstance(data, dict):
+    raise ConfigError(f"{path}: the top level must be a mapping of keys, got {type(data).__name__}")
+  return data
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+  """Applies ``key.sub=value`` overrides (values parsed as YAML scalars)."""
+  data = dict(data)
+  for item in overrides:
+    if "=" not in item:
+      raise ConfigError(f"--set {item!r}: expected key=value")
+    key, raw = item.split("=", 1)
+    value = yaml.safe_load(raw) if raw else ""
+    node = data
+    parts = key.strip().split(".")
+    for p in parts[:-1]:
+      child = node.get(p)
+      child = dict(child) if isinstance(child, dict) else {}
+      node[p] = child
+      node = child
+    node[parts[-1]] = value
+  return data

@@ -1,0 +1,124 @@
+"""The batched Cassie environment core shared by every task.
+
+A task is a subclass of :class:`CassieEnv` that implements ``reset(rng)`` and
+``step(state, action)`` as pure functions over an explicit
+``brax.envs.base.State`` (physics in ``state.pipeline_state``, an
+``mjx.Data``). The core provides what every task needs:
+
+* the compiled scene (``self.mj_model`` for C MuJoCo and rendering,
+  ``self.sys`` for MJX; Brax's domain-randomisation wrapper swaps ``sys``);
+* :meth:`physics_step`: motor-position targets -> joint PD at the physics rate
+  (MuJoCo affine actuators, torque-limited) for ``n_substeps`` physics steps;
+* the 30 Hz control period (``n_substeps = round(ctrl_dt / timestep)``);
+* random pushes (``xfrc_applied`` on the pelvis) as a hook for robustness.
+
+Batching, episodes, auto-reset and domain randomisation come from Brax's own
+wrappers (:func:`wrap_for_training`); tasks are written for a single env.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from brax.envs import base as brax_base
+from brax.envs.wrappers import training as brax_training
+from mujoco import mjx
+
+from cassie_mjx import robot, scene
+
+State = brax_base.State
+
+
+@dataclasses.dataclass(frozen=True)
+class CoreConfig:
+  """Physics and control-rate settings common to all Cassie tasks."""
+  scene: scene.SceneConfig = dataclasses.field(default_factory=scene.SceneConfig)
+  ctrl_dt: float = 1.0 / 30.0
+
+  def __post_init__(self):
+    if not self.ctrl_dt > 0:
+      raise ValueError(f"ctrl_dt must be > 0 s, got {self.ctrl_dt}")
+    if self.ctrl_dt < self.scene.timestep:
+      raise ValueError(f"ctrl_dt ({self.ctrl_dt}) must be >= scene.timestep ({self.scene.timestep})")
+
+
+class CassieEnv(brax_base.Env):
+  """Base class of the Cassie tasks (single-env, pure-functional)."""
+
+  def __init__(self, core: CoreConfig):
+    self.core = core
+    self.mj_model: mujoco.MjModel = scene.make_model(core.scene)
+    self.sys: mjx.Model = mjx.put_model(self.mj_model)
+    self.layout = robot.Layout.from_model(self.mj_model)
+    self.n_substeps = max(1, int(round(core.ctrl_dt / core.scene.timestep)))
+    self._ctrl_lo = jnp.asarray(self.mj_model.actuator_ctrlrange[:, 0])
+    self._ctrl_hi = jnp.asarray(self.mj_model.actuator_ctrlrange[:, 1])
+    self._pelvis_body = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, "pelvis")
+
+  # -- Brax Env interface ---------------------------------------------------
+  @property
+  def dt(self) -> float:
+    """Control period actually simulated (n_substeps x timestep)."""
+    return self.n_substeps * float(self.mj_model.opt.timestep)
+
+  @property
+  def action_size(self) -> int:
+    return self.mj_model.nu
+
+  @property
+  def backend(self) -> str:
+    return "mjx"
+
+  @property
+  def observation_size(self):
+    rng = jax.random.PRNGKey(0)
+    return jax.eval_shape(self.reset, rng).obs.shape[-1]
+
+  # -- physics --------------------------------------------------------------
+  def init_data(self, qpos: jax.Array, qvel: jax.Array) -> mjx.Data:
+    """mjx.Data at (qpos, qvel), with kinematics and contacts computed."""
+    data = mjx.make_data(self.sys)
+    data = data.replace(qpos=qpos, qvel=qvel, ctrl=qpos[self.layout.motor_qpos])
+    return mjx.forward(self.sys, data)
+
+  def physics_step(self, data: mjx.Data, motor_targets: jax.Array,
+                   push: jax.Array | None = None) -> mjx.Data:
+    """Advances one control period holding the PD targets fixed.
+
+    ``motor_targets`` are the 10 desired motor joint angles (rad), clipped to
+    the joint ranges; the PD law and the torque limits run inside MuJoCo at
+    every physics step. ``push`` is an optional 6-vector (force, torque)
+    applied to the pelvis during the period.
+    """
+    ctrl = jnp.clip(motor_targets, self._ctrl_lo, self._ctrl_hi)
+    data = data.replace(ctrl=ctrl)
+    if push is not None:
+      xfrc = jnp.zeros_like(data.xfrc_applied).at[self._pelvis_body].set(push)
+      data = data.replace(xfrc_applied=xfrc)
+
+    def body(_, d):
+      return mjx.step(self.sys, d)
+
+    return jax.lax.fori_loop(0, self.n_substeps, body, data)
+
+  # -- helpers for tasks ------------------------------------------------------
+  def fallen(self, data: mjx.Data, min_height: float = 0.55) -> jax.Array:
+    """Pelvis below ``min_height`` or tilted more than ~60 degrees."""
+    up = -robot.gravity_in_pelvis(self.layout, data)[2]
+    return (data.qpos[2] < min_height) | (up < 0.5)
+
+
+def wrap_for_training(env: brax_base.Env, episode_length: int, action_repeat: int = 1,
+                      randomization_fn: Callable | None = None) -> brax_base.Env:
+  """Brax's own training wrappers: (DR-)vmap, episodes and auto-reset."""
+  return brax_training.wrap(env, episode_length=episode_length, action_repeat=action_repeat,
+                            randomization_fn=randomization_fn)
+
+
+def tree_where(mask: jax.Array, a: Any, b: Any) -> Any:
+  """Per-leaf ``where`` for pytrees of equal structure (scalar mask)."""
+  return jax.tree.map(lambda x, y: jnp.where(mask, x, y), a, b)

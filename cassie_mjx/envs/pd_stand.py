@@ -1,0 +1,124 @@
+"""PD-stand task: residual motor targets around the standing pose, a ball
+rolling at Cassie. The foundation's demo and benchmark task.
+
+Action: 10 numbers in [-1, 1], scaled by ``action_scale`` (rad) around the
+neutral standing motor positions. Observation: the robot's sensors
+(``robot.proprioception``) plus the ball's position and velocity relative to
+the pelvis. Reward: named terms, each logged as ``reward/<name>``.
+Termination: a fall or any Cassie-ball contact.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from cassie_mjx import robot
+from cassie_mjx.envs import base
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardScales:
+  alive: float = 1.0
+  height: float = 1.0
+  upright: float = 0.5
+  action_rate: float = -0.01
+
+
+@dataclasses.dataclass(frozen=True)
+class PDStandConfig:
+  core: base.CoreConfig = dataclasses.field(default_factory=base.CoreConfig)
+  action_scale: float = 0.3
+  # Ball spawn: distance (m) along +x in [lo, hi], speed (m/s) towards Cassie.
+  ball_distance: tuple[float, float] = (3.5, 10.0)
+  ball_speed: tuple[float, float] = (1.75, 1.75)
+  target_height: float = 0.95
+  reward: RewardScales = dataclasses.field(default_factory=RewardScales)
+
+  def __post_init__(self):
+    for name in ("ball_distance", "ball_speed"):
+      lo, hi = getattr(self, name)
+      if not 0 <= lo <= hi:
+        raise ValueError(f"{name} must be [low, high] with 0 <= low <= high, got {[lo, hi]}")
+    if not self.action_scale > 0:
+      raise ValueError(f"action_scale must be > 0 rad, got {self.action_scale}")
+
+
+def spawn_ball(rng, lay: robot.Layout, qpos, qvel, distance, speed, angle=0.0):
+  """Places the ball on the floor at ``distance`` from the pelvis, in the
+  direction ``angle`` (rad, 0 = +x), rolling at ``speed`` towards the pelvis.
+  The spin matches rolling without slipping."""
+  del rng
+  pel = qpos[0:2]
+  direction = jnp.array([jnp.cos(angle), jnp.sin(angle)])
+  pos = pel + distance * direction
+  vel = -speed * direction
+  r = lay.ball_radius
+  # Rolling without slip: omega = z_hat x v / r.
+  omega = jnp.array([-vel[1], vel[0], 0.0]) / r
+  qpos = qpos.at[lay.ball_qpos:lay.ball_qpos + 3].set(jnp.array([pos[0], pos[1], r]))
+  qpos = qpos.at[lay.ball_qpos + 3:lay.ball_qpos + 7].set(jnp.array([1.0, 0.0, 0.0, 0.0]))
+  qvel = qvel.at[lay.ball_qvel:lay.ball_qvel + 3].set(jnp.array([vel[0], vel[1], 0.0]))
+  qvel = qvel.at[lay.ball_qvel + 3:lay.ball_qvel + 6].set(omega)
+  return qpos, qvel
+
+
+class PDStand(base.CassieEnv):
+  """See the module docstring."""
+
+  def __init__(self, config: PDStandConfig = PDStandConfig()):
+    super().__init__(config.core)
+    self.config = config
+    self._neutral = jnp.asarray(robot.NEUTRAL_MOTORS)
+
+  def reset(self, rng: jax.Array) -> base.State:
+    lay, cfg = self.layout, self.config
+    k_q, k_d, k_s = jax.random.split(rng, 3)
+    qpos = jnp.asarray(lay.home_qpos)
+    qpos = qpos.at[lay.motor_qpos].add(0.02 * jax.random.normal(k_q, (10,)))
+    qvel = jnp.zeros(self.mj_model.nv)
+    dist = jax.random.uniform(k_d, (), minval=cfg.ball_distance[0], maxval=cfg.ball_distance[1])
+    speed = jax.random.uniform(k_s, (), minval=cfg.ball_speed[0], maxval=cfg.ball_speed[1])
+    qpos, qvel = spawn_ball(rng, lay, qpos, qvel, dist, speed)
+    data = self.init_data(qpos, qvel)
+    info = {"last_action": jnp.zeros(10), "rng": rng}
+    metrics = {f"reward/{k}": jnp.zeros(()) for k in dataclasses.asdict(cfg.reward)}
+    metrics["ball_contact"] = jnp.zeros(())
+    metrics["fall"] = jnp.zeros(())
+    return base.State(data, self._obs(data), jnp.zeros(()), jnp.zeros(()), metrics, info)
+
+  def step(self, state: base.State, action: jax.Array) -> base.State:
+    lay, cfg = self.layout, self.config
+    action = jnp.clip(action, -1.0, 1.0)
+    targets = self._neutral + cfg.action_scale * action
+    data = self.physics_step(state.pipeline_state, targets)
+    fall = self.fallen(data)
+    hit = robot.ball_contact(lay, data)
+    terms = self._reward_terms(data, action, state.info["last_action"])
+    scales = dataclasses.asdict(cfg.reward)
+    reward = sum(scales[k] * v for k, v in terms.items()) * self.dt
+    done = (fall | hit).astype(jnp.float32)
+    metrics = dict(state.metrics)
+    metrics.update({f"reward/{k}": v for k, v in terms.items()})
+    metrics["ball_contact"] = hit.astype(jnp.float32)
+    metrics["fall"] = fall.astype(jnp.float32)
+    info = dict(state.info, last_action=action)
+    return state.replace(pipeline_state=data, obs=self._obs(data), reward=reward, done=done,
+                         metrics=metrics, info=info)
+
+  def _reward_terms(self, data, action, last_action):
+    lay, cfg = self.layout, self.config
+    up = -robot.gravity_in_pelvis(lay, data)[2]
+    return {
+        "alive": jnp.ones(()),
+        "height": jnp.exp(-20.0 * jnp.square(data.qpos[2] - cfg.target_height)),
+        "upright": up,
+        "action_rate": jnp.sum(jnp.square(action - last_action)),
+    }
+
+  def _obs(self, data):
+    lay = self.layout
+    rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
+    return jnp.concatenate([robot.proprioception(lay, data), rel, robot.ball_vel(lay, data)])

@@ -1,0 +1,205 @@
+"""Cassie's state layout and sensor functions, shared by every task.
+
+``Layout.from_model`` reads once, from the compiled model, where each joint,
+site and geom sits in qpos/qvel/site/geom arrays. The functions below are pure
+functions of ``(layout, data)`` that work on ``mjx.Data`` inside ``jit`` and
+``vmap`` (and on ``mujoco.MjData`` through the same attribute names).
+
+What a real Cassie senses (and so what a low-level policy may observe):
+pelvis orientation (IMU quaternion), pelvis angular velocity (gyro, pelvis
+frame), a pelvis linear-velocity estimate (pelvis frame), the 10 motor
+encoders (positions, velocities) and the passive joint encoders (shin spring,
+tarsus, heel spring). Global position is *not* sensed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+MOTOR_NAMES = tuple(f"{s}_{j}" for s in ("left", "right")
+                    for j in ("hip_roll", "hip_yaw", "hip_pitch", "knee", "foot"))
+PASSIVE_NAMES = tuple(f"{s}_{j}" for s in ("left", "right") for j in ("shin", "tarsus", "heel_spring"))
+
+# Neutral standing motor targets per leg [hip roll, yaw, pitch, knee, foot]
+# (left leg; the right hip roll and yaw take the opposite sign).
+NEUTRAL_LEFT = (0.0045, 0.0, 0.4973, -1.1997, -1.5968)
+NEUTRAL_MOTORS = np.array(NEUTRAL_LEFT + (-NEUTRAL_LEFT[0], -NEUTRAL_LEFT[1]) + NEUTRAL_LEFT[2:])
+
+
+def _ids(model, kind, names):
+  out = []
+  for n in names:
+    i = mujoco.mj_name2id(model, kind, n)
+    if i < 0:
+      raise ValueError(f"model has no {kind.name} named {n!r}")
+    out.append(i)
+  return np.asarray(out)
+
+
+@dataclasses.dataclass(frozen=True)
+class Layout:
+  """Static indices into the model's arrays (numpy, safe to close over)."""
+  motor_qpos: np.ndarray
+  motor_qvel: np.ndarray
+  passive_qpos: np.ndarray
+  passive_qvel: np.ndarray
+  motor_range: np.ndarray  # (10, 2) joint limits, rad
+  foot_sites: np.ndarray
+  imu_site: int
+  ball_qpos: int  # first of 7
+  ball_qvel: int  # first of 6
+  ball_geom: int
+  ball_radius: float
+  ball_touch_geoms: np.ndarray  # Cassie geoms whose contact with the ball counts
+  home_qpos: np.ndarray
+
+  @classmethod
+  def from_model(cls, model: mujoco.MjModel) -> "Layout":
+    J = mujoco.mjtObj.mjOBJ_JOINT
+    motors = _ids(model, J, MOTOR_NAMES)
+    passive = _ids(model, J, PASSIVE_NAMES)
+    ball_j = _ids(model, J, ["ball"])[0]
+    ball_g = _ids(model, mujoco.mjtObj.mjOBJ_GEOM, ["ball"])[0]
+    floor = _ids(model, mujoco.mjtObj.mjOBJ_GEOM, ["floor"])[0]
+    touch = set()
+    for g1, g2 in zip(model.pair_geom1, model.pair_geom2):
+      if ball_g in (g1, g2) and floor not in (g1, g2):
+        touch.add(int(g2 if g1 == ball_g else g1))
+    key = _ids(model, mujoco.mjtObj.mjOBJ_KEY, ["home"])[0]
+    return cls(
+        motor_qpos=model.jnt_qposadr[motors], motor_qvel=model.jnt_dofadr[motors],
+        passive_qpos=model.jnt_qposadr[passive], passive_qvel=model.jnt_dofadr[passive],
+        motor_range=model.jnt_range[motors].copy(),
+        foot_sites=_ids(model, mujoco.mjtObj.mjOBJ_SITE, ["left_foot", "right_foot"]),
+        imu_site=int(_ids(model, mujoco.mjtObj.mjOBJ_SITE, ["imu"])[0]),
+        ball_qpos=int(model.jnt_qposadr[ball_j]), ball_qvel=int(model.jnt_dofadr[ball_j]),
+        ball_geom=int(ball_g), ball_radius=float(model.geom_size[ball_g, 0]),
+        ball_touch_geoms=np.asarray(sorted(touch)),
+        home_qpos=model.key_qpos[key].copy(),
+    )
+
+
+# ---------------------------------------------------------------------------
+# Rotations (quaternions w, x, y, z).
+# ---------------------------------------------------------------------------
+def quat_to_mat(q: jax.Array) -> jax.Array:
+  w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+  return jnp.stack([
+      jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+      jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+      jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+  ], -2)
+
+
+def yaw_of(q: jax.Array) -> jax.Array:
+  w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+  return jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+# ---------------------------------------------------------------------------
+# Sensors (what the robot measures).
+# ---------------------------------------------------------------------------
+def pelvis_quat(lay: Layout, d) -> jax.Array:
+  del lay
+  return d.qpos[3:7]
+
+
+def gravity_in_pelvis(lay: Layout, d) -> jax.Array:
+  """Unit gravity direction in the pelvis frame ((0, 0, -1) when upright)."""
+  rot = quat_to_mat(pelvis_quat(lay, d))
+  return rot.T @ jnp.array([0.0, 0.0, -1.0])
+
+
+def pelvis_angvel(lay: Layout, d) -> jax.Array:
+  """Gyro: angular velocity in the pelvis frame (free-joint qvel[3:6])."""
+  del lay
+  return d.qvel[3:6]
+
+
+def pelvis_linvel(lay: Layout, d) -> jax.Array:
+  """Linear velocity of the pelvis in its own frame (state-estimator output)."""
+  rot = quat_to_mat(pelvis_quat(lay, d))
+  return rot.T @ d.qvel[0:3]
+
+
+def motor_pos(lay: Layout, d) -> jax.Array:
+  return d.qpos[lay.motor_qpos]
+
+
+def motor_vel(lay: Layout, d) -> jax.Array:
+  return d.qvel[lay.motor_qvel]
+
+
+def passive_pos(lay: Layout, d) -> jax.Array:
+  return d.qpos[lay.passive_qpos]
+
+
+def passive_vel(lay: Layout, d) -> jax.Array:
+  return d.qvel[lay.passive_qvel]
+
+
+def proprioception(lay: Layout, d) -> jax.Array:
+  """All of the robot's own sensors, concatenated (4+3+3+10+10+6+6 = 42)."""
+  return jnp.concatenate([pelvis_quat(lay, d), pelvis_angvel(lay, d), pelvis_linvel(lay, d),
+                          motor_pos(lay, d), motor_vel(lay, d),
+                          passive_pos(lay, d), passive_vel(lay, d)])
+
+
+# ---------------------------------------------------------------------------
+# Task quantities (simulator ground truth, not robot sensors).
+# ---------------------------------------------------------------------------
+def pelvis_pos(lay: Layout, d) -> jax.Array:
+  del lay
+  return d.qpos[0:3]
+
+
+def feet_pos(lay: Layout, d) -> jax.Array:
+  """(2, 3) world positions of the left and right foot sites."""
+  return d.site_xpos[lay.foot_sites]
+
+
+def ball_pos(lay: Layout, d) -> jax.Array:
+  return d.qpos[lay.ball_qpos:lay.ball_qpos + 3]
+
+
+def ball_vel(lay: Layout, d) -> jax.Array:
+  return d.qvel[lay.ball_qvel:lay.ball_qvel + 3]
+
+
+def ball_pelvis_distance(lay: Layout, d, squared: bool = False) -> jax.Array:
+  diff = ball_pos(lay, d) - pelvis_pos(lay, d)
+  d2 = jnp.sum(diff * diff)
+  return d2 if squared else jnp.sqrt(d2)
+
+
+def _contact(d):
+  impl = getattr(d, "_impl", None)
+  return impl.contact if impl is not None and hasattr(impl, "contact") else d.contact
+
+
+def ball_contact(lay: Layout, d) -> jax.Array:
+  """True when the ball touches any part of Cassie (the report's termination).
+
+  Reads the contact list that the last physics step computed; only the
+  ball-Cassie pairs of the scene are considered.
+  """
+  c = _contact(d)
+  g1, g2 = c.geom1, c.geom2
+  other = jnp.where(g1 == lay.ball_geom, g2, g1)
+  involves_ball = (g1 == lay.ball_geom) | (g2 == lay.ball_geom)
+  touches = jnp.isin(other, jnp.asarray(lay.ball_touch_geoms))
+  return jnp.any(involves_ball & touches & (c.dist < 0.0))
+
+
+def min_ball_clearance(lay: Layout, d) -> jax.Array:
+  """Smallest signed distance between the ball and Cassie's collision geoms."""
+  c = _contact(d)
+  g1, g2 = c.geom1, c.geom2
+  other = jnp.where(g1 == lay.ball_geom, g2, g1)
+  mask = ((g1 == lay.ball_geom) | (g2 == lay.ball_geom)) & jnp.isin(other, jnp.asarray(lay.ball_touch_geoms))
+  return jnp.min(jnp.where(mask, c.dist, jnp.inf))

@@ -1,0 +1,182 @@
+"""The simulated world: Cassie, a floor and the ball.
+
+This is the one place where the ball, the floor and the contact pairs are
+defined. ``make_model(SceneConfig(...))`` returns a compiled ``mujoco.MjModel``
+that MJX, C MuJoCo (sim-to-sim checks) and the renderer all share.
+
+Contacts are explicit ``<pair>`` elements only (every geom has contype =
+conaffinity = 0), so MJX evaluates exactly these pairs and nothing else:
+
+* floor - left/right foot         (condim 3; feet are the only robot parts that
+                                   touch the floor: a fall terminates an episode
+                                   before a shin would)
+* floor - ball                    (condim 6: sliding, torsional and rolling
+                                   friction, so the ball rolls and slows down)
+* ball  - every collision capsule of both legs and the pelvis sphere
+                                   (condim 1: the episode ends at first touch,
+                                   only the detection matters)
+* left foot - right foot, left tarsus - right tarsus (condim 3; the legs
+                                   cannot pass through each other at the feet)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+import mujoco
+import numpy as np
+
+from cassie_mjx.model import build_cassie
+
+CASSIE_XML = pathlib.Path(__file__).resolve().parent / "assets" / "cassie.xml"
+
+# Collision capsules of one leg that the ball can touch (see build_cassie).
+LEG_COLLISION_GEOMS = ("shin", "tarsus_upper", "tarsus_lower", "foot")
+
+
+@dataclasses.dataclass(frozen=True)
+class BallConfig:
+  """The ball Cassie has to dodge.
+
+  Default: a size-5 football (0.22 m, 0.45 kg). At 0.22 m the ball is above
+  Cassie's ankle and most of its shin length: Cassie must lift its feet
+  above 0.27 m (ball + 5 cm) or step out of its path.
+  """
+  radius: float = 0.11
+  mass: float = 0.45
+  # Floor-ball friction: sliding, torsional, rolling (m). The rolling term
+  # decelerates a rolling hollow ball by g * rolling / (radius * 5/3)
+  # ~ 0.11 m/s^2 (measured 0.104 m/s^2: 2.0 -> 1.74 m/s in 2.5 s), a ball on
+  # a hard floor.
+  friction: tuple[float, float, float] = (0.8, 0.005, 0.002)
+  rgba: tuple[float, float, float, float] = (0.95, 0.95, 0.2, 1.0)
+
+  def __post_init__(self):
+    if not self.radius > 0:
+      raise ValueError(f"ball.radius must be > 0 m, got {self.radius}")
+    if not self.mass > 0:
+      raise ValueError(f"ball.mass must be > 0 kg, got {self.mass}")
+    if len(self.friction) != 3 or min(self.friction) < 0:
+      raise ValueError(f"ball.friction must be 3 non-negative numbers, got {self.friction}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneConfig:
+  """Physics options of the scene (defaults measured, see docs/model.md)."""
+  timestep: float = 1.0 / 480.0
+  iterations: int = 4
+  ls_iterations: int = 6
+  floor_friction: float = 1.0
+  # Joint PD gains per leg [hip roll, hip yaw, hip pitch, knee, foot],
+  # output side; the right leg uses the same numbers.
+  kp: tuple[float, ...] = build_cassie.DEFAULT_KP
+  kd: tuple[float, ...] = build_cassie.DEFAULT_KD
+  ball: BallConfig = dataclasses.field(default_factory=BallConfig)
+  # Where the ball rests when no task places it (x, y), metres.
+  ball_park: tuple[float, float] = (20.0, 0.0)
+
+  def __post_init__(self):
+    if not 0 < self.timestep <= 0.01:
+      raise ValueError(f"scene.timestep must be in (0, 0.01] s, got {self.timestep}")
+    if self.iterations < 1 or self.ls_iterations < 1:
+      raise ValueError("scene.iterations and scene.ls_iterations must be >= 1, got "
+                       f"{self.iterations}, {self.ls_iterations}")
+    for name in ("kp", "kd"):
+      v = getattr(self, name)
+      if len(v) != 5 or min(v) < 0:
+        raise ValueError(f"scene.{name} must be 5 non-negative gains [hip roll, hip yaw, "
+                         f"hip pitch, knee, foot], got {v}")
+    if not self.floor_friction > 0:
+      raise ValueError(f"scene.floor_friction must be > 0, got {self.floor_friction}")
+
+
+def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
+  spec = mujoco.MjSpec.from_file(str(CASSIE_XML))
+  spec.option.timestep = cfg.timestep
+  spec.option.iterations = cfg.iterations
+  spec.option.ls_iterations = cfg.ls_iterations
+
+  tex = spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                         builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
+                         rgb1=[0.32, 0.36, 0.4], rgb2=[0.26, 0.3, 0.34])
+  del tex
+  mat = spec.add_material(name="grid", texrepeat=[8, 8], reflectance=0.1)
+  mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
+  spec.worldbody.add_light(name="sun", pos=[0, 0, 6], dir=[0, 0.2, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                           diffuse=[0.8, 0.8, 0.8])
+  spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
+                          material="grid", contype=0, conaffinity=0)
+
+  ball = spec.worldbody.add_body(name="ball", pos=[cfg.ball_park[0], cfg.ball_park[1], cfg.ball.radius])
+  ball.add_freejoint(name="ball")
+  r, m = cfg.ball.radius, cfg.ball.mass
+  # Hollow sphere (a football is a thin shell): I = 2/3 m r^2.
+  ball.add_geom(name="ball", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0],
+                rgba=list(cfg.ball.rgba), contype=0, conaffinity=0, group=1)
+  ball.mass = m
+  ball.ipos = [0.0, 0.0, 0.0]
+  ball.iquat = [1.0, 0.0, 0.0, 0.0]
+  ball.inertia = [2.0 / 3.0 * m * r * r] * 3
+  ball.explicitinertial = True
+
+  def pair(a, b, condim, friction=None):
+    p = spec.add_pair(geomname1=a, geomname2=b, condim=condim)
+    if friction is not None:
+      p.friction = list(friction)
+    return p
+
+  ff = cfg.floor_friction
+  for side in ("left", "right"):
+    pair("floor", f"{side}_foot", 3, (ff, ff, 0.005, 0.0001, 0.0001))
+  bf = cfg.ball.friction
+  pair("floor", "ball", 6, (bf[0], bf[0], bf[1], bf[2], bf[2]))
+  for side in ("left", "right"):
+    for g in LEG_COLLISION_GEOMS:
+      pair("ball", f"{side}_{g}", 1)
+  pair("ball", "pelvis_collision", 1)
+  pair("floor", "pelvis_collision", 3, (ff, ff, 0.005, 0.0001, 0.0001))
+  pair("left_foot", "right_foot", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
+  pair("left_tarsus_lower", "right_tarsus_lower", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
+
+  ball_q = [cfg.ball_park[0], cfg.ball_park[1], cfg.ball.radius, 1, 0, 0, 0]
+  spec.add_key(name="home", qpos=list(build_cassie.home_qpos()) + ball_q)
+  return spec
+
+
+def make_model(cfg: SceneConfig = SceneConfig()) -> mujoco.MjModel:
+  """Compiles the scene. Raises ``ValueError`` naming the bad option."""
+  model = make_spec(cfg).compile()
+  kp = np.tile(np.asarray(cfg.kp, float), 2)
+  kd = np.tile(np.asarray(cfg.kd, float), 2)
+  set_pd_gains(model, kp, kd)
+  return model
+
+
+def pd_params(gear, kp, kd):
+  """Actuator (gainprm[0], biasprm[1], biasprm[2]) of joint PD servos.
+
+  A MuJoCo affine actuator with transmission gear g produces the motor-side
+  force gain * ctrl + b1 * (g q) + b2 * (g qdot) and the joint torque g x force,
+  so the joint-side law  tau = kp (ctrl - q) - kd qdot  needs
+  gain = kp / g, b1 = -kp / g^2, b2 = -kd / g^2. Works on numpy and jax arrays.
+  """
+  return kp / gear, -kp / gear**2, -kd / gear**2
+
+
+def set_pd_gains(model: mujoco.MjModel, kp, kd) -> None:
+  """Writes joint-side PD gains (10 each) into a C ``MjModel`` in place."""
+  gear = model.actuator_gear[:, 0]
+  g, b1, b2 = pd_params(gear, np.asarray(kp, float), np.asarray(kd, float))
+  model.actuator_gainprm[:, 0] = g
+  model.actuator_biasprm[:, 1] = b1
+  model.actuator_biasprm[:, 2] = b2
+
+
+def ball_contact_pair_ids(model: mujoco.MjModel) -> np.ndarray:
+  """Indices (into model.pair_*) of the ball-Cassie pairs."""
+  ball = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ball")
+  floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+  g1, g2 = model.pair_geom1, model.pair_geom2
+  hit = ((g1 == ball) & (g2 != floor)) | ((g2 == ball) & (g1 != floor))
+  return np.nonzero(hit)[0]
