@@ -1,0 +1,134 @@
+"""The one place where cassie-mjx works around its dependencies.
+
+brax 0.14.2 on jax >= 0.10
+--------------------------
+1. ``brax.training.agents.ppo.train`` (and ``brax.training.pmap``) call
+   ``jax.device_put_replicated``, which jax 0.10 removed (google/brax#671).
+   :func:`install` puts back a function with the old contract: stack the value
+   once per device along a new leading axis and place shard ``i`` on device
+   ``i`` -- exactly what ``pmap``'d training steps expect as replicated input.
+2. ``brax.training.agents.ppo.checkpoint.load_policy`` cannot read the config
+   that ``ppo.checkpoint.save`` wrote: kernel-initialiser entries left at
+   ``None`` are saved as ``null`` and looked up as a registered name on load
+   (``KeyError: None``). :func:`load_ppo_policy` is a drop-in replacement that
+   treats ``null`` as "use the default".
+
+XLA's CPU backend on small machines
+-----------------------------------
+3. With XLA's "concurrency-optimised" thunk scheduler (on by default in
+   jaxlib 0.10), a jitted MJX rollout -- ``mjx.step`` repeated inside
+   ``fori_loop``/``scan`` or unrolled, vmapped over 64 or more envs -- hangs
+   forever on a 2-core CPU: the thread that runs the program blocks in
+   ``tsl::BlockUntilReady`` inside the thread pool while every other worker
+   sleeps (seen with gdb; 0 % CPU). Batches of <= 32 happen to fit the
+   schedule and run. :func:`configure_xla` adds
+   ``--xla_cpu_enable_concurrency_optimized_scheduler=false`` to
+   ``XLA_FLAGS`` before jax starts its backend; with it, 64 and 256 envs run
+   (about 4.7 k physics steps/s on 2 cores, the same as 32 envs).
+   The eigen-thread flag and ``--xla_cpu_use_thunk_runtime=false`` do not
+   help. The flag only touches the CPU compiler. Opt out with
+   ``CASSIE_MJX_KEEP_XLA_FLAGS=1``.
+
+``tests/test_compat.py`` shows that each failure is real (without the fix) and
+that the fix works. Everything else in the package calls :func:`install` on
+import, so user code never sees the broken paths.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+_INSTALLED = False
+CPU_SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+
+
+def configure_xla() -> None:
+  """Adds the CPU scheduler flag to XLA_FLAGS (see item 3 of the module doc).
+
+  Effective only before jax creates its CPU backend (first computation), so
+  ``import cassie_mjx`` early; a warning says when it came too late.
+  """
+  if os.environ.get("CASSIE_MJX_KEEP_XLA_FLAGS"):
+    return
+  flags = os.environ.get("XLA_FLAGS", "")
+  if "xla_cpu_enable_concurrency_optimized_scheduler" in flags:
+    return
+  os.environ["XLA_FLAGS"] = (flags + " " + CPU_SCHEDULER_FLAG).strip()
+  try:
+    from jax._src import xla_bridge  # pylint: disable=import-outside-toplevel
+    started = bool(getattr(xla_bridge, "_backends", {}))
+  except Exception:  # pragma: no cover - private API moved
+    started = False
+  if started:
+    import warnings  # pylint: disable=import-outside-toplevel
+    warnings.warn("cassie_mjx was imported after jax started its backend: XLA_FLAGS "
+                  f"{CPU_SCHEDULER_FLAG} is not in effect; CPU batches of 64+ envs may hang. "
+                  "Import cassie_mjx before running any jax computation.", stacklevel=3)
+
+
+def device_put_replicated(x: Any, devices) -> Any:
+  """``jax.device_put_replicated`` as it was before jax 0.10."""
+  devices = list(devices)
+  n = len(devices)
+  mesh = jax.sharding.Mesh(np.asarray(devices), ("devices",))
+  sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("devices"))
+
+  def put(leaf):
+    leaf = jnp.asarray(leaf)
+    stacked = jnp.broadcast_to(leaf[None], (n,) + leaf.shape)
+    return jax.device_put(stacked, sharding)
+
+  return jax.tree.map(put, x)
+
+
+def install() -> None:
+  """Installs the jax shim if this jax lacks ``device_put_replicated``."""
+  global _INSTALLED
+  if not hasattr(jax, "device_put_replicated"):
+    jax.device_put_replicated = device_put_replicated
+  _INSTALLED = True
+
+
+def load_ppo_config(path) -> Any:
+  """Reads the ``ppo_network_config.json`` of a Brax PPO checkpoint folder."""
+  from brax.training import checkpoint as brax_ckpt
+  from brax.training import networks
+  from etils import epath
+  from ml_collections import config_dict
+
+  cfg_path = epath.Path(path) / "ppo_network_config.json"
+  if not cfg_path.exists():
+    raise FileNotFoundError(f"not a Brax PPO checkpoint (no ppo_network_config.json): {path}")
+  data = json.loads(cfg_path.read_text())
+  kwargs = data.get("network_factory_kwargs", {})
+  if isinstance(kwargs.get("activation"), str):
+    kwargs["activation"] = networks.ACTIVATION[kwargs["activation"]]
+  for key in brax_ckpt._KERNEL_INIT_FN_KEYWORDS:  # pylint: disable=protected-access
+    name = kwargs.get(key)
+    if name is None:
+      kwargs.pop(key, None)  # saved as null: the factory's default applies
+    else:
+      kwargs[key] = networks.KERNEL_INITIALIZER[name]
+  return config_dict.create(**data)
+
+
+def load_ppo_policy(path, network_factory=None, deterministic: bool = True):
+  """Replacement for ``brax...ppo.checkpoint.load_policy`` (see module doc)."""
+  from brax.training import checkpoint as brax_ckpt
+  from brax.training.agents.ppo import networks as ppo_networks
+
+  network_factory = network_factory or ppo_networks.make_ppo_networks
+  config = load_ppo_config(path)
+  params = brax_ckpt.load(path)
+  network = brax_ckpt.get_network(config, network_factory)
+  return ppo_networks.make_inference_fn(network)(params, deterministic=deterministic)
+
+
+configure_xla()
+install()
