@@ -1,0 +1,99 @@
+"""The Cassie model and the scene (C MuJoCo; no JIT)."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from cassie_mjx import robot, scene
+from cassie_mjx.model import build_cassie
+
+
+@pytest.fixture(scope="module")
+def model():
+  return scene.make_model()
+
+
+def test_committed_xml_matches_generator():
+  assert build_cassie.ASSET_PATH.read_text() == build_cassie.build_xml(), (
+      "assets/cassie.xml is stale: run python -m cassie_mjx.model.build_cassie")
+
+
+def test_robot_dimensions_and_mass():
+  m = mujoco.MjModel.from_xml_path(str(build_cassie.ASSET_PATH))
+  assert (m.nq, m.nv, m.nu, m.neq) == (35, 32, 10, 4)
+  assert abs(m.body_mass.sum() - 33.3) <= 0.5
+
+
+def test_scene_dimensions(model):
+  # Robot 35/32 plus the ball's free joint (7/6); 10 motors.
+  assert (model.nq, model.nv, model.nu) == (42, 38, 10)
+  ball = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "ball")
+  assert model.body_mass[ball] == pytest.approx(0.45)
+  assert abs(model.body_mass.sum() - model.body_mass[ball] - 33.3) <= 0.5
+
+
+def test_motor_gears_and_limits(model):
+  gear = model.actuator_gear[:, 0]
+  np.testing.assert_allclose(gear, [25, 25, 16, 16, 50] * 2)
+  np.testing.assert_allclose(model.actuator_forcerange[:, 1], [4.5, 4.5, 12.2, 12.2, 0.9] * 2)
+  # Output torque limits: 112.5, 195.2, 45 N m.
+  np.testing.assert_allclose(model.actuator_forcerange[:, 1] * gear, [112.5, 112.5, 195.2, 195.2, 45] * 2)
+
+
+def test_right_leg_mirrors_left(model):
+  d = mujoco.MjData(model)
+  mujoco.mj_resetDataKeyframe(model, d, 0)
+  mujoco.mj_forward(model, d)
+  for name in ("hip_pitch", "knee", "shin", "tarsus", "foot", "heel_spring", "plantar_rod"):
+    left = d.body(f"left_{name}").xpos
+    right = d.body(f"right_{name}").xpos
+    np.testing.assert_allclose(right, left * [1, -1, 1], atol=1e-6, err_msg=name)
+  # Feet (sole capsule of radius 0.02) rest on the floor in the home pose.
+  lay = robot.Layout.from_model(model)
+  feet = d.site_xpos[lay.foot_sites]
+  np.testing.assert_allclose(feet[:, 2], 0.02, atol=0.002)
+  # The achilles/plantar loops are closed at home (constraint violation < 2 mm).
+  assert np.abs(d.efc_pos[d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY]).max() < 2e-3
+
+
+def test_pd_hold_falls_over_without_feedback(model):
+  """Documented fact: joint PD on the home pose alone does not balance."""
+  d = mujoco.MjData(model)
+  mujoco.mj_resetDataKeyframe(model, d, 0)
+  lay = robot.Layout.from_model(model)
+  d.ctrl[:] = d.qpos[lay.motor_qpos]
+  heights = []
+  for _ in range(int(3.0 / model.opt.timestep)):
+    mujoco.mj_step(model, d)
+    heights.append(d.qpos[2])
+  assert heights[int(0.5 / model.opt.timestep)] > 0.85  # still up at 0.5 s
+  assert min(heights) < 0.5  # down by 3 s
+
+
+def test_contact_pairs_only(model):
+  assert np.all(model.geom_contype == 0) and np.all(model.geom_conaffinity == 0)
+  names = {tuple(sorted((mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, a),
+                         mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, b))))
+           for a, b in zip(model.pair_geom1, model.pair_geom2)}
+  assert ("floor", "left_foot") in names and ("ball", "floor") in names
+  assert ("ball", "left_shin") in names and ("ball", "right_foot") in names
+  assert len(scene.ball_contact_pair_ids(model)) == 9
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: scene.SceneConfig(timestep=0.0), "scene.timestep"),
+    (lambda: scene.SceneConfig(iterations=0), "iterations"),
+    (lambda: scene.SceneConfig(kp=(1.0, 2.0)), "scene.kp"),
+    (lambda: scene.BallConfig(radius=0.0), "ball.radius"),
+    (lambda: scene.BallConfig(mass=-1.0), "ball.mass"),
+])
+def test_scene_config_errors_name_the_key(make, message):
+  with pytest.raises(ValueError, match=message):
+    make()
+
+
+def test_ball_size_changes_the_model():
+  m = scene.make_model(scene.SceneConfig(ball=scene.BallConfig(radius=0.15, mass=1.0)))
+  g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ball")
+  b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ball")
+  assert m.geom_size[g, 0] == pytest.approx(0.15) and m.body_mass[b] == pytest.approx(1.0)

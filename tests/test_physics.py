@@ -1,0 +1,116 @@
+"""MJX physics of Cassie + ball: agreement with C MuJoCo, stability, the ball,
+the contact flag and batching. Small batches, shared compiled functions."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from cassie_mjx import robot
+
+
+def _actions(k, n=10, amp=0.2):
+  return amp * np.sin(np.arange(n) * 0.7 + k * 0.3)
+
+
+def test_mjx_matches_c_mujoco_over_one_second(env, batched):
+  """Same initial state, same PD targets at 30 Hz for 1 s: pelvis within 5 mm."""
+  s = batched.reset(batched.keys(1))
+  m = env.mj_model
+  d = mujoco.MjData(m)
+  d.qpos[:] = np.asarray(s.pipeline_state.qpos[0])
+  d.qvel[:] = np.asarray(s.pipeline_state.qvel[0])
+  errs = []
+  for k in range(int(round(1.0 / env.dt))):
+    a = _actions(k)
+    s = batched.step(s, jnp.asarray(a[None], jnp.float32))
+    d.ctrl[:] = np.clip(robot.NEUTRAL_MOTORS + env.config.action_scale * a,
+                        m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1])
+    for _ in range(env.n_substeps):
+      mujoco.mj_step(m, d)
+    errs.append(np.abs(np.asarray(s.pipeline_state.qpos[0, :3]) - d.qpos[:3]).max())
+  assert d.qpos[2] > 0.8, "the reference motion should keep Cassie up for 1 s"
+  assert max(errs) < 5e-3, f"MJX drifted {max(errs) * 1e3:.2f} mm from C MuJoCo"
+
+
+def test_no_nan_256_envs_two_seconds_random_targets(env, batched):
+  n = 256
+  s = batched.reset(batched.keys(n, seed=1))
+  key = jax.random.PRNGKey(2)
+  steps = int(round(2.0 / env.dt))
+  finite = True
+  for _ in range(steps):
+    key, k = jax.random.split(key)
+    s = batched.step(s, jax.random.uniform(k, (n, 10), minval=-1.0, maxval=1.0))
+    finite &= bool(jnp.all(jnp.isfinite(s.pipeline_state.qpos)) & jnp.all(jnp.isfinite(s.obs)))
+  assert finite
+  # Random targets really moved the robot (not a frozen state).
+  assert float(jnp.std(s.pipeline_state.qpos[:, 2])) > 1e-3
+
+
+def _set_ball(state, i, lay, pos, vel, radius):
+  qpos = state.pipeline_state.qpos
+  qvel = state.pipeline_state.qvel
+  omega = jnp.array([-vel[1], vel[0], 0.0]) / radius
+  qpos = qpos.at[i, lay.ball_qpos:lay.ball_qpos + 3].set(jnp.asarray(pos))
+  qvel = qvel.at[i, lay.ball_qvel:lay.ball_qvel + 3].set(jnp.asarray(vel))
+  qvel = qvel.at[i, lay.ball_qvel + 3:lay.ball_qvel + 6].set(omega)
+  return state.replace(pipeline_state=state.pipeline_state.replace(qpos=qpos, qvel=qvel))
+
+
+@pytest.fixture(scope="module")
+def ball_rollout(env, batched):
+  """Batch of 64, PD hold (zero action) for 1 s. Env 0: ball rolled into the
+  legs; env 1: ball rolling past 0.8 m to the side; env 2: ball far away."""
+  lay, r = env.layout, env.layout.ball_radius
+  s = batched.reset(batched.keys(64, seed=3))
+  s = _set_ball(s, 0, lay, [1.2, 0.0, r], [-3.0, 0.0, 0.0], r)
+  s = _set_ball(s, 1, lay, [1.2, 0.8, r], [-3.0, 0.0, 0.0], r)
+  s = _set_ball(s, 2, lay, [8.0, 4.0, r], [-2.0, 0.0, 0.0], r)
+  contact, dist, traj = [], [], []
+  for _ in range(int(round(1.0 / env.dt))):
+    s = batched.step(s, jnp.zeros((64, 10)))
+    contact.append(np.asarray(s.metrics["ball_contact"][:3]))
+    ps = s.pipeline_state
+    dist.append(np.asarray(jax.vmap(lambda d: robot.ball_pelvis_distance(lay, d))(ps))[:3])
+    traj.append((np.asarray(ps.qpos[2, lay.ball_qpos:lay.ball_qpos + 3]),
+                 np.asarray(ps.qvel[2, lay.ball_qvel:lay.ball_qvel + 6])))
+  return np.array(contact), np.array(dist), traj
+
+
+def test_contact_flag_fires_on_a_leg_hit(ball_rollout):
+  contact, dist, _ = ball_rollout
+  assert contact[:, 0].any(), "ball rolled into the legs without a contact"
+  first = int(np.argmax(contact[:, 0]))
+  assert dist[first, 0] < 1.2, "contact reported while the ball was still far"
+
+
+def test_contact_flag_stays_off_when_ball_rolls_past(ball_rollout):
+  contact, dist, _ = ball_rollout
+  assert not contact[:, 1].any()
+  # It did pass right beside Cassie (pelvis ~0.85 m above the ball centre).
+  assert dist[:, 1].min() < 1.2
+
+
+def test_ball_rolls_and_decelerates(env, ball_rollout):
+  _, _, traj = ball_rollout
+  r = env.layout.ball_radius
+  pos0, vel0 = traj[0]
+  pos1, vel1 = traj[-1]
+  assert pos1[0] < pos0[0] - 1.5  # travelled ~2 m towards -x
+  np.testing.assert_allclose([p[2] for p, _ in traj], r, atol=2e-3)  # stays on the floor
+  speed0, speed1 = -vel0[0], -vel1[0]
+  assert 0.0 < speed1 < speed0 - 0.05  # slows down (rolling friction)
+  # Rolls rather than slides: spin matches v / r within 5 %.
+  np.testing.assert_allclose(vel1[4] * r, vel1[0], rtol=0.05)
+
+
+@pytest.mark.parametrize("n", [1, 64])
+def test_jit_vmap_reset_and_step(env, batched, n):
+  s = batched.reset(batched.keys(n, seed=4))
+  assert s.obs.shape == (n, env.observation_size)
+  s2 = batched.step(s, jnp.zeros((n, 10)))
+  assert s2.obs.shape == (n, env.observation_size)
+  assert bool(jnp.all(jnp.isfinite(s2.obs)))
+  assert not np.allclose(np.asarray(s.pipeline_state.qpos), np.asarray(s2.pipeline_state.qpos))
