@@ -10,8 +10,11 @@ brax 0.14.2 on jax >= 0.10
 2. ``brax.training.agents.ppo.checkpoint.load_policy`` cannot read the config
    that ``ppo.checkpoint.save`` wrote: kernel-initialiser entries left at
    ``None`` are saved as ``null`` and looked up as a registered name on load
-   (``KeyError: None``). :func:`load_ppo_policy` is a drop-in replacement that
-   treats ``null`` as "use the default".
+   (``KeyError: None``), and the observation size, saved as a
+   ``specs.Array``, comes back as a ``{"shape", "dtype"}`` mapping that the
+   network factory mistakes for a dict of observation keys
+   (``KeyError: 'state'``). :func:`load_ppo_policy` is a drop-in replacement
+   that treats ``null`` as "use the default" and restores the size.
 
 XLA's CPU backend on small machines
 -----------------------------------
@@ -115,7 +118,22 @@ def load_ppo_config(path) -> Any:
       kwargs.pop(key, None)  # saved as null: the factory's default applies
     else:
       kwargs[key] = networks.KERNEL_INITIALIZER[name]
+  data["observation_size"] = _obs_size(data.get("observation_size"))
   return config_dict.create(**data)
+
+
+def _obs_size(saved):
+  """The observation size as the network factories take it.
+
+  ``ppo.train`` saves ``specs.Array`` objects, which arrive as
+  ``{"shape": [n], "dtype": "unserializable ..."}``; the factories then see a
+  mapping and look up an observation key (``KeyError: 'state'``).
+  """
+  if isinstance(saved, dict) and "shape" in saved:
+    return int(saved["shape"][-1])
+  if isinstance(saved, dict):
+    return {k: _obs_size(v) if isinstance(v, dict) else v for k, v in saved.items()}
+  return saved
 
 
 def load_ppo_policy(path, network_factory=None, deterministic: bool = True):

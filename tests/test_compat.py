@@ -1,0 +1,65 @@
+"""The brax 0.14.2 / jax >= 0.10 workarounds in cassie_mjx.compat: each test
+shows the failure without the fix and the fixed behaviour with it."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brax.training.agents.ppo import checkpoint as brax_ppo_checkpoint
+from brax.training.agents.ppo import train as ppo
+
+from cassie_mjx import compat
+
+TINY_PPO = dict(num_timesteps=64, episode_length=16, num_envs=4, batch_size=4, num_minibatches=2,
+                unroll_length=4, num_updates_per_batch=1, num_evals=2, run_evals=False, seed=0)
+
+
+def test_device_put_replicated_shim_contract():
+  x = {"a": jnp.arange(3.0), "b": jnp.float32(2.0)}
+  y = compat.device_put_replicated(x, jax.local_devices())
+  n = len(jax.local_devices())
+  assert y["a"].shape == (n, 3) and y["b"].shape == (n,)
+  np.testing.assert_array_equal(np.asarray(y["a"][0]), [0.0, 1.0, 2.0])
+  assert jax.device_put_replicated is not None  # installed on this jax
+
+
+def test_ppo_train_needs_the_shim(env, monkeypatch):
+  if compat.device_put_replicated is not getattr(jax, "device_put_replicated", None):
+    pytest.skip("this jax still ships device_put_replicated")
+  monkeypatch.delattr(jax, "device_put_replicated")
+  with pytest.raises(AttributeError, match="device_put_replicated"):
+    ppo.train(env, **TINY_PPO)
+
+
+@pytest.fixture(scope="module")
+def trained(env, tmp_path_factory):
+  path = tmp_path_factory.mktemp("ppo_ckpt")
+  make_policy, params, _ = ppo.train(env, save_checkpoint_path=str(path), **TINY_PPO)
+  steps = sorted(p for p in path.iterdir() if p.is_dir())
+  return make_policy, params, steps[-1]
+
+
+def test_brax_load_policy_fails_on_its_own_checkpoint(trained):
+  _, _, ckpt = trained
+  with pytest.raises(KeyError):
+    brax_ppo_checkpoint.load_policy(ckpt)
+
+
+def test_compat_load_policy_reproduces_the_trained_policy(env, trained):
+  make_policy, params, ckpt = trained
+  policy = compat.load_ppo_policy(ckpt)
+  reference = make_policy(params, deterministic=True)
+  obs = jax.random.normal(jax.random.PRNGKey(0), (3, env.observation_size))
+  a1, _ = policy(obs, jax.random.PRNGKey(1))
+  a2, _ = reference(obs, jax.random.PRNGKey(1))
+  np.testing.assert_allclose(np.asarray(a1), np.asarray(a2), atol=1e-6)
+
+
+def test_load_config_names_a_missing_checkpoint(tmp_path):
+  with pytest.raises(FileNotFoundError, match="ppo_network_config.json"):
+    compat.load_ppo_policy(tmp_path)
+
+
+def test_xla_cpu_scheduler_flag_is_set():
+  import os
+  assert compat.CPU_SCHEDULER_FLAG in os.environ.get("XLA_FLAGS", "")

@@ -1,0 +1,74 @@
+"""Config loading: every bad input stops with an error naming the key."""
+
+import dataclasses
+
+import pytest
+
+from cassie_mjx import config, randomize, scene
+from cassie_mjx.envs import pd_stand
+
+
+def test_roundtrip_defaults():
+  cfg = pd_stand.PDStandConfig()
+  again = config.from_dict(pd_stand.PDStandConfig, config.to_dict(cfg))
+  assert again == cfg
+
+
+def test_nested_override():
+  cfg = config.from_dict(pd_stand.PDStandConfig, {"core": {"scene": {"ball": {"radius": 0.15}}},
+                                                  "ball_speed": [2, 3]})
+  assert cfg.core.scene.ball.radius == 0.15 and cfg.ball_speed == (2.0, 3.0)
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"bogus": 1}, "unknown key bogus"),
+    ({"core": {"scene": {"ball": {"colour": 1}}}}, r"unknown key core.scene.ball.colour"),
+    ({"action_scale": "big"}, r"action_scale: expected a number"),
+    ({"action_scale": True}, r"action_scale: expected a number"),
+    ({"ball_speed": [1.0]}, r"ball_speed: expected a list of 2"),
+    ({"ball_speed": [3.0, 1.0]}, r"ball_speed must be \[low, high\]"),
+    ({"core": {"scene": {"timestep": 0}}}, r"core.scene: scene.timestep must be in"),
+    ({"core": {"scene": {"iterations": 2.5}}}, r"core.scene.iterations: expected an integer"),
+    ({"core": {"ctrl_dt": -1}}, r"core: ctrl_dt must be > 0"),
+    ({"core": "fast"}, r"core: expected a mapping"),
+])
+def test_errors_name_the_key(data, message):
+  with pytest.raises(config.ConfigError, match=message):
+    config.from_dict(pd_stand.PDStandConfig, data)
+
+
+def test_randomization_ranges_validated():
+  with pytest.raises(config.ConfigError, match=r"randomization.mass"):
+    config.from_dict(randomize.DomainRandomization, {"mass": [1.5, 0.5]})
+
+
+def test_malformed_yaml_reports_line(tmp_path):
+  p = tmp_path / "bad.yaml"
+  p.write_text("a: [1, 2\nb: 3\n")
+  with pytest.raises(config.ConfigError, match="malformed YAML"):
+    config.load_yaml(p)
+
+
+def test_missing_file(tmp_path):
+  with pytest.raises(config.ConfigError, match="not found"):
+    config.load_yaml(tmp_path / "nope.yaml")
+
+
+def test_top_level_must_be_mapping(tmp_path):
+  p = tmp_path / "list.yaml"
+  p.write_text("- 1\n- 2\n")
+  with pytest.raises(config.ConfigError, match="must be a mapping"):
+    config.load_yaml(p)
+
+
+def test_set_overrides():
+  data = config.apply_overrides({"core": {"ctrl_dt": 0.03}}, ["core.scene.ball.mass=0.6", "action_scale=0.2"])
+  cfg = config.from_dict(pd_stand.PDStandConfig, data)
+  assert cfg.core.scene.ball.mass == 0.6 and cfg.action_scale == 0.2 and cfg.core.ctrl_dt == 0.03
+  with pytest.raises(config.ConfigError, match="key=value"):
+    config.apply_overrides({}, ["novalue"])
+
+
+def test_scene_is_frozen_data():
+  with pytest.raises(dataclasses.FrozenInstanceError):
+    scene.SceneConfig().timestep = 0.1  # type: ignore[misc]
