@@ -134,6 +134,9 @@ def main(argv=None) -> dict:
             f"{r['sim_s_per_wall_s']:12.2f} {r['env_steps_per_s']:10.0f} "
             f"{'' if ratio is None else f'{ratio:6.2f}'}", flush=True)
       results["rows"].append(r)
+    if args.json:  # after every batch size, so a cut-off run keeps its rows
+      with open(args.json, "w") as f:
+        json.dump(results, f, indent=2)
   results["peak_bytes_in_use"] = _peak_memory()
   if results["peak_bytes_in_use"]:
     print(f"peak device memory: {results['peak_bytes_in_use'] / 2**20:.0f} MiB")

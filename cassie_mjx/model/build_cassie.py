@@ -333,11 +333,13 @@ HEADER = """<!--
   * timestep 1/480 s (2.083 ms): exactly 16 physics steps per 30 Hz policy
     step. Menagerie's 0.5 ms is 4x slower to simulate; at about 2 ms MJX still
     matches C MuJoCo once the loop-closure equalities are softened.
-  * Newton solver, 4 iterations, 6 line-search iterations: 1 iteration lets
-    the loop equalities drift and the model blows up; 4 matches C MuJoCo's
-    converged solution to well under 1 mm of pelvis motion per second.
-  * equality solref 0.008 (time constant about 4 x timestep; must be >= 2 x
-    timestep or the constraint is stiffer than the integrator can resolve).
+  * Newton solver, 4 iterations, 6 line-search iterations. Measured in C
+    MuJoCo over 1 s of PD motion against 100 iterations: 4 iterations differ
+    by < 0.01 mm, 2 by 4 mm, 1 lets the loops come apart (0.9 m error).
+  * equality solref 0.005 (2.4 x timestep; a time constant below 2 x timestep
+    is stiffer than the integrator can resolve). Against a stiff-loop truth
+    (0.5 ms, solref 0.002) over 1 s: 31 mm pelvis error and 3.0 mm loop
+    opening, versus 86 mm and 7.6 mm at solref 0.008.
   * Euler integrator with implicit joint damping (eulerdamp on: turning it
     off made the spring/rod subsystem diverge).
   * All geoms have contype = conaffinity = 0. Contacts come only from the
@@ -356,7 +358,7 @@ def build_xml() -> str:
          '  <option timestep="0.00208333333" iterations="4" ls_iterations="6" solver="Newton"/>',
          "  <default>",
          '    <geom contype="0" conaffinity="0"/>',
-         '    <equality solref="0.008 1"/>',
+         '    <equality solref="0.005 1"/>',
          '    <default class="motor"><joint limited="true"/></default>',
          '    <general ctrllimited="true" forcelimited="true"/>',
          '    <default class="spring"><joint/></default>',
