@@ -1,0 +1,272 @@
+"""Low-level task: standing and hopping primitives with commanded velocity.
+
+The policy π_L tracks the reference of :mod:`cassie_mjx.reference`.
+
+Commands (set as parameters, not observations of the network proper, as in
+the report; they shape the reference states that *are* observed):
+``jump`` (request a hop; latched until the hop ends), ``vx``, ``vy`` (hop
+velocity in the heading frame, m/s, within ``command_range``).
+
+* During training (``step``), a random schedule issues the commands: stand
+  for U[gap] seconds, hop with a random (vx, vy), stand again, ...
+* Other tasks (the dodging env) drive it through :meth:`LowLevel.command_step`.
+
+Observation (``obs_layout`` lists the slices): gravity in the pelvis frame,
+gyro, pelvis linear velocity (pelvis frame), motor and passive joint
+positions and velocities, heading error (sin, cos), the previous action, the
+motor positions and gravity of the 2 previous control steps, and the
+reference states 1, 3 and 7 control steps ahead (20 numbers each: see
+:meth:`LowLevel.reference_state`). No global position is observed.
+
+Action: 10 residuals in [-1, 1] added, times ``action_scale`` rad, to the
+reference motor angles of the next step; PD servos track the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cassie_mjx import randomize, reference, robot
+from cassie_mjx.envs import base
+
+LOOKAHEAD = (1, 3, 7)
+REF_SIZE = 20
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardScales:
+  motor_pos: float = 0.3
+  pelvis_height: float = 0.2
+  pelvis_vel: float = 0.2
+  pelvis_pos: float = 0.1
+  orientation: float = 0.15
+  feet_height: float = 0.15
+  torque: float = -0.02
+  action_rate: float = -0.02
+  impact: float = -0.05
+
+
+@dataclasses.dataclass(frozen=True)
+class LowLevelConfig:
+  core: base.CoreConfig = dataclasses.field(default_factory=base.CoreConfig)
+  jump: reference.JumpConfig = dataclasses.field(default_factory=reference.JumpConfig)
+  reward: RewardScales = dataclasses.field(default_factory=RewardScales)
+  randomization: randomize.DomainRandomization = dataclasses.field(
+      default_factory=randomize.DomainRandomization)
+  action_scale: float = 0.4
+  command_range: float = 1.0  # |vx|, |vy| <= this (m/s)
+  stand_gap: tuple[float, float] = (0.5, 3.0)  # seconds of standing between hops
+  zero_velocity_prob: float = 0.2  # share of hops commanded in place
+  push_force: float = 20.0  # N, random horizontal pushes on the pelvis
+  push_prob: float = 0.01  # per control step
+  obs_noise: float = 0.01
+  fall_height: float = 0.55
+
+  def __post_init__(self):
+    if not self.action_scale > 0:
+      raise ValueError(f"action_scale must be > 0 rad, got {self.action_scale}")
+    if not 0 < self.command_range <= 2.0:
+      raise ValueError(f"command_range must be in (0, 2] m/s, got {self.command_range}")
+    lo, hi = self.stand_gap
+    if not 0 < lo <= hi:
+      raise ValueError(f"stand_gap must be [low, high] seconds with 0 < low <= high, got {[lo, hi]}")
+    for name in ("zero_velocity_prob", "push_prob"):
+      v = getattr(self, name)
+      if not 0 <= v <= 1:
+        raise ValueError(f"{name} must be in [0, 1], got {v}")
+    if self.push_force < 0 or self.obs_noise < 0:
+      raise ValueError("push_force and obs_noise must be >= 0")
+
+
+class LowLevel(base.CassieEnv):
+  """Standing + hopping tracking task (see the module docstring)."""
+
+  def __init__(self, config: LowLevelConfig = LowLevelConfig()):
+    super().__init__(config.core)
+    self.config = config
+    if abs(config.jump.ctrl_dt - self.dt) > 1e-9:
+      config = dataclasses.replace(config, jump=dataclasses.replace(config.jump, ctrl_dt=self.dt))
+      self.config = config
+    ref = reference.make_jump_reference(config.jump)
+    self.ref = ref
+    n = ref.n
+    # Row n is the standing reference (what follows a hop).
+    self._r_z = jnp.asarray(np.append(ref.pelvis_z, ref.stand_height))
+    self._r_vz = jnp.asarray(np.append(ref.pelvis_vz, 0.0))
+    self._r_s = jnp.asarray(np.append(ref.speed, 0.0))
+    self._r_travel = jnp.asarray(np.append(ref.travel, ref.travel[-1]))
+    self._r_foot = jnp.asarray(np.append(ref.foot_z, reference.FOOT_SITE_REST))
+    self._r_stance = jnp.asarray(np.append(ref.stance, 1.0))
+    self._r_motors = jnp.asarray(np.vstack([ref.motors, ref.stand_motors]))
+    self.n_jump = n
+    self._force_limit = jnp.asarray(self.mj_model.actuator_forcerange[:, 1])
+    self._gap = (int(round(config.stand_gap[0] / self.dt)), int(round(config.stand_gap[1] / self.dt)))
+
+  # -- reference ------------------------------------------------------------
+  def _row(self, mode, phase, k):
+    """Reference row ``k`` steps ahead (standing row when not hopping)."""
+    idx = jnp.where(mode > 0, jnp.minimum(phase + k, self.n_jump), self.n_jump)
+    return idx
+
+  def reference_state(self, info, k: int) -> jax.Array:
+    """The 20-number reference state k control steps ahead:
+    [pelvis z, pelvis vz, vx, vy (heading frame), foot-site z, stance flag,
+    hop flag, phase in [0, 1], commanded vx, vy, 10 motor angles]."""
+    i = self._row(info["mode"], info["phase"], k)
+    v = info["cmd_v"] * self._r_s[i]
+    hopping = (i < self.n_jump).astype(jnp.float32)
+    phase = i.astype(jnp.float32) / self.n_jump
+    return jnp.concatenate([
+        jnp.stack([self._r_z[i], self._r_vz[i], v[0], v[1], self._r_foot[i], self._r_stance[i],
+                   hopping, phase]), info["cmd_v"] * hopping, self._r_motors[i]])
+
+  # -- Brax API ---------------------------------------------------------------
+  def reset(self, rng: jax.Array) -> base.State:
+    lay = self.layout
+    rng, k_q, k_gap, k_noise = jax.random.split(rng, 4)
+    qpos = jnp.asarray(lay.home_qpos)
+    qpos = qpos.at[lay.motor_qpos].add(0.02 * jax.random.normal(k_q, (10,)))
+    qvel = jnp.zeros(self.mj_model.nv)
+    data = self.init_data(qpos, qvel)
+    mp = robot.motor_pos(lay, data)
+    grav = robot.gravity_in_pelvis(lay, data)
+    info = {
+        "rng": rng,
+        "mode": jnp.zeros((), jnp.int32), "phase": jnp.zeros((), jnp.int32),
+        "cmd_v": jnp.zeros(2), "origin": qpos[0:2], "yaw0": jnp.zeros(()),
+        "stand_timer": jax.random.randint(k_gap, (), self._gap[0], self._gap[1] + 1),
+        "last_action": jnp.zeros(10), "hist": jnp.tile(jnp.concatenate([mp, grav]), 2),
+        "foot_z": robot.feet_pos(lay, data)[:, 2], "jumps": jnp.zeros(()),
+    }
+    metrics = {f"reward/{k}": jnp.zeros(()) for k in dataclasses.asdict(self.config.reward)}
+    metrics.update({"fall": jnp.zeros(()), "hopping": jnp.zeros(()), "jumps": jnp.zeros(()),
+                    "foot_clearance": jnp.zeros(())})
+    obs = self._obs(data, info, k_noise)
+    return base.State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
+
+  def step(self, state: base.State, action: jax.Array) -> base.State:
+    """Training step: commands from the random schedule."""
+    info = state.info
+    rng, k_gap, k_v, k_zero = jax.random.split(info["rng"], 4)
+    want = (info["mode"] == 0) & (info["stand_timer"] <= 0)
+    r = self.config.command_range
+    v = jax.random.uniform(k_v, (2,), minval=-r, maxval=r)
+    v = jnp.where(jax.random.uniform(k_zero) < self.config.zero_velocity_prob, 0.0, v)
+    state = state.replace(info=dict(info, rng=rng))
+    out = self.command_step(state, action, want, v)
+    # New standing gap after a hop ends.
+    ended = (info["mode"] == 1) & (out.info["mode"] == 0)
+    gap = jax.random.randint(k_gap, (), self._gap[0], self._gap[1] + 1)
+    timer = jnp.where(ended, gap, out.info["stand_timer"])
+    return out.replace(info=dict(out.info, stand_timer=timer))
+
+  def command_step(self, state: base.State, action: jax.Array, jump: jax.Array,
+                   v_cmd: jax.Array) -> base.State:
+    """One 30 Hz step under explicit commands (used by higher-level tasks).
+
+    ``jump`` (bool) starts a hop if Cassie is standing; a hop in progress runs
+    to its end whatever the commands (the latch). ``v_cmd`` (2,) is clipped
+    to ``command_range`` and latched at the start of the hop.
+    """
+    lay, cfg = self.layout, self.config
+    info = state.info
+    data0 = state.pipeline_state
+    start = (info["mode"] == 0) & jump
+    v_cmd = jnp.clip(v_cmd, -cfg.command_range, cfg.command_range)
+    mode = jnp.where(start, 1, info["mode"])
+    phase = jnp.where(start, 0, info["phase"])
+    cmd_v = jnp.where(start, v_cmd, info["cmd_v"])
+    origin = jnp.where(start, data0.qpos[0:2], info["origin"])
+    info = dict(info, mode=mode, phase=phase, cmd_v=cmd_v, origin=origin,
+                jumps=info["jumps"] + start.astype(jnp.float32))
+
+    action = jnp.clip(action, -1.0, 1.0)
+    row = self._row(mode, phase, 1)
+    targets = self._r_motors[row] + cfg.action_scale * action
+    rng, k_push, k_pf, k_noise = jax.random.split(info["rng"], 4)
+    push_on = jax.random.uniform(k_push) < cfg.push_prob
+    pf = jax.random.uniform(k_pf, (2,), minval=-cfg.push_force, maxval=cfg.push_force)
+    push = jnp.concatenate([jnp.where(push_on, pf, 0.0), jnp.zeros(4)])
+    data = self.physics_step(data0, targets, push)
+
+    # Advance the phase; a finished hop returns to standing.
+    next_phase = jnp.where(mode > 0, phase + 1, 0)
+    done_hop = (mode > 0) & (next_phase >= self.n_jump)
+    info = dict(info, rng=rng, phase=jnp.where(done_hop, 0, next_phase),
+                mode=jnp.where(done_hop, 0, mode),
+                origin=jnp.where(done_hop, data.qpos[0:2], info["origin"]),
+                stand_timer=info["stand_timer"] - (mode == 0).astype(jnp.int32))
+
+    terms = self._reward_terms(data, action, state.info["last_action"], row, info, state.info)
+    scales = dataclasses.asdict(cfg.reward)
+    reward = sum(scales[k] * v for k, v in terms.items())
+    fall = self.fallen(data, cfg.fall_height)
+    feet = robot.feet_pos(lay, data)[:, 2]
+    mp = robot.motor_pos(lay, data)
+    grav = robot.gravity_in_pelvis(lay, data)
+    # History: this step's (motor positions, gravity), then the previous one's.
+    hist = jnp.concatenate([mp, grav, state.info["hist"][:13]])
+    info = dict(info, last_action=action, hist=hist, foot_z=feet)
+    metrics = dict(state.metrics)
+    metrics.update({f"reward/{k}": v for k, v in terms.items()})
+    metrics.update({"fall": fall.astype(jnp.float32), "hopping": (mode > 0).astype(jnp.float32),
+                    "jumps": info["jumps"],
+                    "foot_clearance": jnp.min(feet) - reference.FOOT_SITE_REST})
+    obs = self._obs(data, info, k_noise)
+    return state.replace(pipeline_state=data, obs=obs, reward=reward,
+                         done=fall.astype(jnp.float32), metrics=metrics, info=info)
+
+  # -- reward -----------------------------------------------------------------
+  def _reward_terms(self, data, action, last_action, row, info, prev_info):
+    """Named reward terms (each logged as ``reward/<name>``); ``row`` is the
+    reference row this step was tracking."""
+    lay = self.layout
+    mp = robot.motor_pos(lay, data)
+    z, vel = data.qpos[2], data.qvel[0:3]
+    v_ref = info["cmd_v"] * self._r_s[row]
+    travel = self._r_travel[row] * info["cmd_v"] * (row < self.n_jump)
+    p_ref = info["origin"] + travel
+    grav = robot.gravity_in_pelvis(lay, data)
+    yaw = robot.yaw_of(robot.pelvis_quat(lay, data))
+    feet = robot.feet_pos(lay, data)[:, 2]
+    vfz = (feet - prev_info["foot_z"]) / self.dt
+    force = data.actuator_force / self._force_limit
+    return {
+        "motor_pos": jnp.exp(-4.0 * jnp.sum(jnp.square(mp - self._r_motors[row]))),
+        "pelvis_height": jnp.exp(-40.0 * jnp.square(z - self._r_z[row])),
+        "pelvis_vel": jnp.exp(-3.0 * jnp.sum(jnp.square(vel[0:2] - v_ref))
+                              - 1.0 * jnp.square(vel[2] - self._r_vz[row])),
+        "pelvis_pos": jnp.exp(-3.0 * jnp.sum(jnp.square(data.qpos[0:2] - p_ref))),
+        "orientation": jnp.exp(-10.0 * jnp.sum(jnp.square(grav[0:2])) - 3.0 * jnp.square(yaw)),
+        "feet_height": jnp.exp(-40.0 * jnp.sum(jnp.square(feet - self._r_foot[row]))),
+        "torque": jnp.mean(jnp.square(force)),
+        "action_rate": jnp.sum(jnp.square(action - last_action)),
+        "impact": jnp.sum(jnp.square(jnp.minimum(vfz, 0.0)) * (feet < 0.05)),
+    }
+
+  # -- observation --------------------------------------------------------------
+  def obs_layout(self) -> dict[str, tuple[int, int]]:
+    sizes = [("gravity", 3), ("gyro", 3), ("linvel", 3), ("motor_pos", 10), ("motor_vel", 10),
+             ("passive_pos", 6), ("passive_vel", 6), ("heading", 2), ("last_action", 10),
+             ("history", 26)] + [(f"ref_{k}", REF_SIZE) for k in LOOKAHEAD]
+    out, i = {}, 0
+    for name, n in sizes:
+      out[name] = (i, i + n)
+      i += n
+    return out
+
+  def _obs(self, data, info, noise_key):
+    lay = self.layout
+    yaw = robot.yaw_of(robot.pelvis_quat(lay, data)) - info["yaw0"]
+    sensors = jnp.concatenate([
+        robot.gravity_in_pelvis(lay, data), robot.pelvis_angvel(lay, data),
+        robot.pelvis_linvel(lay, data), robot.motor_pos(lay, data), robot.motor_vel(lay, data),
+        robot.passive_pos(lay, data), robot.passive_vel(lay, data)])
+    sensors = sensors + self.config.obs_noise * jax.random.normal(noise_key, sensors.shape)
+    refs = [self.reference_state(info, k) for k in LOOKAHEAD]
+    return jnp.concatenate([sensors, jnp.array([jnp.sin(yaw), jnp.cos(yaw)]), info["last_action"],
+                            info["hist"]] + refs)

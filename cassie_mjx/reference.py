@@ -1,0 +1,265 @@
+"""Reference motions for the low-level policy: standing and one whole hop.
+
+Method: key phases + smooth splines for the pelvis height and the feet, and
+inverse kinematics of Cassie's leg with MuJoCo for the motor angles.
+
+* Pelvis height: stand -> crouch (cosine), push-off (cubic Hermite ending at
+  the take-off height with the take-off velocity), ballistic flight
+  (``vz0 = g T_flight / 2``), landing absorption (Hermite from the landing
+  velocity down to a crouch), recovery to standing (cosine).
+* Feet: on the floor in stance; in flight they are tucked up along a sine to
+  ``foot_peak`` above the floor (default 0.40 m for the foot site, 0.38 m for
+  the sole: above the 0.22 m ball plus 5 cm).
+* Motor angles: for every control step, the leg length ``pelvis - foot`` is
+  turned into hip roll, hip pitch, knee and foot motor angles by damped
+  Gauss-Newton IK on the MuJoCo model: the foot site is placed under the hip
+  and the sole kept level; the passive tarsus follows the knee through the
+  achilles-rod loop (solved exactly, springs at rest).
+* Commanded hop velocity (vx, vy) shapes the reference through a profile
+  ``s(t)`` in [0, 1] (0 while crouching, rising during push-off, 1 in flight,
+  back to 0 during landing): reference pelvis velocity ``v s(t)`` and
+  displacement ``v integral(s)``. The motor reference is the same for every
+  velocity (the policy's residual action adds the lean a fast hop needs).
+
+Everything is computed once, in numpy, into fixed-size arrays that the
+jitted env indexes by phase (``JumpReference``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import mujoco
+import numpy as np
+
+from cassie_mjx import robot
+
+G = 9.81
+
+
+@dataclasses.dataclass(frozen=True)
+class JumpConfig:
+  """Timing (s) and geometry (m) of the reference hop; 30 Hz control steps."""
+  ctrl_dt: float = 1.0 / 30.0
+  stand_height: float = 0.98
+  crouch_height: float = 0.82
+  takeoff_height: float = 0.98
+  crouch_time: float = 0.3
+  push_time: float = 0.2
+  flight_time: float = 0.4
+  absorb_time: float = 0.2
+  recover_time: float = 0.3
+  foot_peak: float = 0.40
+  landing_speed_fraction: float = 0.3  # s(t) at the end of absorption
+
+  def __post_init__(self):
+    for f in dataclasses.fields(self):
+      if getattr(self, f.name) <= 0:
+        raise ValueError(f"jump.{f.name} must be > 0, got {getattr(self, f.name)}")
+    if not self.crouch_height < self.stand_height:
+      raise ValueError(f"jump.crouch_height ({self.crouch_height}) must be below "
+                       f"jump.stand_height ({self.stand_height})")
+
+
+@dataclasses.dataclass(frozen=True)
+class JumpReference:
+  """Per-control-step arrays of one hop (length ``n``); index by phase."""
+  pelvis_z: np.ndarray  # (n,) pelvis height
+  pelvis_vz: np.ndarray  # (n,) vertical velocity
+  speed: np.ndarray  # (n,) s(t): fraction of the commanded horizontal velocity
+  travel: np.ndarray  # (n,) integral of s(t) dt: horizontal displacement per (m/s)
+  foot_z: np.ndarray  # (n,) foot-site height of both feet
+  stance: np.ndarray  # (n,) 1 where the feet should be on the floor
+  motors: np.ndarray  # (n, 10) motor angle reference
+  stand_motors: np.ndarray  # (10,) standing motor reference
+  stand_height: float
+  flight: tuple[int, int]  # [first, last] flight step
+
+  @property
+  def n(self) -> int:
+    return len(self.pelvis_z)
+
+
+def _hermite(p0, v0, p1, v1, T, tau):
+  """Cubic Hermite on [0, T] evaluated at tau in [0, 1]."""
+  h00 = 2 * tau**3 - 3 * tau**2 + 1
+  h10 = tau**3 - 2 * tau**2 + tau
+  h01 = -2 * tau**3 + 3 * tau**2
+  h11 = tau**3 - tau**2
+  return h00 * p0 + h10 * T * v0 + h01 * p1 + h11 * T * v1
+
+
+def _smooth(tau):
+  return 0.5 - 0.5 * np.cos(np.pi * tau)
+
+
+class LegIK:
+  """Inverse kinematics of one leg on the MuJoCo model (pelvis fixed upright)."""
+
+  def __init__(self, model: mujoco.MjModel):
+    self.m = model
+    self.d = mujoco.MjData(model)
+    self.lay = robot.Layout.from_model(model)
+    self.home = self.lay.home_qpos.copy()
+    self.home[0:7] = [0, 0, 1.0, 1, 0, 0, 0]
+    J = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)
+    self.q = {s: {j: int(model.jnt_qposadr[J(f"{s}_{j}")]) for j in
+                  ("hip_roll", "hip_yaw", "hip_pitch", "knee", "shin", "tarsus", "heel_spring", "foot")}
+              for s in ("left", "right")}
+    self.site = {s: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"{s}_foot") for s in ("left", "right")}
+    self.foot_geom = {s: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{s}_foot") for s in ("left", "right")}
+    self.eq = {s: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"{s}_achilles_rod_loop")
+               for s in ("left", "right")}
+    self._qpos = self.home.copy()
+    self.home_pitch = {s: self._foot_pitch(s, self.home) for s in ("left", "right")}
+
+  def _fk(self, qpos):
+    self.d.qpos[:] = qpos
+    mujoco.mj_kinematics(self.m, self.d)
+
+  def _foot_pitch(self, side, qpos):
+    self._fk(qpos)
+    g = self.foot_geom[side]
+    axis = self.d.geom_xmat[g].reshape(3, 3)[:, 2]  # capsule axis
+    return np.arctan2(axis[2], np.hypot(axis[0], axis[1]))
+
+  def _loop_gap(self, side, qpos):
+    """Achilles rod length error (m) for this configuration."""
+    self._fk(qpos)
+    e = self.eq[side]
+    b1, b2 = self.m.eq_obj1id[e], self.m.eq_obj2id[e]
+    p1 = self.d.xpos[b1]
+    p2 = self.d.xpos[b2] + self.d.xmat[b2].reshape(3, 3) @ self.m.eq_data[e, 3:6]
+    return np.linalg.norm(p2 - p1) - np.linalg.norm(self.m.eq_data[e, 0:3])
+
+  def tarsus_for(self, side, qpos):
+    """Tarsus angle that closes the achilles loop (bisection)."""
+    lo, hi = np.deg2rad(50.0), np.deg2rad(170.0)
+    q = qpos.copy()
+    ia = self.q[side]["tarsus"]
+
+    def f(t):
+      q[ia] = t
+      return self._loop_gap(side, q)
+
+    flo, fhi = f(lo), f(hi)
+    if flo * fhi > 0:
+      raise ValueError(f"achilles loop cannot close for {side} knee {qpos[self.q[side]['knee']]:.3f}")
+    for _ in range(60):
+      mid = 0.5 * (lo + hi)
+      fm = f(mid)
+      if fm * flo > 0:
+        lo, flo = mid, fm
+      else:
+        hi = mid
+    return 0.5 * (lo + hi)
+
+  def _set(self, side, qpos, x):
+    q = qpos.copy()
+    idx = self.q[side]
+    q[idx["hip_roll"]], q[idx["hip_pitch"]], q[idx["knee"]], q[idx["foot"]] = x
+    q[idx["shin"]] = 0.0
+    q[idx["heel_spring"]] = 0.0
+    q[idx["tarsus"]] = self.tarsus_for(side, q)
+    return q
+
+  def _residual(self, side, qpos, x, target):
+    q = self._set(side, qpos, x)
+    self._fk(q)
+    pos = self.d.site_xpos[self.site[side]] - q[0:3]
+    pitch = self._foot_pitch(side, q)
+    return np.concatenate([pos - target, [0.3 * (pitch - self.home_pitch[side])]]), q
+
+  def solve(self, side, target, x0=None, iters=30):
+    """Motor angles [roll, pitch, knee, foot] putting the foot site at
+    ``target`` (pelvis frame, pelvis upright at the origin), sole level."""
+    idx = self.q[side]
+    x = np.array([self.home[idx[j]] for j in ("hip_roll", "hip_pitch", "knee", "foot")]) if x0 is None else x0.copy()
+    for _ in range(iters):
+      r, _ = self._residual(side, self.home, x, target)
+      if np.linalg.norm(r) < 1e-6:
+        break
+      jac = np.zeros((4, 4))
+      for k in range(4):
+        dx = np.zeros(4)
+        dx[k] = 1e-5
+        jac[:, k] = (self._residual(side, self.home, x + dx, target)[0] - r) / 1e-5
+      x = x - np.linalg.solve(jac.T @ jac + 1e-6 * np.eye(4), jac.T @ r)
+    r, _ = self._residual(side, self.home, x, target)
+    if np.linalg.norm(r[:3]) > 2e-3:
+      raise ValueError(f"IK failed for the {side} foot at {np.round(target, 3)} "
+                       f"(error {np.linalg.norm(r[:3]) * 1e3:.1f} mm): out of reach?")
+    return x
+
+  def motors_for_leg_length(self, length, x0=None):
+    """All 10 motor angles for both feet straight under the hips at the given
+    pelvis-to-foot-site vertical distance."""
+    out, sol = [], {}
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+      y = sign * 0.135
+      sol[side] = self.solve(side, np.array([0.0, y, -length]), None if x0 is None else x0[side])
+      roll, pitch, knee, foot = sol[side]
+      out += [roll, 0.0, pitch, knee, foot]
+    return np.array(out), sol
+
+
+def _profiles(cfg: JumpConfig):
+  dt = cfg.ctrl_dt
+  steps = lambda T: max(1, int(round(T / dt)))
+  nc, npush, nf, na, nr = (steps(cfg.crouch_time), steps(cfg.push_time), steps(cfg.flight_time),
+                           steps(cfg.absorb_time), steps(cfg.recover_time))
+  Tf = nf * dt
+  vz0 = G * Tf / 2.0
+  z, vz, s, fz, stance = [], [], [], [], []
+  for i in range(nc):
+    tau = (i + 1) / nc
+    z.append(cfg.stand_height - (cfg.stand_height - cfg.crouch_height) * _smooth(tau))
+    s.append(0.0); fz.append(0.0); stance.append(1.0)
+  Tp = npush * dt
+  for i in range(npush):
+    tau = (i + 1) / npush
+    z.append(_hermite(cfg.crouch_height, 0.0, cfg.takeoff_height, vz0, Tp, tau))
+    s.append(_smooth(tau)); fz.append(0.0); stance.append(1.0)
+  first_flight = len(z)
+  for i in range(nf):
+    t = (i + 1) * dt
+    z.append(cfg.takeoff_height + vz0 * t - 0.5 * G * t * t)
+    s.append(1.0)
+    fz.append(cfg.foot_peak * np.sin(np.pi * (i + 1) / (nf + 1)))
+    stance.append(0.0)
+  last_flight = len(z) - 1
+  Ta = na * dt
+  for i in range(na):
+    tau = (i + 1) / na
+    z.append(_hermite(cfg.takeoff_height, -vz0, cfg.crouch_height, 0.0, Ta, tau))
+    s.append(1.0 - (1.0 - cfg.landing_speed_fraction) * _smooth(tau)); fz.append(0.0); stance.append(1.0)
+  for i in range(nr):
+    tau = (i + 1) / nr
+    z.append(cfg.crouch_height + (cfg.stand_height - cfg.crouch_height) * _smooth(tau))
+    s.append(cfg.landing_speed_fraction * (1.0 - _smooth(tau))); fz.append(0.0); stance.append(1.0)
+  z = np.array(z)
+  vz = np.gradient(z, dt)
+  s = np.array(s)
+  travel = np.cumsum(s) * dt
+  return z, vz, s, travel, np.array(fz), np.array(stance), (first_flight, last_flight)
+
+
+FOOT_SITE_REST = 0.02  # foot-site height above the floor with the sole on it
+
+
+@functools.lru_cache(maxsize=8)
+def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "default") -> JumpReference:
+  """Builds the hop reference (cached per config)."""
+  del model_key
+  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
+  ik = LegIK(scene.make_model())
+  z, vz, s, travel, fz, stance, flight = _profiles(cfg)
+  motors, x0 = [], None
+  for zi, fi in zip(z, fz):
+    m, x0 = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), x0)
+    motors.append(m)
+  stand, _ = ik.motors_for_leg_length(cfg.stand_height - FOOT_SITE_REST)
+  return JumpReference(pelvis_z=z, pelvis_vz=vz, speed=s, travel=travel, foot_z=FOOT_SITE_REST + fz,
+                       stance=stance, motors=np.array(motors), stand_motors=stand,
+                       stand_height=cfg.stand_height, flight=flight)

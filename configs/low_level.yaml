@@ -1,0 +1,25 @@
+# π_L at full scale (one GPU): standing + hopping with commanded (vx, vy).
+# python train.py configs/low_level.yaml   (resume: --resume runs/<dir>)
+task: low_level
+run_name: low_level
+env:
+  action_scale: 0.4
+  command_range: 1.0
+  stand_gap: [0.5, 3.0]
+  push_force: 20.0
+ppo:
+  num_timesteps: 200_000_000
+  num_envs: 8192
+  episode_length: 600
+  num_evals: 20
+  num_eval_envs: 1024
+  learning_rate: 3.0e-4
+  entropy_cost: 5.0e-3
+  discounting: 0.97
+  unroll_length: 20
+  batch_size: 256
+  num_minibatches: 32
+  num_updates_per_batch: 4
+  reward_scaling: 1.0
+  policy_hidden: [256, 256, 128]
+  value_hidden: [256, 256, 256]

@@ -1,0 +1,9 @@
+#!/usr/bin/env python
+"""Train a cassie-mjx policy: ``python train.py [CONFIG.yaml] [--set k=v] [--resume RUN_DIR]``.
+
+With no config it trains ``configs/quickstart_cpu.yaml``. See cassie_mjx/training.py.
+"""
+from cassie_mjx.training import main
+
+if __name__ == "__main__":
+  main()
