@@ -163,23 +163,11 @@ class _Logger:
 
 
 def export_policy(run_dir: pathlib.Path, params, env, ppo_cfg: PPOConfig) -> pathlib.Path:
-  """Writes the final policy: ``policy/params.msgpack`` + ``policy/network.json``."""
-  from flax import serialization
-  out = run_dir / "policy"
-  tmp = run_dir / "policy.tmp"
-  shutil.rmtree(tmp, ignore_errors=True)
-  tmp.mkdir(parents=True)
-  normalizer, policy = params[0], params[1]
-  state = {"normalizer": {"mean": normalizer.mean, "std": normalizer.std},
-           "policy": policy}
-  (tmp / "params.msgpack").write_bytes(serialization.to_bytes(jax.device_get(state)))
-  (tmp / "network.json").write_text(json.dumps({
-      "observation_size": int(env.observation_size), "action_size": int(env.action_size),
-      "policy_hidden": list(ppo_cfg.policy_hidden), "activation": "swish",
-      "distribution": "tanh_normal"}, indent=2))
-  shutil.rmtree(out, ignore_errors=True)
-  tmp.rename(out)  # atomic on one filesystem
-  return out
+  """Writes the final policy as a ``cassie_mjx.policy`` folder (``run_dir/policy``)."""
+  from cassie_mjx import policy as policy_io
+  spec, bundle = policy_io.from_brax(params, env.observation_size, env.action_size,
+                                     ppo_cfg.policy_hidden)
+  return policy_io.save(run_dir / "policy", spec, bundle)
 
 
 def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False):
