@@ -1,0 +1,111 @@
+"""Reference hop and the low-level stand/hop environment."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cassie_mjx import reference, robot, scene
+from cassie_mjx.envs import low_level
+
+
+@pytest.fixture(scope="module")
+def ref():
+  return reference.make_jump_reference()
+
+
+def test_hop_reference_clears_the_ball(ref):
+  ball_d = 2 * scene.BallConfig().radius
+  sole_peak = ref.foot_z.max() - reference.FOOT_SITE_REST
+  assert sole_peak > ball_d + 0.05
+  first, last = ref.flight
+  assert np.all(ref.stance[first:last + 1] == 0) and ref.stance[0] == 1 and ref.stance[-1] == 1
+  # Ballistic flight: lands at the take-off height, vz0 = g T / 2.
+  t_flight = (last - first + 1) * (1 / 30)  # the last flight sample is the touchdown
+  assert ref.pelvis_z.max() == pytest.approx(0.98 + 9.81 * t_flight**2 / 8, abs=0.02)
+  assert ref.pelvis_z[-1] == pytest.approx(ref.stand_height)
+
+
+def test_ik_reference_puts_feet_where_asked(ref):
+  """Forward kinematics of the reference motor angles (tarsus from the loop)
+  reproduces the planned leg length at every step."""
+  ik = reference.LegIK(scene.make_model())
+  for t in range(0, ref.n, 5):
+    x = ref.motors[t]
+    q = ik._set("left", ik.home, np.array([x[0], x[2], x[3], x[4]]))  # pylint: disable=protected-access
+    ik._fk(q)  # pylint: disable=protected-access
+    foot = ik.d.site_xpos[ik.site["left"]] - q[0:3]
+    assert foot[2] == pytest.approx(-(ref.pelvis_z[t] - ref.foot_z[t]), abs=2e-3)
+    assert abs(ik._loop_gap("left", q)) < 1e-6  # pylint: disable=protected-access
+
+
+def test_jump_config_validation():
+  with pytest.raises(ValueError, match="jump.crouch_height"):
+    reference.JumpConfig(crouch_height=1.2)
+  with pytest.raises(ValueError, match="jump.flight_time"):
+    reference.JumpConfig(flight_time=0.0)
+
+
+@pytest.fixture(scope="module")
+def ll_env():
+  return low_level.LowLevel()
+
+
+@pytest.fixture(scope="module")
+def ll_fns(ll_env):
+  return jax.jit(ll_env.reset), jax.jit(ll_env.command_step), jax.jit(ll_env.step)
+
+
+def test_observation_layout(ll_env):
+  lay = ll_env.obs_layout()
+  assert lay["ref_7"][1] == ll_env.observation_size == 139
+  s = jax.jit(ll_env.reset)(jax.random.PRNGKey(0))
+  assert s.obs.shape == (139,)
+
+
+def test_command_latch_and_reference_preview(ll_env, ll_fns):
+  reset, command_step, _ = ll_fns
+  s = reset(jax.random.PRNGKey(1))
+  zero = jnp.zeros(10)
+  s = command_step(s, zero, jnp.array(True), jnp.array([0.5, -0.3]))
+  assert int(s.info["mode"]) == 1 and int(s.info["phase"]) == 1
+  np.testing.assert_allclose(np.asarray(s.info["cmd_v"]), [0.5, -0.3])
+  # Withdrawing the request mid-hop does not stop it; a new velocity is ignored.
+  for _ in range(5):
+    s = command_step(s, zero, jnp.array(False), jnp.array([-1.0, 1.0]))
+  assert int(s.info["mode"]) == 1 and int(s.info["phase"]) == 6
+  np.testing.assert_allclose(np.asarray(s.info["cmd_v"]), [0.5, -0.3])
+  # The observation previews the reference 1, 3 and 7 steps ahead.
+  lay = ll_env.obs_layout()
+  r1 = np.asarray(s.obs[slice(*lay["ref_1"])])
+  r7 = np.asarray(s.obs[slice(*lay["ref_7"])])
+  assert r1[7] == pytest.approx(7 / ll_env.n_jump) and r7[7] == pytest.approx(13 / ll_env.n_jump)
+  assert r1[6] == 1.0  # hop flag
+
+
+def test_random_schedule_hops_and_logs_named_terms(ll_env, ll_fns):
+  _, _, step = ll_fns
+  s = jax.jit(ll_env.reset)(jax.random.PRNGKey(2))
+  s = s.replace(info=dict(s.info, stand_timer=jnp.asarray(2, jnp.int32)))
+  modes = []
+  for _ in range(6):
+    s = step(s, jnp.zeros(10))
+    modes.append(int(s.info["mode"]))
+  assert modes[0] == 0 and 1 in modes  # the schedule issued a hop
+  for k in low_level.RewardScales.__dataclass_fields__:
+    assert f"reward/{k}" in s.metrics and np.isfinite(float(s.metrics[f"reward/{k}"]))
+  assert np.isfinite(float(s.reward))
+
+
+def test_no_global_position_in_observation(ll_env, ll_fns):
+  """Shifting the robot on the floor leaves the observation unchanged."""
+  reset, command_step, _ = ll_fns
+  s = reset(jax.random.PRNGKey(3))
+  moved = s.pipeline_state.qpos.at[0:2].add(jnp.array([3.0, -2.0]))
+  s2 = s.replace(pipeline_state=s.pipeline_state.replace(qpos=moved),
+                 info=dict(s.info, origin=s.info["origin"] + jnp.array([3.0, -2.0])))
+  a = command_step(s, jnp.zeros(10), jnp.array(False), jnp.zeros(2))
+  b = command_step(s2, jnp.zeros(10), jnp.array(False), jnp.zeros(2))
+  # Equal up to float32 rounding of positions 3 m away from the origin.
+  np.testing.assert_allclose(np.asarray(a.obs), np.asarray(b.obs), atol=1e-3)
+  assert not np.allclose(np.asarray(a.pipeline_state.qpos[0:2]), np.asarray(b.pipeline_state.qpos[0:2]))
