@@ -101,6 +101,9 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
                          builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
                          rgb1=[0.32, 0.36, 0.4], rgb2=[0.26, 0.3, 0.34])
   del tex
+  spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                   builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=256, height=256,
+                   rgb1=[0.55, 0.7, 0.85], rgb2=[0.1, 0.12, 0.16])
   mat = spec.add_material(name="grid", texrepeat=[8, 8], reflectance=0.1)
   mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
   spec.worldbody.add_light(name="sun", pos=[0, 0, 6], dir=[0, 0.2, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,

@@ -1,0 +1,214 @@
+"""Evaluate a low-level policy π_L: standing, single hops, hop sequences.
+
+    python -m cassie_mjx.eval_low_level POLICY_DIR [--episodes 100] [--out DIR] [--seed 0]
+
+Three scripted protocols, each run as one batched, jitted rollout (domain
+randomisation and pushes as configured in the low-level task):
+
+* ``stand``  -- 10 s of standing; success = no fall.
+* ``hop``    -- 1 s standing, one hop at a random (vx, vy) in
+  [-1, 1]^2 m/s, then standing; per episode: peak foot clearance (the lower
+  sole's highest point during the hop), flight time (both soles > 1 cm
+  above the floor), landing success (no fall up to 1 s after touchdown),
+  achieved hop velocity (pelvis displacement over the hop / the reference's
+  travel per unit velocity) against the command.
+* ``five``   -- five hops in a row, standing U[0.5, 2] s between them;
+  success = all five hops done and no fall.
+
+Writes ``metrics.json`` and ``hop.png`` (pelvis and feet heights of one
+hop; achieved vs commanded velocity) into ``--out``; with ``--video`` also
+``hop.gif`` and a five-frame ``hop_strip.png`` (offscreen rendering, see
+``cassie_mjx.render``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+import cassie_mjx  # noqa: F401
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cassie_mjx import policy as policy_io
+from cassie_mjx import randomize, reference, robot
+from cassie_mjx.envs import low_level
+
+TARGETS = {"stand_success": 0.99, "landing_success": 0.95, "five_success": 0.90, "velocity_error": 0.25}
+
+
+def _script(kind: str, n: int, rng: np.random.Generator, steps_per_s: float, n_jump: int):
+  """(n, T, 3) commands [jump, vx, vy] for one protocol."""
+  if kind == "stand":
+    T = int(10 * steps_per_s)
+    return np.zeros((n, T, 3), np.float32)
+  if kind == "hop":
+    T = int(1 * steps_per_s) + n_jump + int(2 * steps_per_s)
+    cmd = np.zeros((n, T, 3), np.float32)
+    start = int(1 * steps_per_s)
+    cmd[:, start, 0] = 1.0
+    cmd[:, start:, 1:] = rng.uniform(-1, 1, size=(n, 1, 2))
+    return cmd
+  if kind == "five":
+    gaps = rng.uniform(0.5, 2.0, size=(n, 5))
+    T = int(np.max(np.sum(gaps, 1)) * steps_per_s) + 5 * n_jump + int(2 * steps_per_s)
+    cmd = np.zeros((n, T, 3), np.float32)
+    for i in range(n):
+      t = 0
+      for g in gaps[i]:
+        t += int(g * steps_per_s)
+        cmd[i, t, 0] = 1.0
+        cmd[i, t:, 1:] = rng.uniform(-1, 1, size=2)
+        t += n_jump
+    return cmd
+  raise ValueError(kind)
+
+
+def rollout(env: low_level.LowLevel, act, script: np.ndarray, seed: int, randomization=True):
+  """Runs the scripted commands; returns per-step arrays (n, T, ...)."""
+  n = script.shape[0]
+  keys = jax.random.split(jax.random.PRNGKey(seed), n)
+  lay = env.layout
+  sys_v, in_axes = None, None
+  if randomization and env.config.randomization.enabled:
+    fn = randomize.make_randomization_fn(env.config.randomization, env.mj_model)
+    sys_v, in_axes = fn(env.sys, jax.random.split(jax.random.PRNGKey(seed + 1), n))
+
+  def one(sys, key, cmds):
+    if sys is not None:
+      env.sys = sys
+    s = env.reset(key)
+
+    def body(s, c):
+      a = act(s.obs)
+      s2 = env.command_step(s, a, c[0] > 0.5, c[1:])
+      feet = robot.feet_pos(lay, s2.pipeline_state)[:, 2] - reference.FOOT_SITE_REST
+      out = {"fall": s2.done, "mode": s2.info["mode"], "feet": feet, "xy": s2.pipeline_state.qpos[0:2],
+             "z": s2.pipeline_state.qpos[2], "jumps": s2.info["jumps"], "qpos": s2.pipeline_state.qpos}
+      return s2, out
+
+    _, traj = jax.lax.scan(body, s, cmds)
+    return traj
+
+  original = env.sys
+  try:
+    if sys_v is None:
+      f = jax.jit(jax.vmap(lambda k, c: one(None, k, c)))
+      traj = f(keys, jnp.asarray(script))
+    else:
+      f = jax.jit(jax.vmap(one, in_axes=(in_axes, 0, 0)))
+      traj = f(sys_v, keys, jnp.asarray(script))
+  finally:
+    env.sys = original
+  return jax.tree.map(np.asarray, traj)
+
+
+def _first(mask):
+  return np.where(mask.any(-1), mask.argmax(-1), -1)
+
+
+def hop_metrics(env, traj, script, steps_per_s):
+  fell_ever = np.maximum.accumulate(traj["fall"] > 0, axis=1)
+  start = int(1 * steps_per_s)
+  end = start + env.n_jump
+  in_hop = slice(start, end)
+  clearance = traj["feet"][:, in_hop].min(-1).max(-1)
+  airborne = (traj["feet"][:, in_hop] > 0.01).all(-1)
+  flight_time = airborne.sum(-1) / steps_per_s
+  touchdown = np.array([start + (np.nonzero(a)[0].max() + 1 if a.any() else env.n_jump) for a in airborne])
+  check = np.minimum(touchdown + int(steps_per_s), traj["fall"].shape[1] - 1)
+  landed = np.array([not fell_ever[i, check[i]] for i in range(len(check))])
+  disp = traj["xy"][:, end - 1] - traj["xy"][:, start - 1]
+  v_achieved = disp / env.ref.travel[-1]
+  v_cmd = script[:, start, 1:]
+  err = np.linalg.norm(v_achieved - v_cmd, axis=-1)
+  ok = ~fell_ever[:, end - 1]
+  return {
+      "landing_success": float(landed.mean()),
+      "foot_clearance_m": {"mean": float(clearance.mean()), "min": float(clearance.min())},
+      "flight_time_s": {"mean": float(flight_time.mean())},
+      "velocity_error": float(err[ok].mean()) if ok.any() else float("nan"),
+      "velocity_samples": int(ok.sum()),
+  }, v_cmd, v_achieved
+
+
+def evaluate(policy_dir, episodes: int = 100, seed: int = 0, out=None, env_config=None,
+             video: bool = False) -> dict:
+  env = low_level.LowLevel(env_config or low_level.LowLevelConfig())
+  act = policy_io.load_frozen(policy_dir, observation_size=env.observation_size)
+  sps = 1.0 / env.dt
+  rng = np.random.default_rng(seed)
+  results = {"policy": str(policy_dir), "episodes": episodes, "seed": seed,
+             "device": str(jax.devices()[0]), "targets": TARGETS}
+  script = _script("stand", episodes, rng, sps, env.n_jump)
+  tr = rollout(env, act, script, seed)
+  results["stand_success"] = float((tr["fall"].max(-1) == 0).mean())
+  script = _script("hop", episodes, rng, sps, env.n_jump)
+  tr_hop = rollout(env, act, script, seed + 10)
+  hop, v_cmd, v_ach = hop_metrics(env, tr_hop, script, sps)
+  results.update(hop)
+  script = _script("five", episodes, rng, sps, env.n_jump)
+  tr5 = rollout(env, act, script, seed + 20)
+  results["five_success"] = float(((tr5["fall"].max(-1) == 0) & (tr5["jumps"][:, -1] >= 5)).mean())
+  if out is not None:
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(results, indent=2))
+    _plot(env, tr_hop, v_cmd, v_ach, out / "hop.png", sps)
+    if video:
+      from cassie_mjx import render  # pylint: disable=import-outside-toplevel
+      render.render_video(env.mj_model, tr_hop["qpos"][0], out / "hop.gif", fps=sps, height=240, width=320)
+      start = int(sps)
+      idx = [start, start + 10, start + 16, start + 21, start + 30]
+      render.strip(env.mj_model, tr_hop["qpos"][0], idx, out / "hop_strip.png", height=240, width=240)
+  return results
+
+
+def _plot(env, traj, v_cmd, v_ach, path, sps):
+  import matplotlib  # pylint: disable=import-outside-toplevel
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
+  fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+  t = np.arange(traj["z"].shape[1]) / sps
+  start = int(1 * sps)
+  ref_t = (start + np.arange(env.n_jump) + 1) / sps
+  ax[0].plot(t, traj["z"][0], label="pelvis z")
+  ax[0].plot(t, traj["feet"][0, :, 0], label="left sole")
+  ax[0].plot(t, traj["feet"][0, :, 1], label="right sole")
+  ax[0].plot(ref_t, env.ref.pelvis_z, "k--", lw=1, label="reference pelvis")
+  ax[0].plot(ref_t, env.ref.foot_z - reference.FOOT_SITE_REST, "k:", lw=1, label="reference sole")
+  ax[0].axhline(0.27, color="r", lw=0.8, label="ball + 5 cm")
+  ax[0].set_xlabel("time (s)"); ax[0].set_ylabel("height (m)"); ax[0].legend(fontsize=7)
+  ax[0].set_title("one hop (episode 0)")
+  ax[1].scatter(v_cmd[:, 0], v_ach[:, 0], s=8, label="vx")
+  ax[1].scatter(v_cmd[:, 1], v_ach[:, 1], s=8, label="vy")
+  ax[1].plot([-1, 1], [-1, 1], "k--", lw=1)
+  ax[1].set_xlabel("commanded (m/s)"); ax[1].set_ylabel("achieved (m/s)"); ax[1].legend()
+  ax[1].set_title("hop velocity")
+  fig.tight_layout()
+  fig.savefig(path, dpi=110)
+  plt.close(fig)
+
+
+def main(argv=None):
+  ap = argparse.ArgumentParser(prog="python -m cassie_mjx.eval_low_level", description=__doc__.split("\n\n")[0])
+  ap.add_argument("policy", help="policy folder (network.json + params.msgpack)")
+  ap.add_argument("--episodes", type=int, default=100)
+  ap.add_argument("--seed", type=int, default=0)
+  ap.add_argument("--out", default=None)
+  ap.add_argument("--video", action="store_true", help="also write hop.gif and hop_strip.png (needs MUJOCO_GL)")
+  args = ap.parse_args(argv)
+  if args.episodes < 1:
+    ap.error(f"--episodes must be >= 1, got {args.episodes}")
+  try:
+    res = evaluate(args.policy, args.episodes, args.seed, args.out, video=args.video)
+  except (FileNotFoundError, ValueError, RuntimeError) as e:
+    ap.exit(2, f"eval_low_level: error: {e}\n")
+  print(json.dumps(res, indent=2))
+
+
+if __name__ == "__main__":
+  main(sys.argv[1:])

@@ -1,0 +1,65 @@
+"""Offscreen rendering of rollouts (mujoco.Renderer) to MP4/GIF and strips.
+
+Headless machines need an OpenGL backend chosen *before* mujoco is imported:
+
+* GPU machine:  ``MUJOCO_GL=egl``
+* CPU only:     ``apt-get install libosmesa6`` and ``MUJOCO_GL=osmesa``
+  (also set ``PYOPENGL_PLATFORM=osmesa``)
+
+``render_video`` raises a ``RuntimeError`` that says this when no context can
+be created.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import mujoco
+import numpy as np
+
+
+def _renderer(model, height, width):
+  try:
+    return mujoco.Renderer(model, height, width)
+  except Exception as e:  # GL context errors come in several types
+    raise RuntimeError(
+        f"offscreen rendering unavailable ({type(e).__name__}: {e}). On a GPU machine set "
+        "MUJOCO_GL=egl; on a CPU-only machine install libosmesa6 and set MUJOCO_GL=osmesa "
+        "PYOPENGL_PLATFORM=osmesa, before Python starts.") from None
+
+
+def frames(model: mujoco.MjModel, qpos: np.ndarray, camera: str = "track", height: int = 360,
+           width: int = 480, every: int = 1) -> list[np.ndarray]:
+  """RGB frames of a (T, nq) qpos trajectory."""
+  data = mujoco.MjData(model)
+  r = _renderer(model, height, width)
+  out = []
+  try:
+    for q in qpos[::every]:
+      data.qpos[:] = q
+      mujoco.mj_forward(model, data)
+      r.update_scene(data, camera=camera)
+      out.append(r.render().copy())
+  finally:
+    r.close()
+  return out
+
+
+def render_video(model, qpos, path, fps: float = 30.0, camera: str = "track", **kw) -> pathlib.Path:
+  """Writes an MP4 (needs imageio-ffmpeg) or a GIF, by ``path``'s suffix."""
+  import imageio.v2 as imageio  # pylint: disable=import-outside-toplevel
+  path = pathlib.Path(path)
+  imgs = frames(model, qpos, camera=camera, **kw)
+  if path.suffix == ".gif":
+    imageio.mimsave(path, imgs, duration=1.0 / fps, loop=0)
+  else:
+    imageio.mimsave(path, imgs, fps=fps)
+  return path
+
+
+def strip(model, qpos, indices, path, camera: str = "track", **kw) -> pathlib.Path:
+  """A horizontal strip of frames at the given time indices (PNG)."""
+  import imageio.v2 as imageio  # pylint: disable=import-outside-toplevel
+  imgs = frames(model, np.asarray(qpos)[list(indices)], camera=camera, **kw)
+  imageio.imwrite(path, np.concatenate(imgs, axis=1))
+  return pathlib.Path(path)

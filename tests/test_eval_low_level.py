@@ -1,0 +1,42 @@
+"""The π_L evaluation protocols run end to end on a tiny batch (real MJX,
+a real policy file) and report every figure the docs quote."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from cassie_mjx import eval_low_level, policy
+from cassie_mjx.envs import low_level
+
+
+@pytest.fixture(scope="module")
+def random_policy(tmp_path_factory):
+  """A freshly initialised (untrained) policy folder of the right size."""
+  env = low_level.LowLevel()
+  spec = policy.PolicySpec(observation_size=env.observation_size, action_size=10, hidden=(32, 32))
+  params = policy.make_module(spec).init(jax.random.PRNGKey(0), np.zeros(spec.observation_size))["params"]
+  bundle = {"normalizer": {"mean": np.zeros(spec.observation_size), "std": np.ones(spec.observation_size)},
+            "params": params}
+  return policy.save(tmp_path_factory.mktemp("pol") / "random", spec, bundle)
+
+
+def test_protocols_report_all_figures(random_policy, tmp_path):
+  res = eval_low_level.evaluate(random_policy, episodes=3, seed=0, out=tmp_path)
+  for key in ("stand_success", "landing_success", "five_success", "velocity_error",
+              "foot_clearance_m", "flight_time_s"):
+    assert key in res
+  # An untrained policy cannot stand for 10 s: the protocol must say so.
+  assert res["stand_success"] == 0.0
+  assert json.loads((tmp_path / "metrics.json").read_text())["episodes"] == 3
+  assert (tmp_path / "hop.png").stat().st_size > 10_000
+
+
+def test_wrong_policy_size_is_refused(tmp_path):
+  spec = policy.PolicySpec(observation_size=50, action_size=10, hidden=(8,))
+  params = policy.make_module(spec).init(jax.random.PRNGKey(0), np.zeros(50))["params"]
+  path = policy.save(tmp_path / "small", spec, {"normalizer": {"mean": np.zeros(50), "std": np.ones(50)},
+                                                 "params": params})
+  with pytest.raises(ValueError, match="expects observations of size 50"):
+    eval_low_level.evaluate(path, episodes=1)
