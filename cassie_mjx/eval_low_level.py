@@ -40,10 +40,11 @@ from cassie_mjx.envs import low_level
 TARGETS = {"stand_success": 0.99, "landing_success": 0.95, "five_success": 0.90, "velocity_error": 0.25}
 
 
-def _script(kind: str, n: int, rng: np.random.Generator, steps_per_s: float, n_jump: int):
+def _script(kind: str, n: int, rng: np.random.Generator, steps_per_s: float, n_jump: int,
+            stand_time: float = 10.0, n_hops: int = 5):
   """(n, T, 3) commands [jump, vx, vy] for one protocol."""
   if kind == "stand":
-    T = int(10 * steps_per_s)
+    T = int(stand_time * steps_per_s)
     return np.zeros((n, T, 3), np.float32)
   if kind == "hop":
     T = int(1 * steps_per_s) + n_jump + int(2 * steps_per_s)
@@ -53,8 +54,8 @@ def _script(kind: str, n: int, rng: np.random.Generator, steps_per_s: float, n_j
     cmd[:, start:, 1:] = rng.uniform(-1, 1, size=(n, 1, 2))
     return cmd
   if kind == "five":
-    gaps = rng.uniform(0.5, 2.0, size=(n, 5))
-    T = int(np.max(np.sum(gaps, 1)) * steps_per_s) + 5 * n_jump + int(2 * steps_per_s)
+    gaps = rng.uniform(0.5, 2.0, size=(n, n_hops))
+    T = int(np.max(np.sum(gaps, 1)) * steps_per_s) + n_hops * n_jump + int(2 * steps_per_s)
     cmd = np.zeros((n, T, 3), np.float32)
     for i in range(n):
       t = 0
@@ -136,23 +137,26 @@ def hop_metrics(env, traj, script, steps_per_s):
 
 
 def evaluate(policy_dir, episodes: int = 100, seed: int = 0, out=None, env_config=None,
-             video: bool = False) -> dict:
+             video: bool = False, stand_time: float = 10.0, n_hops: int = 5) -> dict:
+  """Runs the three protocols (``stand_time`` and ``n_hops`` are 10 s and 5
+  in the reported figures; smaller values only for quick checks)."""
   env = low_level.LowLevel(env_config or low_level.LowLevelConfig())
   act = policy_io.load_frozen(policy_dir, observation_size=env.observation_size)
   sps = 1.0 / env.dt
   rng = np.random.default_rng(seed)
   results = {"policy": str(policy_dir), "episodes": episodes, "seed": seed,
-             "device": str(jax.devices()[0]), "targets": TARGETS}
-  script = _script("stand", episodes, rng, sps, env.n_jump)
+             "device": str(jax.devices()[0]), "targets": TARGETS, "stand_time_s": stand_time,
+             "hops_in_sequence": n_hops}
+  script = _script("stand", episodes, rng, sps, env.n_jump, stand_time=stand_time)
   tr = rollout(env, act, script, seed)
   results["stand_success"] = float((tr["fall"].max(-1) == 0).mean())
   script = _script("hop", episodes, rng, sps, env.n_jump)
   tr_hop = rollout(env, act, script, seed + 10)
   hop, v_cmd, v_ach = hop_metrics(env, tr_hop, script, sps)
   results.update(hop)
-  script = _script("five", episodes, rng, sps, env.n_jump)
+  script = _script("five", episodes, rng, sps, env.n_jump, n_hops=n_hops)
   tr5 = rollout(env, act, script, seed + 20)
-  results["five_success"] = float(((tr5["fall"].max(-1) == 0) & (tr5["jumps"][:, -1] >= 5)).mean())
+  results["five_success"] = float(((tr5["fall"].max(-1) == 0) & (tr5["jumps"][:, -1] >= n_hops)).mean())
   if out is not None:
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -180,7 +184,8 @@ def _plot(env, traj, v_cmd, v_ach, path, sps):
   ax[0].plot(t, traj["feet"][0, :, 1], label="right sole")
   ax[0].plot(ref_t, env.ref.pelvis_z, "k--", lw=1, label="reference pelvis")
   ax[0].plot(ref_t, env.ref.foot_z - reference.FOOT_SITE_REST, "k:", lw=1, label="reference sole")
-  ax[0].axhline(0.27, color="r", lw=0.8, label="ball + 5 cm")
+  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
+  ax[0].axhline(2 * scene.BallConfig().radius + 0.05, color="r", lw=0.8, label="ball + 5 cm")
   ax[0].set_xlabel("time (s)"); ax[0].set_ylabel("height (m)"); ax[0].legend(fontsize=7)
   ax[0].set_title("one hop (episode 0)")
   ax[1].scatter(v_cmd[:, 0], v_ach[:, 0], s=8, label="vx")

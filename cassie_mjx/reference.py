@@ -9,7 +9,7 @@ inverse kinematics of Cassie's leg with MuJoCo for the motor angles.
   velocity down to a crouch), recovery to standing (cosine).
 * Feet: on the floor in stance; in flight they are tucked up along a sine to
   ``foot_peak`` above the floor (default 0.40 m for the foot site, 0.38 m for
-  the sole: above the 0.22 m ball plus 5 cm).
+  the sole: above the default 0.28 m ball plus 5 cm).
 * Motor angles: for every control step, the leg length ``pelvis - foot`` is
   turned into hip roll, hip pitch, knee and foot motor angles by damped
   Gauss-Newton IK on the MuJoCo model: the foot site is placed under the hip

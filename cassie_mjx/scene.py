@@ -39,16 +39,18 @@ LEG_COLLISION_GEOMS = ("shin", "tarsus_upper", "tarsus_lower", "foot")
 class BallConfig:
   """The ball Cassie has to dodge.
 
-  Default: a size-5 football (0.22 m, 0.45 kg). At 0.22 m the ball is above
-  Cassie's ankle and most of its shin length: Cassie must lift its feet
-  above 0.27 m (ball + 5 cm) or step out of its path.
+  Default: a 0.28 m, 0.6 kg playground ball. A football (0.22 m) was the
+  first choice, but measured in the dodging env it rolls *between* Cassie's
+  feet when aimed at the pelvis (3 mm clearance: the inner edges of the foot
+  capsules are 0.23 m apart), so standing still would dodge it. At 0.28 m it
+  cannot pass, and Cassie must lift its soles above 0.33 m (ball + 5 cm) or
+  step out of its path.
   """
-  radius: float = 0.11
-  mass: float = 0.45
+  radius: float = 0.14
+  mass: float = 0.6
   # Floor-ball friction: sliding, torsional, rolling (m). The rolling term
   # decelerates a rolling hollow ball by g * rolling / (radius * 5/3)
-  # ~ 0.11 m/s^2 (measured 0.104 m/s^2: 2.0 -> 1.74 m/s in 2.5 s), a ball on
-  # a hard floor.
+  # (0.084 m/s^2 at r = 0.14 m), a ball on a hard floor.
   friction: tuple[float, float, float] = (0.8, 0.005, 0.002)
   rgba: tuple[float, float, float, float] = (0.95, 0.95, 0.2, 1.0)
 

@@ -5,7 +5,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from brax.training.acme import running_statistics
 from brax.training.agents.ppo import checkpoint as brax_ppo_checkpoint
+from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import train as ppo
 
 from cassie_mjx import compat
@@ -32,24 +34,29 @@ def test_ppo_train_needs_the_shim(env, monkeypatch):
 
 
 @pytest.fixture(scope="module")
-def trained(env, tmp_path_factory):
-  path = tmp_path_factory.mktemp("ppo_ckpt")
-  make_policy, params, _ = ppo.train(env, save_checkpoint_path=str(path), **TINY_PPO)
-  steps = sorted(p for p in path.iterdir() if p.is_dir())
-  return make_policy, params, steps[-1]
+def trained(tiny_run):
+  """(params, newest checkpoint) of the shared tiny training run."""
+  from brax.training import checkpoint as brax_ckpt
+  from cassie_mjx import training
+  ckpt = training.latest_checkpoint(tiny_run)
+  return brax_ckpt.load(ckpt), ckpt
 
 
 def test_brax_load_policy_fails_on_its_own_checkpoint(trained):
-  _, _, ckpt = trained
+  _, ckpt = trained
   with pytest.raises(KeyError):
     brax_ppo_checkpoint.load_policy(ckpt)
 
 
-def test_compat_load_policy_reproduces_the_trained_policy(env, trained):
-  make_policy, params, ckpt = trained
+def test_compat_load_policy_reproduces_the_trained_policy(trained):
+  params, ckpt = trained
   policy = compat.load_ppo_policy(ckpt)
-  reference = make_policy(params, deterministic=True)
-  obs = jax.random.normal(jax.random.PRNGKey(0), (3, env.observation_size))
+  # The network the run trained (hidden sizes from its config), built directly.
+  net = ppo_networks.make_ppo_networks(139, 10, policy_hidden_layer_sizes=(32, 32),
+                                       value_hidden_layer_sizes=(32, 32),
+                                       preprocess_observations_fn=running_statistics.normalize)
+  reference = ppo_networks.make_inference_fn(net)(params, deterministic=True)
+  obs = jax.random.normal(jax.random.PRNGKey(0), (3, 139))
   a1, _ = policy(obs, jax.random.PRNGKey(1))
   a2, _ = reference(obs, jax.random.PRNGKey(1))
   np.testing.assert_allclose(np.asarray(a1), np.asarray(a2), atol=1e-6)

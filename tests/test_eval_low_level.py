@@ -23,13 +23,13 @@ def random_policy(tmp_path_factory):
 
 
 def test_protocols_report_all_figures(random_policy, tmp_path):
-  res = eval_low_level.evaluate(random_policy, episodes=3, seed=0, out=tmp_path)
+  res = eval_low_level.evaluate(random_policy, episodes=2, seed=0, out=tmp_path, stand_time=2.0, n_hops=2)
   for key in ("stand_success", "landing_success", "five_success", "velocity_error",
               "foot_clearance_m", "flight_time_s"):
     assert key in res
-  # An untrained policy cannot stand for 10 s: the protocol must say so.
+  # An untrained policy cannot stand for 2 s: the protocol must say so.
   assert res["stand_success"] == 0.0
-  assert json.loads((tmp_path / "metrics.json").read_text())["episodes"] == 3
+  assert json.loads((tmp_path / "metrics.json").read_text())["episodes"] == 2
   assert (tmp_path / "hop.png").stat().st_size > 10_000
 
 

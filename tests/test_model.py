@@ -28,7 +28,7 @@ def test_scene_dimensions(model):
   # Robot 35/32 plus the ball's free joint (7/6); 10 motors.
   assert (model.nq, model.nv, model.nu) == (42, 38, 10)
   ball = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "ball")
-  assert model.body_mass[ball] == pytest.approx(0.45)
+  assert model.body_mass[ball] == pytest.approx(0.6)
   assert abs(model.body_mass.sum() - model.body_mass[ball] - 33.3) <= 0.5
 
 

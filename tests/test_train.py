@@ -2,25 +2,15 @@
 resume; and the one-line errors for bad input."""
 
 import csv
-import subprocess
-import sys
 
 import pytest
 import yaml
 
 from cassie_mjx import config, policy, training
 
-TINY = ["--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2", "--set", "ppo.num_envs=8",
-        "--set", "ppo.batch_size=8", "--set", "ppo.num_minibatches=2", "--set", "ppo.unroll_length=4",
-        "--set", "ppo.num_eval_envs=4", "--set", "ppo.episode_length=16",
-        "--set", "ppo.policy_hidden=[32, 32]", "--set", "ppo.value_hidden=[32, 32]"]
-
-
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
-  run_dir = tmp_path_factory.mktemp("runs") / "tiny"
-  training.main([str(training.DEFAULT_CONFIG), "--run-dir", str(run_dir)] + TINY)
-  return run_dir
+def run(tiny_run):
+  return tiny_run
 
 
 def test_run_directory_contents(run):
@@ -63,11 +53,6 @@ def test_truncated_policy_file_is_reported(run, tmp_path):
     policy.load(bad)
 
 
-def _cli(*args):
-  return subprocess.run([sys.executable, "train.py", *args], capture_output=True, text=True,
-                        cwd=training.DEFAULT_CONFIG.parent.parent, timeout=120)
-
-
 @pytest.mark.parametrize("args, message", [
     (["configs/nope.yaml"], "config file not found"),
     (["configs/quickstart_cpu.yaml", "--set", "ppo.num_envs=-4"], "ppo.num_envs must be >= 1"),
@@ -76,13 +61,26 @@ def _cli(*args):
     (["configs/quickstart_cpu.yaml", "--set", "env.command_range=5"], "command_range must be in"),
     (["--resume", "/nonexistent/run"], "not a run directory"),
 ])
-def test_cli_errors_are_one_line(args, message):
-  r = _cli(*args)
-  assert r.returncode == 2
-  last = r.stderr.strip().splitlines()[-1]
-  assert message in last, r.stderr
+def test_cli_errors_are_one_line(args, message, capsys, monkeypatch):
+  monkeypatch.chdir(training.DEFAULT_CONFIG.parent.parent)
+  with pytest.raises(SystemExit) as e:
+    training.main(args)
+  assert e.value.code == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert len(err) == 1 and message in err[0], err
 
 
 def test_resolve_rejects_bad_env_key():
   with pytest.raises(config.ConfigError, match="env: unknown key|unknown key env.wings"):
     training.resolve({"task": "low_level", "env": {"wings": 2}})
+
+
+def test_eval_cli_refuses_a_non_policy_folder(tmp_path, capsys):
+  import importlib.util
+  spec = importlib.util.spec_from_file_location("eval_cli", training.DEFAULT_CONFIG.parent.parent / "eval.py")
+  mod = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(mod)
+  with pytest.raises(SystemExit) as e:
+    mod.main([str(tmp_path)])
+  assert e.value.code == 2
+  assert "neither a run directory" in capsys.readouterr().err

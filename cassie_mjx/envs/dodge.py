@@ -1,0 +1,206 @@
+"""High-level task: dodge a ball rolling at Cassie (the report's π_H).
+
+The frozen low-level policy π_L runs inside ``step`` (same jitted program,
+30 Hz): π_H chooses commands, π_L turns them into motor targets.
+
+Action a_H in [-1, 1]^4 = [a_ref, v_x, v_y, a_dist]:
+
+* a_ref >= 0 requests a hop; once a hop starts it is latched on π_L until it
+  ends (the reward still uses the raw a_ref);
+* v_x, v_y are scaled by π_L's ``command_range`` (v_y = 0 when
+  ``fix_vy``: setups 1 and 2);
+* a_dist = 10 m x output, clipped below at 1 m.
+
+Reward (0 or 1): 1 when the hop decision agrees with the threshold, i.e.
+``(a_ref >= 0) == (d <= a_dist)``, d the ball-pelvis distance (Euclidean; or
+squared with ``squared_distance``).
+
+Observation: ball position relative to the pelvis, ball velocity, Cassie's
+observable state (the low-level sensors), π_L's mode and phase, and 1 s
+histories (10 entries, every 3rd step) of a_ref, the relative ball position
+and a_dist.
+
+Termination: any Cassie-ball contact, a fall; episodes last at most
+``episode_length`` steps (1000 in the report: max return 1000).
+
+Per-episode metrics (Brax sums them over the episode): ``dodged`` (1 when
+the ball has passed Cassie without touching it), ``collision``, ``fall``,
+``jumps``, ``a_dist_first`` (a_dist at the first step with d <= a_dist) and
+``vy_abs`` (|v_y| commanded at hop starts).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+import jax
+import jax.numpy as jnp
+
+from cassie_mjx import policy as policy_io
+from cassie_mjx import robot
+from cassie_mjx.envs import base, low_level, pd_stand
+
+ASSETS = pathlib.Path(__file__).resolve().parent.parent / "assets" / "policies"
+DEFAULT_LOW_LEVEL = ASSETS / "low_level"
+HIST = 10
+HIST_EVERY = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class BallSetup:
+  """Where the ball starts and how fast it rolls (the report's setups)."""
+  distance: tuple[float, float] = (3.5, 10.0)  # r_0 (m)
+  speed: tuple[float, float] = (1.75, 1.75)  # m/s
+  speed_up_to_distance: bool = False  # setup 3: speed ~ U[lo, r_0]
+  angle: tuple[float, float] = (0.0, 0.0)  # direction of the ball from Cassie (rad)
+
+  def __post_init__(self):
+    for name in ("distance", "speed", "angle"):
+      lo, hi = getattr(self, name)
+      if lo > hi:
+        raise ValueError(f"ball_setup.{name} must be [low, high] with low <= high, got {[lo, hi]}")
+    if self.distance[0] <= 0.5:
+      raise ValueError(f"ball_setup.distance must start beyond 0.5 m, got {list(self.distance)}")
+    if self.speed[0] < 0:
+      raise ValueError(f"ball_setup.speed must be >= 0, got {list(self.speed)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class DodgeConfig:
+  low_level: low_level.LowLevelConfig = dataclasses.field(default_factory=low_level.LowLevelConfig)
+  low_level_policy: str = str(DEFAULT_LOW_LEVEL)
+  ball_setup: BallSetup = dataclasses.field(default_factory=BallSetup)
+  fix_vy: bool = True
+  a_dist_scale: float = 10.0
+  a_dist_min: float = 1.0
+  squared_distance: bool = False
+  pass_margin: float = 0.5  # the ball has passed when this far beyond the pelvis (m)
+
+  def __post_init__(self):
+    if not self.a_dist_scale > self.a_dist_min > 0:
+      raise ValueError(f"need a_dist_scale > a_dist_min > 0, got a_dist_scale={self.a_dist_scale}, "
+                       f"a_dist_min={self.a_dist_min}")
+
+
+class Dodge(base.CassieEnv):
+  """See the module docstring."""
+
+  def __init__(self, config: DodgeConfig = DodgeConfig()):
+    self.ll = low_level.LowLevel(config.low_level)
+    # Share the low level's compiled scene: one model, one place.
+    self.core = self.ll.core
+    self.mj_model, self.sys, self.layout = self.ll.mj_model, self.ll.sys, self.ll.layout
+    self.n_substeps = self.ll.n_substeps
+    self._ctrl_lo, self._ctrl_hi = self.ll._ctrl_lo, self.ll._ctrl_hi  # pylint: disable=protected-access
+    self._pelvis_body = self.ll._pelvis_body  # pylint: disable=protected-access
+    self.config = config
+    self.pi_low = policy_io.load_frozen(config.low_level_policy, observation_size=self.ll.observation_size)
+
+  # The DR wrapper swaps ``sys`` on this env: keep the low level in sync.
+  @property
+  def sys(self):
+    return self.ll.sys
+
+  @sys.setter
+  def sys(self, value):
+    self.ll.sys = value
+
+  @property
+  def action_size(self) -> int:
+    return 4
+
+  def _distance(self, data):
+    return robot.ball_pelvis_distance(self.layout, data, squared=self.config.squared_distance)
+
+  def reset(self, rng: jax.Array) -> base.State:
+    cfg, lay = self.config, self.layout
+    rng, k_ll, k_r, k_s, k_a = jax.random.split(rng, 5)
+    ll_state = self.ll.reset(k_ll)
+    su = cfg.ball_setup
+    r0 = jax.random.uniform(k_r, (), minval=su.distance[0], maxval=su.distance[1])
+    hi = r0 if su.speed_up_to_distance else su.speed[1]
+    speed = jax.random.uniform(k_s, (), minval=su.speed[0], maxval=jnp.maximum(hi, su.speed[0]))
+    angle = jax.random.uniform(k_a, (), minval=su.angle[0], maxval=su.angle[1])
+    data = ll_state.pipeline_state
+    qpos, qvel = pd_stand.spawn_ball(rng, lay, data.qpos, data.qvel, r0, speed, angle)
+    data = self.init_data(qpos, qvel)
+    ll_obs = ll_state.obs  # the ball is not part of π_L's observation
+    rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
+    info = {"rng": rng, "ll": ll_state.info, "ll_obs": ll_obs, "t": jnp.zeros((), jnp.int32),
+            "h_ref": jnp.zeros(HIST), "h_ball": jnp.tile(rel, HIST), "h_dist": jnp.zeros(HIST),
+            "crossed": jnp.zeros(()), "passed": jnp.zeros(()), "ball_dir": -jnp.array(
+                [jnp.cos(angle), jnp.sin(angle), 0.0]), "r0": r0, "speed": speed}
+    metrics = {k: jnp.zeros(()) for k in ("dodged", "collision", "fall", "jumps", "a_dist_first", "vy_abs")}
+    return base.State(data, self._obs(data, info), jnp.zeros(()), jnp.zeros(()), metrics, info)
+
+  def decode_action(self, action):
+    cfg = self.config
+    action = jnp.clip(action, -1.0, 1.0)
+    a_ref = action[0]
+    v = action[1:3] * self.ll.config.command_range
+    if cfg.fix_vy:
+      v = v.at[1].set(0.0)
+    a_dist = jnp.maximum(cfg.a_dist_scale * action[3], cfg.a_dist_min)
+    return a_ref, v, a_dist
+
+  def step(self, state: base.State, action: jax.Array) -> base.State:
+    cfg, lay = self.config, self.layout
+    info = state.info
+    a_ref, v, a_dist = self.decode_action(action)
+    ll_action = self.pi_low(info["ll_obs"])
+    ll_in = base.State(state.pipeline_state, info["ll_obs"], jnp.zeros(()), jnp.zeros(()),
+                       {}, info["ll"])
+    was_standing = info["ll"]["mode"] == 0
+    ll_out = self.ll.command_step(ll_in, ll_action, a_ref >= 0.0, v)
+    data = ll_out.pipeline_state
+    started = was_standing & (ll_out.info["jumps"] > info["ll"]["jumps"])
+
+    d = self._distance(data)
+    reward = jnp.where((a_ref >= 0.0) == (d <= a_dist), 1.0, 0.0)
+    hit = robot.ball_contact(lay, data)
+    fall = self.ll.fallen(data, self.ll.config.fall_height)
+    rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
+    beyond = jnp.dot(rel, info["ball_dir"]) > cfg.pass_margin
+    newly_passed = beyond & (info["passed"] == 0) & ~hit
+    first_cross = (d <= a_dist) & (info["crossed"] == 0)
+    t = info["t"] + 1
+    roll = (t % HIST_EVERY) == 0
+
+    def push(h, x):
+      return jnp.where(roll, jnp.concatenate([jnp.atleast_1d(x), h[:-jnp.size(x)]]), h)
+
+    info = dict(info, ll=ll_out.info, ll_obs=ll_out.obs, t=t,
+                h_ref=push(info["h_ref"], a_ref), h_ball=push(info["h_ball"], rel),
+                h_dist=push(info["h_dist"], a_dist / cfg.a_dist_scale),
+                crossed=jnp.maximum(info["crossed"], first_cross.astype(jnp.float32)),
+                passed=jnp.maximum(info["passed"], newly_passed.astype(jnp.float32)))
+    metrics = {
+        "dodged": newly_passed.astype(jnp.float32),
+        "collision": hit.astype(jnp.float32),
+        "fall": fall.astype(jnp.float32),
+        "jumps": started.astype(jnp.float32),
+        "a_dist_first": jnp.where(first_cross, a_dist, 0.0),
+        "vy_abs": jnp.where(started, jnp.abs(v[1]), 0.0),
+    }
+    done = (hit | fall).astype(jnp.float32)
+    return state.replace(pipeline_state=data, obs=self._obs(data, info), reward=reward, done=done,
+                         metrics=metrics, info=info)
+
+  def obs_layout(self) -> dict[str, tuple[int, int]]:
+    sizes = [("ball_rel", 3), ("ball_vel", 3), ("robot", 41), ("ll_mode", 2), ("h_ref", HIST),
+             ("h_ball", 3 * HIST), ("h_dist", HIST)]
+    out, i = {}, 0
+    for name, n in sizes:
+      out[name] = (i, i + n)
+      i += n
+    return out
+
+  def _obs(self, data, info):
+    lay = self.layout
+    ll = info["ll"]
+    rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
+    sensors = info["ll_obs"][:41]
+    mode = jnp.stack([ll["mode"].astype(jnp.float32), ll["phase"].astype(jnp.float32) / self.ll.n_jump])
+    return jnp.concatenate([rel, robot.ball_vel(lay, data), sensors, mode, info["h_ref"], info["h_ball"],
+                            info["h_dist"]])

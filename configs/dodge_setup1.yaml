@@ -1,0 +1,22 @@
+# Ball setup 1 (PAPER.md): ball on the +x axis at r_0 ~ U[3.5, 10] m,
+# rolling at Cassie at 1.75 m/s; v_y fixed to 0.
+task: dodge
+run_name: dodge_setup1
+env:
+  ball_setup: {distance: [3.5, 10.0], speed: [1.75, 1.75], angle: [0.0, 0.0]}
+  fix_vy: true
+ppo:
+  num_timesteps: 30_000_000
+  num_envs: 8192
+  episode_length: 1000
+  num_evals: 10
+  num_eval_envs: 1024
+  learning_rate: 3.0e-4
+  entropy_cost: 1.0e-2
+  discounting: 0.97
+  unroll_length: 20
+  batch_size: 256
+  num_minibatches: 32
+  num_updates_per_batch: 4
+  policy_hidden: [128, 128]
+  value_hidden: [256, 256]

@@ -1,0 +1,23 @@
+# Ball setup 3 (PAPER.md): r_0 ~ U[3.5, 10] m, direction phi ~ U[0, 2 pi],
+# speed ~ U[1.75, r_0] m/s aimed at Cassie; π_H commands v_x and v_y.
+task: dodge
+run_name: dodge_setup3
+env:
+  ball_setup: {distance: [3.5, 10.0], speed: [1.75, 10.0], speed_up_to_distance: true,
+               angle: [0.0, 6.283185307179586]}
+  fix_vy: false
+ppo:
+  num_timesteps: 60_000_000
+  num_envs: 8192
+  episode_length: 1000
+  num_evals: 10
+  num_eval_envs: 1024
+  learning_rate: 3.0e-4
+  entropy_cost: 1.0e-2
+  discounting: 0.97
+  unroll_length: 20
+  batch_size: 256
+  num_minibatches: 32
+  num_updates_per_batch: 4
+  policy_hidden: [128, 128]
+  value_hidden: [256, 256]

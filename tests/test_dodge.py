@@ -1,0 +1,103 @@
+"""The dodging environment: π_L inside the step, the report's action
+decoding, reward table, latch, histories, termination on contact."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cassie_mjx import config, policy
+from cassie_mjx.envs import dodge, low_level
+
+
+@pytest.fixture(scope="module")
+def pi_low(tmp_path_factory):
+  """An untrained π_L file of the right size (stands in for the shipped one)."""
+  n = low_level.LowLevel().observation_size
+  spec = policy.PolicySpec(observation_size=n, action_size=10, hidden=(16,))
+  params = policy.make_module(spec).init(jax.random.PRNGKey(0), np.zeros(n))["params"]
+  params = jax.tree.map(lambda x: 0.0 * x, params)  # zero residual: track the reference
+  return str(policy.save(tmp_path_factory.mktemp("pil") / "pi_low", spec,
+                         {"normalizer": {"mean": np.zeros(n), "std": np.ones(n)}, "params": params}))
+
+
+@pytest.fixture(scope="module")
+def env(pi_low):
+  cfg = dodge.DodgeConfig(low_level_policy=pi_low,
+                          ball_setup=dodge.BallSetup(distance=(1.2, 1.2), speed=(4.0, 4.0)))
+  return dodge.Dodge(cfg)
+
+
+@pytest.fixture(scope="module")
+def fns(env):
+  return jax.jit(env.reset), jax.jit(env.step)
+
+
+def test_decode_action_follows_the_report(env):
+  a_ref, v, a_dist = env.decode_action(jnp.array([0.2, 0.5, 0.7, 0.35]))
+  assert float(a_ref) == pytest.approx(0.2)
+  np.testing.assert_allclose(np.asarray(v), [0.5, 0.0])  # v_y fixed (setups 1-2)
+  assert float(a_dist) == pytest.approx(3.5)
+  _, _, a_min = env.decode_action(jnp.array([0.0, 0.0, 0.0, 0.02]))
+  assert float(a_min) == pytest.approx(1.0)  # clipped below at 1 m
+
+
+def test_reward_table_and_latch(env, fns):
+  reset, step = fns
+  s = reset(jax.random.PRNGKey(0))
+  d0 = float(jnp.linalg.norm(s.pipeline_state.qpos[35:38] - s.pipeline_state.qpos[0:3]))
+  assert 1.0 < d0 < 2.0
+  # jump & d <= a_dist (10 m): reward 1; the hop starts.
+  s1 = step(s, jnp.array([1.0, 0.0, 0.0, 1.0]))
+  assert float(s1.reward) == 1.0 and int(s1.info["ll"]["mode"]) == 1
+  assert float(s1.metrics["jumps"]) == 1.0
+  # stand request while hopping: the hop goes on (latch); stand & d > a_dist (1 m): reward 1.
+  s2 = step(s1, jnp.array([-1.0, 0.0, 0.0, -1.0]))
+  assert int(s2.info["ll"]["mode"]) == 1 and float(s2.reward) == 1.0
+  # jump & d > a_dist: reward 0 (the raw a_ref counts, not the latched hop).
+  s3 = step(s2, jnp.array([1.0, 0.0, 0.0, -1.0]))
+  assert float(s3.reward) == 0.0
+
+
+def test_histories_update_every_third_step(env, fns):
+  reset, step = fns
+  s = reset(jax.random.PRNGKey(1))
+  for k in range(1, 4):
+    s = step(s, jnp.array([-0.5, 0.0, 0.0, 0.3]))
+    changed = bool(jnp.any(s.info["h_ref"] != 0))
+    assert changed == (k == 3)
+  assert float(s.info["h_ref"][0]) == pytest.approx(-0.5)
+  assert float(s.info["h_dist"][0]) == pytest.approx(0.3)
+  assert s.obs.shape == (env.observation_size,) == (dodge.Dodge.obs_layout(env)["h_dist"][1],)
+
+
+def test_contact_with_the_ball_terminates(env, fns):
+  reset, step = fns
+  s = reset(jax.random.PRNGKey(2))
+  hit = False
+  for _ in range(20):
+    s = step(s, jnp.array([-1.0, 0.0, 0.0, -1.0]))  # stand still: the ball rolls into the legs
+    if float(s.done):
+      hit = float(s.metrics["collision"]) == 1.0
+      break
+  assert hit
+
+
+def test_config_errors_name_the_key(pi_low):
+  with pytest.raises(config.ConfigError, match="a_dist_scale > a_dist_min"):
+    config.from_dict(dodge.DodgeConfig, {"a_dist_scale": 1.0, "a_dist_min": 2.0})
+  with pytest.raises(config.ConfigError, match=r"ball_setup.distance must be \[low, high\]"):
+    config.from_dict(dodge.DodgeConfig, {"ball_setup": {"distance": [10, 3]}})
+  with pytest.raises(FileNotFoundError, match="network.json"):
+    dodge.Dodge(dodge.DodgeConfig(low_level_policy="/nonexistent/policy"))
+
+
+def test_setup_configs_validate():
+  from cassie_mjx import training
+  import pathlib
+  root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
+  for n, setup in ((1, (1.75, 1.75)), (2, (1.75, 10.0)), (3, (1.75, 10.0))):
+    cfg, env_cfg = training.resolve(config.load_yaml(root / f"dodge_setup{n}.yaml"))
+    assert cfg.task == "dodge" and env_cfg.ball_setup.speed == setup
+    assert env_cfg.fix_vy == (n < 3)
+  assert env_cfg.ball_setup.speed_up_to_distance and env_cfg.ball_setup.angle[1] > 6.28
