@@ -19,7 +19,7 @@ wrappers (:func:`wrap_for_training`); tasks are written for a single env.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -119,6 +119,10 @@ def wrap_for_training(env: brax_base.Env, episode_length: int, action_repeat: in
                             randomization_fn=randomization_fn)
 
 
-def tree_where(mask: jax.Array, a: Any, b: Any) -> Any:
-  """Per-leaf ``where`` for pytrees of equal structure (scalar mask)."""
-  return jax.tree.map(lambda x, y: jnp.where(mask, x, y), a, b)
+def slices(sizes) -> dict[str, tuple[int, int]]:
+  """``[(name, size), ...]`` -> ``{name: (start, stop)}`` of a flat vector."""
+  out, i = {}, 0
+  for name, n in sizes:
+    out[name] = (i, i + n)
+    i += n
+  return out

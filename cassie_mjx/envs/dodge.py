@@ -190,11 +190,7 @@ class Dodge(base.CassieEnv):
   def obs_layout(self) -> dict[str, tuple[int, int]]:
     sizes = [("ball_rel", 3), ("ball_vel", 3), ("robot", 41), ("ll_mode", 2), ("h_ref", HIST),
              ("h_ball", 3 * HIST), ("h_dist", HIST)]
-    out, i = {}, 0
-    for name, n in sizes:
-      out[name] = (i, i + n)
-      i += n
-    return out
+    return base.slices(sizes)
 
   def _obs(self, data, info):
     lay = self.layout

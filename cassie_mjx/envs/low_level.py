@@ -253,11 +253,7 @@ class LowLevel(base.CassieEnv):
     sizes = [("gravity", 3), ("gyro", 3), ("linvel", 3), ("motor_pos", 10), ("motor_vel", 10),
              ("passive_pos", 6), ("passive_vel", 6), ("heading", 2), ("last_action", 10),
              ("history", 26)] + [(f"ref_{k}", REF_SIZE) for k in LOOKAHEAD]
-    out, i = {}, 0
-    for name, n in sizes:
-      out[name] = (i, i + n)
-      i += n
-    return out
+    return base.slices(sizes)
 
   def _obs(self, data, info, noise_key):
     lay = self.layout
