@@ -188,7 +188,10 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   elif restore is not None:
     print(f"resuming from {restore} ({start} steps done, {remaining} to go)")
 
+  # Domain randomisation: the task's own section, or its low level's (dodge).
   rand_cfg = getattr(env_cfg, "randomization", None)
+  if rand_cfg is None and hasattr(env_cfg, "low_level"):
+    rand_cfg = env_cfg.low_level.randomization
   rand_fn = randomize.make_randomization_fn(rand_cfg, env.mj_model) if rand_cfg is not None else None
   logger = _Logger(run_dir, p.num_timesteps, start)
 
