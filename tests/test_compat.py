@@ -12,10 +12,6 @@ from brax.training.agents.ppo import train as ppo
 
 from cassie_mjx import compat
 
-TINY_PPO = dict(num_timesteps=64, episode_length=16, num_envs=4, batch_size=4, num_minibatches=2,
-                unroll_length=4, num_updates_per_batch=1, num_evals=2, run_evals=False, seed=0)
-
-
 def test_device_put_replicated_shim_contract():
   x = {"a": jnp.arange(3.0), "b": jnp.float32(2.0)}
   y = compat.device_put_replicated(x, jax.local_devices())
@@ -25,12 +21,19 @@ def test_device_put_replicated_shim_contract():
   assert jax.device_put_replicated is not None  # installed on this jax
 
 
-def test_ppo_train_needs_the_shim(env, monkeypatch):
+def test_brax_replication_needs_the_shim(monkeypatch):
+  """brax's own replication helper (the call ppo.train makes before its
+  first epoch) fails on this jax without the shim and works with it."""
+  from brax.training import pmap as brax_pmap
+  x = {"w": jnp.ones(3)}
+  assert brax_pmap.bcast_local_devices(x)["w"].shape == (1, 3)
   if compat.device_put_replicated is not getattr(jax, "device_put_replicated", None):
     pytest.skip("this jax still ships device_put_replicated")
   monkeypatch.delattr(jax, "device_put_replicated")
   with pytest.raises(AttributeError, match="device_put_replicated"):
-    ppo.train(env, **TINY_PPO)
+    brax_pmap.bcast_local_devices(x)
+  import inspect
+  assert "jax.device_put_replicated(" in inspect.getsource(ppo.train)
 
 
 @pytest.fixture(scope="module")

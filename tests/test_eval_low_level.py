@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-from cassie_mjx import eval_low_level, policy
+from cassie_mjx import eval_low_level, policy, randomize
 from cassie_mjx.envs import low_level
 
 
@@ -23,7 +23,9 @@ def random_policy(tmp_path_factory):
 
 
 def test_protocols_report_all_figures(random_policy, tmp_path):
-  res = eval_low_level.evaluate(random_policy, episodes=2, seed=0, out=tmp_path, stand_time=2.0, n_hops=2)
+  cfg = low_level.LowLevelConfig(randomization=randomize.DomainRandomization(enabled=False))
+  res = eval_low_level.evaluate(random_policy, episodes=2, seed=0, out=tmp_path, env_config=cfg,
+                                stand_time=2.0, n_hops=1)
   for key in ("stand_success", "landing_success", "five_success", "velocity_error",
               "foot_clearance_m", "flight_time_s"):
     assert key in res

@@ -56,10 +56,10 @@ def ll_fns(ll_env):
   return jax.jit(ll_env.reset), jax.jit(ll_env.command_step), jax.jit(ll_env.step)
 
 
-def test_observation_layout(ll_env):
+def test_observation_layout(ll_env, ll_fns):
   lay = ll_env.obs_layout()
   assert lay["ref_7"][1] == ll_env.observation_size == 139
-  s = jax.jit(ll_env.reset)(jax.random.PRNGKey(0))
+  s = ll_fns[0](jax.random.PRNGKey(0))
   assert s.obs.shape == (139,)
 
 
@@ -84,8 +84,8 @@ def test_command_latch_and_reference_preview(ll_env, ll_fns):
 
 
 def test_random_schedule_hops_and_logs_named_terms(ll_env, ll_fns):
-  _, _, step = ll_fns
-  s = jax.jit(ll_env.reset)(jax.random.PRNGKey(2))
+  reset, _, step = ll_fns
+  s = reset(jax.random.PRNGKey(2))
   s = s.replace(info=dict(s.info, stand_timer=jnp.asarray(2, jnp.int32)))
   modes = []
   for _ in range(6):
