@@ -182,24 +182,26 @@ def _contact(d):
   return impl.contact if impl is not None and hasattr(impl, "contact") else d.contact
 
 
+def _ball_cassie_contacts(lay: Layout, d):
+  """(mask, dist) over the contact list: mask selects the ball-Cassie pairs."""
+  c = _contact(d)
+  g1, g2 = c.geom1, c.geom2
+  other = jnp.where(g1 == lay.ball_geom, g2, g1)
+  involves_ball = (g1 == lay.ball_geom) | (g2 == lay.ball_geom)
+  return involves_ball & jnp.isin(other, jnp.asarray(lay.ball_touch_geoms)), c.dist
+
+
 def ball_contact(lay: Layout, d) -> jax.Array:
   """True when the ball touches any part of Cassie (the report's termination).
 
   Reads the contact list that the last physics step computed; only the
   ball-Cassie pairs of the scene are considered.
   """
-  c = _contact(d)
-  g1, g2 = c.geom1, c.geom2
-  other = jnp.where(g1 == lay.ball_geom, g2, g1)
-  involves_ball = (g1 == lay.ball_geom) | (g2 == lay.ball_geom)
-  touches = jnp.isin(other, jnp.asarray(lay.ball_touch_geoms))
-  return jnp.any(involves_ball & touches & (c.dist < 0.0))
+  mask, dist = _ball_cassie_contacts(lay, d)
+  return jnp.any(mask & (dist < 0.0))
 
 
 def min_ball_clearance(lay: Layout, d) -> jax.Array:
   """Smallest signed distance between the ball and Cassie's collision geoms."""
-  c = _contact(d)
-  g1, g2 = c.geom1, c.geom2
-  other = jnp.where(g1 == lay.ball_geom, g2, g1)
-  mask = ((g1 == lay.ball_geom) | (g2 == lay.ball_geom)) & jnp.isin(other, jnp.asarray(lay.ball_touch_geoms))
-  return jnp.min(jnp.where(mask, c.dist, jnp.inf))
+  mask, dist = _ball_cassie_contacts(lay, d)
+  return jnp.min(jnp.where(mask, dist, jnp.inf))
