@@ -123,7 +123,7 @@ class Dodge(base.CassieEnv):
     speed = jax.random.uniform(k_s, (), minval=su.speed[0], maxval=jnp.maximum(hi, su.speed[0]))
     angle = jax.random.uniform(k_a, (), minval=su.angle[0], maxval=su.angle[1])
     data = ll_state.pipeline_state
-    qpos, qvel = pd_stand.spawn_ball(rng, lay, data.qpos, data.qvel, r0, speed, angle)
+    qpos, qvel = pd_stand.spawn_ball(lay, data.qpos, data.qvel, r0, speed, angle)
     data = self.init_data(qpos, qvel)
     ll_obs = ll_state.obs  # the ball is not part of π_L's observation
     rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)

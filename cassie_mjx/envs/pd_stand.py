@@ -46,11 +46,10 @@ class PDStandConfig:
       raise ValueError(f"action_scale must be > 0 rad, got {self.action_scale}")
 
 
-def spawn_ball(rng, lay: robot.Layout, qpos, qvel, distance, speed, angle=0.0):
+def spawn_ball(lay: robot.Layout, qpos, qvel, distance, speed, angle=0.0):
   """Places the ball on the floor at ``distance`` from the pelvis, in the
   direction ``angle`` (rad, 0 = +x), rolling at ``speed`` towards the pelvis.
   The spin matches rolling without slipping."""
-  del rng
   pel = qpos[0:2]
   direction = jnp.array([jnp.cos(angle), jnp.sin(angle)])
   pos = pel + distance * direction
@@ -81,7 +80,7 @@ class PDStand(base.CassieEnv):
     qvel = jnp.zeros(self.mj_model.nv)
     dist = jax.random.uniform(k_d, (), minval=cfg.ball_distance[0], maxval=cfg.ball_distance[1])
     speed = jax.random.uniform(k_s, (), minval=cfg.ball_speed[0], maxval=cfg.ball_speed[1])
-    qpos, qvel = spawn_ball(rng, lay, qpos, qvel, dist, speed)
+    qpos, qvel = spawn_ball(lay, qpos, qvel, dist, speed)
     data = self.init_data(qpos, qvel)
     info = {"last_action": jnp.zeros(10), "rng": rng}
     metrics = {f"reward/{k}": jnp.zeros(()) for k in dataclasses.asdict(cfg.reward)}
