@@ -9,9 +9,15 @@ A run directory holds::
     policy/              the final policy, exported (params + network config)
 
 ``--resume RUN_DIR`` restores the newest complete checkpoint (normaliser,
-policy and value parameters) and trains for the remaining steps. The
-optimiser state is not part of Brax's checkpoint and restarts (Adam's moments
-re-estimate within a few updates).
+policy and value parameters) and trains for the remaining steps, in epochs of
+the same size as the original run (so that the compiled training epoch is
+reused from the JAX compilation cache). The optimiser state is not part of
+Brax's checkpoint and restarts (Adam's moments re-estimate within a few
+updates).
+
+``--time-budget SECONDS`` stops a run cleanly after the last checkpoint that
+fits in the budget (and exports that policy): the way to use machines lent for
+a fixed time. An interrupted run (crash, kill) loses at most one epoch.
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ import shutil
 import sys
 import time
 from typing import Any
+
+import math
 
 import cassie_mjx  # noqa: F401  (XLA flags, compat)
 import jax
@@ -62,6 +70,10 @@ class PPOConfig:
   value_hidden: tuple[int, ...] = (256, 256, 256)
   max_devices_per_host: int = 0  # 0 = all local devices
   seed: int = 0
+  # False: skip Brax's separate evaluation rollouts and log the training
+  # episodes' metrics instead (``episode/...``); saves one episode of
+  # simulation per epoch.
+  run_evals: bool = True
 
   def __post_init__(self):
     for name in ("num_timesteps", "num_envs", "episode_length", "num_evals", "num_eval_envs",
@@ -117,12 +129,37 @@ def _network_factory(ppo_cfg: PPOConfig):
                            value_hidden_layer_sizes=tuple(ppo_cfg.value_hidden))
 
 
+class BudgetReached(Exception):
+  """Raised by the logger when the next epoch would not fit the time budget."""
+
+
+def epoch_plan(p: PPOConfig, start: int) -> tuple[int, int]:
+  """(num_timesteps, num_evals) to pass to Brax so that a run resumed at
+  ``start`` steps trains in epochs of the same size as a fresh run.
+
+  Brax trains ``ceil(T / ((num_evals - 1) * S))`` updates per epoch, S = env
+  steps per update; a resumed run asks for a whole number of such epochs
+  (possibly overshooting ``num_timesteps`` by less than one epoch)."""
+  per_update = p.batch_size * p.unroll_length * p.num_minibatches
+  n_epochs = max(p.num_evals - 1, 1)
+  epoch = math.ceil(p.num_timesteps / (n_epochs * per_update)) * per_update
+  if start == 0:
+    return p.num_timesteps, p.num_evals
+  k = max(1, math.ceil((p.num_timesteps - start) / epoch))
+  return k * epoch, k + 1
+
+
 class _Logger:
-  def __init__(self, run_dir: pathlib.Path, total: int, start_step: int):
+  def __init__(self, run_dir: pathlib.Path, total: int, start_step: int,
+               time_budget: float | None = None):
     self.csv_path = run_dir / "progress.csv"
     self.t0 = time.time()
+    self.time_budget = time_budget
+    self.t_last = self.t0
+    self.last_epoch = 0.0
     self.start_step = start_step
-    self.rows_written = self.csv_path.exists()
+    self.rows = list(csv.DictReader(open(self.csv_path))) if self.csv_path.exists() else []
+    self.pending: dict[str, float] = {}
     try:
       from tensorboardX import SummaryWriter
       self.tb = SummaryWriter(str(run_dir / "tb"))
@@ -134,27 +171,49 @@ class _Logger:
     self.last = start_step
 
   def __call__(self, step: int, metrics: dict) -> None:
-    step = int(step) + self.start_step
     scalars = {k: float(v) for k, v in metrics.items() if getattr(v, "ndim", 0) == 0}
+    if any(k.startswith("episode/") for k in scalars):
+      # Training-episode statistics, sent by Brax from inside the epoch
+      # (``run_evals: false``): kept for the epoch's row.
+      self.pending.update(scalars)
+      return
+    step = int(step) + self.start_step
+    scalars.update(self.pending)
+    self.pending = {}
     wall = time.time() - self.t0
-    row = {"step": step, "wall_s": round(wall, 2), **scalars}
-    header = ["step", "wall_s"] + sorted(scalars)
-    new = not self.rows_written
-    with open(self.csv_path, "a", newline="") as f:
-      w = csv.DictWriter(f, fieldnames=header, extrasaction="ignore")
-      if new:
-        w.writeheader()
-      w.writerow(row)
-    self.rows_written = True
+    self.rows.append({"step": step, "wall_s": round(wall, 2), **scalars})
+    self._write_csv()
     if self.tb is not None:
       for k, v in scalars.items():
         self.tb.add_scalar(k, v, step)
       self.tb.flush()
     sps = (step - self.start_step) / max(wall, 1e-9)
-    self.bar.set_postfix(reward=f"{scalars.get('eval/episode_reward', float('nan')):.1f}",
-                         sps=f"{sps:,.0f}")
+    post = {"sps": f"{sps:,.0f}"}
+    for label, keys in (("reward", ("eval/episode_reward", "episode/sum_reward")),
+                        ("dodged", ("eval/episode_dodged", "episode/dodged"))):
+      val = next((scalars[k] for k in keys if k in scalars), None)
+      if val is not None:
+        post[label] = f"{val:.3g}"
+    self.bar.set_postfix(post)
     self.bar.update(max(0, step - self.last))
+    now = time.time()
+    if step > self.last:
+      self.last_epoch = now - self.t_last
+    self.t_last = now
     self.last = step
+    if (self.time_budget is not None and step > self.start_step
+        and now - self.t0 + 1.1 * self.last_epoch > self.time_budget):
+      raise BudgetReached(f"time budget of {self.time_budget:.0f} s reached at {step} steps")
+
+  def _write_csv(self) -> None:
+    """Rewrites progress.csv atomically (columns: the union of all rows')."""
+    keys = sorted({k for r in self.rows for k in r} - {"step", "wall_s"})
+    tmp = self.csv_path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as f:
+      w = csv.DictWriter(f, fieldnames=["step", "wall_s"] + keys)
+      w.writeheader()
+      w.writerows(self.rows)
+    tmp.replace(self.csv_path)
 
   def close(self):
     self.bar.close()
@@ -170,7 +229,8 @@ def export_policy(run_dir: pathlib.Path, params, env, ppo_cfg: PPOConfig) -> pat
   return policy_io.save(run_dir / "policy", spec, bundle)
 
 
-def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False):
+def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False,
+          time_budget: float | None = None):
   from brax.training.agents.ppo import train as ppo
   from cassie_mjx import randomize
 
@@ -193,21 +253,25 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   if rand_cfg is None and hasattr(env_cfg, "low_level"):
     rand_cfg = env_cfg.low_level.randomization
   rand_fn = randomize.make_randomization_fn(rand_cfg, env.mj_model) if rand_cfg is not None else None
-  logger = _Logger(run_dir, p.num_timesteps, start)
+  logger = _Logger(run_dir, p.num_timesteps, start, time_budget)
 
-  # Brax numbers checkpoints by its own step count; offset them by the steps
-  # already done so that resumed runs keep a monotonic history.
+  # Checkpoints are written here rather than by Brax, numbered by the total
+  # step count (Brax counts from 0 again in a resumed run).
   from brax.training.agents.ppo import checkpoint as ppo_ckpt
-  original_save = ppo_ckpt.save
+  ckpt_config = ppo_ckpt.network_config(
+      observation_size=env.observation_size, action_size=env.action_size,
+      normalize_observations=p.normalize_observations, network_factory=_network_factory(p))
 
-  def save(path, step, params, config):
-    return original_save(path, step + start, params, config)
+  def save_checkpoint(step, _make_policy, params):
+    if step > 0:
+      ppo_ckpt.save(str(ckpt_dir), int(step) + start, params, ckpt_config)
 
-  ppo.checkpoint.save = save
+  num_timesteps, num_evals = epoch_plan(p, start)
+  make_policy = None
   try:
     make_policy, params, _ = ppo.train(
-        environment=env, num_timesteps=remaining, num_envs=p.num_envs, episode_length=p.episode_length,
-        num_evals=p.num_evals, num_eval_envs=p.num_eval_envs, learning_rate=p.learning_rate,
+        environment=env, num_timesteps=num_timesteps, num_envs=p.num_envs, episode_length=p.episode_length,
+        num_evals=num_evals, num_eval_envs=p.num_eval_envs, learning_rate=p.learning_rate,
         entropy_cost=p.entropy_cost, discounting=p.discounting, unroll_length=p.unroll_length,
         batch_size=p.batch_size, num_minibatches=p.num_minibatches,
         num_updates_per_batch=p.num_updates_per_batch,
@@ -215,10 +279,17 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
         clipping_epsilon=p.clipping_epsilon, gae_lambda=p.gae_lambda, max_grad_norm=p.max_grad_norm,
         network_factory=_network_factory(p), seed=p.seed + start,
         max_devices_per_host=p.max_devices_per_host or None,
-        randomization_fn=rand_fn, progress_fn=logger,
-        save_checkpoint_path=str(ckpt_dir), restore_checkpoint_path=str(restore) if restore else None)
+        randomization_fn=rand_fn, progress_fn=logger, policy_params_fn=save_checkpoint,
+        run_evals=p.run_evals, log_training_metrics=not p.run_evals,
+        training_metrics_steps=(num_timesteps // max(num_evals - 1, 1)) if not p.run_evals else None,
+        restore_checkpoint_path=str(restore) if restore else None)
+  except BudgetReached as e:
+    print(f"\n{e}; exporting the last checkpoint")
+    newest = latest_checkpoint(run_dir)
+    if newest is None or int(newest.name) <= start:
+      raise
+    params = ppo_ckpt.load(str(newest))
   finally:
-    ppo.checkpoint.save = original_save
     logger.close()
   out = export_policy(run_dir, params, env, p)
   print(f"policy exported to {out}")
@@ -233,6 +304,8 @@ def main(argv=None) -> None:
                   help="override a config value, e.g. --set ppo.num_envs=64 (repeatable)")
   ap.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
   ap.add_argument("--run-dir", metavar="DIR", help="where to write the run (default runs/<name>-<time>)")
+  ap.add_argument("--time-budget", type=float, metavar="SECONDS",
+                  help="stop cleanly after the last checkpoint that fits in this wall time (then resume)")
   args = ap.parse_args(argv)
 
   try:
@@ -252,7 +325,9 @@ def main(argv=None) -> None:
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = pathlib.Path(args.run_dir) if args.run_dir else pathlib.Path("runs") / f"{name}-{stamp}"
   print(f"run directory: {run_dir}  (devices: {jax.devices()})")
-  train(cfg, env_cfg, run_dir, resume=bool(args.resume))
+  if args.time_budget is not None and not args.time_budget > 0:
+    ap.exit(2, f"train.py: error: --time-budget must be > 0 seconds, got {args.time_budget}\n")
+  train(cfg, env_cfg, run_dir, resume=bool(args.resume), time_budget=args.time_budget)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,8 @@ ppo:
   num_timesteps: 200_000_000
   num_envs: 8192
   episode_length: 600
-  num_evals: 20
+  num_evals: 51          # one checkpoint every ~4.1 M steps
+  run_evals: false       # log training episodes instead of separate eval rollouts
   num_eval_envs: 1024
   learning_rate: 3.0e-4
   entropy_cost: 5.0e-3

@@ -5,8 +5,9 @@
 #   bash scripts/device_train.sh CONFIG SECONDS [SEED_TGZ] [-- extra train.py args]
 #
 # CONFIG     e.g. configs/low_level.yaml
-# SECONDS    wall-clock budget for train.py (it is stopped after that; the
-#            last complete checkpoint is what a resume continues from)
+# SECONDS    wall-clock budget for train.py (--time-budget: it stops after the
+#            last checkpoint that fits and exports it; a hard timeout 45 s
+#            later guards against a hang)
 # SEED_TGZ   a run directory packed by an earlier call (resumed if given)
 #
 # Wheels: if .whl/ exists (see shared/device/README.md) they are installed
@@ -31,6 +32,6 @@ else
   ARGS=("$CONFIG" --run-dir "$RUN")
 fi
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null
-timeout "$SECS" python3 train.py "${ARGS[@]}" "$@" 2>&1 | grep -v -i "warn" | tr '\r' '\n' | grep -v '^$' | tail -40
+timeout $((SECS + 45)) python3 train.py "${ARGS[@]}" --time-budget "$SECS" "$@" 2>&1 | grep -v -i "warn" | tr '\r' '\n' | grep -v '^$' | tail -40
 tar czf "$OUT/$NAME.tgz" -C /tmp/runs "$NAME"
 ls -la "$OUT"

@@ -144,7 +144,7 @@ class LowLevel(base.CassieEnv):
     }
     metrics = {f"reward/{k}": jnp.zeros(()) for k in dataclasses.asdict(self.config.reward)}
     metrics.update({"fall": jnp.zeros(()), "hopping": jnp.zeros(()), "jumps": jnp.zeros(()),
-                    "foot_clearance": jnp.zeros(())})
+                    "flight": jnp.zeros(())})
     obs = self._obs(data, info, k_noise)
     return base.State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
 
@@ -214,8 +214,9 @@ class LowLevel(base.CassieEnv):
     metrics = dict(state.metrics)
     metrics.update({f"reward/{k}": v for k, v in terms.items()})
     metrics.update({"fall": fall.astype(jnp.float32), "hopping": (mode > 0).astype(jnp.float32),
-                    "jumps": info["jumps"],
-                    "foot_clearance": jnp.min(feet) - reference.FOOT_SITE_REST})
+                    "jumps": start.astype(jnp.float32),  # summed per episode = hops started
+                    # summed per episode = control steps with both soles > 5 cm up
+                    "flight": (jnp.min(feet) - reference.FOOT_SITE_REST > 0.05).astype(jnp.float32)})
     obs = self._obs(data, info, k_noise)
     return state.replace(pipeline_state=data, obs=obs, reward=reward,
                          done=fall.astype(jnp.float32), metrics=metrics, info=info)
