@@ -66,6 +66,8 @@ class PPOConfig:
   clipping_epsilon: float = 0.2
   gae_lambda: float = 0.95
   max_grad_norm: float = 1.0
+  init_noise_std: float = 1.0  # the policy's initial action std (before tanh)
+  keep_checkpoints: int = 3  # newest checkpoints kept in the run directory
   policy_hidden: tuple[int, ...] = (256, 256, 128)
   value_hidden: tuple[int, ...] = (256, 256, 256)
   max_devices_per_host: int = 0  # 0 = all local devices
@@ -87,6 +89,10 @@ class PPOConfig:
     if (self.batch_size * self.num_minibatches) % self.num_envs:
       raise ValueError(f"ppo.batch_size x ppo.num_minibatches ({self.batch_size * self.num_minibatches}) "
                        f"must be a multiple of ppo.num_envs ({self.num_envs})")
+    if not self.init_noise_std > 0:
+      raise ValueError(f"ppo.init_noise_std must be > 0, got {self.init_noise_std}")
+    if self.keep_checkpoints < 1:
+      raise ValueError(f"ppo.keep_checkpoints must be >= 1, got {self.keep_checkpoints}")
     if self.max_devices_per_host < 0:
       raise ValueError("ppo.max_devices_per_host must be >= 0 (0 = all local devices)")
 
@@ -126,7 +132,8 @@ def _network_factory(ppo_cfg: PPOConfig):
   from brax.training.agents.ppo import networks as ppo_networks
   return functools.partial(ppo_networks.make_ppo_networks,
                            policy_hidden_layer_sizes=tuple(ppo_cfg.policy_hidden),
-                           value_hidden_layer_sizes=tuple(ppo_cfg.value_hidden))
+                           value_hidden_layer_sizes=tuple(ppo_cfg.value_hidden),
+                           init_noise_std=ppo_cfg.init_noise_std)
 
 
 class BudgetReached(Exception):
@@ -265,6 +272,10 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   def save_checkpoint(step, _make_policy, params):
     if step > 0:
       ppo_ckpt.save(str(ckpt_dir), int(step) + start, params, ckpt_config)
+      done = sorted((d for d in ckpt_dir.iterdir() if d.is_dir() and d.name.isdigit()),
+                    key=lambda d: int(d.name))
+      for old in done[:-p.keep_checkpoints]:
+        shutil.rmtree(old, ignore_errors=True)
 
   num_timesteps, num_evals = epoch_plan(p, start)
   make_policy = None

@@ -3,9 +3,9 @@
 task: low_level
 run_name: low_level
 env:
-  action_scale: 0.4
+  action_scale: 0.3
   command_range: 1.0
-  stand_gap: [0.5, 3.0]
+  stand_gap: [1.0, 5.0]
   push_force: 20.0
 ppo:
   num_timesteps: 200_000_000
@@ -16,6 +16,7 @@ ppo:
   num_eval_envs: 1024
   learning_rate: 3.0e-4
   entropy_cost: 5.0e-3
+  init_noise_std: 0.5
   discounting: 0.97
   unroll_length: 20
   batch_size: 256

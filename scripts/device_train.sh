@@ -33,5 +33,8 @@ else
 fi
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null
 timeout $((SECS + 45)) python3 train.py "${ARGS[@]}" --time-budget "$SECS" "$@" 2>&1 | grep -v -i "warn" | tr '\r' '\n' | grep -v '^$' | tail -40
+# Only the newest checkpoint travels (files from $OUT are limited to 16 MiB).
+ls -d "$RUN"/checkpoints/[0-9]* 2>/dev/null | sort | head -n -1 | xargs -r rm -rf
 tar czf "$OUT/$NAME.tgz" -C /tmp/runs "$NAME"
+cp "$RUN/progress.csv" "$OUT/" 2>/dev/null
 ls -la "$OUT"
