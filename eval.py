@@ -1,9 +1,15 @@
 #!/usr/bin/env python
-"""Evaluate a trained policy: ``python eval.py RUN_DIR_OR_POLICY [--episodes K] [--out DIR]``.
+"""Evaluate a trained policy: ``python eval.py RUN_DIR_OR_POLICY [--setup N] [--episodes K] [--out DIR]``.
 
-Today this evaluates low-level (stand/hop) policies with the protocols of
-``cassie_mjx.eval_low_level``; the dodging evaluation (Table 1, figures,
-videos, baselines) is the evaluation issue's work.
+* a dodging policy (π_H; a run of task ``dodge`` or a policy folder with
+  ``--setup``): metrics against the scripted and never-jump baselines, the
+  report's Table 1, figures, success maps, strips, GIF and ``index.md``
+  (:mod:`cassie_mjx.eval_dodge`);
+* a low-level policy (π_L): the stand / single-hop / five-hop protocols
+  (:mod:`cassie_mjx.eval_low_level`).
+
+The kind is read from the run's ``config.yaml``; for a bare policy folder it
+follows from its observation size.
 """
 import argparse
 import json
@@ -13,36 +19,65 @@ import sys
 import cassie_mjx  # noqa: F401
 
 
+def _kind(target: pathlib.Path, pol: pathlib.Path):
+  """('dodge' | 'low_level', setup or None) of a run dir or policy folder."""
+  cfg_file = target / "config.yaml"
+  if cfg_file.exists():
+    import yaml  # pylint: disable=import-outside-toplevel
+    data = yaml.safe_load(cfg_file.read_text()) or {}
+    return data.get("task"), data
+  spec = json.loads((pol / "network.json").read_text())
+  from cassie_mjx.envs import low_level  # pylint: disable=import-outside-toplevel
+  n_low = low_level.LowLevel().observation_size
+  return ("low_level" if spec.get("observation_size") == n_low else "dodge"), None
+
+
 def main(argv=None):
   ap = argparse.ArgumentParser(prog="eval.py", description=__doc__.split("\n\n")[0])
   ap.add_argument("target", help="a run directory (uses RUN/policy) or a policy folder")
-  ap.add_argument("--episodes", type=int, default=100)
+  ap.add_argument("--setup", type=int, default=None, help="ball setup 1, 2 or 3 (dodging policies)")
+  ap.add_argument("--episodes", type=int, default=None,
+                  help="episodes per controller (default 1000 on a GPU, 100 on a CPU)")
+  ap.add_argument("--episode-length", type=int, default=None, help="steps per dodging episode (default 1000)")
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--out", default=None, help="output folder (default: RUN/eval or ./eval)")
-  ap.add_argument("--video", action="store_true")
+  ap.add_argument("--video", action="store_true", help="low-level policies: also render a GIF")
+  ap.add_argument("--no-render", action="store_true", help="dodging policies: skip strips and GIFs")
   args = ap.parse_args(argv)
   target = pathlib.Path(args.target)
   pol = target / "policy" if (target / "policy" / "network.json").exists() else target
   if not (pol / "network.json").exists():
     ap.exit(2, f"eval.py: error: {target} is neither a run directory with policy/ nor a policy folder "
                "(expected network.json and params.msgpack)\n")
-  task = None
-  cfg_file = target / "config.yaml"
-  if cfg_file.exists():
-    import yaml  # pylint: disable=import-outside-toplevel
-    task = (yaml.safe_load(cfg_file.read_text()) or {}).get("task")
-  if task not in (None, "low_level"):
-    ap.exit(2, f"eval.py: error: evaluation of task {task!r} is not implemented yet "
-               "(only low_level policies)\n")
-  from cassie_mjx import eval_low_level  # pylint: disable=import-outside-toplevel
-  out = pathlib.Path(args.out) if args.out else (target / "eval" if cfg_file.exists() else pathlib.Path("eval"))
-  if args.episodes < 1:
+  if args.episodes is not None and args.episodes < 1:
     ap.exit(2, f"eval.py: error: --episodes must be >= 1, got {args.episodes}\n")
+  if args.setup is not None and args.setup not in (1, 2, 3):
+    ap.exit(2, f"eval.py: error: --setup must be 1, 2 or 3, got {args.setup}\n")
+  import jax  # pylint: disable=import-outside-toplevel
+  episodes = args.episodes or (1000 if jax.default_backend() == "gpu" else 100)
+  task, run_cfg = _kind(target, pol)
+  out = pathlib.Path(args.out) if args.out else (target / "eval" if (target / "config.yaml").exists()
+                                                  else pathlib.Path("eval"))
   try:
-    res = eval_low_level.evaluate(pol, args.episodes, args.seed, out, video=args.video)
+    if task == "low_level":
+      from cassie_mjx import eval_low_level  # pylint: disable=import-outside-toplevel
+      res = eval_low_level.evaluate(pol, episodes, args.seed, out, video=args.video)
+    elif task == "dodge":
+      from cassie_mjx import eval_dodge, training  # pylint: disable=import-outside-toplevel
+      env_cfg = None
+      setup = args.setup
+      if run_cfg is not None and setup is None:
+        _, env_cfg = training.resolve(run_cfg)
+        setup = eval_dodge.setup_of(env_cfg)
+      if setup is None:
+        ap.exit(2, "eval.py: error: a bare dodging policy needs --setup 1, 2 or 3\n")
+      res = eval_dodge.evaluate(pol, setup, episodes, args.seed, out, env_config=env_cfg,
+                                episode_length=args.episode_length, render=not args.no_render)
+    else:
+      ap.exit(2, f"eval.py: error: no evaluation for task {task!r} (dodge and low_level have one)\n")
   except (FileNotFoundError, ValueError, RuntimeError) as e:
     ap.exit(2, f"eval.py: error: {e}\n")
-  print(json.dumps(res, indent=2))
+  print(json.dumps(res, indent=2)[:4000])
   print(f"wrote {out}")
 
 

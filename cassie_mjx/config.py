@@ -34,6 +34,9 @@ def _convert(tp, value, path: str):
   if origin in (typing.Union, types.UnionType):
     if value is None and type(None) in args:
       return None
+    real = [a for a in args if a is not type(None)]
+    if len(real) == 1:  # Optional[X]: report X's own error
+      return _convert(real[0], value, path)
     errors = []
     for a in args:
       if a is type(None):

@@ -107,6 +107,21 @@ def rollout(env: low_level.LowLevel, act, script: np.ndarray, seed: int, randomi
   return jax.tree.map(np.asarray, traj)
 
 
+def rollout_protocols(env, act, scripts: list[np.ndarray], seed: int, randomization=True) -> list[dict]:
+  """Runs several protocols' scripts as one batch (one compilation): each is
+  padded with standing commands to the longest, and its trajectory cut back
+  to its own length."""
+  T = max(sc.shape[1] for sc in scripts)
+  padded = [np.pad(sc, ((0, 0), (0, T - sc.shape[1]), (0, 0))) for sc in scripts]
+  traj = rollout(env, act, np.concatenate(padded), seed, randomization)
+  out, i = [], 0
+  for sc in scripts:
+    n, t = sc.shape[:2]
+    out.append({k: v[i:i + n, :t] for k, v in traj.items()})
+    i += n
+  return out
+
+
 def _first(mask):
   return np.where(mask.any(-1), mask.argmax(-1), -1)
 
@@ -147,15 +162,13 @@ def evaluate(policy_dir, episodes: int = 100, seed: int = 0, out=None, env_confi
   results = {"policy": str(policy_dir), "episodes": episodes, "seed": seed,
              "device": str(jax.devices()[0]), "targets": TARGETS, "stand_time_s": stand_time,
              "hops_in_sequence": n_hops}
-  script = _script("stand", episodes, rng, sps, env.n_jump, stand_time=stand_time)
-  tr = rollout(env, act, script, seed)
+  s_stand = _script("stand", episodes, rng, sps, env.n_jump, stand_time=stand_time)
+  s_hop = _script("hop", episodes, rng, sps, env.n_jump)
+  s_five = _script("five", episodes, rng, sps, env.n_jump, n_hops=n_hops)
+  tr, tr_hop, tr5 = rollout_protocols(env, act, [s_stand, s_hop, s_five], seed)
   results["stand_success"] = float((tr["fall"].max(-1) == 0).mean())
-  script = _script("hop", episodes, rng, sps, env.n_jump)
-  tr_hop = rollout(env, act, script, seed + 10)
-  hop, v_cmd, v_ach = hop_metrics(env, tr_hop, script, sps)
+  hop, v_cmd, v_ach = hop_metrics(env, tr_hop, s_hop, sps)
   results.update(hop)
-  script = _script("five", episodes, rng, sps, env.n_jump, n_hops=n_hops)
-  tr5 = rollout(env, act, script, seed + 20)
   results["five_success"] = float(((tr5["fall"].max(-1) == 0) & (tr5["jumps"][:, -1] >= n_hops)).mean())
   if out is not None:
     out = pathlib.Path(out)

@@ -98,10 +98,20 @@ class PPOConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class StopConfig:
+  """Ends a run early, after the first checkpoint at which an episode metric
+  (``eval/episode_<metric>``, or ``episode/<metric>`` with ``run_evals:
+  false``) is at least ``at_least``; ``metric: ""`` never stops early."""
+  metric: str = ""
+  at_least: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
 class TrainConfig:
   task: str
   env: dict[str, Any] = dataclasses.field(default_factory=dict)
   ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+  stop: StopConfig = dataclasses.field(default_factory=StopConfig)
   run_name: str = ""
 
   def __post_init__(self):
@@ -136,8 +146,24 @@ def _network_factory(ppo_cfg: PPOConfig):
                            init_noise_std=ppo_cfg.init_noise_std)
 
 
-class BudgetReached(Exception):
-  """Raised by the logger when the next epoch would not fit the time budget."""
+class EarlyStop(Exception):
+  """Raised by the logger (after a checkpoint) to end a run early."""
+
+
+class BudgetReached(EarlyStop):
+  """The next epoch would not fit the time budget."""
+
+
+class TargetReached(EarlyStop):
+  """The run's ``stop`` metric reached its threshold."""
+
+
+def metric_value(scalars: dict, name: str) -> float | None:
+  """An episode metric from a progress row: eval/episode_<name> or episode/<name>."""
+  for key in (f"eval/episode_{name}", f"episode/{name}"):
+    if key in scalars:
+      return float(scalars[key])
+  return None
 
 
 def epoch_plan(p: PPOConfig, start: int) -> tuple[int, int]:
@@ -158,10 +184,11 @@ def epoch_plan(p: PPOConfig, start: int) -> tuple[int, int]:
 
 class _Logger:
   def __init__(self, run_dir: pathlib.Path, total: int, start_step: int,
-               time_budget: float | None = None):
+               time_budget: float | None = None, stop: StopConfig = StopConfig()):
     self.csv_path = run_dir / "progress.csv"
     self.t0 = time.time()
     self.time_budget = time_budget
+    self.stop = stop
     self.t_last = self.t0
     self.last_epoch = 0.0
     self.start_step = start_step
@@ -208,8 +235,13 @@ class _Logger:
       self.last_epoch = now - self.t_last
     self.t_last = now
     self.last = step
-    if (self.time_budget is not None and step > self.start_step
-        and now - self.t0 + 1.1 * self.last_epoch > self.time_budget):
+    if step <= self.start_step:
+      return
+    if self.stop.metric:
+      val = metric_value(scalars, self.stop.metric)
+      if val is not None and val >= self.stop.at_least:
+        raise TargetReached(f"{self.stop.metric} = {val:.3f} >= {self.stop.at_least} at {step} steps")
+    if self.time_budget is not None and now - self.t0 + 1.1 * self.last_epoch > self.time_budget:
       raise BudgetReached(f"time budget of {self.time_budget:.0f} s reached at {step} steps")
 
   def _write_csv(self) -> None:
@@ -228,16 +260,37 @@ class _Logger:
       self.tb.close()
 
 
-def export_policy(run_dir: pathlib.Path, params, env, ppo_cfg: PPOConfig) -> pathlib.Path:
-  """Writes the final policy as a ``cassie_mjx.policy`` folder (``run_dir/policy``)."""
+TASK_FILE = "task.yaml"
+
+
+def export_policy(run_dir: pathlib.Path, params, env, cfg: TrainConfig) -> pathlib.Path:
+  """Writes the final policy as a ``cassie_mjx.policy`` folder
+  (``run_dir/policy``), with the task and env config it was trained on
+  (``task.yaml``: what its actions mean)."""
   from cassie_mjx import policy as policy_io
   spec, bundle = policy_io.from_brax(params, env.observation_size, env.action_size,
-                                     ppo_cfg.policy_hidden)
-  return policy_io.save(run_dir / "policy", spec, bundle)
+                                     cfg.ppo.policy_hidden)
+  out = policy_io.save(run_dir / "policy", spec, bundle)
+  (out / TASK_FILE).write_text(yaml.safe_dump({"task": cfg.task, "env": cfg.env}, sort_keys=False))
+  return out
+
+
+FINISHED = "finished.json"
+
+
+def is_finished(run_dir: pathlib.Path) -> bool:
+  """Whether a run ended for good (all steps, or its stop target reached)."""
+  return (pathlib.Path(run_dir) / FINISHED).is_file()
 
 
 def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False,
-          time_budget: float | None = None):
+          time_budget: float | None = None, init_from: pathlib.Path | None = None):
+  """Trains one run. ``resume``: continue from the run's newest checkpoint;
+  ``init_from``: a checkpoint of another run to start from (warm start, used
+  by curricula; ignored when resuming from a checkpoint of this run).
+
+  Returns ``(make_policy, params, finished)``; ``finished`` is False when the
+  time budget stopped the run (resume it later)."""
   from brax.training.agents.ppo import train as ppo
   from cassie_mjx import randomize
 
@@ -247,6 +300,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   run_dir.mkdir(parents=True, exist_ok=True)
   (run_dir / "config.yaml").write_text(yaml.safe_dump(cfgmod.to_dict(cfg), sort_keys=False))
   ckpt_dir = run_dir / "checkpoints"
+  (run_dir / FINISHED).unlink(missing_ok=True)
   restore = latest_checkpoint(run_dir) if resume else None
   start = int(restore.name) if restore is not None else 0
   remaining = max(p.num_timesteps - start, 1)
@@ -254,13 +308,17 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
     print(f"no complete checkpoint in {run_dir}; starting from scratch", file=sys.stderr)
   elif restore is not None:
     print(f"resuming from {restore} ({start} steps done, {remaining} to go)")
+  source = restore
+  if source is None and init_from is not None:
+    source = pathlib.Path(init_from)
+    print(f"warm start from {source}")
 
   # Domain randomisation: the task's own section, or its low level's (dodge).
   rand_cfg = getattr(env_cfg, "randomization", None)
   if rand_cfg is None and hasattr(env_cfg, "low_level"):
     rand_cfg = env_cfg.low_level.randomization
   rand_fn = randomize.make_randomization_fn(rand_cfg, env.mj_model) if rand_cfg is not None else None
-  logger = _Logger(run_dir, p.num_timesteps, start, time_budget)
+  logger = _Logger(run_dir, p.num_timesteps, start, time_budget, cfg.stop)
 
   # Checkpoints are written here rather than by Brax, numbered by the total
   # step count (Brax counts from 0 again in a resumed run).
@@ -293,18 +351,22 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
         randomization_fn=rand_fn, progress_fn=logger, policy_params_fn=save_checkpoint,
         run_evals=p.run_evals, log_training_metrics=not p.run_evals,
         training_metrics_steps=(num_timesteps // max(num_evals - 1, 1)) if not p.run_evals else None,
-        restore_checkpoint_path=str(restore) if restore else None)
-  except BudgetReached as e:
+        restore_checkpoint_path=str(source) if source else None)
+    reason = "all steps trained"
+  except EarlyStop as e:
     print(f"\n{e}; exporting the last checkpoint")
     newest = latest_checkpoint(run_dir)
     if newest is None or int(newest.name) <= start:
       raise
     params = ppo_ckpt.load(str(newest))
+    reason = None if isinstance(e, BudgetReached) else str(e)
   finally:
     logger.close()
-  out = export_policy(run_dir, params, env, p)
+  out = export_policy(run_dir, params, env, cfg)
   print(f"policy exported to {out}")
-  return make_policy, params
+  if reason is not None:
+    (run_dir / FINISHED).write_text(json.dumps({"reason": reason, "step": logger.last}) + "\n")
+  return make_policy, params, reason is not None
 
 
 def main(argv=None) -> None:
@@ -319,26 +381,41 @@ def main(argv=None) -> None:
                   help="stop cleanly after the last checkpoint that fits in this wall time (then resume)")
   args = ap.parse_args(argv)
 
+  if args.time_budget is not None and not args.time_budget > 0:
+    ap.exit(2, f"train.py: error: --time-budget must be > 0 seconds, got {args.time_budget}\n")
+  from cassie_mjx import curriculum
+
+  stages = None
   try:
     if args.resume:
       run_dir = pathlib.Path(args.resume)
-      if not (run_dir / "config.yaml").is_file():
+      if (run_dir / curriculum.CURRICULUM_FILE).is_file():
+        stages = curriculum.load_stages(run_dir, args.overrides)
+      elif not (run_dir / "config.yaml").is_file():
         raise cfgmod.ConfigError(f"--resume {run_dir}: not a run directory (no config.yaml)")
-      data = cfgmod.load_yaml(run_dir / "config.yaml")
+      else:
+        data = cfgmod.apply_overrides(cfgmod.load_yaml(run_dir / "config.yaml"), args.overrides)
     else:
       data = cfgmod.load_yaml(args.config)
-    data = cfgmod.apply_overrides(data, args.overrides)
-    cfg, env_cfg = resolve(data)
+      if curriculum.is_curriculum(data):
+        name, stages = curriculum.resolve(data, pathlib.Path(args.config).resolve().parent, args.overrides)
+      else:
+        data = cfgmod.apply_overrides(data, args.overrides)
+        name = None
+    if stages is None:
+      cfg, env_cfg = resolve(data)
+      if not args.resume:
+        name = cfg.run_name or pathlib.Path(args.config).stem
   except cfgmod.ConfigError as e:
     ap.exit(2, f"train.py: error: {e}\n")
   if not args.resume:
-    name = cfg.run_name or pathlib.Path(args.config).stem
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = pathlib.Path(args.run_dir) if args.run_dir else pathlib.Path("runs") / f"{name}-{stamp}"
   print(f"run directory: {run_dir}  (devices: {jax.devices()})")
-  if args.time_budget is not None and not args.time_budget > 0:
-    ap.exit(2, f"train.py: error: --time-budget must be > 0 seconds, got {args.time_budget}\n")
-  train(cfg, env_cfg, run_dir, resume=bool(args.resume), time_budget=args.time_budget)
+  if stages is not None:
+    curriculum.run(run_dir, stages, resume=bool(args.resume), time_budget=args.time_budget)
+  else:
+    train(cfg, env_cfg, run_dir, resume=bool(args.resume), time_budget=args.time_budget)
 
 
 if __name__ == "__main__":

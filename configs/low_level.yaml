@@ -3,8 +3,8 @@
 task: low_level
 run_name: low_level
 env:
-  action_scale: 0.3
-  command_range: 1.0
+  action_scale: 0.3         # the defaults, spelled out: the dodging env's
+  command_range: 1.0        # low level must use the same (checked on load)
   stand_gap: [1.0, 5.0]
   push_force: 20.0
 ppo:

@@ -44,7 +44,10 @@ def batched(env):
 TINY_TRAIN = ["--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2", "--set", "ppo.num_envs=8",
               "--set", "ppo.batch_size=8", "--set", "ppo.num_minibatches=2", "--set", "ppo.unroll_length=4",
               "--set", "ppo.num_eval_envs=4", "--set", "ppo.episode_length=16",
-              "--set", "ppo.policy_hidden=[32, 32]", "--set", "ppo.value_hidden=[32, 32]"]
+              "--set", "ppo.policy_hidden=[32, 32]", "--set", "ppo.value_hidden=[32, 32]",
+              # training-episode metrics instead of a separate evaluator: one
+              # compilation less (the evaluator path is Brax's own)
+              "--set", "ppo.run_evals=false"]
 
 
 @pytest.fixture(scope="session")
@@ -55,3 +58,17 @@ def tiny_run(tmp_path_factory):
   run_dir = tmp_path_factory.mktemp("runs") / "tiny"
   training.main([str(training.DEFAULT_CONFIG), "--run-dir", str(run_dir)] + TINY_TRAIN)
   return run_dir
+
+
+@pytest.fixture(scope="session")
+def pi_low(tmp_path_factory):
+  """An untrained π_L file of the right size (stands in for the shipped one)."""
+  import numpy as np
+  from cassie_mjx import policy
+  from cassie_mjx.envs import low_level
+  n = low_level.LowLevel().observation_size
+  spec = policy.PolicySpec(observation_size=n, action_size=10, hidden=(16,))
+  params = policy.make_module(spec).init(jax.random.PRNGKey(0), np.zeros(n))["params"]
+  params = jax.tree.map(lambda x: 0.0 * x, params)  # zero residual: track the reference
+  return str(policy.save(tmp_path_factory.mktemp("pil") / "pi_low", spec,
+                         {"normalizer": {"mean": np.zeros(n), "std": np.ones(n)}, "params": params}))

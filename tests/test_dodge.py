@@ -11,17 +11,6 @@ from cassie_mjx.envs import dodge, low_level
 
 
 @pytest.fixture(scope="module")
-def pi_low(tmp_path_factory):
-  """An untrained π_L file of the right size (stands in for the shipped one)."""
-  n = low_level.LowLevel().observation_size
-  spec = policy.PolicySpec(observation_size=n, action_size=10, hidden=(16,))
-  params = policy.make_module(spec).init(jax.random.PRNGKey(0), np.zeros(n))["params"]
-  params = jax.tree.map(lambda x: 0.0 * x, params)  # zero residual: track the reference
-  return str(policy.save(tmp_path_factory.mktemp("pil") / "pi_low", spec,
-                         {"normalizer": {"mean": np.zeros(n), "std": np.ones(n)}, "params": params}))
-
-
-@pytest.fixture(scope="module")
 def env(pi_low):
   cfg = dodge.DodgeConfig(low_level_policy=pi_low,
                           ball_setup=dodge.BallSetup(distance=(1.2, 1.2), speed=(4.0, 4.0)))
@@ -85,19 +74,32 @@ def test_contact_with_the_ball_terminates(env, fns):
 
 def test_config_errors_name_the_key(pi_low):
   with pytest.raises(config.ConfigError, match="a_dist_scale > a_dist_min"):
-    config.from_dict(dodge.DodgeConfig, {"a_dist_scale": 1.0, "a_dist_min": 2.0})
+    config.from_dict(dodge.DodgeConfig, {"a_dist_scale": 1.0, "a_dist_min": 2.0, "low_level_policy": pi_low})
   with pytest.raises(config.ConfigError, match=r"ball_setup.distance must be \[low, high\]"):
-    config.from_dict(dodge.DodgeConfig, {"ball_setup": {"distance": [10, 3]}})
-  with pytest.raises(FileNotFoundError, match="network.json"):
-    dodge.Dodge(dodge.DodgeConfig(low_level_policy="/nonexistent/policy"))
+    config.from_dict(dodge.DodgeConfig, {"ball_setup": {"distance": [10, 3]}, "low_level_policy": pi_low})
+  with pytest.raises(ValueError, match="low_level_policy: no policy folder"):
+    dodge.DodgeConfig(low_level_policy="/nonexistent/policy")
 
 
-def test_setup_configs_validate():
+def test_low_level_trained_with_other_action_scale_is_refused(pi_low, tmp_path):
+  import shutil
+  import yaml
+  pol = tmp_path / "pi_low"
+  shutil.copytree(pi_low, pol)
+  (pol / "task.yaml").write_text(yaml.safe_dump({"task": "low_level", "env": {"action_scale": 0.5}}))
+  with pytest.raises(ValueError, match="low_level.action_scale: .* trained with 0.5, the dodging env has 0.3"):
+    dodge.check_low_level_match(dodge.DodgeConfig(low_level_policy=str(pol)))
+  (pol / "task.yaml").write_text(yaml.safe_dump({"task": "low_level", "env": {"push_force": 5.0}}))
+  dodge.check_low_level_match(dodge.DodgeConfig(low_level_policy=str(pol)))  # DR may differ
+
+
+def test_setup_configs_validate(pi_low):
   from cassie_mjx import training
   import pathlib
   root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
   for n, setup in ((1, (1.75, 1.75)), (2, (1.75, 10.0)), (3, (1.75, 10.0))):
-    cfg, env_cfg = training.resolve(config.load_yaml(root / f"dodge_setup{n}.yaml"))
+    data = config.apply_overrides(config.load_yaml(root / f"dodge_setup{n}.yaml"), [f"env.low_level_policy={pi_low}"])
+    cfg, env_cfg = training.resolve(data)
     assert cfg.task == "dodge" and env_cfg.ball_setup.speed == setup
     assert env_cfg.fix_vy == (n < 3)
   assert env_cfg.ball_setup.speed_up_to_distance and env_cfg.ball_setup.angle[1] > 6.28

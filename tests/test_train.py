@@ -18,8 +18,9 @@ def test_run_directory_contents(run):
   assert cfg["task"] == "low_level" and cfg["ppo"]["num_envs"] == 8
   assert cfg["env"]["randomization"]["enabled"] is False  # resolved, defaults filled in
   rows = list(csv.DictReader(open(run / "progress.csv")))
-  assert len(rows) == 2 and "eval/episode_reward" in rows[0]
-  assert "eval/episode_reward/motor_pos" in rows[0]  # every reward term is logged
+  assert len(rows) == 1 and "episode/sum_reward" in rows[0]  # one row per epoch
+  assert "episode/reward/motor_pos" in rows[0]  # every reward term is logged
+  assert "episode/jumps" in rows[0] and "training/policy_loss" in rows[0]
   assert training.latest_checkpoint(run) is not None
   assert list((run / "tb").iterdir())
 
@@ -35,12 +36,36 @@ def test_exported_policy_loads_frozen(run):
 
 def test_resume_continues_from_last_checkpoint(run):
   before = int(training.latest_checkpoint(run).name)
-  training.main(["--resume", str(run), "--set", "ppo.num_timesteps=1280"])
+  assert training.is_finished(run)
+  # 3 more epochs of the same size (2560 / (5 - 1) = 640 steps) asked for;
+  # a 1-second budget stops after the first one.
+  training.main(["--resume", str(run), "--set", "ppo.num_timesteps=2560", "--set", "ppo.num_evals=5",
+                 "--set", "ppo.keep_checkpoints=1", "--time-budget", "1"])
   after = int(training.latest_checkpoint(run).name)
-  assert after > before
+  assert not training.is_finished(run)  # stopped by the budget: resumable
+  assert after == before + 640  # one epoch of the original size (640 steps)
+  ckpts = [d for d in (run / "checkpoints").iterdir() if d.name.isdigit()]
+  assert [d.name for d in ckpts] == [training.latest_checkpoint(run).name]  # keep_checkpoints=1
   rows = list(csv.DictReader(open(run / "progress.csv")))
   steps = [int(r["step"]) for r in rows]
   assert steps == sorted(steps) and steps[-1] == after
+  # The exported policy is the one of the last checkpoint.
+  from brax.training.agents.ppo import checkpoint as ppo_ckpt
+  import numpy as np
+  saved = ppo_ckpt.load(str(training.latest_checkpoint(run)))
+  exported = policy.load(run / "policy")[1]
+  np.testing.assert_allclose(np.asarray(exported["normalizer"]["mean"]), np.asarray(saved[0].mean), atol=1e-6)
+
+
+@pytest.mark.parametrize("start, expected", [
+    (0, (10_000, 11)),            # a fresh run: as configured
+    (4_096, (6 * 1_024, 7)),      # 5 904 to go -> 6 whole epochs of 1 024 steps
+    (9_999, (1_024, 2)),          # almost done: one more epoch
+])
+def test_epoch_plan_keeps_the_epoch_size(start, expected):
+  p = training.PPOConfig(num_timesteps=10_000, num_evals=11, num_envs=8, batch_size=8,
+                         num_minibatches=4, unroll_length=32)  # 1 024 steps per update
+  assert training.epoch_plan(p, start) == expected
 
 
 def test_truncated_policy_file_is_reported(run, tmp_path):
@@ -84,3 +109,21 @@ def test_eval_cli_refuses_a_non_policy_folder(tmp_path, capsys):
     mod.main([str(tmp_path)])
   assert e.value.code == 2
   assert "neither a run directory" in capsys.readouterr().err
+
+
+def test_logger_stops_at_target_and_budget(tmp_path):
+  log = training._Logger(tmp_path, total=100, start_step=10, stop=training.StopConfig("dodged", 0.9))
+  log(0, {"eval/episode_dodged": 0.95})  # the initial evaluation never stops a run
+  log(5, {"eval/episode_dodged": 0.5})
+  log(3, {"episode/dodged": 0.95})  # training episodes (sent inside the epoch): held for its row
+  with pytest.raises(training.TargetReached, match="dodged = 0.950 >= 0.9 at 25 steps"):
+    log(15, {"training/sps": 2.0})
+  log.close()
+  log = training._Logger(tmp_path, total=100, start_step=0, time_budget=1e-3)
+  with pytest.raises(training.BudgetReached):
+    log(5, {"training/sps": 1.0})
+  log.close()
+  rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
+  assert [int(r["step"]) for r in rows] == [10, 15, 25, 5]  # every row kept, columns merged
+  assert rows[2]["episode/dodged"] == "0.95" and rows[2]["training/sps"] == "2.0"
+  assert rows[-1]["eval/episode_dodged"] == "" and rows[-1]["training/sps"] == "1.0"

@@ -78,15 +78,40 @@ class DodgeConfig:
   pass_margin: float = 0.5  # the ball has passed when this far beyond the pelvis (m)
 
   def __post_init__(self):
+    if not (pathlib.Path(self.low_level_policy) / "network.json").is_file():
+      raise ValueError(f"low_level_policy: no policy folder (network.json) at {self.low_level_policy}; "
+                       "the package ships one in cassie_mjx/assets/policies/low_level, or train one "
+                       "with configs/low_level.yaml (docs/low_level.md)")
     if not self.a_dist_scale > self.a_dist_min > 0:
       raise ValueError(f"need a_dist_scale > a_dist_min > 0, got a_dist_scale={self.a_dist_scale}, "
                        f"a_dist_min={self.a_dist_min}")
 
 
+# Low-level settings that change what π_L's actions and commands mean.
+MEANING_KEYS = ("action_scale", "command_range", "core", "jump")
+
+
+def check_low_level_match(config: "DodgeConfig") -> None:
+  """Raises if the π_L folder records (``task.yaml``, written by train.py) a
+  low-level config whose action meaning differs from ``config.low_level``."""
+  task_file = pathlib.Path(config.low_level_policy) / "task.yaml"
+  if not task_file.is_file():
+    return
+  import yaml  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import config as cfgmod  # pylint: disable=import-outside-toplevel
+  trained = cfgmod.from_dict(low_level.LowLevelConfig, (yaml.safe_load(task_file.read_text()) or {}).get("env", {}))
+  bad = [k for k in MEANING_KEYS if getattr(trained, k) != getattr(config.low_level, k)]
+  if bad:
+    raise ValueError(f"low_level.{bad[0]}: π_L at {config.low_level_policy} was trained with "
+                     f"{getattr(trained, bad[0])!r}, the dodging env has {getattr(config.low_level, bad[0])!r} "
+                     f"(set env.low_level.{bad[0]} to match)")
+
+
 class Dodge(base.CassieEnv):
   """See the module docstring."""
 
-  def __init__(self, config: DodgeConfig = DodgeConfig()):
+  def __init__(self, config: DodgeConfig | None = None):
+    config = DodgeConfig() if config is None else config
     self.ll = low_level.LowLevel(config.low_level)
     # Share the low level's compiled scene: one model, one place.
     self.core = self.ll.core
@@ -96,6 +121,7 @@ class Dodge(base.CassieEnv):
     self._pelvis_body = self.ll._pelvis_body  # pylint: disable=protected-access
     self.config = config
     self.pi_low = policy_io.load_frozen(config.low_level_policy, observation_size=self.ll.observation_size)
+    check_low_level_match(config)
 
   # The DR wrapper swaps ``sys`` on this env: keep the low level in sync.
   @property
@@ -113,15 +139,28 @@ class Dodge(base.CassieEnv):
   def _distance(self, data):
     return robot.ball_pelvis_distance(self.layout, data, squared=self.config.squared_distance)
 
-  def reset(self, rng: jax.Array) -> base.State:
-    cfg, lay = self.config, self.layout
-    rng, k_ll, k_r, k_s, k_a = jax.random.split(rng, 5)
-    ll_state = self.ll.reset(k_ll)
-    su = cfg.ball_setup
+  def sample_ball(self, rng: jax.Array):
+    """(r_0, speed, angle) of one episode's ball, drawn from ``ball_setup``."""
+    su = self.config.ball_setup
+    k_r, k_s, k_a = jax.random.split(rng, 3)
     r0 = jax.random.uniform(k_r, (), minval=su.distance[0], maxval=su.distance[1])
     hi = r0 if su.speed_up_to_distance else su.speed[1]
     speed = jax.random.uniform(k_s, (), minval=su.speed[0], maxval=jnp.maximum(hi, su.speed[0]))
     angle = jax.random.uniform(k_a, (), minval=su.angle[0], maxval=su.angle[1])
+    return r0, speed, angle
+
+  def reset(self, rng: jax.Array) -> base.State:
+    rng, k_ball = jax.random.split(rng)
+    return self.reset_to(rng, *self.sample_ball(k_ball))
+
+  def reset_to(self, rng: jax.Array, r0, speed, angle) -> base.State:
+    """An episode with the ball at distance ``r0`` (m) in direction ``angle``
+    (rad, 0 = +x) rolling at ``speed`` (m/s) towards Cassie (evaluation grids
+    use this; ``reset`` draws the three from ``ball_setup``)."""
+    lay = self.layout
+    rng, k_ll = jax.random.split(rng)
+    ll_state = self.ll.reset(k_ll)
+    r0, speed, angle = (jnp.asarray(x, jnp.float32) for x in (r0, speed, angle))
     data = ll_state.pipeline_state
     qpos, qvel = pd_stand.spawn_ball(lay, data.qpos, data.qvel, r0, speed, angle)
     data = self.init_data(qpos, qvel)

@@ -18,7 +18,7 @@ motor positions and gravity of the 2 previous control steps, and the
 reference states 1, 3 and 7 control steps ahead (20 numbers each: see
 :meth:`LowLevel.reference_state`). No global position is observed.
 
-Action: 10 residuals in [-1, 1] added, times ``action_scale`` rad, to the
+Action: 10 residuals in [-1, 1] added, times ``action_scale`` (0.3) rad, to the
 reference motor angles of the next step; PD servos track the result.
 """
 
@@ -57,9 +57,9 @@ class LowLevelConfig:
   reward: RewardScales = dataclasses.field(default_factory=RewardScales)
   randomization: randomize.DomainRandomization = dataclasses.field(
       default_factory=randomize.DomainRandomization)
-  action_scale: float = 0.4
+  action_scale: float = 0.3
   command_range: float = 1.0  # |vx|, |vy| <= this (m/s)
-  stand_gap: tuple[float, float] = (0.5, 3.0)  # seconds of standing between hops
+  stand_gap: tuple[float, float] = (1.0, 5.0)  # seconds of standing between hops
   zero_velocity_prob: float = 0.2  # share of hops commanded in place
   push_force: float = 20.0  # N, random horizontal pushes on the pelvis
   push_prob: float = 0.01  # per control step

@@ -1,0 +1,344 @@
+"""Evaluation of the dodging task: the report's Table 1 and Figures 2-4,
+success maps, videos and two baselines, from one batched rollout.
+
+``evaluate(...)`` (and ``eval.py RUN_OR_POLICY --setup N``) runs, as **one**
+jitted, vmapped rollout (one compilation):
+
+* the main evaluation: ``episodes`` balls drawn from the setup's ranges, for
+  each of three controllers on the same seeds and balls: the learned π_H,
+  a *scripted* π_H that knows the ball's position and velocity and hops at
+  the kinematically right moment (sideways, out of the ball's path, in setup
+  3), and *never jump* (stands still);
+* Table 1: the report's four (r_0, speed) tests and a speed sweep at r_0 =
+  10 m, with the learned π_H's a_dist at the first crossing of d and a_dist;
+* for setup 3, the five directions of Figure 4.
+
+and writes ``metrics.json``, ``table1.md``/``.csv``, plots (``fig2.png``,
+``fig4_tests.png``, success maps), snapshot strips and GIFs (when offscreen
+rendering works; see :mod:`cassie_mjx.render`) and an ``index.md`` that shows
+everything on one page.
+
+All controllers act at 30 Hz through the same ``Dodge.step`` (π_L inside);
+the scripted one reads the ball's relative position and velocity from the
+first six observation entries, as π_H does.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cassie_mjx import config as cfgmod
+from cassie_mjx import policy as policy_io
+from cassie_mjx.envs import dodge
+
+CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "configs"
+SETUP_FILES = {1: "dodge_setup1.yaml", 2: "dodge_setup2.yaml", 3: "dodge_setup3.yaml"}
+CONTROLLERS = ("learned", "scripted", "never")
+# The report's Table 1: (r_0 m, speed m/s, learned a_dist m).
+TABLE1 = ((10.0, 1.5, 1.9), (3.0, 1.5, 1.9), (5.0, 5.0, 2.8), (9.5, 9.5, 6.0))
+SWEEP_SPEEDS = (1.5, 2.5, 3.5, 5.0, 6.5, 8.0, 9.5)
+FIG4_ANGLES = (0.0, np.pi / 4, np.pi / 2, np.pi, 5 * np.pi / 4)
+
+
+def setup_config(setup: int, overrides=()) -> dodge.DodgeConfig:
+  """The DodgeConfig of ball setup 1, 2 or 3 (``configs/dodge_setupN.yaml``)."""
+  if setup not in SETUP_FILES:
+    raise ValueError(f"--setup must be 1, 2 or 3, got {setup}")
+  from cassie_mjx import training  # pylint: disable=import-outside-toplevel
+  data = cfgmod.apply_overrides(cfgmod.load_yaml(CONFIGS / SETUP_FILES[setup]), list(overrides))
+  _, env_cfg = training.resolve(data)
+  return env_cfg
+
+
+def setup_of(cfg: dodge.DodgeConfig) -> int:
+  """Which of the report's setups a config's ball is (closest match: 3 if
+  the direction varies, else 2 if the speed varies, else 1)."""
+  su = cfg.ball_setup
+  if su.angle[1] > su.angle[0]:
+    return 3
+  return 2 if su.speed[1] > su.speed[0] else 1
+
+
+# -- controllers -----------------------------------------------------------------
+def scripted_policy(env: dodge.Dodge):
+  """Hops when the ball will reach Cassie at the middle of the hop's flight.
+
+  From the observed relative ball position p and velocity v: closing speed
+  c = -v.p/|p|, time to reach the feet t = (|p| - reach) / c. The hop starts
+  when t <= t_mid (hop start to mid-flight, from the reference). Its a_dist
+  is set to the trigger distance, so that its reward agrees with the table.
+  Without ``fix_vy`` it hops at full speed perpendicular to the ball's path,
+  away from the side the ball is offset to.
+  """
+  ref = env.ll.ref
+  flight = np.nonzero(ref.stance < 0.5)[0]
+  t_mid = float(flight.mean() + 1) * env.dt if flight.size else 0.5 * ref.n * env.dt
+  reach = env.layout.ball_radius + 0.2  # ball radius + half the stance width
+  cfg = env.config
+
+  def act(obs):
+    p, v = obs[0:2], obs[3:5]
+    dist = jnp.linalg.norm(p) + 1e-6
+    closing = jnp.maximum(-jnp.dot(v, p) / dist, 0.0)
+    trigger = reach + closing * t_mid
+    a_ref = jnp.where(dist <= trigger, 1.0, -1.0)
+    a_dist = jnp.clip(trigger / cfg.a_dist_scale, 0.0, 1.0)
+    side = jnp.array([-v[1], v[0]]) / (jnp.linalg.norm(v) + 1e-6)  # perpendicular to the path
+    side = jnp.where(jnp.dot(side, -p) < 0, -side, side)  # away from the ball's lateral offset
+    vel = jnp.zeros(2) if cfg.fix_vy else side
+    return jnp.concatenate([a_ref[None], vel, a_dist[None]])
+
+  return act
+
+
+def never_policy(_env):
+  """Stands still: a_ref < 0 always, a_dist at its minimum."""
+  return lambda obs: jnp.array([-1.0, 0.0, 0.0, 0.0])
+
+
+# -- rollout -----------------------------------------------------------------------
+def rollout(env: dodge.Dodge, actors, controller, balls, T: int, seed: int = 0) -> dict:
+  """One batched rollout. ``controller`` (n,) indexes ``actors``; ``balls``
+  (n, 3) = (r_0, speed, angle). Returns per-step arrays (n, T, ...); steps
+  after an episode's end are masked by ``alive``."""
+  n = len(controller)
+  keys = jax.random.split(jax.random.PRNGKey(seed), n)
+
+  def one(key, ctrl, ball):
+    s = env.reset_to(key, ball[0], ball[1], ball[2])
+
+    def body(carry, _):
+      s, alive = carry
+      a = jax.lax.switch(ctrl, actors, s.obs)
+      s2 = env.step(s, a)
+      a_ref, _, a_dist = env.decode_action(a)
+      live = alive > 0  # after the end: zeros (where, not a product: a fallen robot may go NaN)
+      out = {"alive": alive, "reward": jnp.where(live, s2.reward, 0.0), "a_ref": a_ref, "a_dist": a_dist,
+             "d": env._distance(s2.pipeline_state),  # pylint: disable=protected-access
+             "qpos": s2.pipeline_state.qpos,
+             **{k: jnp.where(live, v, 0.0) for k, v in s2.metrics.items()}}
+      return (s2, alive * (1.0 - s2.done)), out
+
+    _, traj = jax.lax.scan(body, (s, jnp.ones(())), None, length=T)
+    return traj
+
+  f = jax.jit(jax.vmap(one))
+  traj = f(keys, jnp.asarray(controller, jnp.int32), jnp.asarray(balls, jnp.float32))
+  return jax.tree.map(np.asarray, traj)
+
+
+def episode_stats(traj: dict, idx) -> dict:
+  """Rates and means over the episodes ``idx`` of a rollout."""
+  sl = {k: v[idx] for k, v in traj.items()}
+  dodged = sl["dodged"].max(1) > 0
+  first = sl["a_dist_first"].sum(1)
+  crossed = (sl["a_dist_first"] > 0).any(1)
+  return {
+      "episodes": int(len(dodged)),
+      "dodge_rate": float(dodged.mean()),
+      "collision_rate": float((sl["collision"].max(1) > 0).mean()),
+      "fall_rate": float((sl["fall"].max(1) > 0).mean()),
+      "mean_return": float(sl["reward"].sum(1).mean()),
+      "jumps_per_episode": float(sl["jumps"].sum(1).mean()),
+      "a_dist_first_mean_m": float(first[crossed].mean()) if crossed.any() else float("nan"),
+      "mean_abs_vy_at_hops": float(sl["vy_abs"].sum() / max(sl["jumps"].sum(), 1.0)),
+  }
+
+
+# -- the whole evaluation -----------------------------------------------------------
+def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, out=None,
+             env_config: dodge.DodgeConfig | None = None, episode_length: int | None = None,
+             table_episodes: int = 16, render: bool = True) -> dict:
+  """See the module docstring. ``episode_length`` defaults to 1000 (the
+  report's); smaller values only for quick checks."""
+  cfg = env_config or setup_config(setup)
+  env = dodge.Dodge(cfg)
+  obs_size = env.observation_size
+  learned = policy_io.load_frozen(policy_dir, observation_size=obs_size)
+  actors = [learned, scripted_policy(env), never_policy(env)]
+  T = int(episode_length or 1000)
+  rng = np.random.default_rng(seed)
+
+  # Main episodes: balls from the setup's ranges, the same for every controller.
+  sample = jax.jit(jax.vmap(env.sample_ball))
+  main = np.stack([np.asarray(x) for x in sample(jax.random.split(jax.random.PRNGKey(seed + 1), episodes))], 1)
+  groups, ctrl, balls = {}, [], []
+
+  def add(name, c, b):
+    groups[name] = np.arange(len(ctrl), len(ctrl) + len(b))
+    ctrl.extend([c] * len(b))
+    balls.extend(list(b))
+
+  for c, name in enumerate(CONTROLLERS):
+    add(name, c, main)
+  angle0 = float(cfg.ball_setup.angle[0])
+  for i, (r0, sp, _) in enumerate(TABLE1):
+    add(f"table1_{i + 1}", 0, np.tile([r0, sp, angle0], (table_episodes, 1)))
+  for sp in SWEEP_SPEEDS:
+    add(f"sweep_{sp}", 0, np.tile([10.0, sp, angle0], (table_episodes, 1)))
+  if setup == 3:
+    for th in FIG4_ANGLES:
+      add(f"theta_{th:.3f}", 0, np.tile([6.0, 3.0, th], (1, 1)))
+  del rng
+  traj = rollout(env, actors, np.asarray(ctrl), np.asarray(balls), T, seed)
+
+  results = {"policy": str(policy_dir), "setup": setup, "episodes": episodes, "seed": seed,
+             "episode_length": T, "device": str(jax.devices()[0]),
+             "ball_setup": cfgmod.to_dict(cfg.ball_setup)}
+  for name in CONTROLLERS:
+    results[name] = episode_stats(traj, groups[name])
+  table = []
+  for i, (r0, sp, paper) in enumerate(TABLE1):
+    st = episode_stats(traj, groups[f"table1_{i + 1}"])
+    table.append({"test": i + 1, "r0_m": r0, "speed_mps": sp, "a_dist_m": st["a_dist_first_mean_m"],
+                  "report_a_dist_m": paper, "dodge_rate": st["dodge_rate"]})
+  sweep = [{"speed_mps": sp, **{k: episode_stats(traj, groups[f"sweep_{sp}"])[k]
+                               for k in ("a_dist_first_mean_m", "dodge_rate")}} for sp in SWEEP_SPEEDS]
+  results["table1"], results["speed_sweep"] = table, sweep
+  a = np.array([r["a_dist_first_mean_m"] for r in sweep])
+  ok = np.isfinite(a)
+  results["a_dist_grows_with_speed"] = (bool(np.corrcoef(np.array(SWEEP_SPEEDS)[ok], a[ok])[0, 1] > 0)
+                                        if ok.sum() >= 3 and np.std(a[ok]) > 0 else None)
+
+  if out is not None:
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(results, indent=2))
+    _write_table(table, sweep, out)
+    files = _plots(env, traj, groups, main, setup, out, T)
+    if render:
+      files += _render(env, traj, groups, setup, out)
+    _index(results, files, out)
+  return results
+
+
+def _write_table(table, sweep, out: pathlib.Path) -> None:
+  import csv  # pylint: disable=import-outside-toplevel
+  with open(out / "table1.csv", "w", newline="") as f:
+    w = csv.DictWriter(f, fieldnames=list(table[0]))
+    w.writeheader()
+    w.writerows(table)
+  lines = ["| test | r_0 (m) | speed (m/s) | a_dist here (m) | a_dist report (m) | dodged |",
+           "|---|---|---|---|---|---|"]
+  lines += [f"| {r['test']} | {r['r0_m']} | {r['speed_mps']} | {r['a_dist_m']:.2f} | {r['report_a_dist_m']} | "
+            f"{r['dodge_rate']:.0%} |" for r in table]
+  lines += ["", "| speed (m/s), r_0 = 10 m | a_dist at first crossing (m) | dodged |", "|---|---|---|"]
+  lines += [f"| {r['speed_mps']} | {r['a_dist_first_mean_m']:.2f} | {r['dodge_rate']:.0%} |" for r in sweep]
+  (out / "table1.md").write_text("\n".join(lines) + "\n")
+
+
+def _plots(env, traj, groups, main, setup, out: pathlib.Path, T: int) -> list[str]:
+  import matplotlib  # pylint: disable=import-outside-toplevel
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
+  files = []
+
+  def panel(ax, i, title):
+    n = min(300, T)
+    t = np.arange(n)
+    alive = traj["alive"][i, :n] > 0
+    ax.plot(t[alive], traj["d"][i, :n][alive], label="d (m)")
+    ax.plot(t[alive], traj["a_dist"][i, :n][alive], label="a_dist (m)")
+    ax.step(t[alive], (traj["a_ref"][i, :n][alive] >= 0).astype(float), label="a_ref >= 0", where="post")
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("control step (30 Hz)")
+    ax.set_ylim(-0.2, 11)
+
+  fig, ax = plt.subplots(figsize=(7, 3.2))
+  panel(ax, groups["learned"][0], "learned π_H, first evaluation episode")
+  ax.legend(fontsize=8)
+  fig.tight_layout()
+  fig.savefig(out / "fig2.png", dpi=110)
+  plt.close(fig)
+  files.append("fig2.png")
+
+  fig, axes = plt.subplots(1, 4, figsize=(15, 3.2), sharey=True)
+  for k, ax in enumerate(axes):
+    r0, sp, _ = TABLE1[k]
+    panel(ax, groups[f"table1_{k + 1}"][0], f"test {k + 1}: r_0 = {r0} m, {sp} m/s")
+  axes[0].legend(fontsize=8)
+  fig.tight_layout()
+  fig.savefig(out / "fig4_tests.png", dpi=110)
+  plt.close(fig)
+  files.append("fig4_tests.png")
+
+  # Success maps of the main episodes (learned and scripted), binned.
+  dims = [("r0_m", main[:, 0]), ("speed_mps", main[:, 1])]
+  if setup == 3:
+    dims.append(("theta_rad", main[:, 2]))
+  pairs = [(0, 1)] + ([(2, 1)] if setup == 3 else [])
+  for a_i, b_i in pairs:
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, name in zip(axes, ("learned", "scripted")):
+      ok = traj["dodged"][groups[name]].max(1) > 0
+      xa, xb = dims[a_i][1], dims[b_i][1]
+      ea = np.linspace(xa.min(), xa.max() + 1e-6, 9)
+      eb = np.linspace(xb.min(), xb.max() + 1e-6, 9)
+      tot, _, _ = np.histogram2d(xa, xb, bins=[ea, eb])
+      hit, _, _ = np.histogram2d(xa, xb, bins=[ea, eb], weights=ok.astype(float))
+      rate = np.where(tot > 0, hit / np.maximum(tot, 1), np.nan)
+      im = ax.imshow(rate.T, origin="lower", aspect="auto", vmin=0, vmax=1, cmap="viridis",
+                     extent=[ea[0], ea[-1], eb[0], eb[-1]])
+      ax.set_xlabel(dims[a_i][0])
+      ax.set_ylabel(dims[b_i][0])
+      ax.set_title(f"{name}: dodge rate", fontsize=9)
+    fig.colorbar(im, ax=axes, shrink=0.8)
+    name = f"success_{dims[a_i][0]}_{dims[b_i][0]}.png"
+    fig.savefig(out / name, dpi=110)
+    plt.close(fig)
+    files.append(name)
+  return files
+
+
+def _first_hop(traj, i) -> int:
+  hops = np.nonzero(traj["jumps"][i] > 0)[0]
+  return int(hops[0]) if hops.size else int(np.argmin(np.where(traj["alive"][i] > 0, traj["d"][i], np.inf)))
+
+
+def _render(env, traj, groups, setup, out: pathlib.Path) -> list[str]:
+  from cassie_mjx import render  # pylint: disable=import-outside-toplevel
+  files = []
+  try:
+    i = groups["learned"][0]
+    t0 = _first_hop(traj, i)
+    T = traj["qpos"].shape[1]
+    idx = [min(max(t0 + k, 0), T - 1) for k in (0, 8, 14, 20, 30)]
+    render.strip(env.mj_model, traj["qpos"][i], idx, out / "fig3_strip.png", height=240, width=240)
+    files.append("fig3_strip.png")
+    alive = int(traj["alive"][i].sum())
+    lo, hi = max(t0 - 30, 0), min(t0 + 60, max(alive, 1))
+    render.render_video(env.mj_model, traj["qpos"][i, lo:hi], out / "episode.gif", fps=30, height=240, width=320)
+    files.append("episode.gif")
+    if setup == 3:
+      frames_idx = [groups[k][0] for k in groups if k.startswith("theta_")]
+      import imageio.v2 as imageio  # pylint: disable=import-outside-toplevel
+      imgs = []
+      for j in frames_idx:
+        t = min(_first_hop(traj, j) + 14, T - 1)
+        imgs += render.frames(env.mj_model, traj["qpos"][j, t:t + 1], height=240, width=240)
+      imageio.imwrite(out / "fig4_directions.png", np.concatenate(imgs, axis=1))
+      files.append("fig4_directions.png")
+  except RuntimeError as e:  # no offscreen GL: say so, keep the rest
+    (out / "render_error.txt").write_text(str(e) + "\n")
+  return files
+
+
+def _index(results, files, out: pathlib.Path) -> None:
+  lines = [f"# Dodging evaluation — setup {results['setup']}", "",
+           f"policy `{results['policy']}`, {results['episodes']} episodes per controller, "
+           f"{results['episode_length']} steps, seed {results['seed']}, device {results['device']}", "",
+           "| controller | dodged | collision | fall | mean return | jumps/episode |", "|---|---|---|---|---|---|"]
+  for name in CONTROLLERS:
+    r = results[name]
+    lines.append(f"| {name} | {r['dodge_rate']:.1%} | {r['collision_rate']:.1%} | {r['fall_rate']:.1%} | "
+                 f"{r['mean_return']:.1f} | {r['jumps_per_episode']:.2f} |")
+  lines += ["", "## Table 1", "", (out / "table1.md").read_text(), ""]
+  lines += [f"a_dist grows with speed: {results['a_dist_grows_with_speed']}", ""]
+  for f in files:
+    lines += [f"![{f}]({f})", ""]
+  (out / "index.md").write_text("\n".join(lines))

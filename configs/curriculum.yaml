@@ -1,0 +1,13 @@
+# The report's curriculum on one GPU: setup 1, then setup 2 warm-started from
+# setup 1, then setup 3 from setup 2. Each stage ends at its step budget
+# (ppo.num_timesteps of its config) or as soon as its dodge rate reaches the
+# target (training episodes; each stage checks once per epoch).
+#   python train.py configs/curriculum.yaml      (resume: --resume runs/<dir>)
+run_name: curriculum
+stages:
+  - config: dodge_setup1.yaml
+    stop: {metric: dodged, at_least: 0.98}
+  - config: dodge_setup2.yaml
+    stop: {metric: dodged, at_least: 0.95}
+  - config: dodge_setup3.yaml
+    stop: {metric: dodged, at_least: 0.90}

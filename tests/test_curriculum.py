@@ -1,0 +1,76 @@
+"""Curricula: every stage validated up front; stages run in order, each
+warm-started from the previous one's last checkpoint; stop targets; resume
+skips finished stages."""
+
+import pathlib
+
+import numpy as np
+import pytest
+import yaml
+
+from cassie_mjx import config, curriculum, training
+
+CONFIGS = training.DEFAULT_CONFIG.parent
+
+def test_the_shipped_curriculum_is_the_reports(pi_low):
+  data = config.load_yaml(CONFIGS / "curriculum.yaml")
+  name, stages = curriculum.resolve(data, CONFIGS, [f"env.low_level_policy={pi_low}"])
+  assert [s["name"] for s in stages] == ["1_dodge_setup1", "2_dodge_setup2", "3_dodge_setup3"]
+  setups = [s["config"]["env"]["ball_setup"] for s in stages]
+  assert setups[0]["speed"] == [1.75, 1.75] and setups[1]["speed"] == [1.75, 10.0]
+  assert setups[2]["speed_up_to_distance"] and setups[2]["angle"][1] == pytest.approx(2 * np.pi)
+  assert [s["config"]["env"]["fix_vy"] for s in stages] == [True, True, False]
+  assert [s["config"]["stop"]["at_least"] for s in stages] == [0.98, 0.95, 0.90]
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"stages": []}, "at least one stage"),
+    ({"stages": [{"config": "nope.yaml"}]}, "stages[0] (nope.yaml): config file not found"),
+    ({"stages": [{"config": "dodge_setup1.yaml", "set": ["ppo.num_envs=0"]}]}, "ppo.num_envs must be >= 1"),
+    ({"stages": [{"config": "dodge_setup1.yaml", "stop": {"metrc": "dodged"}}]}, "unknown key stages[0].stop.metrc"),
+    ({"stages": [{"config": "dodge_setup1.yaml"}], "speed": 3}, "unknown key speed"),
+])
+def test_bad_curricula_are_refused_before_training(data, message, pi_low):
+  with pytest.raises(config.ConfigError) as e:
+    curriculum.resolve(data, CONFIGS, [f"env.low_level_policy={pi_low}"])
+  assert message in str(e.value)
+
+
+def test_dodge_config_names_a_missing_low_level_policy(tmp_path):
+  with pytest.raises(config.ConfigError, match="low_level_policy: no policy folder"):
+    training.resolve({"task": "dodge", "env": {"low_level_policy": str(tmp_path / "none")}})
+
+
+def _count(normalizer):
+  c = normalizer.count  # brax's UInt64 (hi, lo) or a plain number
+  return int(getattr(c, "hi", 0)) * 2**32 + int(getattr(c, "lo", c))
+
+
+def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path):
+  """A real curriculum run: stage "a" is conftest's tiny run (finished), so
+  only stage "b" trains (PPO, tiny), starting from a's last checkpoint; a
+  resume of the finished curriculum trains nothing."""
+  import shutil
+  from conftest import TINY_TRAIN
+  run = tmp_path / "run"
+  shutil.copytree(tiny_run, run / "a")
+  (run / "a" / training.FINISHED).write_text("{}")
+  cur = tmp_path / "cur.yaml"
+  stage = {"config": str(training.DEFAULT_CONFIG)}
+  cur.write_text(yaml.safe_dump({"run_name": "t", "stages": [dict(stage, name="a"), dict(stage, name="b")]}))
+  training.main([str(cur), "--run-dir", str(run)] + TINY_TRAIN)
+  a, b = run / "a", run / "b"
+  assert training.is_finished(b) and "all steps" in (b / training.FINISHED).read_text()
+  before = int(training.latest_checkpoint(a).name)
+  assert int(training.latest_checkpoint(b).name) == 640
+  from brax.training.agents.ppo import checkpoint as ppo_ckpt
+  na = ppo_ckpt.load(str(training.latest_checkpoint(a)))[0]
+  nb = ppo_ckpt.load(str(training.latest_checkpoint(b)))[0]
+  # Stage b's observation statistics continue stage a's (warm start).
+  assert _count(nb) == _count(na) + 640
+  assert int(training.latest_checkpoint(a).name) == before  # a was not retrained
+  assert (b / "policy" / "network.json").is_file()
+  stored = yaml.safe_load((run / curriculum.CURRICULUM_FILE).read_text())
+  assert [s["name"] for s in stored["stages"]] == ["a", "b"]
+  training.main(["--resume", str(run)])
+  assert int(training.latest_checkpoint(b).name) == 640

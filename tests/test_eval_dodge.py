@@ -1,0 +1,67 @@
+"""The dodging evaluation end to end on a tiny batch: one batched rollout of
+the learned policy and both baselines, Table 1, plots, index page; and the
+baselines' behaviour on a ball that is certain to arrive."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from cassie_mjx import eval_dodge, policy
+from cassie_mjx.envs import dodge
+
+
+@pytest.fixture(scope="module")
+def cfg(pi_low):
+  base = eval_dodge.setup_config(1, [f"env.low_level_policy={pi_low}",
+                                     "env.low_level.randomization.enabled=false"])
+  return base
+
+
+@pytest.fixture(scope="module")
+def pi_high(cfg, tmp_path_factory):
+  env = dodge.Dodge(cfg)
+  spec = policy.PolicySpec(observation_size=env.observation_size, action_size=4, hidden=(16,))
+  params = policy.make_module(spec).init(jax.random.PRNGKey(1), np.zeros(spec.observation_size))["params"]
+  n = spec.observation_size
+  return policy.save(tmp_path_factory.mktemp("pih") / "pi_high", spec,
+                     {"normalizer": {"mean": np.zeros(n), "std": np.ones(n)}, "params": params})
+
+
+def test_tiny_evaluation_writes_every_artifact(cfg, pi_high, tmp_path):
+  res = eval_dodge.evaluate(pi_high, setup=1, episodes=2, seed=0, out=tmp_path, env_config=cfg,
+                            episode_length=12, table_episodes=1, render=False)
+  for name in eval_dodge.CONTROLLERS:
+    r = res[name]
+    assert r["episodes"] == 2
+    for k in ("dodge_rate", "collision_rate", "fall_rate", "mean_return", "jumps_per_episode"):
+      assert np.isfinite(r[k])
+    assert 0 <= r["mean_return"] <= 12
+  assert res["never"]["jumps_per_episode"] == 0.0
+  assert [row["report_a_dist_m"] for row in res["table1"]] == [1.9, 1.9, 2.8, 6.0]
+  assert len(res["speed_sweep"]) == len(eval_dodge.SWEEP_SPEEDS)
+  saved = json.loads((tmp_path / "metrics.json").read_text())
+  assert saved["seed"] == 0 and saved["episode_length"] == 12
+  for f in ("table1.md", "table1.csv", "fig2.png", "fig4_tests.png", "success_r0_m_speed_mps.png", "index.md"):
+    assert (tmp_path / f).stat().st_size > 100, f
+  assert "| learned |" in (tmp_path / "index.md").read_text()
+
+
+def test_scripted_baseline_jumps_at_the_kinematic_moment(cfg):
+  env = dodge.Dodge(cfg)
+  act = eval_dodge.scripted_policy(env)
+  obs = np.zeros(env.observation_size, np.float32)
+  far, near = obs.copy(), obs.copy()
+  far[0:3], far[3:6] = [6.0, 0, 0.0], [-2.0, 0, 0]
+  near[0:3], near[3:6] = [1.0, 0, 0.0], [-2.0, 0, 0]
+  a_far, a_near = np.asarray(act(far)), np.asarray(act(near))
+  assert a_far[0] < 0 <= a_near[0]  # waits, then hops
+  # Its a_dist is the trigger distance, so its reward agrees with the table.
+  assert 1.0 < 10 * a_far[3] < 6.0 and a_far[3] == pytest.approx(a_near[3])
+  np.testing.assert_allclose(a_near[1:3], 0.0)  # v_y fixed in setups 1-2
+
+
+def test_bad_setup_is_refused():
+  with pytest.raises(ValueError, match="--setup must be 1, 2 or 3"):
+    eval_dodge.setup_config(4)
