@@ -1,20 +1,27 @@
-# A newcomer's first run on a laptop CPU: a few minutes, tiny batches.
-# Until the dodging task lands, this trains the low-level (stand/hop) task at
-# toy scale; it shows the pipeline end to end (config -> PPO -> checkpoints ->
-# CSV/TensorBoard -> exported policy), not a useful controller.
-task: low_level
+# A newcomer's first run on a laptop CPU (the default of `python train.py`):
+# the hierarchical system end to end at toy scale. π_H learns with Brax PPO
+# on ball setup 1 while the shipped, frozen π_L runs inside every env step.
+# Minutes on 2 cores (most of it JIT compilation); the progress bar and
+# progress.csv show the 0/1 reward of the report rising. Not a dodging
+# controller: that takes the GPU configs (configs/curriculum.yaml).
+task: dodge
 run_name: quickstart_cpu
 env:
-  randomization: {enabled: false}
+  ball_setup: {distance: [3.5, 6.0], speed: [1.75, 1.75], angle: [0.0, 0.0]}
+  fix_vy: true
+  low_level:
+    randomization: {enabled: false}
 ppo:
-  num_timesteps: 20_000
+  num_timesteps: 30_720
   num_envs: 32
-  episode_length: 200
-  num_evals: 4
-  num_eval_envs: 32
+  episode_length: 150
+  num_evals: 7
+  run_evals: false
   unroll_length: 10
   batch_size: 32
   num_minibatches: 4
-  num_updates_per_batch: 2
-  policy_hidden: [128, 128]
-  value_hidden: [128, 128]
+  num_updates_per_batch: 4
+  learning_rate: 1.0e-3
+  entropy_cost: 1.0e-2
+  policy_hidden: [64, 64]
+  value_hidden: [64, 64]

@@ -41,6 +41,7 @@ def batched(env):
   return Batched(env)
 
 
+LOW_LEVEL_QUICKSTART = ROOT / "configs" / "quickstart_low_level_cpu.yaml"
 TINY_TRAIN = ["--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2", "--set", "ppo.num_envs=8",
               "--set", "ppo.batch_size=8", "--set", "ppo.num_minibatches=2", "--set", "ppo.unroll_length=4",
               "--set", "ppo.num_eval_envs=4", "--set", "ppo.episode_length=16",
@@ -52,11 +53,11 @@ TINY_TRAIN = ["--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2", "--s
 
 @pytest.fixture(scope="session")
 def tiny_run(tmp_path_factory):
-  """One real train.py run (quickstart task, tiny sizes), shared by the
+  """One real train.py run (low-level quickstart, tiny sizes), shared by the
   training and compatibility tests: run directory with checkpoints."""
   from cassie_mjx import training
   run_dir = tmp_path_factory.mktemp("runs") / "tiny"
-  training.main([str(training.DEFAULT_CONFIG), "--run-dir", str(run_dir)] + TINY_TRAIN)
+  training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN)
   return run_dir
 
 

@@ -51,12 +51,12 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   only stage "b" trains (PPO, tiny), starting from a's last checkpoint; a
   resume of the finished curriculum trains nothing."""
   import shutil
-  from conftest import TINY_TRAIN
+  from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN
   run = tmp_path / "run"
   shutil.copytree(tiny_run, run / "a")
   (run / "a" / training.FINISHED).write_text("{}")
   cur = tmp_path / "cur.yaml"
-  stage = {"config": str(training.DEFAULT_CONFIG)}
+  stage = {"config": str(LOW_LEVEL_QUICKSTART)}
   cur.write_text(yaml.safe_dump({"run_name": "t", "stages": [dict(stage, name="a"), dict(stage, name="b")]}))
   training.main([str(cur), "--run-dir", str(run)] + TINY_TRAIN)
   a, b = run / "a", run / "b"

@@ -109,3 +109,19 @@ def test_no_global_position_in_observation(ll_env, ll_fns):
   # Equal up to float32 rounding of positions 3 m away from the origin.
   np.testing.assert_allclose(np.asarray(a.obs), np.asarray(b.obs), atol=1e-3)
   assert not np.allclose(np.asarray(a.pipeline_state.qpos[0:2]), np.asarray(b.pipeline_state.qpos[0:2]))
+
+
+def test_diverged_physics_ends_the_episode_without_nans(ll_env, ll_fns):
+  """A blown-up state (NaN velocity) is flagged, ends the episode (Brax's
+  auto-reset replaces it) and never reaches the learner as NaN."""
+  reset, command_step, _ = ll_fns
+  s = reset(jax.random.PRNGKey(4))
+  ok = command_step(s, jnp.zeros(10), jnp.array(False), jnp.zeros(2))
+  assert float(ok.metrics["diverged"]) == 0.0
+  bad = s.replace(pipeline_state=s.pipeline_state.replace(qvel=s.pipeline_state.qvel.at[7].set(jnp.nan)))
+  out = command_step(bad, jnp.zeros(10), jnp.array(False), jnp.zeros(2))
+  assert float(out.metrics["diverged"]) == 1.0 and float(out.done) == 1.0
+  assert np.all(np.isfinite(np.asarray(out.obs))) and np.isfinite(float(out.reward))
+  # Exploding (finite but absurd) velocities count as divergence too.
+  fast = s.replace(pipeline_state=s.pipeline_state.replace(qvel=s.pipeline_state.qvel.at[0].set(5e3)))
+  assert bool(ll_env.diverged(fast.pipeline_state))

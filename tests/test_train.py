@@ -2,6 +2,7 @@
 resume; and the one-line errors for bad input."""
 
 import csv
+import pathlib
 
 import pytest
 import yaml
@@ -80,10 +81,10 @@ def test_truncated_policy_file_is_reported(run, tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["configs/nope.yaml"], "config file not found"),
-    (["configs/quickstart_cpu.yaml", "--set", "ppo.num_envs=-4"], "ppo.num_envs must be >= 1"),
-    (["configs/quickstart_cpu.yaml", "--set", "ppo.bogus=1"], "unknown key ppo.bogus"),
-    (["configs/quickstart_cpu.yaml", "--set", "task=fly"], "unknown task 'fly'"),
-    (["configs/quickstart_cpu.yaml", "--set", "env.command_range=5"], "command_range must be in"),
+    (["configs/quickstart_low_level_cpu.yaml", "--set", "ppo.num_envs=-4"], "ppo.num_envs must be >= 1"),
+    (["configs/quickstart_low_level_cpu.yaml", "--set", "ppo.bogus=1"], "unknown key ppo.bogus"),
+    (["configs/quickstart_low_level_cpu.yaml", "--set", "task=fly"], "unknown task 'fly'"),
+    (["configs/quickstart_low_level_cpu.yaml", "--set", "env.command_range=5"], "command_range must be in"),
     (["--resume", "/nonexistent/run"], "not a run directory"),
 ])
 def test_cli_errors_are_one_line(args, message, capsys, monkeypatch):
@@ -127,3 +128,11 @@ def test_logger_stops_at_target_and_budget(tmp_path):
   assert [int(r["step"]) for r in rows] == [10, 15, 25, 5]  # every row kept, columns merged
   assert rows[2]["episode/dodged"] == "0.95" and rows[2]["training/sps"] == "2.0"
   assert rows[-1]["eval/episode_dodged"] == "" and rows[-1]["training/sps"] == "1.0"
+
+
+def test_default_quickstart_uses_the_shipped_low_level_policy():
+  cfg, env_cfg = training.resolve(config.load_yaml(training.DEFAULT_CONFIG))
+  assert cfg.task == "dodge" and pathlib.Path(env_cfg.low_level_policy).resolve() == \
+      (pathlib.Path(training.__file__).resolve().parent / "assets" / "policies" / "low_level")
+  from cassie_mjx.envs import dodge
+  dodge.check_low_level_match(env_cfg)  # the shipped π_L was trained with these settings

@@ -31,6 +31,7 @@ from mujoco import mjx
 from cassie_mjx import robot, scene
 
 State = brax_base.State
+MAX_QVEL = 1e3  # rad/s or m/s: beyond this the physics has blown up
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,6 +107,23 @@ class CassieEnv(brax_base.Env):
     return jax.lax.fori_loop(0, self.n_substeps, body, data)
 
   # -- helpers for tasks ------------------------------------------------------
+  def diverged(self, data: mjx.Data) -> jax.Array:
+    """Non-finite or exploding physics (|qvel| > ``MAX_QVEL``) in this env."""
+    q = jnp.concatenate([data.qpos, data.qvel])
+    return ~jnp.all(jnp.isfinite(q)) | (jnp.max(jnp.abs(data.qvel)) > MAX_QVEL)
+
+  def finish_step(self, state: State, data: mjx.Data, obs, reward, done, metrics, info) -> State:
+    """The one exit of every task's ``step``: an env whose physics diverged
+    ends its episode (Brax's auto-reset then replaces its state), is counted
+    in ``metrics["diverged"]``, and never hands the learner a NaN/Inf
+    observation or reward (they are zeroed)."""
+    bad = self.diverged(data)
+    obs = jnp.where(jnp.isfinite(obs) & ~bad, obs, 0.0)
+    reward = jnp.where(bad | ~jnp.isfinite(reward), 0.0, reward)
+    done = jnp.maximum(done, bad.astype(jnp.float32))
+    metrics = dict(metrics, diverged=bad.astype(jnp.float32))
+    return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
+
   def fallen(self, data: mjx.Data, min_height: float = 0.55) -> jax.Array:
     """Pelvis below ``min_height`` or tilted more than ~60 degrees."""
     up = -robot.gravity_in_pelvis(self.layout, data)[2]

@@ -170,7 +170,8 @@ class Dodge(base.CassieEnv):
             "h_ref": jnp.zeros(HIST), "h_ball": jnp.tile(rel, HIST), "h_dist": jnp.zeros(HIST),
             "crossed": jnp.zeros(()), "passed": jnp.zeros(()), "ball_dir": -jnp.array(
                 [jnp.cos(angle), jnp.sin(angle), 0.0]), "r0": r0, "speed": speed}
-    metrics = {k: jnp.zeros(()) for k in ("dodged", "collision", "fall", "jumps", "a_dist_first", "vy_abs")}
+    metrics = {k: jnp.zeros(()) for k in ("dodged", "collision", "fall", "jumps", "a_dist_first", "vy_abs",
+                                          "diverged")}
     return base.State(data, self._obs(data, info), jnp.zeros(()), jnp.zeros(()), metrics, info)
 
   def decode_action(self, action):
@@ -223,8 +224,7 @@ class Dodge(base.CassieEnv):
         "vy_abs": jnp.where(started, jnp.abs(v[1]), 0.0),
     }
     done = (hit | fall).astype(jnp.float32)
-    return state.replace(pipeline_state=data, obs=self._obs(data, info), reward=reward, done=done,
-                         metrics=metrics, info=info)
+    return self.finish_step(state, data, self._obs(data, info), reward, done, metrics, info)
 
   def obs_layout(self) -> dict[str, tuple[int, int]]:
     sizes = [("ball_rel", 3), ("ball_vel", 3), ("robot", 41), ("ll_mode", 2), ("h_ref", HIST),

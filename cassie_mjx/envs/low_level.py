@@ -144,6 +144,7 @@ class LowLevel(base.CassieEnv):
     }
     metrics = {f"reward/{k}": jnp.zeros(()) for k in dataclasses.asdict(self.config.reward)}
     metrics.update({"fall": jnp.zeros(()), "hopping": jnp.zeros(()), "jumps": jnp.zeros(()),
+                    "diverged": jnp.zeros(()),
                     "flight": jnp.zeros(())})
     obs = self._obs(data, info, k_noise)
     return base.State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
@@ -218,8 +219,7 @@ class LowLevel(base.CassieEnv):
                     # summed per episode = control steps with both soles > 5 cm up
                     "flight": (jnp.min(feet) - reference.FOOT_SITE_REST > 0.05).astype(jnp.float32)})
     obs = self._obs(data, info, k_noise)
-    return state.replace(pipeline_state=data, obs=obs, reward=reward,
-                         done=fall.astype(jnp.float32), metrics=metrics, info=info)
+    return self.finish_step(state, data, obs, reward, fall.astype(jnp.float32), metrics, info)
 
   # -- reward -----------------------------------------------------------------
   def _reward_terms(self, data, action, last_action, row, info, prev_info):

@@ -86,6 +86,7 @@ class PDStand(base.CassieEnv):
     metrics = {f"reward/{k}": jnp.zeros(()) for k in dataclasses.asdict(cfg.reward)}
     metrics["ball_contact"] = jnp.zeros(())
     metrics["fall"] = jnp.zeros(())
+    metrics["diverged"] = jnp.zeros(())
     return base.State(data, self._obs(data), jnp.zeros(()), jnp.zeros(()), metrics, info)
 
   def step(self, state: base.State, action: jax.Array) -> base.State:
@@ -104,8 +105,7 @@ class PDStand(base.CassieEnv):
     metrics["ball_contact"] = hit.astype(jnp.float32)
     metrics["fall"] = fall.astype(jnp.float32)
     info = dict(state.info, last_action=action)
-    return state.replace(pipeline_state=data, obs=self._obs(data), reward=reward, done=done,
-                         metrics=metrics, info=info)
+    return self.finish_step(state, data, self._obs(data), reward, done, metrics, info)
 
   def _reward_terms(self, data, action, last_action):
     lay, cfg = self.layout, self.config
