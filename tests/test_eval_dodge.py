@@ -13,10 +13,10 @@ from cassie_mjx.envs import dodge
 
 
 @pytest.fixture(scope="module")
-def cfg(pi_low):
-  base = eval_dodge.setup_config(1, [f"env.low_level_policy={pi_low}",
-                                     "env.low_level.randomization.enabled=false"])
-  return base
+def cfg():
+  """Setup 1 with the shipped π_L (as the notebook uses it: same compiled
+  rollout, so the notebook test finds it in the compilation cache)."""
+  return eval_dodge.setup_config(1, ["env.low_level.randomization.enabled=false"])
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,28 @@
+"""notebooks/evaluate.ipynb runs top to bottom (tiny sizes, CPU), so it
+cannot rot. Its rollout matches test_eval_dodge's, so its compilation comes
+from the persistent cache."""
+
+import os
+import pathlib
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+nbformat = pytest.importorskip("nbformat")
+nbclient = pytest.importorskip("nbclient")
+
+
+def test_evaluation_notebook_executes(monkeypatch):
+  monkeypatch.setenv("CASSIE_NOTEBOOK_TINY", "1")
+  monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", os.environ["JAX_COMPILATION_CACHE_DIR"])
+  nb = nbformat.read(ROOT / "notebooks" / "evaluate.ipynb", as_version=4)
+  client = nbclient.NotebookClient(nb, timeout=900, kernel_name="python3",
+                                   resources={"metadata": {"path": str(ROOT / "notebooks")}})
+  client.execute()
+  text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+  for name in ("learned", "scripted", "never"):
+    assert f"{name} " in text and "dodged" in text
+  images = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
+  assert len(images) >= 3  # fig2, fig4_tests, success map
+  md = [o for c in nb.cells for o in c.get("outputs", []) if "text/markdown" in o.get("data", {})]
+  assert md and "| test | r_0" in md[0]["data"]["text/markdown"]
