@@ -13,6 +13,10 @@ then times ``--repeats`` runs of it and prints:
 
 Every env gets its own random action at every step (drawn inside the scan
 from a per-step key), so no work can be shared across the batch by ``vmap``.
+``--tasks`` adds the full task envs beside the bare physics (``cassie``, the
+PD demo task): ``low_level`` (π_L's env: reference, observation, 9 reward
+terms) and ``dodge`` (π_H's env: the shipped π_L's MLP runs inside every
+step), so the cost of each layer shows.
 The anchor is Brax's MJX ``humanoid`` (27 DoF, 17 actuators, 5 physics steps
 per env step), run the same way in the same process; ``ratio`` is Cassie's
 physics steps/s over the humanoid's.
@@ -87,6 +91,21 @@ def cassie_env():
   return env, env.n_substeps, env.dt
 
 
+def low_level_env():
+  from cassie_mjx.envs import low_level
+  env = low_level.LowLevel()
+  return env, env.n_substeps, env.dt
+
+
+def dodge_env():
+  from cassie_mjx.envs import dodge
+  env = dodge.Dodge()
+  return env, env.n_substeps, env.dt
+
+
+TASKS = {"cassie": cassie_env, "low_level": low_level_env, "dodge": dodge_env}
+
+
 def humanoid_env():
   from brax import envs
   env = envs.get_environment("humanoid", backend="mjx")
@@ -98,6 +117,7 @@ def main(argv=None) -> dict:
   p.add_argument("--envs", default="1,8,32", help="comma-separated batch sizes")
   p.add_argument("--steps", type=int, default=10, help="control steps per timed rollout")
   p.add_argument("--repeats", type=int, default=2)
+  p.add_argument("--tasks", default="cassie", help=f"comma-separated, of {', '.join(TASKS)}")
   p.add_argument("--no-anchor", action="store_true", help="skip the Brax humanoid anchor")
   p.add_argument("--json", default=None, help="write the results here")
   args = p.parse_args(argv)
@@ -109,11 +129,15 @@ def main(argv=None) -> dict:
     p.error(f"--envs needs batch sizes >= 1, got {args.envs!r}")
   if args.steps < 1 or args.repeats < 1:
     p.error("--steps and --repeats must be >= 1")
+  tasks = [t for t in args.tasks.split(",") if t]
+  bad = [t for t in tasks if t not in TASKS]
+  if bad or not tasks:
+    p.error(f"--tasks: unknown {bad or tasks}; choose from {', '.join(TASKS)}")
 
   dev = jax.devices()[0]
   device = f"{dev.platform}:{getattr(dev, 'device_kind', '')}"
   print(f"device {device}  jax {jax.__version__}  python {platform.python_version()}", flush=True)
-  envs = {"cassie": cassie_env()}
+  envs = {t: TASKS[t]() for t in tasks}
   if not args.no_anchor:
     envs["humanoid"] = humanoid_env()
   results = {"device": device, "jax": jax.__version__, "rows": []}
@@ -126,8 +150,9 @@ def main(argv=None) -> dict:
       r.update(env=name, substeps=substeps, ctrl_dt=dt)
       row[name] = r
     if "humanoid" in row:
-      row["cassie"]["ratio_vs_humanoid"] = (row["cassie"]["physics_steps_per_s"]
-                                            / row["humanoid"]["physics_steps_per_s"])
+      for name in tasks:
+        row[name]["ratio_vs_humanoid"] = (row[name]["physics_steps_per_s"]
+                                          / row["humanoid"]["physics_steps_per_s"])
     for name, r in row.items():
       ratio = r.get("ratio_vs_humanoid")
       print(f"{name:9s} {n:6d} {r['compile_s']:9.1f} {r['physics_steps_per_s']:13.0f} "

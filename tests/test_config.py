@@ -72,3 +72,36 @@ def test_set_overrides():
 def test_scene_is_frozen_data():
   with pytest.raises(dataclasses.FrozenInstanceError):
     scene.SceneConfig().timestep = 0.1  # type: ignore[misc]
+
+
+# -- fuzzing: whatever a user writes, the loader answers with a ConfigError
+# (naming a key) or a valid config, never with another exception.
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
+                     st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
+_values = st.recursive(_scalars, lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                                         st.dictionaries(st.text(max_size=6), inner, max_size=4)),
+                       max_leaves=12)
+_keys = st.sampled_from(["task", "run_name", "env", "ppo", "stop", "env.action_scale", "env.stand_gap",
+                         "env.core.scene.timestep", "env.core.scene.ball.radius", "env.randomization.enabled",
+                         "env.reward.torque", "ppo.num_envs", "ppo.batch_size", "ppo.learning_rate",
+                         "ppo.policy_hidden", "ppo.discounting", "stop.metric", "stop.at_least", "bogus.key"])
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.dictionaries(_keys, _values, max_size=4))
+def test_fuzzed_run_configs_fail_only_with_config_errors(edits):
+  from cassie_mjx import training
+  data = {"task": "low_level"}
+  for key, value in edits.items():
+    node = data
+    *parents, last = key.split(".")
+    for p in parents:
+      node = node.setdefault(p, {}) if isinstance(node.get(p, {}), dict) else node
+    node[last] = value
+  try:
+    training.resolve(data)
+  except config.ConfigError as e:
+    assert str(e)  # names what is wrong

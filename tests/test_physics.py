@@ -34,8 +34,10 @@ def test_mjx_matches_c_mujoco_over_one_second(env, batched):
   assert max(errs) < 5e-3, f"MJX drifted {max(errs) * 1e3:.2f} mm from C MuJoCo"
 
 
-def test_no_nan_256_envs_two_seconds_random_targets(env, batched):
-  n = 256
+def test_no_nan_128_envs_two_seconds_random_targets(env, batched):
+  """Random targets for 2 s at a batch above the size that used to hang XLA
+  on 2 CPU cores (64): no NaN, no divergence flagged by the guard."""
+  n = 128
   s = batched.reset(batched.keys(n, seed=1))
   key = jax.random.PRNGKey(2)
   steps = int(round(2.0 / env.dt))
@@ -43,7 +45,7 @@ def test_no_nan_256_envs_two_seconds_random_targets(env, batched):
   for _ in range(steps):
     key, k = jax.random.split(key)
     s = batched.step(s, jax.random.uniform(k, (n, 10), minval=-1.0, maxval=1.0))
-    finite &= bool(jnp.all(jnp.isfinite(s.pipeline_state.qpos)) & jnp.all(jnp.isfinite(s.obs)))
+    finite &= bool(jnp.all(jnp.isfinite(s.pipeline_state.qpos)) & (jnp.max(s.metrics["diverged"]) == 0))
   assert finite
   # Random targets really moved the robot (not a frozen state).
   assert float(jnp.std(s.pipeline_state.qpos[:, 2])) > 1e-3

@@ -173,7 +173,16 @@ class LowLevel(base.CassieEnv):
     to its end whatever the commands (the latch). ``v_cmd`` (2,) is clipped
     to ``command_range`` and latched at the start of the hop.
     """
-    lay, cfg = self.layout, self.config
+    plan = self.plan_step(state, action, jump, v_cmd)
+    data = self.physics_step(state.pipeline_state, plan["targets"], plan["push"])
+    return self.complete_step(state, plan, data)
+
+  def plan_step(self, state: base.State, action: jax.Array, jump: jax.Array, v_cmd: jax.Array) -> dict:
+    """The part of :meth:`command_step` before the physics: commands and
+    latch, the PD targets and the push of this control period. Split out so
+    that another simulator (C MuJoCo, :mod:`cassie_mjx.sim2sim`) can run the
+    physics in between."""
+    cfg = self.config
     info = state.info
     data0 = state.pipeline_state
     start = (info["mode"] == 0) & jump
@@ -192,12 +201,19 @@ class LowLevel(base.CassieEnv):
     push_on = jax.random.uniform(k_push) < cfg.push_prob
     pf = jax.random.uniform(k_pf, (2,), minval=-cfg.push_force, maxval=cfg.push_force)
     push = jnp.concatenate([jnp.where(push_on, pf, 0.0), jnp.zeros(4)])
-    data = self.physics_step(data0, targets, push)
+    return {"info": dict(info, rng=rng), "action": action, "row": row, "targets": targets, "push": push,
+            "start": start, "noise_key": k_noise}
 
+  def complete_step(self, state: base.State, plan: dict, data) -> base.State:
+    """The part of :meth:`command_step` after the physics (``data``):
+    phase, reward terms, termination, metrics and observation."""
+    lay, cfg = self.layout, self.config
+    info, action, row, start = plan["info"], plan["action"], plan["row"], plan["start"]
+    mode, phase = info["mode"], info["phase"]
     # Advance the phase; a finished hop returns to standing.
     next_phase = jnp.where(mode > 0, phase + 1, 0)
     done_hop = (mode > 0) & (next_phase >= self.n_jump)
-    info = dict(info, rng=rng, phase=jnp.where(done_hop, 0, next_phase),
+    info = dict(info, phase=jnp.where(done_hop, 0, next_phase),
                 mode=jnp.where(done_hop, 0, mode),
                 origin=jnp.where(done_hop, data.qpos[0:2], info["origin"]),
                 stand_timer=info["stand_timer"] - (mode == 0).astype(jnp.int32))
@@ -218,7 +234,7 @@ class LowLevel(base.CassieEnv):
                     "jumps": start.astype(jnp.float32),  # summed per episode = hops started
                     # summed per episode = control steps with both soles > 5 cm up
                     "flight": (jnp.min(feet) - reference.FOOT_SITE_REST > 0.05).astype(jnp.float32)})
-    obs = self._obs(data, info, k_noise)
+    obs = self._obs(data, info, plan["noise_key"])
     return self.finish_step(state, data, obs, reward, fall.astype(jnp.float32), metrics, info)
 
   # -- reward -----------------------------------------------------------------

@@ -1,0 +1,132 @@
+"""Sim-to-sim: the same policy, commands and seeds in MJX and in C MuJoCo.
+
+    python -m cassie_mjx.sim2sim [POLICY] [--episodes 32] [--seconds 10]
+
+A policy trained in MJX may exploit MJX's solver; C MuJoCo (``mujoco.MjData``,
+the same compiled ``MjModel``, the same 16 substeps per 30 Hz control step)
+is the reference it should transfer to. The task logic (commands, latch,
+reference, observation, reward, termination) is the env's own jitted code
+(:meth:`LowLevel.plan_step` / :meth:`LowLevel.complete_step`); only the
+physics of each control period differs: ``mjx.step`` x 16 against
+``mujoco.mj_step`` x 16 (the C state is handed back to the task code through
+``mjx.put_data``).
+
+The report: for each engine, the share of episodes that stand for the whole
+time, the mean time to a fall, and the pelvis-position gap between the two
+after 1 s (or at the end of shorter runs), over the episodes standing in both. Domain randomisation is off in both (C MuJoCo runs the nominal
+model).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import cassie_mjx  # noqa: F401  (XLA flags, compat)
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from cassie_mjx import policy as policy_io
+from cassie_mjx import randomize
+from cassie_mjx.envs import dodge, low_level
+
+
+def _env():
+  return low_level.LowLevel(low_level.LowLevelConfig(randomization=randomize.DomainRandomization(enabled=False),
+                                                     push_prob=0.0))
+
+
+def run(policy_dir, episodes: int = 32, seconds: float = 10.0, seed: int = 0) -> dict:
+  """Stands for ``seconds`` in both engines; returns per-engine figures."""
+  env = _env()
+  act = policy_io.load_frozen(policy_dir, observation_size=env.observation_size)
+  T = int(round(seconds / env.dt))
+  keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+  no_jump, zero_v = jnp.array(False), jnp.zeros(2)
+
+  # MJX: the env's own step, batched.
+  def mjx_episode(key):
+    s = env.reset(key)
+
+    def body(s, _):
+      s2 = env.command_step(s, act(s.obs), no_jump, zero_v)
+      return s2, (s2.done, s2.pipeline_state.qpos[0:3])
+
+    _, (done, pos) = jax.lax.scan(body, s, None, length=T)
+    return done, pos
+
+  done_m, pos_m = jax.jit(jax.vmap(mjx_episode))(keys)
+
+  # C MuJoCo: the same task code around mujoco.mj_step.
+  reset = jax.jit(env.reset)
+  plan = jax.jit(lambda s: env.plan_step(s, act(s.obs), no_jump, zero_v))
+  complete = jax.jit(env.complete_step)
+  m = env.mj_model
+  pelvis = env._pelvis_body  # pylint: disable=protected-access
+  done_c = np.zeros((episodes, T))
+  pos_c = np.zeros((episodes, T, 3))
+  for i in range(episodes):
+    s = reset(keys[i])
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(s.pipeline_state.qpos)
+    d.qvel[:] = np.asarray(s.pipeline_state.qvel)
+    d.ctrl[:] = np.asarray(s.pipeline_state.ctrl)
+    mujoco.mj_forward(m, d)
+    for t in range(T):
+      p = plan(s)
+      lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
+      d.ctrl[:] = np.clip(np.asarray(p["targets"]), lo, hi)
+      d.xfrc_applied[:] = 0.0
+      d.xfrc_applied[pelvis] = np.asarray(p["push"])
+      for _ in range(env.n_substeps):
+        mujoco.mj_step(m, d)
+      s = complete(s, p, mjx.put_data(m, d))
+      done_c[i, t] = float(s.done)
+      pos_c[i, t] = d.qpos[0:3]
+      if s.done:
+        done_c[i, t:] = 1.0
+        pos_c[i, t:] = d.qpos[0:3]
+        break
+  done_m, pos_m = np.asarray(done_m), np.asarray(pos_m)
+
+  def figures(done):
+    fell = done.max(1) > 0
+    t_fall = np.where(fell, done.argmax(1) + 1, T) * env.dt
+    return {"stand_success": float((~fell).mean()), "mean_time_to_fall_s": float(t_fall.mean())}
+
+  one_s = min(int(round(1.0 / env.dt)), T) - 1
+  both_up = (done_m[:, one_s] == 0) & (done_c[:, one_s] == 0)
+  gap = np.linalg.norm(pos_m[:, one_s] - pos_c[:, one_s], axis=-1)
+  return {"policy": str(policy_dir), "episodes": episodes, "seconds": seconds, "seed": seed,
+          "device": str(jax.devices()[0]), "mjx": figures(done_m), "c_mujoco": figures(done_c),
+          "pelvis_gap_m": {"at_s": (one_s + 1) * env.dt, "episodes": int(both_up.sum()),
+                           "mean": float(gap[both_up].mean()) if both_up.any() else float("nan"),
+                           "max": float(gap[both_up].max()) if both_up.any() else float("nan")}}
+
+
+def main(argv=None):
+  ap = argparse.ArgumentParser(prog="python -m cassie_mjx.sim2sim", description=__doc__.split("\n\n")[0])
+  ap.add_argument("policy", nargs="?", default=str(dodge.DEFAULT_LOW_LEVEL), help="π_L policy folder")
+  ap.add_argument("--episodes", type=int, default=32)
+  ap.add_argument("--seconds", type=float, default=10.0)
+  ap.add_argument("--seed", type=int, default=0)
+  ap.add_argument("--json", default=None, help="also write the figures here")
+  args = ap.parse_args(argv)
+  if args.episodes < 1 or not args.seconds > 0:
+    ap.error("--episodes must be >= 1 and --seconds > 0")
+  try:
+    res = run(args.policy, args.episodes, args.seconds, args.seed)
+  except (FileNotFoundError, ValueError) as e:
+    ap.exit(2, f"sim2sim: error: {e}\n")
+  print(json.dumps(res, indent=2))
+  if args.json:
+    with open(args.json, "w") as f:
+      json.dump(res, f, indent=2)
+
+
+if __name__ == "__main__":
+  main(sys.argv[1:])

@@ -1,0 +1,29 @@
+"""Sim-to-sim: the env's task code around C MuJoCo's mj_step reproduces the
+MJX rollout of the same policy and seeds (short horizon, tiny batch)."""
+
+import numpy as np
+import pytest
+
+from cassie_mjx import bench, sim2sim
+
+
+def test_c_mujoco_and_mjx_agree_under_the_same_policy(pi_low):
+  res = sim2sim.run(pi_low, episodes=2, seconds=0.3, seed=0)
+  for engine in ("mjx", "c_mujoco"):
+    assert set(res[engine]) == {"stand_success", "mean_time_to_fall_s"}
+    assert 0.0 <= res[engine]["stand_success"] <= 1.0
+  gap = res["pelvis_gap_m"]
+  assert gap["episodes"] == 2 and gap["at_s"] == pytest.approx(0.3)  # nobody falls within 0.3 s
+  assert gap["max"] < 5e-3  # the same physics within 5 mm (docs/model.md: 0.12 mm after 1 s of PD)
+  assert np.isfinite(gap["mean"])
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--tasks", "walk"], "--tasks: unknown"),
+    (["--envs", "0"], "--envs needs batch sizes >= 1"),
+    (["--envs", "a,b"], "--envs must be comma-separated integers"),
+])
+def test_bench_refuses_bad_arguments(args, message, capsys):
+  with pytest.raises(SystemExit):
+    bench.main(args)
+  assert message in capsys.readouterr().err
