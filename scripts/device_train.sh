@@ -12,6 +12,12 @@
 #
 # Wheels: if .whl/ exists (see shared/device/README.md) they are installed
 # into /tmp/site first.
+#
+# Compilation cache: if .jax_cache_gpu/cache.tgz exists (carry it with the
+# wheels), the JAX persistent cache starts from it, so a command on the same
+# GPU kind and jax version skips the ~2 min compile of the training epoch;
+# the cache is packed back into $OUT/jaxcache.tgz when it fits the 16 MiB a
+# returned file may have (copy it to .jax_cache_gpu/cache.tgz afterwards).
 set -u
 CONFIG=$1; SECS=$2; SEED=${3:-}
 shift 3 2>/dev/null || shift $#
@@ -21,6 +27,8 @@ if [ -d .whl ]; then
   export PYTHONPATH=/tmp/site:$PWD
 fi
 export PYTHONUNBUFFERED=1 JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache
+mkdir -p /tmp/jaxcache
+[ -f .jax_cache_gpu/cache.tgz ] && tar xzf .jax_cache_gpu/cache.tgz -C /tmp/jaxcache
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 NAME=$(basename "$CONFIG" .yaml)
 RUN=/tmp/runs/$NAME
@@ -37,4 +45,6 @@ timeout $((SECS + 45)) python3 train.py "${ARGS[@]}" --time-budget "$SECS" "$@" 
 ls -d "$RUN"/checkpoints/[0-9]* 2>/dev/null | sort | head -n -1 | xargs -r rm -rf
 tar czf "$OUT/$NAME.tgz" -C /tmp/runs "$NAME"
 cp "$RUN/progress.csv" "$OUT/" 2>/dev/null
+tar czf /tmp/jaxcache.tgz -C /tmp/jaxcache . && [ "$(stat -c %s /tmp/jaxcache.tgz)" -lt 16000000 ] \
+  && cp /tmp/jaxcache.tgz "$OUT/" || echo "compilation cache too large to bring back"
 ls -la "$OUT"

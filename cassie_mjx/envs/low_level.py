@@ -44,7 +44,12 @@ class RewardScales:
   pelvis_vel: float = 0.2
   pelvis_pos: float = 0.1
   orientation: float = 0.15
-  feet_height: float = 0.15
+  feet_height: float = 0.3
+  # 1 while the reference is in flight and both soles are > 5 cm up. Added
+  # after measuring that a 12 M-step policy trained without it (and with
+  # feet_height 0.15) keeps both feet on the floor through every hop: the
+  # tracking terms paid too little for the risk of leaving the ground.
+  flight: float = 0.5
   torque: float = -0.02
   action_rate: float = -0.02
   impact: float = -0.05
@@ -260,6 +265,7 @@ class LowLevel(base.CassieEnv):
         "pelvis_pos": jnp.exp(-3.0 * jnp.sum(jnp.square(data.qpos[0:2] - p_ref))),
         "orientation": jnp.exp(-10.0 * jnp.sum(jnp.square(grav[0:2])) - 3.0 * jnp.square(yaw)),
         "feet_height": jnp.exp(-40.0 * jnp.sum(jnp.square(feet - self._r_foot[row]))),
+        "flight": (1.0 - self._r_stance[row]) * (jnp.min(feet) - reference.FOOT_SITE_REST > 0.05),
         "torque": jnp.mean(jnp.square(force)),
         "action_rate": jnp.sum(jnp.square(action - last_action)),
         "impact": jnp.sum(jnp.square(jnp.minimum(vfz, 0.0)) * (feet < 0.05)),
