@@ -88,7 +88,7 @@ def test_low_level_trained_with_other_action_scale_is_refused(pi_low, tmp_path):
   shutil.copytree(pi_low, pol)
   (pol / "task.yaml").write_text(yaml.safe_dump({"task": "low_level", "env": {"action_scale": 0.5}}))
   with pytest.raises(ValueError, match="low_level.action_scale: .* trained with 0.5, the dodging env has 0.3"):
-    dodge.check_low_level_match(dodge.DodgeConfig(low_level_policy=str(pol)))
+    dodge.DodgeConfig(low_level_policy=str(pol))  # checked when the config is built
   (pol / "task.yaml").write_text(yaml.safe_dump({"task": "low_level", "env": {"push_force": 5.0}}))
   dodge.check_low_level_match(dodge.DodgeConfig(low_level_policy=str(pol)))  # DR may differ
 

@@ -116,3 +116,18 @@ def test_jit_vmap_reset_and_step(env, batched, n):
   assert s2.obs.shape == (n, env.observation_size)
   assert bool(jnp.all(jnp.isfinite(s2.obs)))
   assert not np.allclose(np.asarray(s.pipeline_state.qpos), np.asarray(s2.pipeline_state.qpos))
+
+
+def test_same_seed_gives_bit_identical_rollouts_on_cpu(batched):
+  """Determinism: the same keys and actions give the same bits (CPU); a
+  different seed gives a different episode."""
+  def run(seed):
+    s = batched.reset(batched.keys(64, seed=seed))  # a batch size other tests compile too
+    key = jax.random.PRNGKey(seed)
+    for _ in range(3):
+      key, k = jax.random.split(key)
+      s = batched.step(s, jax.random.uniform(k, (64, 10), minval=-1.0, maxval=1.0))
+    return np.asarray(s.pipeline_state.qpos), np.asarray(s.obs)
+  a, b, c = run(7), run(7), run(8)
+  assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+  assert not np.array_equal(a[0], c[0])

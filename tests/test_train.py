@@ -86,6 +86,16 @@ def test_truncated_policy_file_is_reported(run, tmp_path):
     (["configs/quickstart_low_level_cpu.yaml", "--set", "task=fly"], "unknown task 'fly'"),
     (["configs/quickstart_low_level_cpu.yaml", "--set", "env.command_range=5"], "command_range must be in"),
     (["--resume", "/nonexistent/run"], "not a run directory"),
+    (["configs/quickstart_low_level_cpu.yaml", "--time-budget", "-5"], "--time-budget must be > 0"),
+    (["configs/quickstart_low_level_cpu.yaml", "--set", "ppo.num_envs"], "expected key=value"),
+    (["configs/quickstart_low_level_cpu.yaml", "--set", "ppo.num_envs=lots"], "ppo.num_envs: expected an integer"),
+    (["configs/quickstart_low_level_cpu.yaml", "--set", "ppo.discounting=1.5"], "ppo.discounting must be in (0, 1]"),
+    (["configs/quickstart_low_level_cpu.yaml", "--set", "ppo.batch_size=7"], "must be a multiple of ppo.num_envs"),
+    (["configs/quickstart_low_level_cpu.yaml", "--set", "env.core.scene.timestep=0"], "scene.timestep must be in"),
+    (["configs/quickstart_cpu.yaml", "--set", "env.a_dist_min=20"], "need a_dist_scale > a_dist_min"),
+    (["configs/quickstart_cpu.yaml", "--set", "env.ball_setup.distance=[9, 4]"], "ball_setup.distance must be [low, high]"),
+    (["configs/quickstart_cpu.yaml", "--set", "env.low_level.action_scale=0.5"], "low_level.action_scale: π_L"),
+    (["configs/quickstart_cpu.yaml", "--set", "stop.at_least=high"], "stop.at_least: expected a number"),
 ])
 def test_cli_errors_are_one_line(args, message, capsys, monkeypatch):
   monkeypatch.chdir(training.DEFAULT_CONFIG.parent.parent)
@@ -94,6 +104,16 @@ def test_cli_errors_are_one_line(args, message, capsys, monkeypatch):
   assert e.value.code == 2
   err = capsys.readouterr().err.strip().splitlines()
   assert len(err) == 1 and message in err[0], err
+
+
+def test_malformed_yaml_is_reported_with_its_line(tmp_path, capsys):
+  bad = tmp_path / "bad.yaml"
+  bad.write_text("task: low_level\nppo: {num_envs: 8\n")
+  with pytest.raises(SystemExit) as e:
+    training.main([str(bad)])
+  assert e.value.code == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert len(err) == 1 and "malformed YAML (line" in err[0]
 
 
 def test_resolve_rejects_bad_env_key():

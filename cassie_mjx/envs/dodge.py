@@ -82,6 +82,7 @@ class DodgeConfig:
       raise ValueError(f"low_level_policy: no policy folder (network.json) at {self.low_level_policy}; "
                        "the package ships one in cassie_mjx/assets/policies/low_level, or train one "
                        "with configs/low_level.yaml (docs/low_level.md)")
+    check_low_level_match(self)
     if not self.a_dist_scale > self.a_dist_min > 0:
       raise ValueError(f"need a_dist_scale > a_dist_min > 0, got a_dist_scale={self.a_dist_scale}, "
                        f"a_dist_min={self.a_dist_min}")
@@ -121,7 +122,6 @@ class Dodge(base.CassieEnv):
     self._pelvis_body = self.ll._pelvis_body  # pylint: disable=protected-access
     self.config = config
     self.pi_low = policy_io.load_frozen(config.low_level_policy, observation_size=self.ll.observation_size)
-    check_low_level_match(config)
 
   # The DR wrapper swaps ``sys`` on this env: keep the low level in sync.
   @property
