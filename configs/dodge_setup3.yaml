@@ -10,7 +10,8 @@ ppo:
   num_timesteps: 60_000_000
   num_envs: 8192
   episode_length: 1000
-  num_evals: 10
+  num_evals: 21          # a checkpoint (and a stop check) every 1/20 of the budget
+  run_evals: false       # training-episode metrics: no 1000-step evaluation rollouts
   num_eval_envs: 1024
   learning_rate: 3.0e-4
   entropy_cost: 1.0e-2
