@@ -5,6 +5,7 @@
   ``--setup``): metrics against the scripted and never-jump baselines, the
   report's Table 1, figures, success maps, strips, GIF and ``index.md``
   (:mod:`cassie_mjx.eval_dodge`);
+* a curriculum run directory: its last stage that has exported a policy;
 * a low-level policy (π_L): the stand / single-hop / five-hop protocols
   (:mod:`cassie_mjx.eval_low_level`).
 
@@ -45,6 +46,14 @@ def main(argv=None):
   ap.add_argument("--no-render", action="store_true", help="dodging policies: skip strips and GIFs")
   args = ap.parse_args(argv)
   target = pathlib.Path(args.target)
+  if (target / "curriculum.yaml").is_file():  # a curriculum: its last stage with a policy
+    import yaml  # pylint: disable=import-outside-toplevel
+    stages = [target / st["name"] for st in yaml.safe_load((target / "curriculum.yaml").read_text())["stages"]]
+    done = [d for d in stages if (d / "policy" / "network.json").exists()]
+    if not done:
+      ap.exit(2, f"eval.py: error: curriculum {target} has no stage with an exported policy yet\n")
+    target = done[-1]
+    print(f"evaluating the curriculum's last trained stage: {target}")
   pol = target / "policy" if (target / "policy" / "network.json").exists() else target
   if not (pol / "network.json").exists():
     ap.exit(2, f"eval.py: error: {target} is neither a run directory with policy/ nor a policy folder "
