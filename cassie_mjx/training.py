@@ -138,6 +138,23 @@ def latest_checkpoint(run_dir: pathlib.Path) -> pathlib.Path | None:
   return max(done, key=lambda p: int(p.name)) if done else None
 
 
+def devices_used(p: PPOConfig) -> int:
+  """How many devices Brax PPO will train on (all local ones, or at most
+  ``ppo.max_devices_per_host``), times the number of processes; raises a
+  ``ConfigError`` when ``ppo.num_envs`` (or ``num_eval_envs``) does not split
+  evenly over them."""
+  local = jax.local_device_count()
+  n = min(local, p.max_devices_per_host) if p.max_devices_per_host else local
+  total = n * jax.process_count()
+  for name in ("num_envs", "num_eval_envs"):
+    v = getattr(p, name)
+    if v % total:
+      raise cfgmod.ConfigError(f"ppo.{name} ({v}) must be a multiple of the {total} devices training uses "
+                               f"({jax.process_count()} process(es) x {n}); set ppo.{name} or "
+                               "ppo.max_devices_per_host")
+  return total
+
+
 def _network_factory(ppo_cfg: PPOConfig):
   from brax.training.agents.ppo import networks as ppo_networks
   return functools.partial(ppo_networks.make_ppo_networks,
@@ -294,9 +311,10 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   from brax.training.agents.ppo import train as ppo
   from cassie_mjx import randomize
 
+  p = cfg.ppo
+  devices_used(p)
   env_cls, _ = envs.get(cfg.task)
   env = env_cls(env_cfg)
-  p = cfg.ppo
   run_dir.mkdir(parents=True, exist_ok=True)
   (run_dir / "config.yaml").write_text(yaml.safe_dump(cfgmod.to_dict(cfg), sort_keys=False))
   ckpt_dir = run_dir / "checkpoints"
@@ -369,6 +387,15 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   return make_policy, params, reason is not None
 
 
+def _maybe_init_distributed() -> None:
+  """Multi-host runs: ``jax.distributed.initialize()`` when the coordinator
+  is given in the environment (JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES,
+  JAX_PROCESS_ID; see docs/performance.md)."""
+  import os  # pylint: disable=import-outside-toplevel
+  if os.environ.get("JAX_COORDINATOR_ADDRESS"):
+    jax.distributed.initialize()
+
+
 def main(argv=None) -> None:
   ap = argparse.ArgumentParser(prog="train.py", description="Train a cassie-mjx policy with Brax PPO.")
   ap.add_argument("config", nargs="?", default=str(DEFAULT_CONFIG),
@@ -380,6 +407,7 @@ def main(argv=None) -> None:
   ap.add_argument("--time-budget", type=float, metavar="SECONDS",
                   help="stop cleanly after the last checkpoint that fits in this wall time (then resume)")
   args = ap.parse_args(argv)
+  _maybe_init_distributed()
 
   if args.time_budget is not None and not args.time_budget > 0:
     ap.exit(2, f"train.py: error: --time-budget must be > 0 seconds, got {args.time_budget}\n")
@@ -412,6 +440,11 @@ def main(argv=None) -> None:
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = pathlib.Path(args.run_dir) if args.run_dir else pathlib.Path("runs") / f"{name}-{stamp}"
   print(f"run directory: {run_dir}  (devices: {jax.devices()})")
+  try:
+    for st in (stages or [{"config": cfgmod.to_dict(cfg)}]):
+      devices_used(resolve(st["config"])[0].ppo)
+  except cfgmod.ConfigError as e:
+    ap.exit(2, f"train.py: error: {e}\n")
   if stages is not None:
     curriculum.run(run_dir, stages, resume=bool(args.resume), time_budget=args.time_budget)
   else:

@@ -156,3 +156,14 @@ def test_default_quickstart_uses_the_shipped_low_level_policy():
       (pathlib.Path(training.__file__).resolve().parent / "assets" / "policies" / "low_level")
   from cassie_mjx.envs import dodge
   dodge.check_low_level_match(env_cfg)  # the shipped π_L was trained with these settings
+
+
+def test_num_envs_must_split_over_the_devices(monkeypatch):
+  p = training.PPOConfig(num_envs=32, num_eval_envs=32, batch_size=32)
+  assert training.devices_used(p) == 1  # this CPU
+  import jax
+  monkeypatch.setattr(jax, "local_device_count", lambda: 3)
+  with pytest.raises(config.ConfigError, match=r"ppo.num_envs \(32\) must be a multiple of the 3 devices"):
+    training.devices_used(p)
+  assert training.devices_used(training.PPOConfig(num_envs=32, num_eval_envs=32, batch_size=32,
+                                                  max_devices_per_host=2)) == 2
