@@ -65,3 +65,25 @@ def test_scripted_baseline_jumps_at_the_kinematic_moment(cfg):
 def test_bad_setup_is_refused():
   with pytest.raises(ValueError, match="--setup must be 1, 2 or 3"):
     eval_dodge.setup_config(4)
+
+
+def _eval_cli():
+  import importlib.util
+  from cassie_mjx import training
+  spec = importlib.util.spec_from_file_location("eval_cli", training.DEFAULT_CONFIG.parent.parent / "eval.py")
+  mod = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(mod)
+  return mod
+
+
+@pytest.mark.parametrize("extra, message", [
+    ([], "a bare dodging policy needs --setup 1, 2 or 3"),
+    (["--setup", "4"], "--setup must be 1, 2 or 3, got 4"),
+    (["--setup", "1", "--episodes", "0"], "--episodes must be >= 1"),
+])
+def test_eval_cli_errors_for_dodging_policies(pi_high, extra, message, capsys):
+  with pytest.raises(SystemExit) as e:
+    _eval_cli().main([str(pi_high)] + extra)
+  assert e.value.code == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert len(err) == 1 and message in err[0]
