@@ -46,6 +46,20 @@ def test_reward_table_and_latch(env, fns):
   # jump & d > a_dist: reward 0 (the raw a_ref counts, not the latched hop).
   s3 = step(s2, jnp.array([1.0, 0.0, 0.0, -1.0]))
   assert float(s3.reward) == 0.0
+  assert float(s3.metrics["reward/agreement"]) == 0.0 and float(s2.metrics["reward/agreement"]) == 1.0
+
+
+def test_optional_dodge_and_collision_terms(pi_low):
+  terms = dodge.reward_terms(jnp.array(0.5), jnp.array(2.0), jnp.array(3.0), jnp.array(True), jnp.array(False))
+  assert {k: float(v) for k, v in terms.items()} == {"agreement": 1.0, "dodge": 1.0, "collision": 0.0}
+  report = dodge.DodgeConfig(low_level_policy=pi_low)
+  shaped = dodge.DodgeConfig(low_level_policy=pi_low, dodge_bonus=10.0, collision_penalty=5.0)
+  assert float(dodge.total_reward(terms, report)) == 1.0  # the report's reward by default
+  assert float(dodge.total_reward(terms, shaped)) == 11.0
+  hit = dodge.reward_terms(jnp.array(-1.0), jnp.array(0.3), jnp.array(1.0), jnp.array(False), jnp.array(True))
+  assert float(dodge.total_reward(hit, shaped)) == -5.0  # stood while d <= a_dist, and was hit
+  with pytest.raises(ValueError, match="dodge_bonus and collision_penalty must be >= 0"):
+    dodge.DodgeConfig(low_level_policy=pi_low, collision_penalty=-1.0)
 
 
 def test_histories_update_every_third_step(env, fns):

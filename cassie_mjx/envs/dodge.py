@@ -13,7 +13,9 @@ Action a_H in [-1, 1]^4 = [a_ref, v_x, v_y, a_dist]:
 
 Reward (0 or 1): 1 when the hop decision agrees with the threshold, i.e.
 ``(a_ref >= 0) == (d <= a_dist)``, d the ball-pelvis distance (Euclidean; or
-squared with ``squared_distance``).
+squared with ``squared_distance``). Optional, off by default: ``dodge_bonus``
+once when the ball passes untouched, ``-collision_penalty`` at a contact
+(:func:`reward_terms`; each term is logged as ``reward/<name>``).
 
 Observation: ball position relative to the pelvis, ball velocity, Cassie's
 observable state (the low-level sensors), π_L's mode and phase, and 1 s
@@ -76,6 +78,11 @@ class DodgeConfig:
   a_dist_min: float = 1.0
   squared_distance: bool = False
   pass_margin: float = 0.5  # the ball has passed when this far beyond the pelvis (m)
+  # Optional terms beyond the report (0 = the report's reward). Measured in
+  # the CPU quickstart: the 0/1 agreement reward can rise while the dodge
+  # rate falls, because it pays for consistency, not for dodging.
+  dodge_bonus: float = 0.0  # added once, when the ball has passed untouched
+  collision_penalty: float = 0.0  # subtracted once, at the contact that ends the episode
 
   def __post_init__(self):
     if not (pathlib.Path(self.low_level_policy) / "network.json").is_file():
@@ -83,6 +90,9 @@ class DodgeConfig:
                        "the package ships one in cassie_mjx/assets/policies/low_level, or train one "
                        "with configs/low_level.yaml (docs/low_level.md)")
     check_low_level_match(self)
+    if self.dodge_bonus < 0 or self.collision_penalty < 0:
+      raise ValueError(f"dodge_bonus and collision_penalty must be >= 0, got {self.dodge_bonus}, "
+                       f"{self.collision_penalty}")
     if not self.a_dist_scale > self.a_dist_min > 0:
       raise ValueError(f"need a_dist_scale > a_dist_min > 0, got a_dist_scale={self.a_dist_scale}, "
                        f"a_dist_min={self.a_dist_min}")
@@ -106,6 +116,19 @@ def check_low_level_match(config: "DodgeConfig") -> None:
     raise ValueError(f"low_level.{bad[0]}: π_L at {config.low_level_policy} was trained with "
                      f"{getattr(trained, bad[0])!r}, the dodging env has {getattr(config.low_level, bad[0])!r} "
                      f"(set env.low_level.{bad[0]} to match)")
+
+
+def reward_terms(a_ref, d, a_dist, passed, hit) -> dict:
+  """The dodging reward as named terms (each logged as ``reward/<name>``):
+  ``agreement`` is the report's 0/1 table, 1 when ``(a_ref >= 0) == (d <=
+  a_dist)``; ``dodge`` and ``collision`` are the optional events, weighted
+  by ``dodge_bonus`` and ``-collision_penalty``."""
+  return {"agreement": jnp.where((a_ref >= 0.0) == (d <= a_dist), 1.0, 0.0),
+          "dodge": jnp.asarray(passed, jnp.float32), "collision": jnp.asarray(hit, jnp.float32)}
+
+
+def total_reward(terms: dict, cfg: "DodgeConfig"):
+  return terms["agreement"] + cfg.dodge_bonus * terms["dodge"] - cfg.collision_penalty * terms["collision"]
 
 
 class Dodge(base.CassieEnv):
@@ -171,7 +194,7 @@ class Dodge(base.CassieEnv):
             "crossed": jnp.zeros(()), "passed": jnp.zeros(()), "ball_dir": -jnp.array(
                 [jnp.cos(angle), jnp.sin(angle), 0.0]), "r0": r0, "speed": speed}
     metrics = {k: jnp.zeros(()) for k in ("dodged", "collision", "fall", "jumps", "a_dist_first", "vy_abs",
-                                          "diverged")}
+                                          "diverged", "reward/agreement", "reward/dodge", "reward/collision")}
     return base.State(data, self._obs(data, info), jnp.zeros(()), jnp.zeros(()), metrics, info)
 
   def decode_action(self, action):
@@ -197,13 +220,14 @@ class Dodge(base.CassieEnv):
     started = was_standing & (ll_out.info["jumps"] > info["ll"]["jumps"])
 
     d = self._distance(data)
-    reward = jnp.where((a_ref >= 0.0) == (d <= a_dist), 1.0, 0.0)
     hit = robot.ball_contact(lay, data)
     fall = self.ll.fallen(data, self.ll.config.fall_height)
     rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
     beyond = jnp.dot(rel, info["ball_dir"]) > cfg.pass_margin
     newly_passed = beyond & (info["passed"] == 0) & ~hit
     first_cross = (d <= a_dist) & (info["crossed"] == 0)
+    terms = reward_terms(a_ref, d, a_dist, newly_passed, hit)
+    reward = total_reward(terms, cfg)
     t = info["t"] + 1
     roll = (t % HIST_EVERY) == 0
 
@@ -222,6 +246,7 @@ class Dodge(base.CassieEnv):
         "jumps": started.astype(jnp.float32),
         "a_dist_first": jnp.where(first_cross, a_dist, 0.0),
         "vy_abs": jnp.where(started, jnp.abs(v[1]), 0.0),
+        **{f"reward/{k}": v for k, v in terms.items()},
     }
     done = (hit | fall).astype(jnp.float32)
     return self.finish_step(state, data, self._obs(data, info), reward, done, metrics, info)
