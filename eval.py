@@ -21,12 +21,18 @@ import cassie_mjx  # noqa: F401
 
 
 def _kind(target: pathlib.Path, pol: pathlib.Path):
-  """('dodge' | 'low_level', setup or None) of a run dir or policy folder."""
+  """(task name, the run's config mapping or None) of a run dir or policy
+  folder: from the run's ``config.yaml``, else the policy's ``task.yaml``
+  (written by train.py), else the policy's observation size."""
+  import yaml  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import training  # pylint: disable=import-outside-toplevel
   cfg_file = target / "config.yaml"
   if cfg_file.exists():
-    import yaml  # pylint: disable=import-outside-toplevel
     data = yaml.safe_load(cfg_file.read_text()) or {}
     return data.get("task"), data
+  task_file = pol / training.TASK_FILE
+  if task_file.exists():
+    return (yaml.safe_load(task_file.read_text()) or {}).get("task"), None
   spec = json.loads((pol / "network.json").read_text())
   from cassie_mjx.envs import low_level  # pylint: disable=import-outside-toplevel
   n_low = low_level.LowLevel().observation_size
@@ -46,10 +52,9 @@ def main(argv=None):
   ap.add_argument("--no-render", action="store_true", help="dodging policies: skip strips and GIFs")
   args = ap.parse_args(argv)
   target = pathlib.Path(args.target)
-  if (target / "curriculum.yaml").is_file():  # a curriculum: its last stage with a policy
-    import yaml  # pylint: disable=import-outside-toplevel
-    stages = [target / st["name"] for st in yaml.safe_load((target / "curriculum.yaml").read_text())["stages"]]
-    done = [d for d in stages if (d / "policy" / "network.json").exists()]
+  from cassie_mjx import curriculum  # pylint: disable=import-outside-toplevel
+  if (target / curriculum.CURRICULUM_FILE).is_file():  # a curriculum: its last stage with a policy
+    done = [d for d in curriculum.stage_dirs(target) if (d / "policy" / "network.json").exists()]
     if not done:
       ap.exit(2, f"eval.py: error: curriculum {target} has no stage with an exported policy yet\n")
     target = done[-1]

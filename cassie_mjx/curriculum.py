@@ -119,6 +119,12 @@ def run(run_dir: pathlib.Path, stages: list[dict], resume: bool = False,
   return True
 
 
+def stage_dirs(run_dir: pathlib.Path) -> list[pathlib.Path]:
+  """The stage run directories of a curriculum run directory, in order."""
+  data = cfgmod.load_yaml(pathlib.Path(run_dir) / CURRICULUM_FILE)
+  return [pathlib.Path(run_dir) / st["name"] for st in data["stages"]]
+
+
 def load_stages(run_dir: pathlib.Path, overrides: list[str] = ()) -> list[dict[str, Any]]:
   """The resolved stages stored in a curriculum run directory (for --resume)."""
   data = cfgmod.load_yaml(pathlib.Path(run_dir) / CURRICULUM_FILE)

@@ -162,7 +162,6 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   learned = policy_io.load_frozen(policy_dir, observation_size=obs_size)
   actors = [learned, scripted_policy(env), never_policy(env)]
   T = int(episode_length or 1000)
-  rng = np.random.default_rng(seed)
 
   # Main episodes: balls from the setup's ranges, the same for every controller.
   sample = jax.jit(jax.vmap(env.sample_ball))
@@ -184,7 +183,6 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   if setup == 3:
     for th in FIG4_ANGLES:
       add(f"theta_{th:.3f}", 0, np.tile([6.0, 3.0, th], (1, 1)))
-  del rng
   traj = rollout(env, actors, np.asarray(ctrl), np.asarray(balls), T, seed)
 
   results = {"policy": str(policy_dir), "setup": setup, "episodes": episodes, "seed": seed,

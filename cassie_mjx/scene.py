@@ -43,8 +43,9 @@ class BallConfig:
   first choice, but measured in the dodging env it rolls *between* Cassie's
   feet when aimed at the pelvis (3 mm clearance: the inner edges of the foot
   capsules are 0.23 m apart), so standing still would dodge it. At 0.28 m it
-  cannot pass, and Cassie must lift its soles above 0.33 m (ball + 5 cm) or
-  step out of its path.
+  cannot pass between the feet of the home stance (a wider stance lets it
+  through: docs/high_level.md), and Cassie must lift its soles above 0.33 m
+  (ball + 5 cm) or step out of its path.
   """
   radius: float = 0.14
   mass: float = 0.6

@@ -67,6 +67,7 @@ def run(policy_dir, episodes: int = 32, seconds: float = 10.0, seed: int = 0) ->
   complete = jax.jit(env.complete_step)
   m = env.mj_model
   pelvis = env._pelvis_body  # pylint: disable=protected-access
+  lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
   done_c = np.zeros((episodes, T))
   pos_c = np.zeros((episodes, T, 3))
   for i in range(episodes):
@@ -78,7 +79,6 @@ def run(policy_dir, episodes: int = 32, seconds: float = 10.0, seed: int = 0) ->
     mujoco.mj_forward(m, d)
     for t in range(T):
       p = plan(s)
-      lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
       d.ctrl[:] = np.clip(np.asarray(p["targets"]), lo, hi)
       d.xfrc_applied[:] = 0.0
       d.xfrc_applied[pelvis] = np.asarray(p["push"])

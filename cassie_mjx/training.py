@@ -28,13 +28,12 @@ import dataclasses
 import datetime
 import functools
 import json
+import math
 import pathlib
 import shutil
 import sys
 import time
 from typing import Any
-
-import math
 
 import cassie_mjx  # noqa: F401  (XLA flags, compat)
 import jax
@@ -119,11 +118,13 @@ class TrainConfig:
 
 
 def resolve(data: dict) -> tuple[TrainConfig, Any]:
-  """Validates a raw config mapping; returns (TrainConfig, task config)."""
+  """Validates a raw config mapping (including that its envs split over the
+  devices training will use); returns (TrainConfig, task config)."""
   cfg = cfgmod.from_dict(TrainConfig, data)
   _, env_cfg_cls = envs.get(cfg.task)
   env_cfg = cfgmod.from_dict(env_cfg_cls, cfg.env, path="env")
   cfg = dataclasses.replace(cfg, env=cfgmod.to_dict(env_cfg))
+  devices_used(cfg.ppo)
   return cfg, env_cfg
 
 
@@ -209,7 +210,10 @@ class _Logger:
     self.t_last = self.t0
     self.last_epoch = 0.0
     self.start_step = start_step
-    self.rows = list(csv.DictReader(open(self.csv_path))) if self.csv_path.exists() else []
+    self.rows = []
+    if self.csv_path.exists():
+      with open(self.csv_path, newline="") as f:
+        self.rows = list(csv.DictReader(f))
     self.pending: dict[str, float] = {}
     try:
       from tensorboardX import SummaryWriter
@@ -312,7 +316,6 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   from cassie_mjx import randomize
 
   p = cfg.ppo
-  devices_used(p)
   env_cls, _ = envs.get(cfg.task)
   env = env_cls(env_cfg)
   run_dir.mkdir(parents=True, exist_ok=True)
@@ -440,11 +443,6 @@ def main(argv=None) -> None:
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = pathlib.Path(args.run_dir) if args.run_dir else pathlib.Path("runs") / f"{name}-{stamp}"
   print(f"run directory: {run_dir}  (devices: {jax.devices()})")
-  try:
-    for st in (stages or [{"config": cfgmod.to_dict(cfg)}]):
-      devices_used(resolve(st["config"])[0].ppo)
-  except cfgmod.ConfigError as e:
-    ap.exit(2, f"train.py: error: {e}\n")
   if stages is not None:
     curriculum.run(run_dir, stages, resume=bool(args.resume), time_budget=args.time_budget)
   else:

@@ -34,6 +34,12 @@ from cassie_mjx import randomize, reference, robot
 from cassie_mjx.envs import base
 
 LOOKAHEAD = (1, 3, 7)
+FLIGHT_CLEARANCE = 0.05  # m: both soles this high = airborne (metric and reward)
+
+
+def both_feet_up(feet_z: jax.Array) -> jax.Array:
+  """Both foot sites more than ``FLIGHT_CLEARANCE`` above their standing height."""
+  return jnp.min(feet_z) - reference.FOOT_SITE_REST > FLIGHT_CLEARANCE
 REF_SIZE = 20
 
 
@@ -238,7 +244,7 @@ class LowLevel(base.CassieEnv):
     metrics.update({"fall": fall.astype(jnp.float32), "hopping": (mode > 0).astype(jnp.float32),
                     "jumps": start.astype(jnp.float32),  # summed per episode = hops started
                     # summed per episode = control steps with both soles > 5 cm up
-                    "flight": (jnp.min(feet) - reference.FOOT_SITE_REST > 0.05).astype(jnp.float32)})
+                    "flight": both_feet_up(feet).astype(jnp.float32)})
     obs = self._obs(data, info, plan["noise_key"])
     return self.finish_step(state, data, obs, reward, fall.astype(jnp.float32), metrics, info)
 
@@ -265,7 +271,7 @@ class LowLevel(base.CassieEnv):
         "pelvis_pos": jnp.exp(-3.0 * jnp.sum(jnp.square(data.qpos[0:2] - p_ref))),
         "orientation": jnp.exp(-10.0 * jnp.sum(jnp.square(grav[0:2])) - 3.0 * jnp.square(yaw)),
         "feet_height": jnp.exp(-40.0 * jnp.sum(jnp.square(feet - self._r_foot[row]))),
-        "flight": (1.0 - self._r_stance[row]) * (jnp.min(feet) - reference.FOOT_SITE_REST > 0.05),
+        "flight": (1.0 - self._r_stance[row]) * both_feet_up(feet),
         "torque": jnp.mean(jnp.square(force)),
         "action_rate": jnp.sum(jnp.square(action - last_action)),
         "impact": jnp.sum(jnp.square(jnp.minimum(vfz, 0.0)) * (feet < 0.05)),
