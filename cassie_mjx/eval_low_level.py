@@ -81,7 +81,7 @@ def rollout(env: low_level.LowLevel, act, script: np.ndarray, seed: int, randomi
   def one(sys, key, cmds):
     if sys is not None:
       env.sys = sys
-    s = env.reset(key)
+    s = env.reset_standing(key)
 
     def body(s, c):
       a = act(s.obs)

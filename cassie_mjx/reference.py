@@ -51,6 +51,9 @@ class JumpConfig:
   absorb_time: float = 0.2
   recover_time: float = 0.3
   foot_peak: float = 0.40
+  # Feet this far either side of the pelvis centre line (m): a ball rolling at
+  # the pelvis then meets a foot instead of passing between the feet.
+  stance_half_width: float = 0.10
   landing_speed_fraction: float = 0.3  # s(t) at the end of absorption
 
   def __post_init__(self):
@@ -73,6 +76,9 @@ class JumpReference:
   stance: np.ndarray  # (n,) 1 where the feet should be on the floor
   motors: np.ndarray  # (n, 10) motor angle reference
   stand_motors: np.ndarray  # (10,) standing motor reference
+  qpos: np.ndarray  # (n, nq) whole-model pose of each row (pelvis at x = y = 0), for resets mid-hop
+  qvel: np.ndarray  # (n, nv) its velocity (hop velocity excluded: it scales with the command)
+  stand_qpos: np.ndarray  # (nq,) standing pose
   stand_height: float
   flight: tuple[int, int]  # [first, last] flight step
 
@@ -192,16 +198,26 @@ class LegIK:
                        f"(error {np.linalg.norm(r[:3]) * 1e3:.1f} mm): out of reach?")
     return x
 
-  def motors_for_leg_length(self, length, x0=None):
-    """All 10 motor angles for both feet straight under the hips at the given
-    pelvis-to-foot-site vertical distance."""
+  def motors_for_leg_length(self, length, x0=None, half_width=0.135):
+    """All 10 motor angles for both feet ``half_width`` either side of the
+    pelvis centre line, ``length`` (pelvis-to-foot-site) below the pelvis."""
     out, sol = [], {}
     for side, sign in (("left", 1.0), ("right", -1.0)):
-      y = sign * 0.135
+      y = sign * half_width
       sol[side] = self.solve(side, np.array([0.0, y, -length]), None if x0 is None else x0[side])
       roll, pitch, knee, foot = sol[side]
       out += [roll, 0.0, pitch, knee, foot]
     return np.array(out), sol
+
+  def qpos_for(self, sol, pelvis_z):
+    """The whole-model pose (loops closed, springs at rest) of an IK
+    solution of :meth:`motors_for_leg_length`, pelvis upright at height
+    ``pelvis_z`` above x = y = 0."""
+    q = self.home.copy()
+    q[2] = pelvis_z
+    for side in ("left", "right"):
+      q = self._set(side, q, sol[side])
+    return q
 
 
 def _profiles(cfg: JumpConfig):
@@ -255,11 +271,21 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
   from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
   ik = LegIK(scene.make_model())
   z, vz, s, travel, fz, stance, flight = _profiles(cfg)
-  motors, x0 = [], None
+  hw = cfg.stance_half_width
+  motors, poses, x0 = [], [], None
   for zi, fi in zip(z, fz):
-    m, x0 = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), x0)
+    m, x0 = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), x0, hw)
     motors.append(m)
-  stand, _ = ik.motors_for_leg_length(cfg.stand_height - FOOT_SITE_REST)
+    poses.append(ik.qpos_for(x0, zi))
+  stand, sol = ik.motors_for_leg_length(cfg.stand_height - FOOT_SITE_REST, None, hw)
+  poses = np.array(poses)
+  # Central differences of the poses (one-sided at the ends) = joint velocities.
+  model = ik.m
+  vel = np.zeros((len(poses), model.nv))
+  for i in range(len(poses)):
+    a, b = max(i - 1, 0), min(i + 1, len(poses) - 1)
+    mujoco.mj_differentiatePos(model, vel[i], (b - a) * cfg.ctrl_dt, poses[a], poses[b])
   return JumpReference(pelvis_z=z, pelvis_vz=vz, speed=s, travel=travel, foot_z=FOOT_SITE_REST + fz,
                        stance=stance, motors=np.array(motors), stand_motors=stand,
+                       qpos=poses, qvel=vel, stand_qpos=ik.qpos_for(sol, cfg.stand_height),
                        stand_height=cfg.stand_height, flight=flight)

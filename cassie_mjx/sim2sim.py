@@ -50,7 +50,7 @@ def run(policy_dir, episodes: int = 32, seconds: float = 10.0, seed: int = 0) ->
 
   # MJX: the env's own step, batched.
   def mjx_episode(key):
-    s = env.reset(key)
+    s = env.reset_standing(key)
 
     def body(s, _):
       s2 = env.command_step(s, act(s.obs), no_jump, zero_v)
@@ -62,7 +62,7 @@ def run(policy_dir, episodes: int = 32, seconds: float = 10.0, seed: int = 0) ->
   done_m, pos_m = jax.jit(jax.vmap(mjx_episode))(keys)
 
   # C MuJoCo: the same task code around mujoco.mj_step.
-  reset = jax.jit(env.reset)
+  reset = jax.jit(env.reset_standing)
   plan = jax.jit(lambda s: env.plan_step(s, act(s.obs), no_jump, zero_v))
   complete = jax.jit(env.complete_step)
   m = env.mj_model

@@ -7,6 +7,7 @@ env:
   command_range: 1.0        # low level must use the same (checked on load)
   stand_gap: [1.0, 5.0]
   push_force: 20.0
+  start_mid_hop: 0.3        # 30 % of training episodes start mid-hop on the reference
 ppo:
   num_timesteps: 200_000_000
   num_envs: 8192

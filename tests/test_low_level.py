@@ -125,3 +125,61 @@ def test_diverged_physics_ends_the_episode_without_nans(ll_env, ll_fns):
   # Exploding (finite but absurd) velocities count as divergence too.
   fast = s.replace(pipeline_state=s.pipeline_state.replace(qvel=s.pipeline_state.qvel.at[0].set(5e3)))
   assert bool(ll_env.diverged(fast.pipeline_state))
+
+
+def test_reference_poses_match_the_reference(ref):
+  """The whole-model pose of each row (used for resets mid-hop) has its feet
+  where the row says, the stance width of the config, closed loops and the
+  row's vertical velocity."""
+  import mujoco  # pylint: disable=import-outside-toplevel
+  m = scene.make_model()
+  d = mujoco.MjData(m)
+  lay = robot.Layout.from_model(m)
+  hw = reference.JumpConfig().stance_half_width
+  for t in list(range(0, ref.n, 4)) + [None]:
+    d.qpos[:] = ref.stand_qpos if t is None else ref.qpos[t]
+    mujoco.mj_kinematics(m, d)
+    feet = d.site_xpos[lay.foot_sites]
+    want_z = ref.foot_z[-1] if t is None else ref.foot_z[t]
+    np.testing.assert_allclose(feet[:, 2], want_z, atol=2e-3)
+    np.testing.assert_allclose(feet[:, 1], [hw, -hw], atol=2e-3)
+  np.testing.assert_allclose(ref.qvel[:, 2], ref.pelvis_vz, atol=1e-4)
+
+
+def test_the_ball_cannot_roll_between_the_standing_feet(ref):
+  """A default ball rolling along the centre line at the reference standing
+  pose touches Cassie: standing still does not dodge it."""
+  import mujoco  # pylint: disable=import-outside-toplevel
+  m = scene.make_model()
+  d = mujoco.MjData(m)
+  ball = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ball")
+  r = scene.BallConfig().radius
+  others = {int(g) for pair in zip(m.pair_geom1, m.pair_geom2) if ball in pair for g in pair} - {ball}
+  others = [g for g in others if m.geom_bodyid[g] != 0]  # not the floor
+  deepest = 1.0
+  for x in np.linspace(-0.3, 0.3, 31):
+    d.qpos[:] = ref.stand_qpos
+    d.qpos[-7:-4] = [x, 0.0, r]
+    mujoco.mj_kinematics(m, d)
+    deepest = min(deepest, min(mujoco.mj_geomDistance(m, d, g, ball, 1.0, None) for g in others))
+  assert deepest < -0.03  # overlaps by more than 3 cm
+
+
+def test_training_resets_start_mid_hop_on_the_reference():
+  env = low_level.LowLevel(low_level.LowLevelConfig(start_mid_hop=1.0))
+  s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(5), 8))
+  phase = np.asarray(s.info["phase"])
+  assert np.all(np.asarray(s.info["mode"]) == 1) and len(set(phase.tolist())) > 2
+  assert np.all((phase >= 0) & (phase < env.n_jump))
+  qpos, qvel = np.asarray(s.pipeline_state.qpos), np.asarray(s.pipeline_state.qvel)
+  np.testing.assert_allclose(qpos[:, 2], env.ref.pelvis_z[phase], atol=1e-5)
+  np.testing.assert_allclose(qvel[:, 2], env.ref.pelvis_vz[phase], atol=1e-4)
+  cmd = np.asarray(s.info["cmd_v"])
+  np.testing.assert_allclose(qvel[:, 0:2], cmd * env.ref.speed[phase][:, None], atol=1e-5)
+  # The hop started where the travelled reference distance says.
+  origin = np.asarray(s.info["origin"])
+  np.testing.assert_allclose(origin + env.ref.travel[phase][:, None] * cmd, qpos[:, 0:2], atol=1e-5)
+  standing = jax.jit(env.reset_standing)(jax.random.PRNGKey(6))
+  assert int(standing.info["mode"]) == 0 and float(standing.pipeline_state.qvel[2]) == 0.0
+  with pytest.raises(ValueError, match="start_mid_hop"):
+    low_level.LowLevelConfig(start_mid_hop=1.5)

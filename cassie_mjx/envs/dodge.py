@@ -182,7 +182,7 @@ class Dodge(base.CassieEnv):
     use this; ``reset`` draws the three from ``ball_setup``)."""
     lay = self.layout
     rng, k_ll = jax.random.split(rng)
-    ll_state = self.ll.reset(k_ll)
+    ll_state = self.ll.reset_standing(k_ll)
     r0, speed, angle = (jnp.asarray(x, jnp.float32) for x in (r0, speed, angle))
     data = ll_state.pipeline_state
     qpos, qvel = pd_stand.spawn_ball(lay, data.qpos, data.qvel, r0, speed, angle)

@@ -51,6 +51,7 @@ class RewardScales:
   pelvis_pos: float = 0.1
   orientation: float = 0.15
   feet_height: float = 0.3
+  stance_width: float = 0.2
   # 1 while the reference is in flight and both soles are > 5 cm up. Added
   # after measuring that a 12 M-step policy trained without it (and with
   # feet_height 0.15) keeps both feet on the floor through every hop: the
@@ -76,6 +77,11 @@ class LowLevelConfig:
   push_prob: float = 0.01  # per control step
   obs_noise: float = 0.01
   fall_height: float = 0.55
+  # Share of training episodes (``reset``) that start at a random phase of a
+  # random hop, on the reference pose and velocity, so that landings are
+  # practised from the start (reference-state initialisation). Evaluation and
+  # the dodging env start standing (``reset_standing``).
+  start_mid_hop: float = 0.0
 
   def __post_init__(self):
     if not self.action_scale > 0:
@@ -85,7 +91,7 @@ class LowLevelConfig:
     lo, hi = self.stand_gap
     if not 0 < lo <= hi:
       raise ValueError(f"stand_gap must be [low, high] seconds with 0 < low <= high, got {[lo, hi]}")
-    for name in ("zero_velocity_prob", "push_prob"):
+    for name in ("zero_velocity_prob", "push_prob", "start_mid_hop"):
       v = getattr(self, name)
       if not 0 <= v <= 1:
         raise ValueError(f"{name} must be in [0, 1], got {v}")
@@ -113,6 +119,8 @@ class LowLevel(base.CassieEnv):
     self._r_foot = jnp.asarray(np.append(ref.foot_z, reference.FOOT_SITE_REST))
     self._r_stance = jnp.asarray(np.append(ref.stance, 1.0))
     self._r_motors = jnp.asarray(np.vstack([ref.motors, ref.stand_motors]))
+    self._r_qpos = jnp.asarray(np.vstack([ref.qpos, ref.stand_qpos]))
+    self._r_qvel = jnp.asarray(np.vstack([ref.qvel, np.zeros(ref.qvel.shape[1])]))
     self.n_jump = n
     self._force_limit = jnp.asarray(self.mj_model.actuator_forcerange[:, 1])
     self._gap = (int(round(config.stand_gap[0] / self.dt)), int(round(config.stand_gap[1] / self.dt)))
@@ -137,18 +145,38 @@ class LowLevel(base.CassieEnv):
 
   # -- Brax API ---------------------------------------------------------------
   def reset(self, rng: jax.Array) -> base.State:
+    """Training reset: standing, or with probability ``start_mid_hop`` at a
+    random phase of a hop with a random command."""
+    if self.config.start_mid_hop <= 0:
+      return self.reset_standing(rng)
+    rng, k_on, k_phase, k_v = jax.random.split(rng, 4)
+    hop = jax.random.uniform(k_on) < self.config.start_mid_hop
+    phase = jnp.where(hop, jax.random.randint(k_phase, (), 0, self.n_jump), self.n_jump)
+    r = self.config.command_range
+    v = jnp.where(hop, jax.random.uniform(k_v, (2,), minval=-r, maxval=r), 0.0)
+    return self._reset(rng, phase, v)
+
+  def reset_standing(self, rng: jax.Array) -> base.State:
+    """Standing on the reference pose, no hop under way."""
+    return self._reset(rng, jnp.asarray(self.n_jump), jnp.zeros(2))
+
+  def _reset(self, rng, row, cmd_v):
+    """At reference row ``row`` (``n_jump`` = standing) of a hop commanded
+    at ``cmd_v``, motors perturbed by 0.02 rad."""
     lay = self.layout
     rng, k_q, k_gap, k_noise = jax.random.split(rng, 4)
-    qpos = jnp.asarray(lay.home_qpos)
+    hop = row < self.n_jump
+    qpos = self._r_qpos[row]
     qpos = qpos.at[lay.motor_qpos].add(0.02 * jax.random.normal(k_q, (10,)))
-    qvel = jnp.zeros(self.mj_model.nv)
+    qvel = self._r_qvel[row].at[0:2].set(cmd_v * self._r_s[row])
     data = self.init_data(qpos, qvel)
     mp = robot.motor_pos(lay, data)
     grav = robot.gravity_in_pelvis(lay, data)
+    origin = qpos[0:2] - self._r_travel[row] * cmd_v * hop
     info = {
         "rng": rng,
-        "mode": jnp.zeros((), jnp.int32), "phase": jnp.zeros((), jnp.int32),
-        "cmd_v": jnp.zeros(2), "origin": qpos[0:2], "yaw0": jnp.zeros(()),
+        "mode": hop.astype(jnp.int32), "phase": jnp.where(hop, row, 0).astype(jnp.int32),
+        "cmd_v": cmd_v, "origin": origin, "yaw0": jnp.zeros(()),
         "stand_timer": jax.random.randint(k_gap, (), self._gap[0], self._gap[1] + 1),
         "last_action": jnp.zeros(10), "hist": jnp.tile(jnp.concatenate([mp, grav]), 2),
         "foot_z": robot.feet_pos(lay, data)[:, 2], "jumps": jnp.zeros(()),
@@ -263,6 +291,11 @@ class LowLevel(base.CassieEnv):
     feet = robot.feet_pos(lay, data)[:, 2]
     vfz = (feet - prev_info["foot_z"]) / self.dt
     force = data.actuator_force / self._force_limit
+    # Feet sites across the heading frame (left +, right -) vs the stance width.
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    rel = robot.feet_pos(lay, data)[:, 0:2] - data.qpos[0:2]
+    across = -s * rel[:, 0] + c * rel[:, 1]
+    hw = self.config.jump.stance_half_width
     return {
         "motor_pos": jnp.exp(-4.0 * jnp.sum(jnp.square(mp - self._r_motors[row]))),
         "pelvis_height": jnp.exp(-40.0 * jnp.square(z - self._r_z[row])),
@@ -272,6 +305,7 @@ class LowLevel(base.CassieEnv):
         "orientation": jnp.exp(-10.0 * jnp.sum(jnp.square(grav[0:2])) - 3.0 * jnp.square(yaw)),
         "feet_height": jnp.exp(-40.0 * jnp.sum(jnp.square(feet - self._r_foot[row]))),
         "flight": (1.0 - self._r_stance[row]) * both_feet_up(feet),
+        "stance_width": jnp.exp(-100.0 * (jnp.square(across[0] - hw) + jnp.square(across[1] + hw))),
         "torque": jnp.mean(jnp.square(force)),
         "action_rate": jnp.sum(jnp.square(action - last_action)),
         "impact": jnp.sum(jnp.square(jnp.minimum(vfz, 0.0)) * (feet < 0.05)),
