@@ -213,7 +213,12 @@ class _Logger:
     self.rows = []
     if self.csv_path.exists():
       with open(self.csv_path, newline="") as f:
-        self.rows = list(csv.DictReader(f))
+        # Rows past the checkpoint resumed from belong to epochs that will
+        # run again (a run killed between logging and checkpointing).
+        rows = list(csv.DictReader(f))
+      self.rows = [r for r in rows if int(float(r["step"])) <= start_step]
+      if len(self.rows) < len(rows):
+        self._write_csv()
     self.pending: dict[str, float] = {}
     try:
       from tensorboardX import SummaryWriter

@@ -140,14 +140,18 @@ def test_logger_stops_at_target_and_budget(tmp_path):
   with pytest.raises(training.TargetReached, match="dodged = 0.950 >= 0.9 at 25 steps"):
     log(15, {"training/sps": 2.0})
   log.close()
-  log = training._Logger(tmp_path, total=100, start_step=0, time_budget=1e-3)
+  log = training._Logger(tmp_path, total=100, start_step=25, time_budget=1e-3)  # resumed at 25
   with pytest.raises(training.BudgetReached):
     log(5, {"training/sps": 1.0})
   log.close()
   rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
-  assert [int(r["step"]) for r in rows] == [10, 15, 25, 5]  # every row kept, columns merged
+  assert [int(r["step"]) for r in rows] == [10, 15, 25, 30]  # every row kept, columns merged
   assert rows[2]["episode/dodged"] == "0.95" and rows[2]["training/sps"] == "2.0"
   assert rows[-1]["eval/episode_dodged"] == "" and rows[-1]["training/sps"] == "1.0"
+  # Resumed from an older checkpoint (the newer one was lost): the rows of
+  # the epochs that will run again are dropped.
+  training._Logger(tmp_path, total=100, start_step=15).close()
+  assert [int(r["step"]) for r in csv.DictReader(open(tmp_path / "progress.csv"))] == [10, 15]
 
 
 def test_default_quickstart_uses_the_shipped_low_level_policy():
@@ -167,3 +171,61 @@ def test_num_envs_must_split_over_the_devices(monkeypatch):
     training.devices_used(p)
   assert training.devices_used(training.PPOConfig(num_envs=32, num_eval_envs=32, batch_size=32,
                                                   max_devices_per_host=2)) == 2
+
+
+def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
+  """A real train.py process killed with SIGKILL at a random moment after its
+  first checkpoint leaves only complete checkpoints; the newest one is
+  bit-identical to the same step of an uninterrupted run with the same seed
+  (tiny_run), and --resume finishes the run from it."""
+  import os
+  import random
+  import signal
+  import subprocess
+  import sys
+  import time
+
+  import numpy as np
+  from brax.training.agents.ppo import checkpoint as ppo_ckpt
+  from conftest import LOW_LEVEL_QUICKSTART, ROOT, TINY_TRAIN
+
+  run_dir = tmp_path / "killed"
+  more = ["--set", "ppo.num_timesteps=3200", "--set", "ppo.num_evals=6",  # 5 epochs of 640 steps
+          "--set", "ppo.keep_checkpoints=5"]
+  proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), str(LOW_LEVEL_QUICKSTART),
+                           "--run-dir", str(run_dir)] + TINY_TRAIN + more,
+                          cwd=tmp_path, env=dict(os.environ), stdout=subprocess.DEVNULL,
+                          stderr=subprocess.PIPE)
+  try:
+    deadline = time.time() + 600
+    while training.latest_checkpoint(run_dir) is None and proc.poll() is None and time.time() < deadline:
+      time.sleep(0.2)
+    assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+    time.sleep(random.Random().uniform(0.0, 1.5))  # anywhere in a later epoch or checkpoint write
+    proc.send_signal(signal.SIGKILL)
+  finally:
+    proc.kill()
+    proc.wait()
+  assert proc.returncode == -signal.SIGKILL
+  assert not training.is_finished(run_dir)
+
+  newest = training.latest_checkpoint(run_dir)
+  assert newest is not None and int(newest.name) % 640 == 0
+  ppo_ckpt.load(str(newest))  # complete: it loads
+  # Step 640 is bit-identical to the uninterrupted run's (same seed, CPU).
+  ours = ppo_ckpt.load(str(next(d for d in (run_dir / "checkpoints").iterdir() if int(d.name) == 640)))
+  ref = ppo_ckpt.load(str(tiny_run.parent / "first_checkpoint"))
+  for x, y in zip(jax_leaves(ours), jax_leaves(ref), strict=True):
+    np.testing.assert_array_equal(x, y)
+
+  training.main(["--resume", str(run_dir)])
+  assert training.is_finished(run_dir)
+  assert int(training.latest_checkpoint(run_dir).name) == 3200
+  steps = [int(r["step"]) for r in csv.DictReader(open(run_dir / "progress.csv"))]
+  assert steps == sorted(set(steps)) and steps[-1] == 3200  # no epoch logged twice
+
+
+def jax_leaves(tree):
+  import jax
+  import numpy as np
+  return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
