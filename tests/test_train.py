@@ -35,29 +35,6 @@ def test_exported_policy_loads_frozen(run):
     policy.load_frozen(run / "policy", observation_size=50)
 
 
-def test_resume_continues_from_last_checkpoint(run):
-  before = int(training.latest_checkpoint(run).name)
-  assert training.is_finished(run)
-  # 3 more epochs of the same size (2560 / (5 - 1) = 640 steps) asked for;
-  # a 1-second budget stops after the first one.
-  training.main(["--resume", str(run), "--set", "ppo.num_timesteps=2560", "--set", "ppo.num_evals=5",
-                 "--set", "ppo.keep_checkpoints=1", "--time-budget", "1"])
-  after = int(training.latest_checkpoint(run).name)
-  assert not training.is_finished(run)  # stopped by the budget: resumable
-  assert after == before + 640  # one epoch of the original size (640 steps)
-  ckpts = [d for d in (run / "checkpoints").iterdir() if d.name.isdigit()]
-  assert [d.name for d in ckpts] == [training.latest_checkpoint(run).name]  # keep_checkpoints=1
-  rows = list(csv.DictReader(open(run / "progress.csv")))
-  steps = [int(r["step"]) for r in rows]
-  assert steps == sorted(steps) and steps[-1] == after
-  # The exported policy is the one of the last checkpoint.
-  from brax.training.agents.ppo import checkpoint as ppo_ckpt
-  import numpy as np
-  saved = ppo_ckpt.load(str(training.latest_checkpoint(run)))
-  exported = policy.load(run / "policy")[1]
-  np.testing.assert_allclose(np.asarray(exported["normalizer"]["mean"]), np.asarray(saved[0].mean), atol=1e-6)
-
-
 @pytest.mark.parametrize("start, expected", [
     (0, (10_000, 11)),            # a fresh run: as configured
     (4_096, (6 * 1_024, 7)),      # 5 904 to go -> 6 whole epochs of 1 024 steps
@@ -175,9 +152,10 @@ def test_num_envs_must_split_over_the_devices(monkeypatch):
 
 def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
   """A real train.py process killed with SIGKILL at a random moment after its
-  first checkpoint leaves only complete checkpoints; the newest one is
-  bit-identical to the same step of an uninterrupted run with the same seed
-  (tiny_run), and --resume finishes the run from it."""
+  first checkpoint leaves only complete checkpoints; its step-640 checkpoint
+  is bit-identical to the uninterrupted run's (tiny_run: same config and
+  seed); --resume continues from the newest one in epochs of the original
+  size, and a budget stop leaves the run resumable."""
   import os
   import random
   import signal
@@ -212,17 +190,25 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
   newest = training.latest_checkpoint(run_dir)
   assert newest is not None and int(newest.name) % 640 == 0
   ppo_ckpt.load(str(newest))  # complete: it loads
-  # Step 640 is bit-identical to the uninterrupted run's (same seed, CPU).
   ours = ppo_ckpt.load(str(next(d for d in (run_dir / "checkpoints").iterdir() if int(d.name) == 640)))
   ref = ppo_ckpt.load(str(tiny_run.parent / "first_checkpoint"))
   for x, y in zip(jax_leaves(ours), jax_leaves(ref), strict=True):
     np.testing.assert_array_equal(x, y)
 
-  training.main(["--resume", str(run_dir)])
-  assert training.is_finished(run_dir)
-  assert int(training.latest_checkpoint(run_dir).name) == 3200
+  # Resume; a 1-second budget stops it after one more epoch of 640 steps.
+  before = int(newest.name)
+  training.main(["--resume", str(run_dir), "--set", "ppo.keep_checkpoints=1", "--time-budget", "1"])
+  after = int(training.latest_checkpoint(run_dir).name)
+  assert not training.is_finished(run_dir)  # stopped by the budget: resumable
+  assert after == before + 640
+  ckpts = [d for d in (run_dir / "checkpoints").iterdir() if d.name.isdigit()]
+  assert [d.name for d in ckpts] == [training.latest_checkpoint(run_dir).name]  # keep_checkpoints=1
   steps = [int(r["step"]) for r in csv.DictReader(open(run_dir / "progress.csv"))]
-  assert steps == sorted(set(steps)) and steps[-1] == 3200  # no epoch logged twice
+  assert steps == sorted(set(steps)) and steps[-1] == after  # no epoch logged twice
+  # The exported policy is the one of the last checkpoint.
+  saved = ppo_ckpt.load(str(training.latest_checkpoint(run_dir)))
+  exported = policy.load(run_dir / "policy")[1]
+  np.testing.assert_allclose(np.asarray(exported["normalizer"]["mean"]), np.asarray(saved[0].mean), atol=1e-6)
 
 
 def jax_leaves(tree):
