@@ -101,8 +101,11 @@ def test_low_level_trained_with_other_action_scale_is_refused(pi_low, tmp_path):
   pol = tmp_path / "pi_low"
   shutil.copytree(pi_low, pol)
   (pol / "task.yaml").write_text(yaml.safe_dump({"task": "low_level", "env": {"action_scale": 0.5}}))
-  with pytest.raises(ValueError, match="low_level.action_scale: .* trained with 0.5, the dodging env has 0.3"):
-    dodge.DodgeConfig(low_level_policy=str(pol))  # checked when the config is built
+  ll = low_level.LowLevelConfig(action_scale=0.4)
+  with pytest.raises(ValueError, match="low_level.action_scale: .* trained with 0.5, the dodging env has 0.4"):
+    dodge.DodgeConfig(low_level_policy=str(pol), low_level=ll)  # checked when the config is built
+  # Left at its default, the setting is taken from π_L's task.yaml.
+  assert dodge.DodgeConfig(low_level_policy=str(pol)).low_level.action_scale == 0.5
   (pol / "task.yaml").write_text(yaml.safe_dump({"task": "low_level", "env": {"push_force": 5.0}}))
   dodge.check_low_level_match(dodge.DodgeConfig(low_level_policy=str(pol)))  # DR may differ
 

@@ -89,6 +89,9 @@ class DodgeConfig:
       raise ValueError(f"low_level_policy: no policy folder (network.json) at {self.low_level_policy}; "
                        "the package ships one in cassie_mjx/assets/policies/low_level, or train one "
                        "with configs/low_level.yaml (docs/low_level.md)")
+    adopted = adopt_low_level_meaning(self)
+    if adopted is not None:
+      object.__setattr__(self, "low_level", adopted)
     check_low_level_match(self)
     if self.dodge_bonus < 0 or self.collision_penalty < 0:
       raise ValueError(f"dodge_bonus and collision_penalty must be >= 0, got {self.dodge_bonus}, "
@@ -102,15 +105,38 @@ class DodgeConfig:
 MEANING_KEYS = ("action_scale", "command_range", "core", "jump")
 
 
-def check_low_level_match(config: "DodgeConfig") -> None:
-  """Raises if the π_L folder records (``task.yaml``, written by train.py) a
-  low-level config whose action meaning differs from ``config.low_level``."""
-  task_file = pathlib.Path(config.low_level_policy) / "task.yaml"
+def trained_low_level_config(policy_dir) -> "low_level.LowLevelConfig | None":
+  """The low-level config a π_L folder was trained with (its ``task.yaml``,
+  written by train.py), or None for a folder without one."""
+  task_file = pathlib.Path(policy_dir) / "task.yaml"
   if not task_file.is_file():
-    return
+    return None
   import yaml  # pylint: disable=import-outside-toplevel
   from cassie_mjx import config as cfgmod  # pylint: disable=import-outside-toplevel
-  trained = cfgmod.from_dict(low_level.LowLevelConfig, (yaml.safe_load(task_file.read_text()) or {}).get("env", {}))
+  return cfgmod.from_dict(low_level.LowLevelConfig, (yaml.safe_load(task_file.read_text()) or {}).get("env", {}))
+
+
+def adopt_low_level_meaning(config: "DodgeConfig") -> "low_level.LowLevelConfig | None":
+  """The π_L folder is the source of truth for what its actions mean: each
+  of ``MEANING_KEYS`` left at its default in ``config.low_level`` takes the
+  value π_L was trained with. Returns the updated low-level config (None
+  when nothing changes). Values set to something else are left for
+  :func:`check_low_level_match` to refuse."""
+  trained = trained_low_level_config(config.low_level_policy)
+  if trained is None:
+    return None
+  default = low_level.LowLevelConfig()
+  take = {k: getattr(trained, k) for k in MEANING_KEYS
+          if getattr(config.low_level, k) == getattr(default, k) != getattr(trained, k)}
+  return dataclasses.replace(config.low_level, **take) if take else None
+
+
+def check_low_level_match(config: "DodgeConfig") -> None:
+  """Raises if the π_L folder records a low-level config whose action
+  meaning differs from ``config.low_level``."""
+  trained = trained_low_level_config(config.low_level_policy)
+  if trained is None:
+    return
   bad = [k for k in MEANING_KEYS if getattr(trained, k) != getattr(config.low_level, k)]
   if bad:
     raise ValueError(f"low_level.{bad[0]}: π_L at {config.low_level_policy} was trained with "

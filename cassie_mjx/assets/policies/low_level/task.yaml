@@ -46,6 +46,7 @@ env:
     recover_time: 0.3
     foot_peak: 0.4
     landing_speed_fraction: 0.3
+    stance_half_width: 0.135  # feet under the hips: the reference before stance_half_width existed
   reward:
     motor_pos: 0.3
     pelvis_height: 0.2
@@ -53,6 +54,8 @@ env:
     pelvis_pos: 0.1
     orientation: 0.15
     feet_height: 0.15
+    flight: 0.0  # terms added after this policy was trained
+    stance_width: 0.0
     torque: -0.02
     action_rate: -0.02
     impact: -0.05
