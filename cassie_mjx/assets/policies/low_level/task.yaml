@@ -45,8 +45,8 @@ env:
     absorb_time: 0.2
     recover_time: 0.3
     foot_peak: 0.4
+    stance_half_width: 0.1
     landing_speed_fraction: 0.3
-    stance_half_width: 0.135  # feet under the hips: the reference before stance_half_width existed
   reward:
     motor_pos: 0.3
     pelvis_height: 0.2
@@ -54,8 +54,8 @@ env:
     pelvis_pos: 0.1
     orientation: 0.15
     feet_height: 0.15
-    flight: 0.0  # terms added after this policy was trained
-    stance_width: 0.0
+    stance_width: 0.2
+    flight: 0.5
     torque: -0.02
     action_rate: -0.02
     impact: -0.05
@@ -89,3 +89,4 @@ env:
   push_prob: 0.01
   obs_noise: 0.01
   fall_height: 0.55
+  start_mid_hop: 0.3
