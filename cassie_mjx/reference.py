@@ -198,7 +198,7 @@ class LegIK:
                        f"(error {np.linalg.norm(r[:3]) * 1e3:.1f} mm): out of reach?")
     return x
 
-  def motors_for_leg_length(self, length, x0=None, half_width=0.135):
+  def motors_for_leg_length(self, length, half_width, x0=None):
     """All 10 motor angles for both feet ``half_width`` either side of the
     pelvis centre line, ``length`` (pelvis-to-foot-site) below the pelvis."""
     out, sol = [], {}
@@ -274,10 +274,10 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
   hw = cfg.stance_half_width
   motors, poses, x0 = [], [], None
   for zi, fi in zip(z, fz):
-    m, x0 = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), x0, hw)
+    m, x0 = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), hw, x0)
     motors.append(m)
     poses.append(ik.qpos_for(x0, zi))
-  stand, sol = ik.motors_for_leg_length(cfg.stand_height - FOOT_SITE_REST, None, hw)
+  stand, sol = ik.motors_for_leg_length(cfg.stand_height - FOOT_SITE_REST, hw)
   poses = np.array(poses)
   # Central differences of the poses (one-sided at the ends) = joint velocities.
   model = ik.m

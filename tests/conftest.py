@@ -58,9 +58,6 @@ def tiny_run(tmp_path_factory):
   from cassie_mjx import training
   run_dir = tmp_path_factory.mktemp("runs") / "tiny"
   training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN)
-  # Kept aside: later tests resume this run (and prune its checkpoints).
-  import shutil
-  shutil.copytree(training.latest_checkpoint(run_dir), run_dir.parent / "first_checkpoint")
   return run_dir
 
 

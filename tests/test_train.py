@@ -191,7 +191,9 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
   assert newest is not None and int(newest.name) % 640 == 0
   ppo_ckpt.load(str(newest))  # complete: it loads
   ours = ppo_ckpt.load(str(next(d for d in (run_dir / "checkpoints").iterdir() if int(d.name) == 640)))
-  ref = ppo_ckpt.load(str(tiny_run.parent / "first_checkpoint"))
+  uninterrupted = training.latest_checkpoint(tiny_run)
+  assert int(uninterrupted.name) == 640
+  ref = ppo_ckpt.load(str(uninterrupted))
   for x, y in zip(jax_leaves(ours), jax_leaves(ref), strict=True):
     np.testing.assert_array_equal(x, y)
 

@@ -89,10 +89,11 @@ class DodgeConfig:
       raise ValueError(f"low_level_policy: no policy folder (network.json) at {self.low_level_policy}; "
                        "the package ships one in cassie_mjx/assets/policies/low_level, or train one "
                        "with configs/low_level.yaml (docs/low_level.md)")
-    adopted = adopt_low_level_meaning(self)
+    trained = trained_low_level_config(self.low_level_policy)  # read once
+    adopted = adopt_low_level_meaning(self, trained)
     if adopted is not None:
       object.__setattr__(self, "low_level", adopted)
-    check_low_level_match(self)
+    check_low_level_match(self, trained)
     if self.dodge_bonus < 0 or self.collision_penalty < 0:
       raise ValueError(f"dodge_bonus and collision_penalty must be >= 0, got {self.dodge_bonus}, "
                        f"{self.collision_penalty}")
@@ -116,13 +117,14 @@ def trained_low_level_config(policy_dir) -> "low_level.LowLevelConfig | None":
   return cfgmod.from_dict(low_level.LowLevelConfig, (yaml.safe_load(task_file.read_text()) or {}).get("env", {}))
 
 
-def adopt_low_level_meaning(config: "DodgeConfig") -> "low_level.LowLevelConfig | None":
+def adopt_low_level_meaning(config: "DodgeConfig", trained=None) -> "low_level.LowLevelConfig | None":
   """The π_L folder is the source of truth for what its actions mean: each
   of ``MEANING_KEYS`` left at its default in ``config.low_level`` takes the
   value π_L was trained with. Returns the updated low-level config (None
   when nothing changes). Values set to something else are left for
-  :func:`check_low_level_match` to refuse."""
-  trained = trained_low_level_config(config.low_level_policy)
+  :func:`check_low_level_match` to refuse. ``trained``: the folder's
+  config if already read (:func:`trained_low_level_config`)."""
+  trained = trained or trained_low_level_config(config.low_level_policy)
   if trained is None:
     return None
   default = low_level.LowLevelConfig()
@@ -131,10 +133,10 @@ def adopt_low_level_meaning(config: "DodgeConfig") -> "low_level.LowLevelConfig 
   return dataclasses.replace(config.low_level, **take) if take else None
 
 
-def check_low_level_match(config: "DodgeConfig") -> None:
+def check_low_level_match(config: "DodgeConfig", trained=None) -> None:
   """Raises if the π_L folder records a low-level config whose action
-  meaning differs from ``config.low_level``."""
-  trained = trained_low_level_config(config.low_level_policy)
+  meaning differs from ``config.low_level`` (``trained``: as above)."""
+  trained = trained or trained_low_level_config(config.low_level_policy)
   if trained is None:
     return
   bad = [k for k in MEANING_KEYS if getattr(trained, k) != getattr(config.low_level, k)]

@@ -34,13 +34,13 @@ from cassie_mjx import randomize, reference, robot
 from cassie_mjx.envs import base
 
 LOOKAHEAD = (1, 3, 7)
+REF_SIZE = 20
 FLIGHT_CLEARANCE = 0.05  # m: both soles this high = airborne (metric and reward)
 
 
 def both_feet_up(feet_z: jax.Array) -> jax.Array:
   """Both foot sites more than ``FLIGHT_CLEARANCE`` above their standing height."""
   return jnp.min(feet_z) - reference.FOOT_SITE_REST > FLIGHT_CLEARANCE
-REF_SIZE = 20
 
 
 @dataclasses.dataclass(frozen=True)
@@ -288,12 +288,13 @@ class LowLevel(base.CassieEnv):
     p_ref = info["origin"] + travel
     grav = robot.gravity_in_pelvis(lay, data)
     yaw = robot.yaw_of(robot.pelvis_quat(lay, data))
-    feet = robot.feet_pos(lay, data)[:, 2]
+    feet_xyz = robot.feet_pos(lay, data)
+    feet = feet_xyz[:, 2]
     vfz = (feet - prev_info["foot_z"]) / self.dt
     force = data.actuator_force / self._force_limit
     # Feet sites across the heading frame (left +, right -) vs the stance width.
     c, s = jnp.cos(yaw), jnp.sin(yaw)
-    rel = robot.feet_pos(lay, data)[:, 0:2] - data.qpos[0:2]
+    rel = feet_xyz[:, 0:2] - data.qpos[0:2]
     across = -s * rel[:, 0] + c * rel[:, 1]
     hw = self.config.jump.stance_half_width
     return {
