@@ -183,3 +183,24 @@ def test_training_resets_start_mid_hop_on_the_reference():
   assert int(standing.info["mode"]) == 0 and float(standing.pipeline_state.qvel[2]) == 0.0
   with pytest.raises(ValueError, match="start_mid_hop"):
     low_level.LowLevelConfig(start_mid_hop=1.5)
+
+
+def test_clearance_term_pays_for_foot_height_in_flight_only():
+  env = low_level.LowLevel(low_level.LowLevelConfig())
+
+  @jax.jit
+  def terms_at(row):
+    s = env._reset(jax.random.PRNGKey(0), row, jnp.zeros(2))
+    return env._reward_terms(s.pipeline_state, jnp.zeros(10), jnp.zeros(10), row, s.info, s.info)
+
+  first, last = env.ref.flight
+  apex = (first + last) // 2
+  t = terms_at(jnp.asarray(apex))
+  # On the reference pose the lower foot site is at the reference height.
+  rise = env.ref.foot_z[apex] - reference.FOOT_SITE_REST
+  expected = min(rise / (env.config.jump.foot_peak - reference.FOOT_SITE_REST), 1.0)
+  assert float(t["clearance"]) == pytest.approx(expected, abs=0.03)
+  assert float(t["clearance"]) > 0.8 and float(t["flight"]) == 1.0
+  # Standing (row n_jump) and the crouch (row 0) pay nothing.
+  assert float(terms_at(jnp.asarray(env.n_jump))["clearance"]) == 0.0
+  assert float(terms_at(jnp.asarray(0))["clearance"]) == 0.0

@@ -57,6 +57,12 @@ class RewardScales:
   # feet_height 0.15) keeps both feet on the floor through every hop: the
   # tracking terms paid too little for the risk of leaving the ground.
   flight: float = 0.5
+  # While the reference is in flight: the lower foot site's height above its
+  # standing height, as a fraction of the reference peak (clipped to [0, 1]).
+  # Linear, so it still pays for every centimetre where the sharp feet_height
+  # kernel is flat: added after a 28.7 M-step policy trained without it hopped
+  # 0.13 m (sole clearance) against the reference's 0.38 m.
+  clearance: float = 1.0
   torque: float = -0.02
   action_rate: float = -0.02
   impact: float = -0.05
@@ -122,6 +128,7 @@ class LowLevel(base.CassieEnv):
     self._r_qpos = jnp.asarray(np.vstack([ref.qpos, ref.stand_qpos]))
     self._r_qvel = jnp.asarray(np.vstack([ref.qvel, np.zeros(ref.qvel.shape[1])]))
     self.n_jump = n
+    self._peak_rise = float(config.jump.foot_peak - reference.FOOT_SITE_REST)
     self._force_limit = jnp.asarray(self.mj_model.actuator_forcerange[:, 1])
     self._gap = (int(round(config.stand_gap[0] / self.dt)), int(round(config.stand_gap[1] / self.dt)))
 
@@ -306,6 +313,8 @@ class LowLevel(base.CassieEnv):
         "orientation": jnp.exp(-10.0 * jnp.sum(jnp.square(grav[0:2])) - 3.0 * jnp.square(yaw)),
         "feet_height": jnp.exp(-40.0 * jnp.sum(jnp.square(feet - self._r_foot[row]))),
         "flight": (1.0 - self._r_stance[row]) * both_feet_up(feet),
+        "clearance": (1.0 - self._r_stance[row]) * jnp.clip(
+            (jnp.min(feet) - reference.FOOT_SITE_REST) / self._peak_rise, 0.0, 1.0),
         "stance_width": jnp.exp(-100.0 * (jnp.square(across[0] - hw) + jnp.square(across[1] + hw))),
         "torque": jnp.mean(jnp.square(force)),
         "action_rate": jnp.sum(jnp.square(action - last_action)),
