@@ -53,9 +53,10 @@ env:
     pelvis_vel: 0.2
     pelvis_pos: 0.1
     orientation: 0.15
-    feet_height: 0.15
+    feet_height: 0.3
     stance_width: 0.2
     flight: 0.5
+    clearance: 1.0
     torque: -0.02
     action_rate: -0.02
     impact: -0.05
