@@ -25,6 +25,7 @@ every env draws its own action key, so ``vmap`` cannot share work.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import pathlib
 import platform
@@ -42,7 +43,6 @@ DEFAULT_CONFIG = ROOT / "configs" / "low_level.yaml"
 def make_env(config_path, n_envs: int, overrides=(), seed: int = 0):
   """(task env, wrapped env) of a low-level training config: ``n_envs``
   randomised models, as Brax PPO builds them."""
-  import functools
   from cassie_mjx import config as cfgmod
   from cassie_mjx import randomize, training
   from cassie_mjx.envs import base, low_level
