@@ -92,8 +92,12 @@ def policy_actions(policy_dir, observation_size):
   return lambda obs, keys, size: jax.vmap(act)(obs)
 
 
-def count(wrapped, act_fn, n_envs: int, n_steps: int, chunk: int, seed: int = 0, progress: bool = True) -> dict:
-  """Rolls ``n_envs`` envs for ``n_steps`` steps; returns the counts and timings."""
+def count(wrapped, act_fn, n_envs: int, n_steps: int, chunk: int, seed: int = 0, progress: bool = True,
+          on_chunk=None) -> dict:
+  """Rolls ``n_envs`` envs for ``n_steps`` steps; returns the counts and timings.
+
+  ``on_chunk(result)``, if given, receives the counts so far (``complete``
+  false) after every chunk, so a run cut short still leaves its figures."""
   from tqdm import tqdm
 
   chunk = max(1, min(chunk, n_steps))
@@ -117,11 +121,16 @@ def count(wrapped, act_fn, n_envs: int, n_steps: int, chunk: int, seed: int = 0,
     i += 1
     bar.update(n_envs * chunk)
     bar.set_postfix(resets=int(totals[0]), nonfinite=int(totals[1] + totals[2]))
+    if on_chunk is not None:
+      on_chunk(_result(totals, n_envs, chunk, done, compile_and_first, time.perf_counter() - t1, done >= n_steps))
   bar.close()
-  run_s = time.perf_counter() - t1
+  return _result(totals, n_envs, chunk, done, compile_and_first, time.perf_counter() - t1, True)
+
+
+def _result(totals, n_envs, chunk, done, compile_and_first, run_s, complete) -> dict:
   steps = n_envs * done
   return {
-      "env_steps": int(steps), "envs": n_envs, "steps_per_env": int(done),
+      "complete": bool(complete), "env_steps": int(steps), "envs": n_envs, "steps_per_env": int(done),
       "forced_resets": int(totals[0]), "nonfinite_obs": int(totals[1]),
       "nonfinite_reward": int(totals[2]), "episodes_ended": int(totals[3]),
       "first_chunk_s": round(compile_and_first, 2),
@@ -155,13 +164,19 @@ def main(argv=None) -> dict:
       act_fn = policy_actions(args.policy, env.observation_size)
     except (FileNotFoundError, ValueError) as e:
       p.exit(2, f"{p.prog}: error: --policy {args.policy}: {e}\n")
-  out = count(wrapped, act_fn, args.envs, args.steps, args.chunk, args.seed)
-  out.update({"actions": args.policy, "config": str(args.config), "overrides": args.overrides,
-              "device": f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}",
-              "jax": jax.__version__, "python": platform.python_version(), "seed": args.seed})
+  about = {"actions": args.policy, "config": str(args.config), "overrides": args.overrides,
+           "device": f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}",
+           "jax": jax.__version__, "python": platform.python_version(), "seed": args.seed}
+
+  def write(result):
+    if args.json:  # rewritten after every chunk: a run cut short keeps its counts so far
+      tmp = pathlib.Path(args.json + ".tmp")
+      tmp.write_text(json.dumps({**result, **about}, indent=1) + "\n")
+      tmp.replace(args.json)
+
+  out = {**count(wrapped, act_fn, args.envs, args.steps, args.chunk, args.seed, on_chunk=write), **about}
+  write(out)
   print(json.dumps(out, indent=1))
-  if args.json:
-    pathlib.Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
   return out
 
 
