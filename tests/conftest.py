@@ -61,6 +61,12 @@ def tiny_run(tmp_path_factory):
   return run_dir
 
 
+def normalizer_count(normalizer) -> int:
+  """Observations a Brax running-statistics normaliser has seen."""
+  c = normalizer.count  # brax's UInt64 (hi, lo) or a plain number
+  return int(getattr(c, "hi", 0)) * 2**32 + int(getattr(c, "lo", c))
+
+
 @pytest.fixture(scope="session")
 def pi_low(tmp_path_factory):
   """An untrained π_L file of the right size (stands in for the shipped one)."""

@@ -41,17 +41,12 @@ def test_dodge_config_names_a_missing_low_level_policy(tmp_path):
     training.resolve({"task": "dodge", "env": {"low_level_policy": str(tmp_path / "none")}})
 
 
-def _count(normalizer):
-  c = normalizer.count  # brax's UInt64 (hi, lo) or a plain number
-  return int(getattr(c, "hi", 0)) * 2**32 + int(getattr(c, "lo", c))
-
-
 def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path):
   """A real curriculum run: stage "a" is conftest's tiny run (finished), so
   only stage "b" trains (PPO, tiny), starting from a's last checkpoint; a
   resume of the finished curriculum trains nothing."""
   import shutil
-  from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN
+  from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN, normalizer_count
   run = tmp_path / "run"
   shutil.copytree(tiny_run, run / "a")
   (run / "a" / training.FINISHED).write_text("{}")
@@ -67,7 +62,7 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   na = ppo_ckpt.load(str(training.latest_checkpoint(a)))[0]
   nb = ppo_ckpt.load(str(training.latest_checkpoint(b)))[0]
   # Stage b's observation statistics continue stage a's (warm start).
-  assert _count(nb) == _count(na) + 640
+  assert normalizer_count(nb) == normalizer_count(na) + 640
   assert int(training.latest_checkpoint(a).name) == before  # a was not retrained
   assert (b / "policy" / "network.json").is_file()
   stored = yaml.safe_load((run / curriculum.CURRICULUM_FILE).read_text())
