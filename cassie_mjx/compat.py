@@ -7,6 +7,10 @@ brax 0.14.2 on jax >= 0.10
    :func:`install` puts back a function with the old contract: stack the value
    once per device along a new leading axis and place shard ``i`` on device
    ``i`` -- exactly what ``pmap``'d training steps expect as replicated input.
+   The arrays carry the sharding that Brax's ``pmap`` (axis ``"i"``) gives its
+   outputs: with any other mesh axis name the training epoch, fed the shim's
+   arrays on its first call and its own outputs on the second, compiles twice
+   (measured on the CPU: +34 s on the second epoch of the tiny quickstart).
 2. ``brax.training.agents.ppo.checkpoint.load_policy`` cannot read the config
    that ``ppo.checkpoint.save`` wrote: kernel-initialiser entries left at
    ``None`` are saved as ``null`` and looked up as a registered name on load
@@ -75,12 +79,16 @@ def configure_xla() -> None:
                   "Import cassie_mjx before running any jax computation.", stacklevel=3)
 
 
+PMAP_AXIS = "i"  # brax.training.agents.ppo.train._PMAP_AXIS_NAME (checked by a test)
+
+
 def device_put_replicated(x: Any, devices) -> Any:
-  """``jax.device_put_replicated`` as it was before jax 0.10."""
+  """``jax.device_put_replicated`` as it was before jax 0.10, sharded as
+  Brax's ``pmap`` shards its outputs (item 1 of the module doc)."""
   devices = list(devices)
   n = len(devices)
-  mesh = jax.sharding.Mesh(np.asarray(devices), ("devices",))
-  sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("devices"))
+  mesh = jax.sharding.Mesh(np.asarray(devices), (PMAP_AXIS,))
+  sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(PMAP_AXIS))
 
   def put(leaf):
     leaf = jnp.asarray(leaf)

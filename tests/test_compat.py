@@ -21,6 +21,15 @@ def test_device_put_replicated_shim_contract():
   assert jax.device_put_replicated is not None  # installed on this jax
 
 
+def test_replicated_arrays_are_sharded_like_brax_pmap_outputs():
+  """Otherwise the training epoch compiles again on its second call (its own
+  outputs come back with pmap's sharding, not the shim's)."""
+  assert compat.PMAP_AXIS == ppo._PMAP_AXIS_NAME
+  y = compat.device_put_replicated({"a": jnp.arange(3.0)}, jax.local_devices())
+  out = jax.pmap(lambda t: jax.tree.map(lambda v: v + 1.0, t), axis_name=ppo._PMAP_AXIS_NAME)(y)
+  assert y["a"].sharding == out["a"].sharding
+
+
 def test_brax_replication_needs_the_shim(monkeypatch):
   """brax's own replication helper (the call ppo.train makes before its
   first epoch) fails on this jax without the shim and works with it."""
