@@ -19,6 +19,15 @@ brax 0.14.2 on jax >= 0.10
    network factory mistakes for a dict of observation keys
    (``KeyError: 'state'``). :func:`load_ppo_policy` is a drop-in replacement
    that treats ``null`` as "use the default" and restores the size.
+4. ``ppo.checkpoint.save`` writes through orbax, which, in a run of several
+   processes (multi-host), synchronises all processes around every save
+   (collectives over every device); Brax calls the checkpoint callback on
+   process 0 only, so process 0 waits in that sync while the others run the
+   next epoch's collectives: a deadlock (seen in a two-process CPU run:
+   process 0 in a gloo all-reduce, process 1 in an all-gather, both
+   asleep); orbax also refuses to write process-local ``jax.Array`` s there.
+   :func:`save_ppo_checkpoint` saves host copies with orbax limited to the
+   calling process; with one process it is ``ppo.checkpoint.save``.
 
 XLA's CPU backend on small machines
 -----------------------------------
@@ -158,3 +167,52 @@ def load_ppo_policy(path, network_factory=None, deterministic: bool = True):
 
 configure_xla()
 install()
+
+
+def save_ppo_checkpoint(path, step: int, params, config) -> None:
+  """``brax.training.agents.ppo.checkpoint.save`` that also works when only
+  this process of several calls it (item 4 of the module doc)."""
+  from brax.training import checkpoint as brax_ckpt
+  from brax.training.agents.ppo import checkpoint as ppo_ckpt
+  if jax.process_count() == 1:
+    ppo_ckpt.save(path, step, params, config)
+    return
+  import orbax.checkpoint as ocp  # pylint: disable=import-outside-toplevel
+  me = jax.process_index()
+  opts = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+
+  class _Local:  # brax's module namespace for orbax, with a checkpointer of this process only
+    def __getattr__(self, name):
+      return getattr(ocp, name)
+
+    @staticmethod
+    def PyTreeCheckpointer():  # noqa: N802  (orbax's name)
+      return ocp.Checkpointer(ocp.PyTreeCheckpointHandler(multiprocessing_options=opts),
+                              multiprocessing_options=opts)
+
+  params = _host_copy(params)
+  real = brax_ckpt.ocp
+  brax_ckpt.ocp = _Local()
+  try:
+    ppo_ckpt.save(path, step, params, config)
+  finally:
+    brax_ckpt.ocp = real
+
+
+def _host_copy(tree):
+  """numpy copies of a parameter tree's arrays: orbax refuses process-local
+  ``jax.Array`` s in a multi-process run, and the parameters are the same on
+  every process. Brax's ``UInt64`` (the normaliser's count) turns numbers
+  back into jax arrays in ``__post_init__``, so its fields are set directly."""
+  import copy  # pylint: disable=import-outside-toplevel
+  from brax.training.types import UInt64
+
+  def leaf(x):
+    if isinstance(x, UInt64):
+      u = copy.copy(x)  # no __post_init__
+      object.__setattr__(u, "hi", np.asarray(x.hi))
+      object.__setattr__(u, "lo", np.asarray(x.lo))
+      return u
+    return np.asarray(x) if isinstance(x, jax.Array) else x
+
+  return jax.tree.map(leaf, tree, is_leaf=lambda x: isinstance(x, UInt64))

@@ -30,6 +30,7 @@ import pathlib
 import time
 from typing import Any
 
+import jax
 import yaml
 
 from cassie_mjx import config as cfgmod
@@ -93,8 +94,9 @@ def run(run_dir: pathlib.Path, stages: list[dict], resume: bool = False,
   """Trains the stages in order (see the module docstring). Returns True when
   the last stage has finished, False when the time budget stopped it."""
   run_dir = pathlib.Path(run_dir)
-  run_dir.mkdir(parents=True, exist_ok=True)
-  (run_dir / CURRICULUM_FILE).write_text(yaml.safe_dump({"stages": stages}, sort_keys=False))
+  if jax.process_index() == 0:  # multi-host: process 0 writes the run directory
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / CURRICULUM_FILE).write_text(yaml.safe_dump({"stages": stages}, sort_keys=False))
   t0 = time.time()
   prev: pathlib.Path | None = None
   for i, st in enumerate(stages, 1):

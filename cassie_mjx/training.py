@@ -39,6 +39,7 @@ import cassie_mjx  # noqa: F401  (XLA flags, compat)
 import jax
 import yaml
 
+from cassie_mjx import compat
 from cassie_mjx import config as cfgmod
 from cassie_mjx import envs
 
@@ -309,6 +310,24 @@ def is_finished(run_dir: pathlib.Path) -> bool:
   return (pathlib.Path(run_dir) / FINISHED).is_file()
 
 
+def check_multi_process(time_budget: float | None, stop: StopConfig | None) -> None:
+  """Several processes (multi-host): Brax calls the progress and checkpoint
+  callbacks on process 0 only, so a stop that process 0 decides alone (the
+  time budget, a success target) would leave the other processes waiting
+  for it in the next epoch's collectives, forever. Refused up front."""
+  n = jax.process_count()
+  if n == 1:
+    return
+  if time_budget is not None:
+    raise cfgmod.ConfigError(f"--time-budget needs a single process ({n} processes here): process 0 "
+                             "alone would stop and the others would wait for it; end the run by "
+                             "ppo.num_timesteps instead")
+  if stop is not None and stop.metric:
+    raise cfgmod.ConfigError(f"stop.metric ({stop.metric!r}) needs a single process ({n} processes "
+                             "here): process 0 alone would stop and the others would wait for it; "
+                             "remove the stop rule (stages then end at ppo.num_timesteps)")
+
+
 def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False,
           time_budget: float | None = None, init_from: pathlib.Path | None = None):
   """Trains one run. ``resume``: continue from the run's newest checkpoint;
@@ -321,12 +340,15 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   from cassie_mjx import randomize
 
   p = cfg.ppo
+  check_multi_process(time_budget, cfg.stop)
   env_cls, _ = envs.get(cfg.task)
   env = env_cls(env_cfg)
-  run_dir.mkdir(parents=True, exist_ok=True)
-  (run_dir / "config.yaml").write_text(yaml.safe_dump(cfgmod.to_dict(cfg), sort_keys=False))
+  main_process = jax.process_index() == 0  # the one that writes the run directory
+  if main_process:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(cfgmod.to_dict(cfg), sort_keys=False))
+    (run_dir / FINISHED).unlink(missing_ok=True)
   ckpt_dir = run_dir / "checkpoints"
-  (run_dir / FINISHED).unlink(missing_ok=True)
   restore = latest_checkpoint(run_dir) if resume else None
   start = int(restore.name) if restore is not None else 0
   remaining = max(p.num_timesteps - start, 1)
@@ -344,7 +366,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   if rand_cfg is None and hasattr(env_cfg, "low_level"):
     rand_cfg = env_cfg.low_level.randomization
   rand_fn = randomize.make_randomization_fn(rand_cfg, env.mj_model) if rand_cfg is not None else None
-  logger = _Logger(run_dir, p.num_timesteps, start, time_budget, cfg.stop)
+  logger = _Logger(run_dir, p.num_timesteps, start, time_budget, cfg.stop) if main_process else None
 
   # Checkpoints are written here rather than by Brax, numbered by the total
   # step count (Brax counts from 0 again in a resumed run).
@@ -355,7 +377,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
 
   def save_checkpoint(step, _make_policy, params):
     if step > 0:
-      ppo_ckpt.save(str(ckpt_dir), int(step) + start, params, ckpt_config)
+      compat.save_ppo_checkpoint(str(ckpt_dir), int(step) + start, params, ckpt_config)
       done = sorted((d for d in ckpt_dir.iterdir() if d.is_dir() and d.name.isdigit()),
                     key=lambda d: int(d.name))
       for old in done[:-p.keep_checkpoints]:
@@ -374,7 +396,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
         clipping_epsilon=p.clipping_epsilon, gae_lambda=p.gae_lambda, max_grad_norm=p.max_grad_norm,
         network_factory=_network_factory(p), seed=p.seed + start,
         max_devices_per_host=p.max_devices_per_host or None,
-        randomization_fn=rand_fn, progress_fn=logger, policy_params_fn=save_checkpoint,
+        randomization_fn=rand_fn, progress_fn=logger or (lambda *_: None), policy_params_fn=save_checkpoint,
         run_evals=p.run_evals, log_training_metrics=not p.run_evals,
         training_metrics_steps=(num_timesteps // max(num_evals - 1, 1)) if not p.run_evals else None,
         restore_checkpoint_path=str(source) if source else None)
@@ -387,21 +409,35 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
     params = ppo_ckpt.load(str(newest))
     reason = None if isinstance(e, BudgetReached) else str(e)
   finally:
-    logger.close()
-  out = export_policy(run_dir, params, env, cfg)
-  print(f"policy exported to {out}")
-  if reason is not None:
-    (run_dir / FINISHED).write_text(json.dumps({"reason": reason, "step": logger.last}) + "\n")
+    if logger is not None:
+      logger.close()
+  if main_process:
+    out = export_policy(run_dir, params, env, cfg)
+    print(f"policy exported to {out}")
+    if reason is not None:
+      (run_dir / FINISHED).write_text(json.dumps({"reason": reason, "step": logger.last}) + "\n")
   return make_policy, params, reason is not None
 
 
 def _maybe_init_distributed() -> None:
-  """Multi-host runs: ``jax.distributed.initialize()`` when the coordinator
-  is given in the environment (JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES,
-  JAX_PROCESS_ID; see docs/performance.md)."""
+  """Multi-host runs: ``jax.distributed.initialize`` when the coordinator is
+  given in the environment (JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES,
+  JAX_PROCESS_ID; see docs/performance.md). jax itself reads only the
+  address, so the other two are passed on here; left unset, jax's cluster
+  auto-detection (SLURM, Open MPI, ...) fills them in."""
   import os  # pylint: disable=import-outside-toplevel
-  if os.environ.get("JAX_COORDINATOR_ADDRESS"):
-    jax.distributed.initialize()
+  addr = os.environ.get("JAX_COORDINATOR_ADDRESS")
+  if not addr:
+    return
+  ids = {}
+  for name, arg in (("JAX_NUM_PROCESSES", "num_processes"), ("JAX_PROCESS_ID", "process_id")):
+    v = os.environ.get(name)
+    if v is not None:
+      try:
+        ids[arg] = int(v)
+      except ValueError:
+        raise cfgmod.ConfigError(f"{name} must be an integer, got {v!r}") from None
+  jax.distributed.initialize(addr, **ids)
 
 
 def main(argv=None) -> None:
@@ -415,7 +451,10 @@ def main(argv=None) -> None:
   ap.add_argument("--time-budget", type=float, metavar="SECONDS",
                   help="stop cleanly after the last checkpoint that fits in this wall time (then resume)")
   args = ap.parse_args(argv)
-  _maybe_init_distributed()
+  try:
+    _maybe_init_distributed()
+  except cfgmod.ConfigError as e:
+    ap.exit(2, f"train.py: error: {e}\n")
 
   if args.time_budget is not None and not args.time_budget > 0:
     ap.exit(2, f"train.py: error: --time-budget must be > 0 seconds, got {args.time_budget}\n")
@@ -442,6 +481,10 @@ def main(argv=None) -> None:
       cfg, env_cfg = resolve(data)
       if not args.resume:
         name = cfg.run_name or pathlib.Path(args.config).stem
+      check_multi_process(args.time_budget, cfg.stop)
+    else:
+      for st in stages:
+        check_multi_process(args.time_budget, resolve(st["config"])[0].stop)
   except cfgmod.ConfigError as e:
     ap.exit(2, f"train.py: error: {e}\n")
   if not args.resume:

@@ -1,6 +1,8 @@
 """The brax 0.14.2 / jax >= 0.10 workarounds in cassie_mjx.compat: each test
 shows the failure without the fix and the fixed behaviour with it."""
 
+import pathlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -82,3 +84,24 @@ def test_load_config_names_a_missing_checkpoint(tmp_path):
 def test_xla_cpu_scheduler_flag_is_set():
   import os
   assert compat.CPU_SCHEDULER_FLAG in os.environ.get("XLA_FLAGS", "")
+
+
+def test_checkpoint_save_of_one_process_among_several(trained, tmp_path, monkeypatch):
+  """The save that only process 0 of a multi-host run makes (orbax limited
+  to the calling process, host copies of the parameters) writes a
+  checkpoint that Brax loads back unchanged."""
+  from cassie_mjx import training
+  _, ckpt = trained
+  config = brax_ppo_checkpoint.network_config(  # as training.train builds it for the tiny run
+      observation_size=139, action_size=10, normalize_observations=True,
+      network_factory=training._network_factory(training.PPOConfig(policy_hidden=(32, 32),
+                                                                   value_hidden=(32, 32))))
+  saved = brax_ppo_checkpoint.load(ckpt)
+  monkeypatch.setattr(jax, "process_count", lambda: 2)
+  compat.save_ppo_checkpoint(str(tmp_path), 1280, saved, config)
+  monkeypatch.undo()
+  back = brax_ppo_checkpoint.load(str(tmp_path / "000000001280"))
+  for x, y in zip(jax.tree.leaves(back), jax.tree.leaves(saved), strict=True):
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+  name = "ppo_network_config.json"
+  assert (tmp_path / "000000001280" / name).read_text() == (pathlib.Path(ckpt) / name).read_text()

@@ -34,11 +34,10 @@ def test_mjx_matches_c_mujoco_over_one_second(env, batched):
   assert max(errs) < 5e-3, f"MJX drifted {max(errs) * 1e3:.2f} mm from C MuJoCo"
 
 
-def test_no_nan_64_envs_two_seconds_random_targets(env, batched):
-  """Random targets for 2 s at the batch size that used to hang XLA on 2 CPU
-  cores (64; compiled once for several tests here): no NaN, no divergence
-  flagged by the guard."""
-  n = 64
+def test_no_nan_256_envs_two_seconds_random_targets(env, batched):
+  """Random targets for 2 s at 256 envs (above the 64 that used to hang XLA
+  on 2 CPU cores): no NaN, no divergence flagged by the guard."""
+  n = 256
   s = batched.reset(batched.keys(n, seed=1))
   key = jax.random.PRNGKey(2)
   steps = int(round(2.0 / env.dt))

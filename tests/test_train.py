@@ -217,3 +217,39 @@ def jax_leaves(tree):
   import jax
   import numpy as np
   return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
+
+
+def test_stops_that_process_0_decides_alone_are_refused_with_several_processes(monkeypatch, capsys):
+  """Brax runs the progress callback on process 0 only: a time budget or a
+  success target would stop process 0 and leave the others waiting."""
+  import jax
+  training.check_multi_process(10.0, training.StopConfig(metric="dodged"))  # one process: fine
+  monkeypatch.setattr(jax, "process_count", lambda: 2)
+  with pytest.raises(config.ConfigError, match=r"--time-budget needs a single process \(2 processes here\)"):
+    training.check_multi_process(10.0, training.StopConfig())
+  with pytest.raises(config.ConfigError, match=r"stop.metric \('dodged'\) needs a single process"):
+    training.check_multi_process(None, training.StopConfig(metric="dodged", at_least=0.9))
+  training.check_multi_process(None, training.StopConfig())  # step budget only: fine
+  with pytest.raises(SystemExit):
+    training.main(["configs/curriculum.yaml"])  # its stages stop at success targets
+  assert "stop.metric ('dodged') needs a single process" in capsys.readouterr().err
+
+
+def test_multi_host_environment_is_passed_to_jax_distributed(monkeypatch, capsys):
+  """jax reads only JAX_COORDINATOR_ADDRESS; train.py passes the process
+  count and id on (the two-host example of docs/performance.md)."""
+  import jax
+  seen = []
+  monkeypatch.setattr(jax.distributed, "initialize", lambda *a, **k: seen.append((a, k)))
+  monkeypatch.delenv("JAX_COORDINATOR_ADDRESS", raising=False)
+  training._maybe_init_distributed()
+  assert seen == []  # single host: nothing to start
+  monkeypatch.setenv("JAX_COORDINATOR_ADDRESS", "10.0.0.1:1234")
+  monkeypatch.setenv("JAX_NUM_PROCESSES", "2")
+  monkeypatch.setenv("JAX_PROCESS_ID", "1")
+  training._maybe_init_distributed()
+  assert seen == [(("10.0.0.1:1234",), {"num_processes": 2, "process_id": 1})]
+  monkeypatch.setenv("JAX_PROCESS_ID", "first")
+  with pytest.raises(SystemExit):
+    training.main(["configs/quickstart_low_level_cpu.yaml"])
+  assert "JAX_PROCESS_ID must be an integer, got 'first'" in capsys.readouterr().err

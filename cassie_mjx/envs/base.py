@@ -53,7 +53,9 @@ class CassieEnv(brax_base.Env):
   def __init__(self, core: CoreConfig):
     self.core = core
     self.mj_model: mujoco.MjModel = scene.make_model(core.scene)
-    self.sys: mjx.Model = mjx.put_model(self.mj_model)
+    # On this process's own device: MJX's default is jax.devices()[0], which
+    # in a multi-host run is process 0's device for every process.
+    self.sys: mjx.Model = mjx.put_model(self.mj_model, device=jax.local_devices()[0])
     self.layout = robot.Layout.from_model(self.mj_model)
     self.n_substeps = max(1, int(round(core.ctrl_dt / core.scene.timestep)))
     self._ctrl_lo = jnp.asarray(self.mj_model.actuator_ctrlrange[:, 0])
