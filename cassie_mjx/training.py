@@ -37,6 +37,7 @@ from typing import Any
 
 import cassie_mjx  # noqa: F401  (XLA flags, compat)
 import jax
+import numpy as np
 import yaml
 
 from cassie_mjx import compat
@@ -356,6 +357,12 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
     print(f"no complete checkpoint in {run_dir}; starting from scratch", file=sys.stderr)
   elif restore is not None:
     print(f"resuming from {restore} ({start} steps done, {remaining} to go)")
+  if jax.process_count() > 1:  # every process must continue from the same checkpoint
+    from jax.experimental import multihost_utils
+    multihost_utils.assert_equal(
+        np.asarray(start, np.int64),
+        f"processes found different checkpoints in {run_dir} (this one: step {start}); "
+        "a multi-host --resume needs the run directory on a filesystem that every host sees")
   source = restore
   if source is None and init_from is not None:
     source = pathlib.Path(init_from)
