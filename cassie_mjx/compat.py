@@ -164,11 +164,6 @@ def load_ppo_policy(path, network_factory=None, deterministic: bool = True):
   network = brax_ckpt.get_network(config, network_factory)
   return ppo_networks.make_inference_fn(network)(params, deterministic=deterministic)
 
-
-configure_xla()
-install()
-
-
 def save_ppo_checkpoint(path, step: int, params, config) -> None:
   """``brax.training.agents.ppo.checkpoint.save`` that also works when only
   this process of several calls it (item 4 of the module doc)."""
@@ -216,3 +211,7 @@ def _host_copy(tree):
     return np.asarray(x) if isinstance(x, jax.Array) else x
 
   return jax.tree.map(leaf, tree, is_leaf=lambda x: isinstance(x, UInt64))
+
+
+configure_xla()
+install()

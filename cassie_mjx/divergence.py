@@ -97,7 +97,8 @@ def count(wrapped, act_fn, n_envs: int, n_steps: int, chunk: int, seed: int = 0,
   """Rolls ``n_envs`` envs for ``n_steps`` steps; returns the counts and timings.
 
   ``on_chunk(result)``, if given, receives the counts so far (``complete``
-  false) after every chunk, so a run cut short still leaves its figures."""
+  false) after every chunk but the last, so a run cut short still leaves its
+  figures; the returned result is the complete one."""
   from tqdm import tqdm
 
   chunk = max(1, min(chunk, n_steps))
@@ -121,8 +122,8 @@ def count(wrapped, act_fn, n_envs: int, n_steps: int, chunk: int, seed: int = 0,
     i += 1
     bar.update(n_envs * chunk)
     bar.set_postfix(resets=int(totals[0]), nonfinite=int(totals[1] + totals[2]))
-    if on_chunk is not None:
-      on_chunk(_result(totals, n_envs, chunk, done, compile_and_first, time.perf_counter() - t1, done >= n_steps))
+    if on_chunk is not None and done < n_steps:
+      on_chunk(_result(totals, n_envs, chunk, done, compile_and_first, time.perf_counter() - t1, False))
   bar.close()
   return _result(totals, n_envs, chunk, done, compile_and_first, time.perf_counter() - t1, True)
 

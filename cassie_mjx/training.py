@@ -489,7 +489,7 @@ def main(argv=None) -> None:
       if not args.resume:
         name = cfg.run_name or pathlib.Path(args.config).stem
       check_multi_process(args.time_budget, cfg.stop)
-    else:
+    elif jax.process_count() > 1:  # refuse before stage 1 trains, not when a later stage starts
       for st in stages:
         check_multi_process(args.time_budget, resolve(st["config"])[0].stop)
   except cfgmod.ConfigError as e:
