@@ -56,7 +56,7 @@ env:
     feet_height: 0.3
     stance_width: 0.2
     flight: 0.5
-    clearance: 1.0
+    clearance: 2.0
     torque: -0.02
     action_rate: -0.02
     impact: -0.05
