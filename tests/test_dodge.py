@@ -110,6 +110,33 @@ def test_low_level_trained_with_other_action_scale_is_refused(pi_low, tmp_path):
   dodge.check_low_level_match(dodge.DodgeConfig(low_level_policy=str(pol)))  # DR may differ
 
 
+
+def test_a_dodging_task_may_use_another_ball_than_pi_low_trained_beside(pi_low, tmp_path):
+  """π_L trains with the ball parked out of reach: the ball is not part of
+  what its actions mean, but the rest of the physics is."""
+  import shutil
+  import yaml
+  pol = tmp_path / "pi_low"
+  shutil.copytree(pi_low, pol)
+  (pol / "task.yaml").write_text(yaml.safe_dump(
+      {"task": "low_level", "env": {"core": {"scene": {"timestep": 0.002, "ball": {"radius": 0.14}}}}}))
+  # Left at its default, the core is taken from π_L, with this task's ball.
+  cfg = config.from_dict(dodge.DodgeConfig, {"low_level_policy": str(pol),
+                                             "low_level": {"core": {"scene": {"ball": {"radius": 0.11}}}}})
+  assert cfg.low_level.core.scene.timestep == 0.002 and cfg.low_level.core.scene.ball.radius == 0.11
+  # A core set by the task keeps the task's physics, so a timestep π_L
+  # did not train with is refused ...
+  with pytest.raises(ValueError, match="low_level.core: .* trained with"):
+    config.from_dict(dodge.DodgeConfig, {"low_level_policy": str(pol), "low_level": {
+        "core": {"scene": {"timestep": 0.0025, "ball": {"radius": 0.11}}}}})
+  # ... and the same timestep with another ball is accepted.
+  cfg = config.from_dict(dodge.DodgeConfig, {"low_level_policy": str(pol), "low_level": {
+      "core": {"scene": {"timestep": 0.002, "ball": {"radius": 0.11, "mass": 0.45}}}}})
+  assert cfg.low_level.core.scene.ball.radius == 0.11 and cfg.low_level.core.scene.timestep == 0.002
+  # Nothing set: π_L's physics, the default ball.
+  cfg = dodge.DodgeConfig(low_level_policy=str(pol))
+  assert cfg.low_level.core.scene.timestep == 0.002
+
 def test_setup_configs_validate(pi_low):
   from cassie_mjx import training
   import pathlib

@@ -41,6 +41,7 @@ import jax.numpy as jnp
 
 from cassie_mjx import policy as policy_io
 from cassie_mjx import robot
+from cassie_mjx import scene
 from cassie_mjx.envs import base, low_level, pd_stand
 
 ASSETS = pathlib.Path(__file__).resolve().parent.parent / "assets" / "policies"
@@ -106,6 +107,18 @@ class DodgeConfig:
 MEANING_KEYS = ("action_scale", "command_range", "core", "jump")
 
 
+def _meaning(ll: "low_level.LowLevelConfig", key: str):
+  """``ll.<key>`` as far as it matters to π_L: the ball (its size, mass,
+  friction, resting place) is left out of ``core``, because π_L trains with
+  the ball parked out of reach, so a dodging task may use any ball."""
+  value = getattr(ll, key)
+  if key == "core":
+    plain = scene.SceneConfig()
+    value = dataclasses.replace(value, scene=dataclasses.replace(
+        value.scene, ball=plain.ball, ball_park=plain.ball_park))
+  return value
+
+
 def trained_low_level_config(policy_dir) -> "low_level.LowLevelConfig | None":
   """The low-level config a π_L folder was trained with (its ``task.yaml``,
   written by train.py), or None for a folder without one."""
@@ -129,7 +142,11 @@ def adopt_low_level_meaning(config: "DodgeConfig", trained=None) -> "low_level.L
     return None
   default = low_level.LowLevelConfig()
   take = {k: getattr(trained, k) for k in MEANING_KEYS
-          if getattr(config.low_level, k) == getattr(default, k) != getattr(trained, k)}
+          if _meaning(config.low_level, k) == _meaning(default, k) != _meaning(trained, k)}
+  if "core" in take:  # π_L's physics settings, this task's ball
+    take["core"] = dataclasses.replace(take["core"], scene=dataclasses.replace(
+        take["core"].scene, ball=config.low_level.core.scene.ball,
+        ball_park=config.low_level.core.scene.ball_park))
   return dataclasses.replace(config.low_level, **take) if take else None
 
 
@@ -139,7 +156,7 @@ def check_low_level_match(config: "DodgeConfig", trained=None) -> None:
   trained = trained or trained_low_level_config(config.low_level_policy)
   if trained is None:
     return
-  bad = [k for k in MEANING_KEYS if getattr(trained, k) != getattr(config.low_level, k)]
+  bad = [k for k in MEANING_KEYS if _meaning(trained, k) != _meaning(config.low_level, k)]
   if bad:
     raise ValueError(f"low_level.{bad[0]}: π_L at {config.low_level_policy} was trained with "
                      f"{getattr(trained, bad[0])!r}, the dodging env has {getattr(config.low_level, bad[0])!r} "
