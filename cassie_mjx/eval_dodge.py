@@ -65,20 +65,30 @@ def setup_of(cfg: dodge.DodgeConfig) -> int:
 
 
 # -- controllers -----------------------------------------------------------------
-def scripted_policy(env: dodge.Dodge):
-  """Hops when the ball will reach Cassie at the middle of the hop's flight.
+# Where the scripted hop wants the ball at the middle of the reference's
+# flight: its centre this far (m) in front of the pelvis. Swept with the
+# 69.6 M-step π_L on setup 1 (12 balls at 3.5-6 m per value, CPU): 0.28 m
+# ball 0.05/0.10/0.15/0.20/0.25 m -> 17/92/75/17/0 % dodged; a 0.22 m
+# ball 0.00/0.15 m -> 67/100 % (docs/high_level.md). π_L's flight comes a
+# little later than the reference's, hence a lead above 0.
+SCRIPTED_LEAD = 0.10
+
+
+def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD):
+  """Hops so that the ball reaches Cassie at the middle of the hop's flight.
 
   From the observed relative ball position p and velocity v: closing speed
-  c = -v.p/|p|, time to reach the feet t = (|p| - reach) / c. The hop starts
-  when t <= t_mid (hop start to mid-flight, from the reference). Its a_dist
-  is set to the trigger distance, so that its reward agrees with the table.
-  Without ``fix_vy`` it hops at full speed perpendicular to the ball's path,
-  away from the side the ball is offset to.
+  c = -v.p/|p|, time until the ball is ``lead`` metres from the pelvis
+  t = (|p| - lead) / c. The hop starts when t <= t_mid (hop start to
+  mid-flight, from the reference). Its a_dist is set to the trigger
+  distance, so that its reward agrees with the table. Without ``fix_vy`` it
+  hops at full speed perpendicular to the ball's path, away from the side
+  the ball is offset to.
   """
   ref = env.ll.ref
   flight = np.nonzero(ref.stance < 0.5)[0]
   t_mid = float(flight.mean() + 1) * env.dt if flight.size else 0.5 * ref.n * env.dt
-  reach = env.layout.ball_radius + 0.2  # ball radius + half the stance width
+  reach = float(lead)
   cfg = env.config
 
   def act(obs):

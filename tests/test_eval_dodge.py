@@ -60,6 +60,14 @@ def test_scripted_baseline_jumps_at_the_kinematic_moment(cfg):
   # Its a_dist is the trigger distance, so its reward agrees with the table.
   assert 1.0 < 10 * a_far[3] < 6.0 and a_far[3] == pytest.approx(a_near[3])
   np.testing.assert_allclose(a_near[1:3], 0.0)  # v_y fixed in setups 1-2
+  # It hops once the ball is at most closing speed x (hop start to the
+  # reference's mid-flight) plus the lead away.
+  flight = np.nonzero(env.ll.ref.stance < 0.5)[0]
+  trigger = eval_dodge.SCRIPTED_LEAD + 2.0 * (flight.mean() + 1) * env.dt
+  for dist, hops in ((trigger + 0.02, False), (trigger - 0.02, True)):
+    o = obs.copy()
+    o[0:3], o[3:6] = [dist, 0, 0.0], [-2.0, 0, 0]
+    assert (np.asarray(act(o))[0] >= 0) == hops, dist
 
 
 def test_bad_setup_is_refused():
