@@ -19,6 +19,21 @@ import pytest  # noqa: E402
 from cassie_mjx.envs import pd_stand  # noqa: E402
 
 
+# pytest-xdist (``-n 2`` in pyproject.toml): XLA compiles one program on one
+# core, so two workers nearly halve a suite that is mostly compilation. Each
+# test module runs whole on one worker (its module fixtures compile once),
+# and the modules that share the session's training run (``tiny_run``) run
+# on the same worker.
+SHARED_GROUPS = {"test_train": "tiny_run", "test_compat": "tiny_run", "test_curriculum": "tiny_run"}
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist reads the marks
+def pytest_collection_modifyitems(config, items):
+  for item in items:
+    module = item.module.__name__.rpartition(".")[2]
+    item.add_marker(pytest.mark.xdist_group(SHARED_GROUPS.get(module, module)))
+
+
 @pytest.fixture(scope="session")
 def env():
   return pd_stand.PDStand()
