@@ -110,7 +110,6 @@ def test_low_level_trained_with_other_action_scale_is_refused(pi_low, tmp_path):
   dodge.check_low_level_match(dodge.DodgeConfig(low_level_policy=str(pol)))  # DR may differ
 
 
-
 def test_a_dodging_task_may_use_another_ball_than_pi_low_trained_beside(pi_low, tmp_path):
   """π_L trains with the ball parked out of reach: the ball is not part of
   what its actions mean, but the rest of the physics is."""
@@ -136,6 +135,7 @@ def test_a_dodging_task_may_use_another_ball_than_pi_low_trained_beside(pi_low, 
   # Nothing set: π_L's physics, the default ball.
   cfg = dodge.DodgeConfig(low_level_policy=str(pol))
   assert cfg.low_level.core.scene.timestep == 0.002
+
 
 def test_setup_configs_validate(pi_low):
   from cassie_mjx import training

@@ -107,16 +107,18 @@ class DodgeConfig:
 MEANING_KEYS = ("action_scale", "command_range", "core", "jump")
 
 
+def _with_ball_of(core: base.CoreConfig, other: scene.SceneConfig) -> base.CoreConfig:
+  """``core`` with the ball (size, mass, friction, resting place) of ``other``."""
+  return dataclasses.replace(core, scene=dataclasses.replace(
+      core.scene, ball=other.ball, ball_park=other.ball_park))
+
+
 def _meaning(ll: "low_level.LowLevelConfig", key: str):
-  """``ll.<key>`` as far as it matters to π_L: the ball (its size, mass,
-  friction, resting place) is left out of ``core``, because π_L trains with
-  the ball parked out of reach, so a dodging task may use any ball."""
+  """``ll.<key>`` as far as it matters to π_L: the ball is left out of
+  ``core``, because π_L trains with the ball parked out of reach, so a
+  dodging task may use any ball."""
   value = getattr(ll, key)
-  if key == "core":
-    plain = scene.SceneConfig()
-    value = dataclasses.replace(value, scene=dataclasses.replace(
-        value.scene, ball=plain.ball, ball_park=plain.ball_park))
-  return value
+  return _with_ball_of(value, scene.SceneConfig()) if key == "core" else value
 
 
 def trained_low_level_config(policy_dir) -> "low_level.LowLevelConfig | None":
@@ -144,9 +146,7 @@ def adopt_low_level_meaning(config: "DodgeConfig", trained=None) -> "low_level.L
   take = {k: getattr(trained, k) for k in MEANING_KEYS
           if _meaning(config.low_level, k) == _meaning(default, k) != _meaning(trained, k)}
   if "core" in take:  # π_L's physics settings, this task's ball
-    take["core"] = dataclasses.replace(take["core"], scene=dataclasses.replace(
-        take["core"].scene, ball=config.low_level.core.scene.ball,
-        ball_park=config.low_level.core.scene.ball_park))
+    take["core"] = _with_ball_of(take["core"], config.low_level.core.scene)
   return dataclasses.replace(config.low_level, **take) if take else None
 
 
