@@ -69,7 +69,7 @@ def setup_of(cfg: dodge.DodgeConfig) -> int:
 # flight: its centre this far (m) in front of the pelvis. Swept with the
 # 69.6 M-step π_L on setup 1 (12 balls at 3.5-6 m per value, CPU): 0.28 m
 # ball 0.05/0.10/0.15/0.20/0.25 m -> 17/92/75/17/0 % dodged; a 0.22 m
-# ball 0.00/0.15 m -> 67/100 % (docs/high_level.md). π_L's flight comes a
+# ball -0.20/0.00/0.15/0.34 m -> 0/67/100/0 % (docs/high_level.md). π_L's flight comes a
 # little later than the reference's, hence a lead above 0.
 SCRIPTED_LEAD = 0.10
 
