@@ -86,6 +86,23 @@ def test_contact_with_the_ball_terminates(env, fns):
   assert hit
 
 
+def test_contact_is_watched_at_every_physics_step(env, fns):
+  """A fast ball touches the standing legs and bounces between the physics
+  steps of a control period: the watched flag sees touches that the
+  period's last physics step alone misses (the report ends the episode at
+  any contact)."""
+  from cassie_mjx import robot  # pylint: disable=import-outside-toplevel
+  _, step = fns
+  s = env.reset_to(jax.random.PRNGKey(3), 1.0, 8.0, 0.0)
+  watched, last = [], []
+  for _ in range(8):  # stepping on past the first contact, as no reset follows here
+    s = step(s, jnp.array([-1.0, 0.0, 0.0, -1.0]))
+    watched.append(float(s.metrics["collision"]) == 1.0)
+    last.append(bool(robot.ball_contact(env.layout, s.pipeline_state)))
+  assert all(w for w, l in zip(watched, last) if l)  # the last physics step is watched too
+  assert any(w and not l for w, l in zip(watched, last)), (watched, last)
+
+
 def test_config_errors_name_the_key(pi_low):
   with pytest.raises(config.ConfigError, match="a_dist_scale > a_dist_min"):
     config.from_dict(dodge.DodgeConfig, {"a_dist_scale": 1.0, "a_dist_min": 2.0, "low_level_policy": pi_low})

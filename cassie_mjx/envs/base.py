@@ -97,16 +97,27 @@ class CassieEnv(brax_base.Env):
     every physics step. ``push`` is an optional 6-vector (force, torque)
     applied to the pelvis during the period.
     """
+    return self.physics_step_watching(data, motor_targets, push)[0]
+
+  def physics_step_watching(self, data: mjx.Data, motor_targets: jax.Array,
+                            push: jax.Array | None = None,
+                            watch: Callable[[mjx.Data], jax.Array] | None = None):
+    """:meth:`physics_step` that also returns whether ``watch(data)`` (a
+    boolean) held after any of its physics steps: ``(data, seen)``. Events
+    shorter than a control period (a foot grazing the ball for 10 ms) are
+    seen here, not only in the period's last physics step."""
     ctrl = jnp.clip(motor_targets, self._ctrl_lo, self._ctrl_hi)
     data = data.replace(ctrl=ctrl)
     if push is not None:
       xfrc = jnp.zeros_like(data.xfrc_applied).at[self._pelvis_body].set(push)
       data = data.replace(xfrc_applied=xfrc)
 
-    def body(_, d):
-      return mjx.step(self.sys, d)
+    def body(_, carry):
+      d, seen = carry
+      d = mjx.step(self.sys, d)
+      return d, (seen | watch(d)) if watch is not None else seen
 
-    return jax.lax.fori_loop(0, self.n_substeps, body, data)
+    return jax.lax.fori_loop(0, self.n_substeps, body, (data, jnp.zeros((), bool)))
 
   # -- helpers for tasks ------------------------------------------------------
   def diverged(self, data: mjx.Data) -> jax.Array:

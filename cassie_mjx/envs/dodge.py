@@ -260,12 +260,14 @@ class Dodge(base.CassieEnv):
     ll_in = base.State(state.pipeline_state, info["ll_obs"], jnp.zeros(()), jnp.zeros(()),
                        {}, info["ll"])
     was_standing = info["ll"]["mode"] == 0
-    ll_out = self.ll.command_step(ll_in, ll_action, a_ref >= 0.0, v)
-    data = ll_out.pipeline_state
+    # LowLevel.command_step, with the ball contact watched at every physics step.
+    plan = self.ll.plan_step(ll_in, ll_action, a_ref >= 0.0, v)
+    data, hit = self.ll.physics_step_watching(state.pipeline_state, plan["targets"], plan["push"],
+                                              watch=lambda d: robot.ball_contact(lay, d))
+    ll_out = self.ll.complete_step(ll_in, plan, data)
     started = was_standing & (ll_out.info["jumps"] > info["ll"]["jumps"])
 
     d = self._distance(data)
-    hit = robot.ball_contact(lay, data)
     fall = self.ll.fallen(data, self.ll.config.fall_height)
     rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
     beyond = jnp.dot(rel, info["ball_dir"]) > cfg.pass_margin

@@ -93,9 +93,9 @@ class PDStand(base.CassieEnv):
     lay, cfg = self.layout, self.config
     action = jnp.clip(action, -1.0, 1.0)
     targets = self._neutral + cfg.action_scale * action
-    data = self.physics_step(state.pipeline_state, targets)
+    data, hit = self.physics_step_watching(state.pipeline_state, targets,
+                                           watch=lambda d: robot.ball_contact(lay, d))
     fall = self.fallen(data)
-    hit = robot.ball_contact(lay, data)
     terms = self._reward_terms(data, action, state.info["last_action"])
     scales = dataclasses.asdict(cfg.reward)
     reward = sum(scales[k] * v for k, v in terms.items()) * self.dt
