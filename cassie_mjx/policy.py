@@ -44,6 +44,7 @@ class PolicySpec:
   kind: str = "mlp"  # mlp | lstm
   activation: str = "swish"
   output: str = "tanh_normal"  # tanh_normal | linear | tanh
+  obs_clip: float = 0.0  # > 0: normalised observations clipped to [-obs_clip, obs_clip]
 
   def __post_init__(self):
     if self.kind not in ("mlp", "lstm"):
@@ -52,6 +53,8 @@ class PolicySpec:
       raise ValueError(f"policy activation {self.activation!r} unknown; choose from {sorted(ACTIVATIONS)}")
     if self.output not in ("tanh_normal", "linear", "tanh"):
       raise ValueError(f"policy output must be tanh_normal, linear or tanh, got {self.output!r}")
+    if self.obs_clip < 0:
+      raise ValueError(f"policy obs_clip must be >= 0 (0 = no clip), got {self.obs_clip}")
     if self.observation_size < 1 or self.action_size < 1 or not self.hidden:
       raise ValueError("policy needs observation_size, action_size >= 1 and at least one hidden layer")
 
@@ -126,17 +129,22 @@ def _head(spec: PolicySpec, out):
   return out
 
 
-def apply_mlp(spec: PolicySpec, bundle: dict, obs):
-  """Deterministic action of an MLP policy (normaliser included)."""
+def normalize(spec: PolicySpec, bundle: dict, obs):
+  """The network's input: ``(obs - mean) / std``, clipped to ``spec.obs_clip``."""
   norm = bundle["normalizer"]
   x = (obs - norm["mean"]) / norm["std"]
+  return jnp.clip(x, -spec.obs_clip, spec.obs_clip) if spec.obs_clip else x
+
+
+def apply_mlp(spec: PolicySpec, bundle: dict, obs):
+  """Deterministic action of an MLP policy (normaliser included)."""
+  x = normalize(spec, bundle, obs)
   return _head(spec, make_module(spec).apply({"params": bundle["params"]}, x))
 
 
 def apply_lstm(spec: PolicySpec, bundle: dict, carry, obs):
   """One step of an LSTM policy: returns (new carry, action)."""
-  norm = bundle["normalizer"]
-  x = (obs - norm["mean"]) / norm["std"]
+  x = normalize(spec, bundle, obs)
   carry, out = make_module(spec).apply({"params": bundle["params"]}, carry, x)
   return carry, _head(spec, out)
 
@@ -221,11 +229,13 @@ def load_frozen(path, observation_size: int | None = None) -> Callable[[jax.Arra
 
 
 def from_brax(params: Any, observation_size: int, action_size: int, hidden: Sequence[int],
-              activation: str = "swish") -> tuple[PolicySpec, dict]:
-  """(spec, bundle) from Brax PPO's ``(normalizer, policy, value)`` params."""
+              activation: str = "swish", obs_clip: float = 0.0) -> tuple[PolicySpec, dict]:
+  """(spec, bundle) from Brax PPO's ``(normalizer, policy, value)`` params
+  (``obs_clip``: the run's ``ppo.obs_clip``)."""
   normalizer, policy = params[0], params[1]
   spec = PolicySpec(observation_size=int(observation_size), action_size=int(action_size),
-                    hidden=tuple(int(h) for h in hidden), activation=activation, output="tanh_normal")
+                    hidden=tuple(int(h) for h in hidden), activation=activation, output="tanh_normal",
+                    obs_clip=float(obs_clip))
   bundle = {"normalizer": {"mean": np.asarray(normalizer.mean), "std": np.asarray(normalizer.std)},
             "params": jax.tree.map(np.asarray, policy["params"])}
   return spec, bundle

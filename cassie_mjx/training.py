@@ -37,6 +37,7 @@ from typing import Any
 
 import cassie_mjx  # noqa: F401  (XLA flags, compat)
 import jax
+import jax.numpy as jnp
 import numpy as np
 import yaml
 
@@ -63,6 +64,10 @@ class PPOConfig:
   num_minibatches: int = 4
   num_updates_per_batch: int = 4
   normalize_observations: bool = True
+  # > 0: the normalised observation is clipped to [-obs_clip, obs_clip]
+  # before the networks (0 = Brax's default, no clip). Protects the first
+  # updates from inputs whose running std is still ~0 (docs/high_level.md).
+  obs_clip: float = 0.0
   reward_scaling: float = 1.0
   clipping_epsilon: float = 0.2
   gae_lambda: float = 0.95
@@ -92,6 +97,8 @@ class PPOConfig:
                        f"must be a multiple of ppo.num_envs ({self.num_envs})")
     if not self.init_noise_std > 0:
       raise ValueError(f"ppo.init_noise_std must be > 0, got {self.init_noise_std}")
+    if self.obs_clip < 0:
+      raise ValueError(f"ppo.obs_clip must be >= 0 (0 = no clip), got {self.obs_clip}")
     if self.keep_checkpoints < 1:
       raise ValueError(f"ppo.keep_checkpoints must be >= 1, got {self.keep_checkpoints}")
     if self.max_devices_per_host < 0:
@@ -160,10 +167,22 @@ def devices_used(p: PPOConfig) -> int:
 
 def _network_factory(ppo_cfg: PPOConfig):
   from brax.training.agents.ppo import networks as ppo_networks
-  return functools.partial(ppo_networks.make_ppo_networks,
+  make = functools.partial(ppo_networks.make_ppo_networks,
                            policy_hidden_layer_sizes=tuple(ppo_cfg.policy_hidden),
                            value_hidden_layer_sizes=tuple(ppo_cfg.value_hidden),
                            init_noise_std=ppo_cfg.init_noise_std)
+  if not ppo_cfg.obs_clip:
+    return make
+  clip = float(ppo_cfg.obs_clip)
+
+  def factory(observation_size, action_size, preprocess_observations_fn=lambda x, _: x, **kwargs):
+    # Brax passes its normaliser here; the clip follows it (cassie_mjx.policy
+    # applies the same clip to an exported policy: PolicySpec.obs_clip).
+    def preprocess(obs, params):
+      return jnp.clip(preprocess_observations_fn(obs, params), -clip, clip)
+    return make(observation_size, action_size, preprocess_observations_fn=preprocess, **kwargs)
+
+  return factory
 
 
 class EarlyStop(Exception):
@@ -297,7 +316,7 @@ def export_policy(run_dir: pathlib.Path, params, env, cfg: TrainConfig) -> pathl
   (``task.yaml``: what its actions mean)."""
   from cassie_mjx import policy as policy_io
   spec, bundle = policy_io.from_brax(params, env.observation_size, env.action_size,
-                                     cfg.ppo.policy_hidden)
+                                     cfg.ppo.policy_hidden, obs_clip=cfg.ppo.obs_clip)
   out = policy_io.save(run_dir / "policy", spec, bundle)
   (out / TASK_FILE).write_text(yaml.safe_dump({"task": cfg.task, "env": cfg.env}, sort_keys=False))
   return out
@@ -421,6 +440,8 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   if main_process:
     out = export_policy(run_dir, params, env, cfg)
     print(f"policy exported to {out}")
+    from cassie_mjx import curves  # pylint: disable=import-outside-toplevel
+    curves.plot_if_possible(run_dir)
     if reason is not None:
       (run_dir / FINISHED).write_text(json.dumps({"reason": reason, "step": logger.last}) + "\n")
   return make_policy, params, reason is not None

@@ -5,6 +5,7 @@ env:
   ball_setup: {distance: [3.5, 10.0], speed: [1.75, 10.0], angle: [0.0, 0.0]}
   fix_vy: true
 ppo:
+  obs_clip: 5.0          # normalised observations clipped to [-5, 5] (docs/high_level.md)
   num_timesteps: 30_000_000
   num_envs: 8192
   episode_length: 1000

@@ -7,6 +7,7 @@ env:
                angle: [0.0, 6.283185307179586]}
   fix_vy: false
 ppo:
+  obs_clip: 5.0          # normalised observations clipped to [-5, 5] (docs/high_level.md)
   num_timesteps: 60_000_000
   num_envs: 8192
   episode_length: 1000

@@ -12,6 +12,7 @@ env:
   low_level:
     randomization: {enabled: false}
 ppo:
+  obs_clip: 5.0          # normalised observations clipped to [-5, 5] (docs/high_level.md)
   num_timesteps: 30_720
   num_envs: 32
   episode_length: 150

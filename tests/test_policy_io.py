@@ -1,0 +1,51 @@
+"""Exported policies act as the network Brax PPO trained, normaliser and
+observation clip (``ppo.obs_clip``) included."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brax.training.acme import running_statistics
+from brax.training.agents.ppo import networks as ppo_networks
+
+from cassie_mjx import policy as policy_io
+from cassie_mjx import training
+
+
+def _brax_params(obs_size, clip):
+  cfg = training.PPOConfig(policy_hidden=(16, 16), value_hidden=(16, 16), obs_clip=clip)
+  net = training._network_factory(cfg)(obs_size, 3, preprocess_observations_fn=running_statistics.normalize)  # pylint: disable=protected-access
+  key = jax.random.PRNGKey(0)
+  norm = running_statistics.init_state(jax.ShapeDtypeStruct((obs_size,), jnp.float32))
+  # One input whose running std is still tiny, as for a history slot that
+  # was always zero in the first batch.
+  std = jnp.ones(obs_size).at[0].set(1e-6)
+  norm = norm.replace(mean=jnp.zeros(obs_size), std=std)
+  params = (norm, net.policy_network.init(key), net.value_network.init(key))
+  return net, params
+
+
+@pytest.mark.parametrize("clip", [0.0, 5.0])
+def test_exported_policy_matches_brax_inference(clip, tmp_path):
+  net, params = _brax_params(6, clip)
+  brax_act = ppo_networks.make_inference_fn(net)(params, deterministic=True)
+  spec, bundle = policy_io.from_brax(params, 6, 3, (16, 16), obs_clip=clip)
+  policy_io.save(tmp_path / "pol", spec, bundle)
+  ours = policy_io.load_frozen(tmp_path / "pol")
+  assert ours.spec.obs_clip == clip
+  obs = jax.random.normal(jax.random.PRNGKey(1), (4, 6)).at[:, 0].set(0.3)  # 3e5 std from the mean
+  a_brax, _ = brax_act(obs, jax.random.PRNGKey(2))
+  np.testing.assert_allclose(np.asarray(ours(obs)), np.asarray(a_brax), atol=1e-5)
+
+
+def test_obs_clip_bounds_the_network_input():
+  spec = policy_io.PolicySpec(observation_size=2, action_size=1, hidden=(4,), obs_clip=5.0)
+  bundle = {"normalizer": {"mean": np.zeros(2), "std": np.array([1e-6, 1.0])}}
+  x = policy_io.normalize(spec, bundle, jnp.array([0.3, -7.0]))
+  np.testing.assert_allclose(np.asarray(x), [5.0, -5.0])
+  unclipped = policy_io.normalize(policy_io.PolicySpec(2, 1, (4,)), bundle, jnp.array([0.3, -7.0]))
+  np.testing.assert_allclose(np.asarray(unclipped), [3e5, -7.0], rtol=1e-5)
+  with pytest.raises(ValueError, match="obs_clip must be >= 0"):
+    policy_io.PolicySpec(observation_size=2, action_size=1, hidden=(4,), obs_clip=-1.0)
+  with pytest.raises(ValueError, match="ppo.obs_clip must be >= 0"):
+    training.PPOConfig(obs_clip=-1.0)
