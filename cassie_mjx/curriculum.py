@@ -34,6 +34,7 @@ import jax
 import yaml
 
 from cassie_mjx import config as cfgmod
+from cassie_mjx import curves
 from cassie_mjx import training
 
 CURRICULUM_FILE = "curriculum.yaml"
@@ -113,6 +114,8 @@ def run(run_dir: pathlib.Path, stages: list[dict], resume: bool = False,
     print(f"stage {i}/{len(stages)} {st['name']}" + (f" (from {init})" if init else ""))
     _, _, finished = training.train(cfg, env_cfg, stage_dir, resume=resume or stage_dir.exists(),
                                     time_budget=budget, init_from=init)
+    if jax.process_index() == 0:  # all stages so far on one step axis
+      curves.plot_if_possible([run_dir / s["name"] for s in stages[:i]], run_dir / "curves.png")
     if not finished:
       print(f"stopped by the time budget in stage {st['name']}; continue with --resume {run_dir}")
       return False

@@ -65,6 +65,7 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   assert normalizer_count(nb) == normalizer_count(na) + 640
   assert int(training.latest_checkpoint(a).name) == before  # a was not retrained
   assert (b / "policy" / "network.json").is_file()
+  assert (run / "curves.png").is_file()  # both stages on one step axis
   stored = yaml.safe_load((run / curriculum.CURRICULUM_FILE).read_text())
   assert [s["name"] for s in stored["stages"]] == ["a", "b"]
   training.main(["--resume", str(run)])

@@ -24,6 +24,16 @@ def test_run_directory_contents(run):
   assert "episode/jumps" in rows[0] and "training/policy_loss" in rows[0]
   assert training.latest_checkpoint(run) is not None
   assert list((run / "tb").iterdir())
+  assert (run / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # drawn at the end of the run
+
+
+def test_curves_cli(run, tmp_path, capsys):
+  from cassie_mjx import curves
+  out = tmp_path / "c.png"
+  assert curves.main([str(run), str(run), "--out", str(out)]) == 0  # two "stages" end to end
+  assert out.stat().st_size > 10_000
+  assert curves.main([str(tmp_path / "nowhere")]) == 2
+  assert "no progress.csv" in capsys.readouterr().err
 
 
 def test_exported_policy_loads_frozen(run):
