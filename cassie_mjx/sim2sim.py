@@ -15,6 +15,15 @@ The report: for each engine, the share of episodes that stand for the whole
 time, the mean time to a fall, and the pelvis-position gap between the two
 after 1 s (or at the end of shorter runs), over the episodes standing in both. Domain randomisation is off in both (C MuJoCo runs the nominal
 model).
+
+    python -m cassie_mjx.sim2sim [POLICY] --setup N [--high-level PI_H|scripted]
+
+does the same for the dodging task (:func:`run_dodge`): π_L and π_H (a
+policy folder, or the scripted baseline of :mod:`cassie_mjx.eval_dodge`)
+in :meth:`Dodge.plan_step` / :meth:`Dodge.complete_step`, the ball contact
+watched after every physics step in both engines, the same balls (drawn
+from setup N's ranges) and seeds; it reports the dodge, collision and fall
+rates per engine and the share of episodes whose outcome agrees.
 """
 
 from __future__ import annotations
@@ -108,18 +117,104 @@ def run(policy_dir, episodes: int = 32, seconds: float = 10.0, seed: int = 0) ->
                            "max": float(gap[both_up].max()) if both_up.any() else float("nan")}}
 
 
+def _outcomes(dodged, hit, fell) -> dict:
+  return {"dodge_rate": float(np.mean(dodged)), "collision_rate": float(np.mean(hit)),
+          "fall_rate": float(np.mean(fell))}
+
+
+def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes: int = 32,
+              seconds: float = 6.7, seed: int = 0, overrides=()) -> dict:
+  """The dodging task in both engines (module docstring). ``high_level``: a
+  π_H folder, ``scripted`` or ``never`` (the evaluation's baselines);
+  ``seconds``: 6.7 s (200 control steps) lets a setup-1 ball arrive from
+  10 m; ``overrides``: ``--set``-style edits of the setup's run config."""
+  from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
+  cfg = eval_dodge.setup_config(setup, [f"env.low_level_policy={policy_dir}",
+                                        "env.low_level.randomization.enabled=false",
+                                        "env.low_level.push_prob=0.0", *overrides])
+  env = dodge.Dodge(cfg)
+  if high_level in ("scripted", "never"):
+    act = (eval_dodge.scripted_policy if high_level == "scripted" else eval_dodge.never_policy)(env)
+  else:
+    act = policy_io.load_frozen(high_level, observation_size=env.observation_size)
+  T = int(round(seconds / env.dt))
+  keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+  balls = jax.vmap(env.sample_ball)(jax.random.split(jax.random.PRNGKey(seed + 1), episodes))
+  reset = jax.jit(env.reset_to)
+
+  def summary(dodged, hit, fell):
+    return np.asarray(dodged) > 0, np.asarray(hit) > 0, np.asarray(fell) > 0
+
+  # MJX: the env's own step, batched; an episode stops counting at its end.
+  def mjx_episode(key, r0, sp, ang):
+    s = env.reset_to(key, r0, sp, ang)
+
+    def body(carry, _):
+      s, over = carry
+      s2 = env.step(s, act(s.obs))
+      m = {k: s2.metrics[k] * (1.0 - over) for k in ("dodged", "collision", "fall")}
+      return (s2, jnp.maximum(over, s2.done)), m
+
+    _, m = jax.lax.scan(body, (s, jnp.zeros(())), None, length=T)
+    return m["dodged"].max(), m["collision"].max(), m["fall"].max()
+
+  mjx_out = summary(*jax.jit(jax.vmap(mjx_episode))(keys, *balls))
+
+  # C MuJoCo: the same task code around mujoco.mj_step, contact read after every step.
+  plan = jax.jit(lambda s: env.plan_step(s, act(s.obs)))
+  complete = jax.jit(env.complete_step)
+  m = env.mj_model
+  pelvis = env._pelvis_body  # pylint: disable=protected-access
+  lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
+  c_out = np.zeros((3, episodes), bool)
+  for i in range(episodes):
+    s = reset(keys[i], *(b[i] for b in balls))
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(s.pipeline_state.qpos)
+    d.qvel[:] = np.asarray(s.pipeline_state.qvel)
+    d.ctrl[:] = np.asarray(s.pipeline_state.ctrl)
+    mujoco.mj_forward(m, d)
+    for _ in range(T):
+      p = plan(s)
+      d.ctrl[:] = np.clip(np.asarray(p["ll"]["targets"]), lo, hi)
+      d.xfrc_applied[:] = 0.0
+      d.xfrc_applied[pelvis] = np.asarray(p["ll"]["push"])
+      hit = False
+      for _ in range(env.n_substeps):
+        mujoco.mj_step(m, d)
+        hit = hit or bool(env.ball_touch(d))
+      s = complete(s, p, mjx.put_data(m, d), jnp.asarray(hit))
+      for k, name in enumerate(("dodged", "collision", "fall")):
+        c_out[k, i] |= float(s.metrics[name]) > 0
+      if s.done:
+        break
+  agree = np.mean(np.all(np.stack(mjx_out) == c_out, axis=0))
+  return {"low_level_policy": str(policy_dir), "high_level": str(high_level), "setup": setup,
+          "episodes": episodes, "seconds": T * env.dt, "seed": seed, "device": str(jax.devices()[0]),
+          "mjx": _outcomes(*mjx_out), "c_mujoco": _outcomes(*c_out), "same_outcome": float(agree)}
+
+
 def main(argv=None):
   ap = argparse.ArgumentParser(prog="python -m cassie_mjx.sim2sim", description=__doc__.split("\n\n")[0])
   ap.add_argument("policy", nargs="?", default=str(dodge.DEFAULT_LOW_LEVEL), help="π_L policy folder")
   ap.add_argument("--episodes", type=int, default=32)
   ap.add_argument("--seconds", type=float, default=10.0)
   ap.add_argument("--seed", type=int, default=0)
+  ap.add_argument("--setup", type=int, default=None,
+                  help="dodging task with ball setup 1, 2 or 3 (default: π_L standing)")
+  ap.add_argument("--high-level", default="scripted",
+                  help="with --setup: a π_H policy folder, 'scripted' or 'never' (the eval baselines)")
   ap.add_argument("--json", default=None, help="also write the figures here")
   args = ap.parse_args(argv)
   if args.episodes < 1 or not args.seconds > 0:
     ap.error("--episodes must be >= 1 and --seconds > 0")
+  if args.setup is not None and args.setup not in (1, 2, 3):
+    ap.error(f"--setup must be 1, 2 or 3, got {args.setup}")
   try:
-    res = run(args.policy, args.episodes, args.seconds, args.seed)
+    if args.setup is None:
+      res = run(args.policy, args.episodes, args.seconds, args.seed)
+    else:
+      res = run_dodge(args.policy, args.setup, args.high_level, args.episodes, args.seconds, args.seed)
   except (FileNotFoundError, ValueError) as e:
     ap.exit(2, f"sim2sim: error: {e}\n")
   print(json.dumps(res, indent=2))

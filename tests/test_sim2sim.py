@@ -27,3 +27,21 @@ def test_bench_refuses_bad_arguments(args, message, capsys):
   with pytest.raises(SystemExit):
     bench.main(args)
   assert message in capsys.readouterr().err
+
+
+def test_dodging_in_c_mujoco_sees_the_same_collisions():
+  """The shipped π_L, standing still (never-jump π_H), a ball at 1.5 m
+  rolling at 4 m/s: both engines end both episodes on the contact, read
+  after every physics step (C MuJoCo's contact list in the C loop)."""
+  from cassie_mjx.envs import dodge
+  res = sim2sim.run_dodge(dodge.DEFAULT_LOW_LEVEL, setup=1, high_level="never", episodes=2, seconds=0.67,
+                          overrides=["env.ball_setup.distance=[1.5,1.5]", "env.ball_setup.speed=[4.0,4.0]"])
+  for engine in ("mjx", "c_mujoco"):
+    assert res[engine] == {"dodge_rate": 0.0, "collision_rate": 1.0, "fall_rate": 0.0}, res
+  assert res["same_outcome"] == 1.0
+
+
+def test_sim2sim_cli_refuses_a_bad_setup(capsys):
+  with pytest.raises(SystemExit):
+    sim2sim.main(["--setup", "4"])
+  assert "--setup must be 1, 2 or 3" in capsys.readouterr().err

@@ -253,18 +253,37 @@ class Dodge(base.CassieEnv):
     return a_ref, v, a_dist
 
   def step(self, state: base.State, action: jax.Array) -> base.State:
-    cfg, lay = self.config, self.layout
+    plan = self.plan_step(state, action)
+    data, hit = self.ll.physics_step_watching(state.pipeline_state, plan["ll"]["targets"], plan["ll"]["push"],
+                                              watch=self.ball_touch)
+    return self.complete_step(state, plan, data, hit)
+
+  def ball_touch(self, data) -> jax.Array:
+    """The termination contact, watched after every physics step."""
+    return robot.ball_contact(self.layout, data)
+
+  def plan_step(self, state: base.State, action: jax.Array) -> dict:
+    """The part of :meth:`step` before the physics: π_H's action decoded,
+    π_L's action, and π_L's plan (:meth:`LowLevel.plan_step`: latch, PD
+    targets, push). Split out, like the low level's, so that C MuJoCo can
+    run the physics in between (:mod:`cassie_mjx.sim2sim`)."""
     info = state.info
     a_ref, v, a_dist = self.decode_action(action)
     ll_action = self.pi_low(info["ll_obs"])
     ll_in = base.State(state.pipeline_state, info["ll_obs"], jnp.zeros(()), jnp.zeros(()),
                        {}, info["ll"])
+    return {"a_ref": a_ref, "v": v, "a_dist": a_dist, "ll_in": ll_in,
+            "ll": self.ll.plan_step(ll_in, ll_action, a_ref >= 0.0, v)}
+
+  def complete_step(self, state: base.State, plan: dict, data, hit) -> base.State:
+    """The part of :meth:`step` after the physics (``data``; ``hit``: the
+    ball touched Cassie in one of the period's physics steps): π_L's phase,
+    reward, termination, metrics, histories and observation."""
+    cfg, lay = self.config, self.layout
+    info = state.info
+    a_ref, v, a_dist = plan["a_ref"], plan["v"], plan["a_dist"]
     was_standing = info["ll"]["mode"] == 0
-    # LowLevel.command_step, with the ball contact watched at every physics step.
-    plan = self.ll.plan_step(ll_in, ll_action, a_ref >= 0.0, v)
-    data, hit = self.ll.physics_step_watching(state.pipeline_state, plan["targets"], plan["push"],
-                                              watch=lambda d: robot.ball_contact(lay, d))
-    ll_out = self.ll.complete_step(ll_in, plan, data)
+    ll_out = self.ll.complete_step(plan["ll_in"], plan["ll"], data)
     started = was_standing & (ll_out.info["jumps"] > info["ll"]["jumps"])
 
     d = self._distance(data)
