@@ -8,7 +8,10 @@
 # SECONDS    wall-clock budget for train.py (--time-budget: it stops after the
 #            last checkpoint that fits and exports it; a hard timeout 45 s
 #            later guards against a hang)
-# SEED_TGZ   a run directory packed by an earlier call (resumed if given)
+# SEED_TGZ   a run directory packed by an earlier call (resumed if given;
+#            "" for none when extra arguments follow)
+# RUN_NAME   (environment, optional) run directory /tmp/runs/RUN_NAME and
+#            $OUT/RUN_NAME.tgz instead of the config's name
 #
 # Wheels and environment: scripts/device_env.sh.
 #
@@ -23,7 +26,7 @@ shift 3 2>/dev/null || shift $#
 [ "${1:-}" = "--" ] && shift
 . "$(dirname "$0")/device_env.sh"
 [ -f .jax_cache_gpu/cache.tgz ] && tar xzf .jax_cache_gpu/cache.tgz -C /tmp/jaxcache
-NAME=$(basename "$CONFIG" .yaml)
+NAME=${RUN_NAME:-$(basename "$CONFIG" .yaml)}  # RUN_NAME=...: two runs of one config side by side
 RUN=/tmp/runs/$NAME
 if [ -n "$SEED" ] && [ -f "$SEED" ]; then
   tar xzf "$SEED" -C /tmp/runs

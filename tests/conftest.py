@@ -14,7 +14,9 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "2")
 
 import cassie_mjx  # noqa: E402,F401  (sets XLA flags before jax starts)
 import jax  # noqa: E402
+import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
 
 from cassie_mjx.envs import pd_stand  # noqa: E402
 
@@ -85,7 +87,6 @@ def normalizer_count(normalizer) -> int:
 @pytest.fixture(scope="session")
 def pi_low(tmp_path_factory):
   """An untrained π_L file of the right size (stands in for the shipped one)."""
-  import numpy as np
   from cassie_mjx import policy
   from cassie_mjx.envs import low_level
   n = low_level.LowLevel().observation_size
@@ -94,3 +95,9 @@ def pi_low(tmp_path_factory):
   params = jax.tree.map(lambda x: 0.0 * x, params)  # zero residual: track the reference
   return str(policy.save(tmp_path_factory.mktemp("pil") / "pi_low", spec,
                          {"normalizer": {"mean": np.zeros(n), "std": np.ones(n)}, "params": params}))
+
+
+# Fuzzed actions (test_fuzz_env.py, test_dodge.py): ordinary values, any
+# float32 (+-3e38, inf, nan) and the extremes by name.
+FUZZ_VALUES = st.one_of(st.floats(-1.5, 1.5, width=32), st.floats(width=32),
+                        st.sampled_from([np.nan, np.inf, -np.inf, 1e30, -1e30]))

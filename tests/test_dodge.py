@@ -5,6 +5,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 from cassie_mjx import config, policy
 from cassie_mjx.envs import dodge, low_level
@@ -87,20 +90,35 @@ def test_contact_with_the_ball_terminates(env, fns):
 
 
 def test_contact_is_watched_at_every_physics_step(env, fns):
-  """A fast ball touches the standing legs and bounces between the physics
-  steps of a control period: the watched flag sees touches that the
-  period's last physics step alone misses (the report ends the episode at
-  any contact)."""
+  """The ball (1.2 m away, 4 m/s) touches the standing legs and bounces
+  between the physics steps of a control period: the watched flag sees
+  touches that the period's last physics step alone misses (the report ends
+  the episode at any contact)."""
   from cassie_mjx import robot  # pylint: disable=import-outside-toplevel
-  _, step = fns
-  s = env.reset_to(jax.random.PRNGKey(3), 1.0, 8.0, 0.0)
+  reset, step = fns
+  s = reset(jax.random.PRNGKey(3))
   watched, last = [], []
-  for _ in range(8):  # stepping on past the first contact, as no reset follows here
+  for _ in range(14):  # stepping on past the first contact, as no reset follows here
     s = step(s, jnp.array([-1.0, 0.0, 0.0, -1.0]))
     watched.append(float(s.metrics["collision"]) == 1.0)
     last.append(bool(robot.ball_contact(env.layout, s.pipeline_state)))
   assert all(w for w, l in zip(watched, last) if l)  # the last physics step is watched too
   assert any(w and not l for w, l in zip(watched, last)), (watched, last)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                 HealthCheck.too_slow])
+@given(data=st.data())
+def test_fuzzed_actions_give_finite_learner_inputs_at_batch_1(env, fns, data):
+  """The batch-1 half of the env-step fuzz (tests/test_fuzz_env.py): any
+  4-vector, NaN and inf included, for three steps."""
+  from conftest import FUZZ_VALUES  # pylint: disable=import-outside-toplevel
+  reset, step = fns
+  s = reset(jax.random.PRNGKey(5))
+  for a in data.draw(hnp.arrays(np.float32, (3, 4), elements=FUZZ_VALUES)):
+    s = step(s, jnp.asarray(a))
+    assert np.all(np.isfinite(np.asarray(s.obs))) and np.isfinite(float(s.reward))
+    assert float(s.done) in (0.0, 1.0) and float(s.done) >= float(s.metrics["diverged"])
 
 
 def test_config_errors_name_the_key(pi_low):
