@@ -97,7 +97,7 @@ def pi_low(tmp_path_factory):
                          {"normalizer": {"mean": np.zeros(n), "std": np.ones(n)}, "params": params}))
 
 
-# Fuzzed actions (test_fuzz_env.py, test_dodge.py): ordinary values, any
+# Fuzzed actions (test_randomize.py, test_dodge.py): ordinary values, any
 # float32 (+-3e38, inf, nan) and the extremes by name.
 FUZZ_VALUES = st.one_of(st.floats(-1.5, 1.5, width=32), st.floats(width=32),
                         st.sampled_from([np.nan, np.inf, -np.inf, 1e30, -1e30]))

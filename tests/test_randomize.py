@@ -5,9 +5,14 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 from cassie_mjx import randomize
 from cassie_mjx.envs import base
+from conftest import FUZZ_VALUES
 
 
 def test_randomization_fn_batches_the_chosen_fields(env):
@@ -31,15 +36,44 @@ def test_disabled_randomization_is_none(env):
   assert randomize.make_randomization_fn(randomize.DomainRandomization(enabled=False), env.mj_model) is None
 
 
-def test_brax_wrappers_step_randomized_envs(env):
-  n = 4
+N = 16  # also the batch of the env-step fuzz below
+
+
+@pytest.fixture(scope="module")
+def wrapped(env):
+  """PDStand wrapped as training wraps an env: N randomised models,
+  5-step episodes, auto-reset; reset and step compiled once."""
   fn = randomize.make_randomization_fn(randomize.DomainRandomization(), env.mj_model)
-  fn = functools.partial(fn, rng=jax.random.split(jax.random.PRNGKey(1), n))
-  wrapped = base.wrap_for_training(env, episode_length=5, randomization_fn=fn)
-  s = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), n))
-  step = jax.jit(wrapped.step)
+  fn = functools.partial(fn, rng=jax.random.split(jax.random.PRNGKey(1), N))
+  w = base.wrap_for_training(env, episode_length=5, randomization_fn=fn)
+  return jax.jit(w.reset), jax.jit(w.step), w.action_size
+
+
+def test_brax_wrappers_step_randomized_envs(wrapped):
+  reset, step, size = wrapped
+  s = reset(jax.random.split(jax.random.PRNGKey(0), N))
   for _ in range(6):
-    s = step(s, jnp.zeros((n, 10)))
+    s = step(s, jnp.zeros((N, size)))
   assert bool(jnp.all(jnp.isfinite(s.obs)))
   # EpisodeWrapper counted and AutoResetWrapper reset after 5 steps.
   assert np.all(np.asarray(s.info["steps"]) == 1)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                 HealthCheck.too_slow])
+@given(data=st.data())
+def test_fuzzed_actions_give_finite_learner_inputs_at_batch_16(wrapped, data):
+  """The env-step fuzz at batch 16, through the training wrappers (domain
+  randomisation, episodes, auto-reset): whatever actions arrive — huge,
+  infinite, NaN — the learner gets finite observations and rewards, 0/1
+  dones, and a diverged env ends its episode. (Batch 1: the dodging env's
+  step, tests/test_dodge.py.)"""
+  reset, step, size = wrapped
+  s = reset(jax.random.split(jax.random.PRNGKey(2), N))
+  for a in data.draw(hnp.arrays(np.float32, (3, N, size), elements=FUZZ_VALUES)):
+    s = step(s, jnp.asarray(a))
+    obs, reward, done = (np.asarray(x) for x in (s.obs, s.reward, s.done))
+    assert np.all(np.isfinite(obs)), "non-finite observation reached the learner"
+    assert np.all(np.isfinite(reward)), "non-finite reward reached the learner"
+    assert set(np.unique(done)) <= {0.0, 1.0}
+    assert np.all(done >= np.asarray(s.metrics["diverged"]))
