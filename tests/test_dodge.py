@@ -110,7 +110,7 @@ def test_contact_is_watched_at_every_physics_step(env, fns):
                                                                  HealthCheck.too_slow])
 @given(data=st.data())
 def test_fuzzed_actions_give_finite_learner_inputs_at_batch_1(env, fns, data):
-  """The batch-1 half of the env-step fuzz (tests/test_fuzz_env.py): any
+  """The batch-1 half of the env-step fuzz (batch 16: tests/test_randomize.py): any
   4-vector, NaN and inf included, for three steps."""
   from conftest import FUZZ_VALUES  # pylint: disable=import-outside-toplevel
   reset, step = fns
