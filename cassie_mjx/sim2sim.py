@@ -49,6 +49,32 @@ def _env():
                                                      push_prob=0.0))
 
 
+def _c_data(m: mujoco.MjModel, data) -> mujoco.MjData:
+  """C MuJoCo data at the state of an mjx.Data (an env's reset)."""
+  d = mujoco.MjData(m)
+  d.qpos[:] = np.asarray(data.qpos)
+  d.qvel[:] = np.asarray(data.qvel)
+  d.ctrl[:] = np.asarray(data.ctrl)
+  mujoco.mj_forward(m, d)
+  return d
+
+
+def _c_period(env, d: mujoco.MjData, plan: dict, watch=None) -> bool:
+  """One control period in C MuJoCo, as :meth:`CassieEnv.physics_step_watching`
+  runs it in MJX: ``plan``'s PD targets (clipped to the ranges) and push
+  held for ``n_substeps`` calls of ``mj_step``; returns whether
+  ``watch(d)`` held after any of them."""
+  m = env.mj_model
+  d.ctrl[:] = np.clip(np.asarray(plan["targets"]), m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1])
+  d.xfrc_applied[:] = 0.0
+  d.xfrc_applied[env._pelvis_body] = np.asarray(plan["push"])  # pylint: disable=protected-access
+  seen = False
+  for _ in range(env.n_substeps):
+    mujoco.mj_step(m, d)
+    seen = seen or (watch is not None and bool(watch(d)))
+  return seen
+
+
 def run(policy_dir, episodes: int = 32, seconds: float = 10.0, seed: int = 0) -> dict:
   """Stands for ``seconds`` in both engines; returns per-engine figures."""
   env = _env()
@@ -75,24 +101,14 @@ def run(policy_dir, episodes: int = 32, seconds: float = 10.0, seed: int = 0) ->
   plan = jax.jit(lambda s: env.plan_step(s, act(s.obs), no_jump, zero_v))
   complete = jax.jit(env.complete_step)
   m = env.mj_model
-  pelvis = env._pelvis_body  # pylint: disable=protected-access
-  lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
   done_c = np.zeros((episodes, T))
   pos_c = np.zeros((episodes, T, 3))
   for i in range(episodes):
     s = reset(keys[i])
-    d = mujoco.MjData(m)
-    d.qpos[:] = np.asarray(s.pipeline_state.qpos)
-    d.qvel[:] = np.asarray(s.pipeline_state.qvel)
-    d.ctrl[:] = np.asarray(s.pipeline_state.ctrl)
-    mujoco.mj_forward(m, d)
+    d = _c_data(m, s.pipeline_state)
     for t in range(T):
       p = plan(s)
-      d.ctrl[:] = np.clip(np.asarray(p["targets"]), lo, hi)
-      d.xfrc_applied[:] = 0.0
-      d.xfrc_applied[pelvis] = np.asarray(p["push"])
-      for _ in range(env.n_substeps):
-        mujoco.mj_step(m, d)
+      _c_period(env, d, p)
       s = complete(s, p, mjx.put_data(m, d))
       done_c[i, t] = float(s.done)
       pos_c[i, t] = d.qpos[0:3]
@@ -164,25 +180,13 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
   plan = jax.jit(lambda s: env.plan_step(s, act(s.obs)))
   complete = jax.jit(env.complete_step)
   m = env.mj_model
-  pelvis = env._pelvis_body  # pylint: disable=protected-access
-  lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
   c_out = np.zeros((3, episodes), bool)
   for i in range(episodes):
     s = reset(keys[i], *(b[i] for b in balls))
-    d = mujoco.MjData(m)
-    d.qpos[:] = np.asarray(s.pipeline_state.qpos)
-    d.qvel[:] = np.asarray(s.pipeline_state.qvel)
-    d.ctrl[:] = np.asarray(s.pipeline_state.ctrl)
-    mujoco.mj_forward(m, d)
+    d = _c_data(m, s.pipeline_state)
     for _ in range(T):
       p = plan(s)
-      d.ctrl[:] = np.clip(np.asarray(p["ll"]["targets"]), lo, hi)
-      d.xfrc_applied[:] = 0.0
-      d.xfrc_applied[pelvis] = np.asarray(p["ll"]["push"])
-      hit = False
-      for _ in range(env.n_substeps):
-        mujoco.mj_step(m, d)
-        hit = hit or bool(env.ball_touch(d))
+      hit = _c_period(env, d, p["ll"], watch=env.ball_touch)
       s = complete(s, p, mjx.put_data(m, d), jnp.asarray(hit))
       for k, name in enumerate(("dodged", "collision", "fall")):
         c_out[k, i] |= float(s.metrics[name]) > 0

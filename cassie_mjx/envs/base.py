@@ -120,6 +120,13 @@ class CassieEnv(brax_base.Env):
     return jax.lax.fori_loop(0, self.n_substeps, body, (data, jnp.zeros((), bool)))
 
   # -- helpers for tasks ------------------------------------------------------
+  def ball_touch(self, data) -> jax.Array:
+    """The ball touches Cassie in this physics step (the report's
+    termination); tasks watch it after every physics step
+    (``physics_step_watching(..., watch=self.ball_touch)``). Reads an
+    mjx.Data or a C ``mujoco.MjData`` alike."""
+    return robot.ball_contact(self.layout, data)
+
   def diverged(self, data: mjx.Data) -> jax.Array:
     """Non-finite or exploding physics (|qvel| > ``MAX_QVEL``) in this env."""
     q = jnp.concatenate([data.qpos, data.qvel])

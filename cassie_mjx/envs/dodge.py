@@ -258,10 +258,6 @@ class Dodge(base.CassieEnv):
                                               watch=self.ball_touch)
     return self.complete_step(state, plan, data, hit)
 
-  def ball_touch(self, data) -> jax.Array:
-    """The termination contact, watched after every physics step."""
-    return robot.ball_contact(self.layout, data)
-
   def plan_step(self, state: base.State, action: jax.Array) -> dict:
     """The part of :meth:`step` before the physics: π_H's action decoded,
     π_L's action, and π_L's plan (:meth:`LowLevel.plan_step`: latch, PD

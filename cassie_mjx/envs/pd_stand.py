@@ -90,11 +90,10 @@ class PDStand(base.CassieEnv):
     return base.State(data, self._obs(data), jnp.zeros(()), jnp.zeros(()), metrics, info)
 
   def step(self, state: base.State, action: jax.Array) -> base.State:
-    lay, cfg = self.layout, self.config
+    cfg = self.config
     action = jnp.clip(action, -1.0, 1.0)
     targets = self._neutral + cfg.action_scale * action
-    data, hit = self.physics_step_watching(state.pipeline_state, targets,
-                                           watch=lambda d: robot.ball_contact(lay, d))
+    data, hit = self.physics_step_watching(state.pipeline_state, targets, watch=self.ball_touch)
     fall = self.fallen(data)
     terms = self._reward_terms(data, action, state.info["last_action"])
     scales = dataclasses.asdict(cfg.reward)
