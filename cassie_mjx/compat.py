@@ -57,7 +57,6 @@ import os
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 _INSTALLED = False
@@ -91,20 +90,29 @@ def configure_xla() -> None:
 PMAP_AXIS = "i"  # brax.training.agents.ppo.train._PMAP_AXIS_NAME (checked by a test)
 
 
+def _pmap_sharding(devices):
+  mesh = jax.sharding.Mesh(np.asarray(list(devices)), (PMAP_AXIS,))
+  return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(PMAP_AXIS))
+
+
+def device_put_stacked(x: Any, devices) -> Any:
+  """Places arrays with a leading axis of ``len(devices)`` entry ``i`` on
+  device ``i``, sharded as a ``pmap`` (axis ``"i"``) shards its outputs
+  (what ``jax.device_put_sharded`` of a list of entries did)."""
+  sharding = _pmap_sharding(devices)
+  # Through numpy: a weakly typed scalar (e.g. a Python float in the state)
+  # lands strongly typed, as a restored array does, so that a jitted
+  # function fed either compiles once.
+  return jax.tree.map(lambda leaf: jax.device_put(np.asarray(leaf), sharding), x)
+
+
 def device_put_replicated(x: Any, devices) -> Any:
   """``jax.device_put_replicated`` as it was before jax 0.10, sharded as
   Brax's ``pmap`` shards its outputs (item 1 of the module doc)."""
-  devices = list(devices)
-  n = len(devices)
-  mesh = jax.sharding.Mesh(np.asarray(devices), (PMAP_AXIS,))
-  sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(PMAP_AXIS))
-
-  def put(leaf):
-    leaf = jnp.asarray(leaf)
-    stacked = jnp.broadcast_to(leaf[None], (n,) + leaf.shape)
-    return jax.device_put(stacked, sharding)
-
-  return jax.tree.map(put, x)
+  n = len(list(devices))
+  return device_put_stacked(jax.tree.map(lambda leaf: np.broadcast_to(np.asarray(leaf)[None],
+                                                                      (n,) + np.shape(leaf)), x),
+                            devices)
 
 
 def install() -> None:

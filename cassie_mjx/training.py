@@ -1,19 +1,24 @@
-"""Training runs: YAML config -> Brax PPO -> run directory.
+"""Training runs: YAML config -> PPO (``cassie_mjx.ppo``) -> run directory.
 
 A run directory holds::
 
     config.yaml          the resolved config (defaults filled in)
-    checkpoints/NNNN/    Brax PPO checkpoints (orbax; one per evaluation)
-    progress.csv         one row per evaluation (steps, wall time, metrics)
+    checkpoints/NNNN/    one per epoch: Brax PPO parameters (orbax; what
+                         Brax's loaders read) + train_state.npz (optimiser,
+                         parameters, normaliser) + env_state.npz (every
+                         env's state and the random keys)
+    progress.csv         one row per epoch (steps, wall time, metrics)
     tb/                  TensorBoard events
     policy/              the final policy, exported (params + network config)
+    curves.png           the learning curves, drawn at the end
 
-``--resume RUN_DIR`` restores the newest complete checkpoint (normaliser,
-policy and value parameters) and trains for the remaining steps, in epochs of
-the same size as the original run (so that the compiled training epoch is
-reused from the JAX compilation cache). The optimiser state is not part of
-Brax's checkpoint and restarts (Adam's moments re-estimate within a few
-updates).
+``--resume RUN_DIR`` restores the newest complete checkpoint and trains for
+the remaining steps in epochs of the same size: with both state files the
+run continues bit for bit as if it had not stopped (on the CPU; a GPU may
+order its reductions differently); with ``train_state.npz`` alone (say
+``env_state.npz``, large at GPU scale, was not carried to another machine)
+the optimiser continues and the episodes start afresh; from a checkpoint
+of Brax's own ``ppo.train`` (parameters only) Adam starts afresh too.
 
 ``--time-budget SECONDS`` stops a run cleanly after the last checkpoint that
 fits in the budget (and exports that policy): the way to use machines lent for
@@ -28,7 +33,6 @@ import dataclasses
 import datetime
 import functools
 import json
-import math
 import pathlib
 import shutil
 import sys
@@ -50,7 +54,8 @@ DEFAULT_CONFIG = pathlib.Path(__file__).resolve().parent.parent / "configs" / "q
 
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
-  """Brax PPO hyper-parameters (names as in ``brax...ppo.train``)."""
+  """PPO hyper-parameters (names and meanings as in ``brax...ppo.train``;
+  ``cassie_mjx.ppo`` runs them)."""
   num_timesteps: int = 100_000
   num_envs: int = 32
   episode_length: int = 300
@@ -74,6 +79,10 @@ class PPOConfig:
   max_grad_norm: float = 1.0
   init_noise_std: float = 1.0  # the policy's initial action std (before tanh)
   keep_checkpoints: int = 3  # newest checkpoints kept in the run directory
+  # Also checkpoint every env's state (env_state.npz; about 0.1 MB an env):
+  # a resume then continues bit for bit. Off at GPU scale, where it would be
+  # ~1 GB an epoch; a resume then keeps the optimiser and restarts episodes.
+  save_env_state: bool = True
   policy_hidden: tuple[int, ...] = (256, 256, 128)
   value_hidden: tuple[int, ...] = (256, 256, 256)
   max_devices_per_host: int = 0  # 0 = all local devices
@@ -138,13 +147,21 @@ def resolve(data: dict) -> tuple[TrainConfig, Any]:
 
 
 def latest_checkpoint(run_dir: pathlib.Path) -> pathlib.Path | None:
-  """Newest *complete* checkpoint (orbax commit marker + network config)."""
+  """Newest *complete* checkpoint: orbax's commit marker, the network config
+  and, once any checkpoint of the run holds a training state
+  (``ppo.TRAIN_STATE``, written last), that too -- so a run killed between
+  writing a checkpoint's parameters and its training state resumes exactly
+  from the one before. (Checkpoints of Brax's own ``ppo.train`` hold
+  parameters only.)"""
+  from cassie_mjx import ppo  # pylint: disable=import-outside-toplevel
   root = pathlib.Path(run_dir) / "checkpoints"
   if not root.is_dir():
     return None
   done = [p for p in root.iterdir() if p.is_dir() and p.name.isdigit()
           and (p / "ppo_network_config.json").exists()
           and ((p / "commit_success.txt").exists() or (p / "_CHECKPOINT_METADATA").exists())]
+  whole = [p for p in done if (p / ppo.TRAIN_STATE).is_file()]
+  done = whole or done
   return max(done, key=lambda p: int(p.name)) if done else None
 
 
@@ -205,22 +222,6 @@ def metric_value(scalars: dict, name: str) -> float | None:
   return None
 
 
-def epoch_plan(p: PPOConfig, start: int) -> tuple[int, int]:
-  """(num_timesteps, num_evals) to pass to Brax so that a run resumed at
-  ``start`` steps trains in epochs of the same size as a fresh run.
-
-  Brax trains ``ceil(T / ((num_evals - 1) * S))`` updates per epoch, S = env
-  steps per update; a resumed run asks for a whole number of such epochs
-  (possibly overshooting ``num_timesteps`` by less than one epoch)."""
-  per_update = p.batch_size * p.unroll_length * p.num_minibatches
-  n_epochs = max(p.num_evals - 1, 1)
-  epoch = math.ceil(p.num_timesteps / (n_epochs * per_update)) * per_update
-  if start == 0:
-    return p.num_timesteps, p.num_evals
-  k = max(1, math.ceil((p.num_timesteps - start) / epoch))
-  return k * epoch, k + 1
-
-
 class _Logger:
   def __init__(self, run_dir: pathlib.Path, total: int, start_step: int,
                time_budget: float | None = None, stop: StopConfig = StopConfig()):
@@ -240,7 +241,6 @@ class _Logger:
       self.rows = [r for r in rows if int(float(r["step"])) <= start_step]
       if len(self.rows) < len(rows):
         self._write_csv()
-    self.pending: dict[str, float] = {}
     try:
       from tensorboardX import SummaryWriter
       self.tb = SummaryWriter(str(run_dir / "tb"))
@@ -252,15 +252,10 @@ class _Logger:
     self.last = start_step
 
   def __call__(self, step: int, metrics: dict) -> None:
-    scalars = {k: float(v) for k, v in metrics.items() if getattr(v, "ndim", 0) == 0}
-    if any(k.startswith("episode/") for k in scalars):
-      # Training-episode statistics, sent by Brax from inside the epoch
-      # (``run_evals: false``): kept for the epoch's row.
-      self.pending.update(scalars)
-      return
-    step = int(step) + self.start_step
-    scalars.update(self.pending)
-    self.pending = {}
+    """One progress row: ``step`` counts from the start of the run (a
+    resumed run goes on from its checkpoint's step)."""
+    scalars = {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0}
+    step = int(step)
     wall = time.time() - self.t0
     self.rows.append({"step": step, "wall_s": round(wall, 2), **scalars})
     self._write_csv()
@@ -356,8 +351,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
 
   Returns ``(make_policy, params, finished)``; ``finished`` is False when the
   time budget stopped the run (resume it later)."""
-  from brax.training.agents.ppo import train as ppo
-  from cassie_mjx import randomize
+  from cassie_mjx import ppo, randomize
 
   p = cfg.ppo
   check_multi_process(time_budget, cfg.stop)
@@ -394,49 +388,57 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   rand_fn = randomize.make_randomization_fn(rand_cfg, env.mj_model) if rand_cfg is not None else None
   logger = _Logger(run_dir, p.num_timesteps, start, time_budget, cfg.stop) if main_process else None
 
-  # Checkpoints are written here rather than by Brax, numbered by the total
-  # step count (Brax counts from 0 again in a resumed run).
   from brax.training.agents.ppo import checkpoint as ppo_ckpt
   ckpt_config = ppo_ckpt.network_config(
       observation_size=env.observation_size, action_size=env.action_size,
       normalize_observations=p.normalize_observations, network_factory=_network_factory(p))
+  trainer = ppo.PPO(env, p, _network_factory(p), randomization_fn=rand_fn)
+  if restore is not None:
+    state, held = trainer.restore(restore, ppo_ckpt.load(str(restore)))
+    if held != "exact":
+      print(f"{restore} holds no complete training state ({held} restored): the episodes"
+            + (" and the optimiser" if held == "parameters" else "") + " start afresh")
+  elif source is not None:
+    state = trainer.init(ppo_ckpt.load(str(source)))
+  else:
+    state = trainer.init()
 
-  def save_checkpoint(step, _make_policy, params):
-    if step > 0:
-      compat.save_ppo_checkpoint(str(ckpt_dir), int(step) + start, params, ckpt_config)
+  def checkpoint(step, state):
+    """Brax-format parameters (orbax, atomic) plus the whole training
+    state (ppo.PPO.save_state), then the oldest beyond keep_checkpoints go."""
+    params = trainer.params(state)
+    if main_process:
+      compat.save_ppo_checkpoint(str(ckpt_dir), step, params, ckpt_config)
+      trainer.save_state(next(d for d in ckpt_dir.iterdir() if d.name.isdigit() and int(d.name) == step),
+                         state)
       done = sorted((d for d in ckpt_dir.iterdir() if d.is_dir() and d.name.isdigit()),
                     key=lambda d: int(d.name))
       for old in done[:-p.keep_checkpoints]:
         shutil.rmtree(old, ignore_errors=True)
+    return params
 
-  num_timesteps, num_evals = epoch_plan(p, start)
-  make_policy = None
+  step = start
+  reason = None
   try:
-    make_policy, params, _ = ppo.train(
-        environment=env, num_timesteps=num_timesteps, num_envs=p.num_envs, episode_length=p.episode_length,
-        num_evals=num_evals, num_eval_envs=p.num_eval_envs, learning_rate=p.learning_rate,
-        entropy_cost=p.entropy_cost, discounting=p.discounting, unroll_length=p.unroll_length,
-        batch_size=p.batch_size, num_minibatches=p.num_minibatches,
-        num_updates_per_batch=p.num_updates_per_batch,
-        normalize_observations=p.normalize_observations, reward_scaling=p.reward_scaling,
-        clipping_epsilon=p.clipping_epsilon, gae_lambda=p.gae_lambda, max_grad_norm=p.max_grad_norm,
-        network_factory=_network_factory(p), seed=p.seed + start,
-        max_devices_per_host=p.max_devices_per_host or None,
-        randomization_fn=rand_fn, progress_fn=logger or (lambda *_: None), policy_params_fn=save_checkpoint,
-        run_evals=p.run_evals, log_training_metrics=not p.run_evals,
-        training_metrics_steps=(num_timesteps // max(num_evals - 1, 1)) if not p.run_evals else None,
-        restore_checkpoint_path=str(source) if source else None)
+    if p.run_evals and start == 0 and p.num_evals > 1 and main_process:
+      logger(0, trainer.evaluate(trainer.params(state), 0))
+    while step < p.num_timesteps:
+      state, metrics = trainer.epoch(state)
+      step += trainer.steps_per_epoch
+      params = checkpoint(step, state)
+      if p.run_evals and main_process:
+        metrics.update(trainer.evaluate(params, step))
+      if logger is not None:
+        logger(step, metrics)
+    trainer.check_replicated(state)
     reason = "all steps trained"
   except EarlyStop as e:
     print(f"\n{e}; exporting the last checkpoint")
-    newest = latest_checkpoint(run_dir)
-    if newest is None or int(newest.name) <= start:
-      raise
-    params = ppo_ckpt.load(str(newest))
     reason = None if isinstance(e, BudgetReached) else str(e)
   finally:
     if logger is not None:
       logger.close()
+  params = trainer.params(state)
   if main_process:
     out = export_policy(run_dir, params, env, cfg)
     print(f"policy exported to {out}")
@@ -444,7 +446,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
     curves.plot_if_possible(run_dir)
     if reason is not None:
       (run_dir / FINISHED).write_text(json.dumps({"reason": reason, "step": logger.last}) + "\n")
-  return make_policy, params, reason is not None
+  return trainer.make_policy, params, reason is not None
 
 
 def _maybe_init_distributed() -> None:

@@ -38,6 +38,7 @@ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null
 timeout $((SECS + 45)) python3 train.py "${ARGS[@]}" --time-budget "$SECS" "$@" 2>&1 | grep -v -i "warn" | tr '\r' '\n' | grep -v '^$' | tail -40
 # Only the newest checkpoint travels (files from $OUT are limited to 16 MiB).
 ls -d "$RUN"/checkpoints/[0-9]* 2>/dev/null | sort | head -n -1 | xargs -r rm -rf
+rm -f "$RUN"/checkpoints/*/env_state.npz  # if written: too large to travel (train_state.npz does)
 tar czf "$OUT/$NAME.tgz" -C /tmp/runs "$NAME"
 cp "$RUN/progress.csv" "$OUT/" 2>/dev/null
 tar czf /tmp/jaxcache.tgz -C /tmp/jaxcache . && [ "$(stat -c %s /tmp/jaxcache.tgz)" -lt 16000000 ] \

@@ -59,7 +59,7 @@ def batched(env):
 
 
 LOW_LEVEL_QUICKSTART = ROOT / "configs" / "quickstart_low_level_cpu.yaml"
-TINY_TRAIN = ["--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2", "--set", "ppo.num_envs=8",
+TINY_TRAIN = ["--set", "ppo.num_timesteps=1280", "--set", "ppo.num_evals=3", "--set", "ppo.num_envs=8",
               "--set", "ppo.batch_size=8", "--set", "ppo.num_minibatches=2", "--set", "ppo.unroll_length=4",
               "--set", "ppo.num_eval_envs=4", "--set", "ppo.episode_length=16",
               "--set", "ppo.policy_hidden=[32, 32]", "--set", "ppo.value_hidden=[32, 32]",
@@ -70,8 +70,9 @@ TINY_TRAIN = ["--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2", "--s
 
 @pytest.fixture(scope="session")
 def tiny_run(tmp_path_factory):
-  """One real train.py run (low-level quickstart, tiny sizes), shared by the
-  training and compatibility tests: run directory with checkpoints."""
+  """One real train.py run (low-level quickstart, tiny sizes: two epochs of
+  640 env steps), shared by the training and compatibility tests: run
+  directory with checkpoints."""
   from cassie_mjx import training
   run_dir = tmp_path_factory.mktemp("runs") / "tiny"
   training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN)

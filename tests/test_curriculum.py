@@ -53,7 +53,8 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   cur = tmp_path / "cur.yaml"
   stage = {"config": str(LOW_LEVEL_QUICKSTART)}
   cur.write_text(yaml.safe_dump({"run_name": "t", "stages": [dict(stage, name="a"), dict(stage, name="b")]}))
-  training.main([str(cur), "--run-dir", str(run)] + TINY_TRAIN)
+  one_epoch = ["--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2"]
+  training.main([str(cur), "--run-dir", str(run)] + TINY_TRAIN + one_epoch)
   a, b = run / "a", run / "b"
   assert training.is_finished(b) and "all steps" in (b / training.FINISHED).read_text()
   before = int(training.latest_checkpoint(a).name)

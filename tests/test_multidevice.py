@@ -1,4 +1,4 @@
-"""Data-parallel training (Brax PPO's pmap path) on two host devices.
+"""Data-parallel training (cassie_mjx.ppo's pmap path) on two host devices.
 
 XLA's device count is fixed when jax starts, so the two-device run is a
 ``train.py`` subprocess with ``--xla_force_host_platform_device_count=2``;
@@ -24,14 +24,13 @@ def test_two_devices_train_in_sync_and_match_one_device(tiny_run, tmp_path):
   env = dict(os.environ)
   env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
   run = tmp_path / "two"
-  more = ["--set", "ppo.num_timesteps=1280", "--set", "ppo.num_evals=3"]  # two epochs of 640 steps
   proc = subprocess.run([sys.executable, str(ROOT / "train.py"), str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run)]
-                        + TINY_TRAIN + more, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
+                        + TINY_TRAIN, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
   out = proc.stdout + proc.stderr
   assert proc.returncode == 0, out[-3000:]
   assert "CpuDevice(id=1)" in out  # both devices trained (4 of the 8 envs each)
-  # Brax checks at the end of training that the parameters, optimiser and
-  # normaliser states are identical on every device (pmap.assert_is_replicated);
+  # The trainer checks at the end that the parameters, optimiser and
+  # normaliser states are identical on every device (PPO.check_replicated);
   # the run got there.
   assert training.is_finished(run) and "all steps" in (run / training.FINISHED).read_text()
   # The observation statistics are summed over both devices' envs: 1280, not 640.

@@ -19,10 +19,12 @@ def test_run_directory_contents(run):
   assert cfg["task"] == "low_level" and cfg["ppo"]["num_envs"] == 8
   assert cfg["env"]["randomization"]["enabled"] is False  # resolved, defaults filled in
   rows = list(csv.DictReader(open(run / "progress.csv")))
-  assert len(rows) == 1 and "episode/sum_reward" in rows[0]  # one row per epoch
+  assert [int(r["step"]) for r in rows] == [640, 1280] and "episode/sum_reward" in rows[0]  # one row per epoch
+  assert float(rows[0]["episode/count"]) >= 8  # episodes of 16 steps ended in each epoch
   assert "episode/reward/motor_pos" in rows[0]  # every reward term is logged
   assert "episode/jumps" in rows[0] and "training/policy_loss" in rows[0]
-  assert training.latest_checkpoint(run) is not None
+  newest = training.latest_checkpoint(run)
+  assert int(newest.name) == 1280 and (newest / "train_state.npz").is_file() and (newest / "env_state.npz").is_file()
   assert list((run / "tb").iterdir())
   assert (run / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # drawn at the end of the run
 
@@ -45,15 +47,41 @@ def test_exported_policy_loads_frozen(run):
     policy.load_frozen(run / "policy", observation_size=50)
 
 
-@pytest.mark.parametrize("start, expected", [
-    (0, (10_000, 11)),            # a fresh run: as configured
-    (4_096, (6 * 1_024, 7)),      # 5 904 to go -> 6 whole epochs of 1 024 steps
-    (9_999, (1_024, 2)),          # almost done: one more epoch
-])
-def test_epoch_plan_keeps_the_epoch_size(start, expected):
-  p = training.PPOConfig(num_timesteps=10_000, num_evals=11, num_envs=8, batch_size=8,
-                         num_minibatches=4, unroll_length=32)  # 1 024 steps per update
-  assert training.epoch_plan(p, start) == expected
+def test_a_checkpoint_counts_once_its_training_state_is_written(run, tmp_path):
+  """A run killed after orbax committed a checkpoint's parameters but before
+  its training state landed resumes from the checkpoint before (exactly);
+  a run whose checkpoints hold parameters only (Brax's ppo.train, older
+  runs) resumes from the newest."""
+  import shutil
+  from cassie_mjx import ppo
+  copy = tmp_path / "run"
+  shutil.copytree(run, copy)
+  newest = training.latest_checkpoint(copy)
+  (newest / ppo.TRAIN_STATE).unlink()
+  assert int(training.latest_checkpoint(copy).name) == 640
+  for d in (copy / "checkpoints").iterdir():
+    (d / ppo.TRAIN_STATE).unlink(missing_ok=True)
+  assert training.latest_checkpoint(copy) == newest
+
+
+def test_a_damaged_training_state_is_reported(run, tmp_path):
+  """A truncated training-state file, or one of another network, is an
+  error that names the file (the trainer then says what it restores)."""
+  import jax
+  import jax.numpy as jnp
+  from cassie_mjx import ppo
+  src = training.latest_checkpoint(run) / ppo.TRAIN_STATE
+  bad = tmp_path / ppo.TRAIN_STATE
+  bad.write_bytes(src.read_bytes()[:1000])
+  template = {"w": jax.ShapeDtypeStruct((1, 3), jnp.float32)}
+  with pytest.raises(ValueError, match="train_state.npz: unreadable training state"):
+    ppo._load_tree(bad, template, leading=None)
+  with pytest.raises(ValueError, match="saved for another training setup"):
+    ppo._load_tree(src, template, leading=None)
+  ppo._save_tree(bad, {"w": jnp.zeros((1, 4))})
+  with pytest.raises(ValueError, match=r"\['w'\] has shape \(1, 4\), this run needs \(1, 3\)"):
+    ppo._load_tree(bad, template, leading=None)
+  assert not list(tmp_path.glob("*.tmp"))  # written through a temporary file, renamed
 
 
 def test_truncated_policy_file_is_reported(run, tmp_path):
@@ -121,15 +149,14 @@ def test_eval_cli_refuses_a_non_policy_folder(tmp_path, capsys):
 
 def test_logger_stops_at_target_and_budget(tmp_path):
   log = training._Logger(tmp_path, total=100, start_step=10, stop=training.StopConfig("dodged", 0.9))
-  log(0, {"eval/episode_dodged": 0.95})  # the initial evaluation never stops a run
-  log(5, {"eval/episode_dodged": 0.5})
-  log(3, {"episode/dodged": 0.95})  # training episodes (sent inside the epoch): held for its row
+  log(10, {"eval/episode_dodged": 0.95})  # the row of the step resumed from never stops a run
+  log(15, {"eval/episode_dodged": 0.5})
   with pytest.raises(training.TargetReached, match="dodged = 0.950 >= 0.9 at 25 steps"):
-    log(15, {"training/sps": 2.0})
+    log(25, {"episode/dodged": 0.95, "training/sps": 2.0})
   log.close()
   log = training._Logger(tmp_path, total=100, start_step=25, time_budget=1e-3)  # resumed at 25
   with pytest.raises(training.BudgetReached):
-    log(5, {"training/sps": 1.0})
+    log(30, {"training/sps": 1.0})
   log.close()
   rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
   assert [int(r["step"]) for r in rows] == [10, 15, 25, 30]  # every row kept, columns merged
@@ -164,10 +191,13 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
   """A real train.py process killed with SIGKILL at a random moment after its
   first checkpoint leaves only complete checkpoints; its step-640 checkpoint
   is bit-identical to the uninterrupted run's (tiny_run: same config and
-  seed); --resume continues from the newest one in epochs of the original
-  size, and a budget stop leaves the run resumable."""
+  seed); --resume from it continues in epochs of the original size, and
+  the resumed run's next checkpoint (parameters, optimiser, normaliser,
+  every env's state) and progress row are bit-identical to the
+  uninterrupted run's; a budget stop leaves the run resumable."""
   import os
   import random
+  import shutil
   import signal
   import subprocess
   import sys
@@ -176,6 +206,7 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
   import numpy as np
   from brax.training.agents.ppo import checkpoint as ppo_ckpt
   from conftest import LOW_LEVEL_QUICKSTART, ROOT, TINY_TRAIN
+  from cassie_mjx import ppo
 
   run_dir = tmp_path / "killed"
   more = ["--set", "ppo.num_timesteps=3200", "--set", "ppo.num_evals=6",  # 5 epochs of 640 steps
@@ -200,25 +231,35 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
   newest = training.latest_checkpoint(run_dir)
   assert newest is not None and int(newest.name) % 640 == 0
   ppo_ckpt.load(str(newest))  # complete: it loads
-  ours = ppo_ckpt.load(str(next(d for d in (run_dir / "checkpoints").iterdir() if int(d.name) == 640)))
-  uninterrupted = training.latest_checkpoint(tiny_run)
-  assert int(uninterrupted.name) == 640
-  ref = ppo_ckpt.load(str(uninterrupted))
-  for x, y in zip(jax_leaves(ours), jax_leaves(ref), strict=True):
+  by_step = lambda run: {int(d.name): d for d in (run / "checkpoints").iterdir() if d.name.isdigit()}  # noqa: E731
+  ours, ref = by_step(run_dir)[640], by_step(tiny_run)[640]
+  for x, y in zip(jax_leaves(ppo_ckpt.load(str(ours))), jax_leaves(ppo_ckpt.load(str(ref))), strict=True):
     np.testing.assert_array_equal(x, y)
 
-  # Resume; a 1-second budget stops it after one more epoch of 640 steps.
-  before = int(newest.name)
+  # Resume from step 640 (later checkpoints, if the kill came later, are
+  # dropped: the uninterrupted run to compare with ends at 1280); a
+  # 1-second budget stops it after one more epoch of 640 steps.
+  for step, d in by_step(run_dir).items():
+    if step > 640:
+      shutil.rmtree(d)
   training.main(["--resume", str(run_dir), "--set", "ppo.keep_checkpoints=1", "--time-budget", "1"])
-  after = int(training.latest_checkpoint(run_dir).name)
+  after = training.latest_checkpoint(run_dir)
   assert not training.is_finished(run_dir)  # stopped by the budget: resumable
-  assert after == before + 640
-  ckpts = [d for d in (run_dir / "checkpoints").iterdir() if d.name.isdigit()]
-  assert [d.name for d in ckpts] == [training.latest_checkpoint(run_dir).name]  # keep_checkpoints=1
-  steps = [int(r["step"]) for r in csv.DictReader(open(run_dir / "progress.csv"))]
-  assert steps == sorted(set(steps)) and steps[-1] == after  # no epoch logged twice
+  assert int(after.name) == 1280
+  assert list(by_step(run_dir)) == [1280]  # keep_checkpoints=1
+  ref = by_step(tiny_run)[1280]
+  for name in (ppo.TRAIN_STATE, ppo.ENV_STATE):
+    with np.load(after / name) as a, np.load(ref / name) as b:
+      assert a.files == b.files
+      for k in a.files:
+        assert a[k].tobytes() == b[k].tobytes(), (name, k)
+  rows = list(csv.DictReader(open(run_dir / "progress.csv")))
+  assert [int(r["step"]) for r in rows] == [640, 1280]  # no epoch logged twice
+  uninterrupted = {int(r["step"]): r for r in csv.DictReader(open(tiny_run / "progress.csv"))}[1280]
+  differ = {k for k in rows[-1] if rows[-1][k] != uninterrupted[k]}
+  assert differ <= {"wall_s", "training/sps"}, differ  # the same epoch, timed differently
   # The exported policy is the one of the last checkpoint.
-  saved = ppo_ckpt.load(str(training.latest_checkpoint(run_dir)))
+  saved = ppo_ckpt.load(str(after))
   exported = policy.load(run_dir / "policy")[1]
   np.testing.assert_allclose(np.asarray(exported["normalizer"]["mean"]), np.asarray(saved[0].mean), atol=1e-6)
 

@@ -1,0 +1,371 @@
+"""The PPO loop: Brax's PPO parts around a training state that checkpoints whole.
+
+``brax.training.agents.ppo.train`` keeps Adam's moments, the environments'
+states and its random key inside one call, and its checkpoints hold only
+the normaliser, policy and value parameters. A run resumed from one of them
+restarts the optimiser and every episode, so it is not the run it
+continues. This module runs the same algorithm from Brax's own parts --
+the networks and inference function (``ppo.networks``), the clipped-surrogate
+loss with GAE (``ppo.losses.compute_ppo_loss``), the rollout
+(``acting.generate_unroll``), the pmean'd gradient (``gradients``), the
+observation statistics (``acme.running_statistics``), the training
+wrappers (``envs.training.wrap``: domain-randomised vmap, episodes,
+auto-reset) and the evaluator (``acting.Evaluator``) -- around
+:class:`LoopState`, which holds everything the rest of a run depends on.
+:meth:`PPO.save_state` writes it beside each Brax-format checkpoint and
+:meth:`PPO.restore` reads it back, so a resumed run is bit-identical to an
+uninterrupted one on the CPU (``tests/test_train.py``).
+
+One update: ``batch_size * num_minibatches / num_envs`` unrolls of
+``unroll_length`` steps of every env; the normaliser takes the batch; then
+``num_updates_per_batch`` passes over it in ``num_minibatches`` shuffled
+minibatches, one Adam step (after global-norm clipping) each. An epoch is
+``ceil(num_timesteps / ((num_evals - 1) * steps per update))`` updates, one
+jitted call; a checkpoint and a progress row follow every epoch.
+
+Training-episode statistics (``episode/<metric>``: the mean over the
+episodes that ended in the epoch, every env, every device) are reduced
+inside the jitted epoch, with no host callback per update.
+
+Several devices: the epoch is ``pmap``'d over the local devices (axis
+``compat.PMAP_AXIS``), each with ``num_envs / devices`` envs; gradients,
+normaliser statistics and episode sums are reduced over all devices of all
+processes. What a resume restores with several processes: the replicated
+parts (optimiser, parameters, normaliser); each process's envs and keys
+start afresh (process 0 writes the run directory and sees only its own).
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+import json
+import math
+import os
+import pathlib
+import time
+from typing import Any, Callable
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from cassie_mjx import compat
+
+AXIS = compat.PMAP_AXIS
+TRAIN_STATE = "train_state.npz"  # optimiser, parameters, normaliser, keys: small
+ENV_STATE = "env_state.npz"      # every env's state: large on a GPU (not carried between machines)
+_EXTRAS = ("truncation", "episode_metrics", "episode_done")
+
+
+@flax.struct.dataclass
+class LoopState:
+  """Everything the rest of a run depends on; every leaf has a leading
+  device axis (one entry per local device)."""
+  optimizer_state: Any
+  params: Any              # brax ppo_losses.PPONetworkParams(policy, value)
+  normalizer_params: Any   # brax running_statistics.RunningStatisticsState
+  key: jax.Array           # one key per device
+  env_state: Any           # the wrapped env's brax State, num_envs / devices per device
+
+
+def epoch_updates(p) -> int:
+  """Updates per epoch for a PPOConfig (Brax's count for its num_evals)."""
+  per_update = p.batch_size * p.unroll_length * p.num_minibatches
+  return max(1, math.ceil(p.num_timesteps / (max(p.num_evals - 1, 1) * per_update)))
+
+
+class PPO:
+  """PPO for one env and one ``training.PPOConfig``.
+
+  ``network_factory(observation_size, action_size,
+  preprocess_observations_fn=...)`` builds Brax ``PPONetworks``;
+  ``randomization_fn(model, rng)`` is Brax's domain-randomisation hook
+  (``cassie_mjx.randomize``)."""
+
+  def __init__(self, env, p, network_factory: Callable, randomization_fn: Callable | None = None):
+    from brax.training import gradients
+    from brax.training.acme import running_statistics
+    from brax.training.agents.ppo import losses as ppo_losses
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    self.p = p
+    self.raw_env = env
+    self.randomization_fn = randomization_fn
+    local = jax.local_device_count()
+    n = min(local, p.max_devices_per_host) if p.max_devices_per_host else local
+    self.devices = jax.local_devices()[:n]
+    total = n * jax.process_count()
+    if p.num_envs % total or (p.batch_size * p.num_minibatches) % p.num_envs:
+      raise ValueError(f"ppo.num_envs ({p.num_envs}) must split over {total} devices and divide "
+                       f"batch_size x num_minibatches ({p.batch_size * p.num_minibatches})")
+    self.local_envs = p.num_envs // total
+    self.unrolls = p.batch_size * p.num_minibatches // p.num_envs
+    self.steps_per_update = p.batch_size * p.unroll_length * p.num_minibatches
+    self.updates_per_epoch = epoch_updates(p)
+    self.steps_per_epoch = self.updates_per_epoch * self.steps_per_update
+
+    root = jax.random.PRNGKey(p.seed)
+    k_net, k_local = jax.random.split(root)  # networks: the same on every process
+    self._k_policy, self._k_value = jax.random.split(k_net)
+    k_local = jax.random.fold_in(k_local, jax.process_index())
+    self._k_rand, self._k_reset, self._k_eval, self._k_loop = jax.random.split(k_local, 4)
+
+    self.env = self._wrap(self.local_envs, self._k_rand)
+    normalize = running_statistics.normalize if p.normalize_observations else (lambda x, _: x)
+    self.network = network_factory(env.observation_size, env.action_size,
+                                   preprocess_observations_fn=normalize)
+    self.make_policy = ppo_networks.make_inference_fn(self.network)
+    self.optimizer = optax.chain(optax.clip_by_global_norm(p.max_grad_norm), optax.adam(p.learning_rate))
+    loss = functools.partial(
+        ppo_losses.compute_ppo_loss, ppo_network=self.network, entropy_cost=p.entropy_cost,
+        discounting=p.discounting, reward_scaling=p.reward_scaling, gae_lambda=p.gae_lambda,
+        clipping_epsilon=p.clipping_epsilon, normalize_advantage=True)
+    self._grad = gradients.loss_and_pgrad(loss, pmap_axis_name=AXIS, has_aux=True)
+    self._running_statistics = running_statistics
+    self._epoch = jax.pmap(self._epoch_fn, axis_name=AXIS, devices=self.devices, donate_argnums=0)
+    self._reset = jax.pmap(self.env.reset, axis_name=AXIS, devices=self.devices)
+    self._evaluator = None
+
+  # -- the env ---------------------------------------------------------------
+  def _wrap(self, n_envs: int, key):
+    from brax.envs.wrappers import training as wrappers
+    rand = None
+    if self.randomization_fn is not None:  # the same models on every device
+      rand = functools.partial(self.randomization_fn, rng=jax.random.split(key, n_envs))
+    return wrappers.wrap(self.raw_env, episode_length=self.p.episode_length, action_repeat=1,
+                         randomization_fn=rand)
+
+  def _reset_keys(self, key):
+    keys = jax.random.split(key, self.local_envs * len(self.devices))
+    return keys.reshape((len(self.devices), self.local_envs) + keys.shape[1:])
+
+  # -- state -------------------------------------------------------------------
+  def _start(self, params=None, step: int = 0):
+    """The host-side pieces of a fresh state: (optimiser, network params,
+    normaliser) unreplicated, the loop keys and the env-reset keys."""
+    from brax.training.acme import specs
+    from brax.training.agents.ppo import losses as ppo_losses
+    if params is None:
+      norm = self._running_statistics.init_state(
+          specs.Array((self.raw_env.observation_size,), jnp.dtype("float32")))
+      net = ppo_losses.PPONetworkParams(policy=self.network.policy_network.init(self._k_policy),
+                                        value=self.network.value_network.init(self._k_value))
+    else:
+      norm, policy, value = params
+      net = ppo_losses.PPONetworkParams(policy=policy, value=value)
+    k_reset, k_loop = self._k_reset, self._k_loop
+    if step:
+      k_reset, k_loop = jax.random.fold_in(k_reset, step), jax.random.fold_in(k_loop, step)
+    return ((self.optimizer.init(net), net, norm), jax.random.split(k_loop, len(self.devices)),
+            self._reset_keys(k_reset))
+
+  def init(self, params=None, step: int = 0) -> LoopState:
+    """A fresh state; ``params`` = (normaliser, policy, value) as Brax's
+    checkpoints hold them starts from those (warm start, or a checkpoint
+    without a saved training state). ``step`` > 0 draws the env and loop
+    keys for that point of a run rather than its start."""
+    (opt, net, norm), loop_keys, reset_keys = self._start(params, step)
+    opt, net, norm = compat.device_put_replicated((opt, net, norm), self.devices)
+    return LoopState(optimizer_state=opt, params=net, normalizer_params=norm,
+                     key=compat.device_put_stacked(loop_keys, self.devices),
+                     env_state=self._reset(reset_keys))
+
+  def _template(self) -> LoopState:
+    """Shapes and dtypes of a state (nothing compiles or runs)."""
+    n = len(self.devices)
+
+    def build():
+      (opt, net, norm), loop_keys, reset_keys = self._start()
+      stack = lambda t: jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)), t)  # noqa: E731
+      return LoopState(optimizer_state=stack(opt), params=stack(net), normalizer_params=stack(norm),
+                       key=loop_keys, env_state=jax.vmap(self.env.reset)(reset_keys))
+
+    return jax.eval_shape(build)
+
+  @staticmethod
+  def params(state: LoopState):
+    """(normaliser, policy, value) of device 0, as Brax's checkpoints hold them."""
+    first = lambda t: jax.tree.map(lambda x: x[0], t)  # noqa: E731
+    return first(state.normalizer_params), first(state.params.policy), first(state.params.value)
+
+  def save_state(self, folder: pathlib.Path, state: LoopState) -> None:
+    """Writes the training state into a checkpoint folder (process 0):
+    with one process and ``ppo.save_env_state``, ``env_state.npz`` (keys
+    and envs), then
+    ``train_state.npz`` (optimiser, parameters, normaliser); each through a
+    temporary file and a rename, so a kill leaves the old file or the new
+    one, never half of one, and a folder with ``train_state.npz`` is whole."""
+    folder = pathlib.Path(folder)
+    if jax.process_count() == 1 and self.p.save_env_state:
+      _save_tree(folder / ENV_STATE, {"key": state.key, "env_state": state.env_state})
+    _save_tree(folder / TRAIN_STATE, _train_part(state))  # last: it marks the checkpoint whole
+
+  def restore(self, folder: pathlib.Path, brax_params) -> tuple[LoopState, str]:
+    """The state saved in a checkpoint folder; returns it and what it holds:
+    ``"exact"`` (all of it), ``"optimizer"`` (training state; envs and keys
+    start afresh) or ``"parameters"`` (Brax's parameters only: also a
+    fresh optimiser)."""
+    folder = pathlib.Path(folder)
+    step = int(folder.name) if folder.name.isdigit() else 1
+    if not (folder / TRAIN_STATE).is_file():
+      return self.init(brax_params, step=step), "parameters"
+    fresh_env = not (folder / ENV_STATE).is_file() or jax.process_count() > 1
+    template = self._template()
+    n = len(self.devices)
+    train = _load_tree(folder / TRAIN_STATE, _train_part(template), leading=None)
+    train = compat.device_put_replicated(jax.tree.map(lambda x: x[0], train), self.devices)
+    if not fresh_env:
+      try:
+        rest = _load_tree(folder / ENV_STATE, {"key": template.key, "env_state": template.env_state},
+                          leading=n)
+      except ValueError as e:
+        print(f"{e}; the envs start afresh")
+        fresh_env = True
+    if fresh_env:
+      fresh = self.init(step=step)
+      rest = {"key": fresh.key, "env_state": fresh.env_state}
+    else:
+      rest = compat.device_put_stacked(rest, self.devices)
+    state = LoopState(optimizer_state=train["optimizer_state"], params=train["params"],
+                      normalizer_params=train["normalizer_params"], key=rest["key"],
+                      env_state=rest["env_state"])
+    return state, "optimizer" if fresh_env else "exact"
+
+  # -- training ----------------------------------------------------------------
+  def _update(self, carry, _):
+    from brax.training import acting
+    p = self.p
+    opt, net, norm, key, env_state = carry
+    key, k_unroll, k_sgd = jax.random.split(key, 3)
+    policy = self.make_policy((norm, net.policy))
+
+    def unroll(c, _):
+      s, k = c
+      k, k_next = jax.random.split(k)
+      s, data = acting.generate_unroll(self.env, s, policy, k, p.unroll_length, extra_fields=_EXTRAS)
+      return (s, k_next), data
+
+    (env_state, _), data = jax.lax.scan(unroll, (env_state, k_unroll), None, length=self.unrolls)
+    # [unrolls, time, envs, ...] -> [unrolls * envs, time, ...]
+    data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2).reshape((-1, x.shape[1]) + x.shape[3:]), data)
+    norm = self._running_statistics.update(norm, data.observation, pmap_axis_name=AXIS)
+
+    def sgd_pass(c, _):
+      opt, net, k = c
+      k, k_perm, k_mb = jax.random.split(k, 3)
+      batches = jax.tree.map(lambda x: jax.random.permutation(k_perm, x).reshape(
+          (p.num_minibatches, -1) + x.shape[1:]), data)
+
+      def minibatch(c, batch):
+        opt, net, k = c
+        k, k_loss = jax.random.split(k)
+        (_, metrics), grads = self._grad(net, norm, batch, k_loss)
+        updates, opt = self.optimizer.update(grads, opt)
+        return (opt, optax.apply_updates(net, updates), k), metrics
+
+      (opt, net, _), metrics = jax.lax.scan(minibatch, (opt, net, k_mb), batches)
+      return (opt, net, k), metrics
+
+    (opt, net, _), losses = jax.lax.scan(sgd_pass, (opt, net, k_sgd), None, length=p.num_updates_per_batch)
+    extras = data.extras["state_extras"]
+    done = extras["episode_done"]
+    ends = extras["episode_metrics"]
+    length = jnp.maximum(ends["length"], 1.0)
+    sums = {k: jnp.sum(done * (v / length if k.endswith("_per_step") else v)) for k, v in ends.items()}
+    return (opt, net, norm, key, env_state), (losses, sums, jnp.sum(done))
+
+  def _epoch_fn(self, state: LoopState):
+    carry = (state.optimizer_state, state.params, state.normalizer_params, state.key, state.env_state)
+    carry, (losses, sums, ended) = jax.lax.scan(self._update, carry, None, length=self.updates_per_epoch)
+    out = {"losses": jax.lax.pmean(jax.tree.map(jnp.mean, losses), AXIS),
+           "episode_sums": jax.tree.map(lambda x: jax.lax.psum(jnp.sum(x), AXIS), sums),
+           "episodes": jax.lax.psum(jnp.sum(ended), AXIS)}
+    return LoopState(*carry), out
+
+  def epoch(self, state: LoopState) -> tuple[LoopState, dict[str, float]]:
+    """One epoch (``steps_per_epoch`` env steps); the state passed in is
+    consumed (its buffers are donated). Returns the new state and the
+    epoch's metrics (``training/...``, ``episode/...``)."""
+    t = time.time()
+    state, out = self._epoch(state)
+    out = jax.device_get(jax.tree.map(lambda x: x[0], out))
+    dt = time.time() - t
+    metrics = {f"training/{k}": float(v) for k, v in out["losses"].items()}
+    metrics["training/sps"] = self.steps_per_epoch / max(dt, 1e-9)
+    n = float(out["episodes"])
+    metrics["episode/count"] = n
+    if n > 0:
+      metrics.update({f"episode/{k}": float(v) / n for k, v in out["episode_sums"].items()})
+    return state, metrics
+
+  def evaluate(self, params, step: int) -> dict[str, float]:
+    """Brax's evaluator (deterministic actions, ``num_eval_envs`` episodes),
+    its key drawn from the step so that a resumed run evaluates alike."""
+    from brax.training import acting
+    if self._evaluator is None:
+      env = self._wrap(self.p.num_eval_envs, self._k_eval)
+      self._evaluator = acting.Evaluator(
+          env, functools.partial(self.make_policy, deterministic=True), num_eval_envs=self.p.num_eval_envs,
+          episode_length=self.p.episode_length, action_repeat=1, key=self._k_eval)
+    if hasattr(self._evaluator, "_key"):  # Brax keeps the next key there
+      self._evaluator._key = jax.random.fold_in(self._k_eval, step)  # pylint: disable=protected-access
+    metrics = self._evaluator.run_evaluation(params, training_metrics={})
+    return {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0}
+
+  def check_replicated(self, state: LoopState) -> None:
+    """Raises if the devices' parameters, optimiser or normaliser drifted apart."""
+    for x in jax.tree.leaves(_train_part(state)):
+      x = np.asarray(x)
+      if x.shape[0] > 1 and not (x == x[:1]).all():
+        raise AssertionError("PPO state differs between devices")
+
+
+def _train_part(state) -> dict:
+  return {"optimizer_state": state.optimizer_state, "params": state.params,
+          "normalizer_params": state.normalizer_params}
+
+
+def _paths(tree) -> tuple[list[str], list[Any]]:
+  flat, _ = jax.tree_util.tree_flatten_with_path(tree)
+  return [jax.tree_util.keystr(k) for k, _ in flat], [v for _, v in flat]
+
+
+def _save_tree(path: pathlib.Path, tree) -> None:
+  names, leaves = _paths(tree)
+  arrays = {f"a{i}": np.asarray(jax.device_get(x)) for i, x in enumerate(leaves)}
+  buf = io.BytesIO()
+  np.savez(buf, __paths__=np.asarray(json.dumps(names)), **arrays)
+  tmp = path.with_name(path.name + ".tmp")
+  with open(tmp, "wb") as f:
+    f.write(buf.getbuffer())
+    f.flush()
+    os.fsync(f.fileno())
+  os.replace(tmp, path)
+
+
+def _load_tree(path: pathlib.Path, template, leading: int | None):
+  """Reads a tree written by :func:`_save_tree` into ``template``'s
+  structure; a file for another structure or other shapes (another network,
+  observation size or number of envs) is a ValueError naming the entry.
+  ``leading``: the device-axis length the arrays must have (None: any)."""
+  names, shapes = _paths(template)
+  try:
+    with np.load(path, allow_pickle=False) as z:
+      saved = json.loads(str(z["__paths__"]))
+      arrays = [z[f"a{i}"] for i in range(len(saved))]
+  except Exception as e:  # truncated, not a zip, missing entries
+    raise ValueError(f"{path}: unreadable training state ({type(e).__name__}: {e})") from None
+  if saved != names:
+    extra = sorted(set(saved) ^ set(names))
+    raise ValueError(f"{path}: saved for another training setup (entries differ: {extra[:3]})")
+  for name, want, got in zip(names, shapes, arrays):
+    if tuple(got.shape[1:]) != tuple(want.shape[1:]) or (leading is not None and got.shape[0] != leading):
+      raise ValueError(f"{path}: {name} has shape {got.shape}, this run needs "
+                       f"{(leading or got.shape[0],) + tuple(want.shape[1:])}")
+  return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(template),
+                                      [a.astype(w.dtype) for a, w in zip(arrays, shapes)])
+
+
