@@ -17,9 +17,17 @@ from a per-step key), so no work can be shared across the batch by ``vmap``.
 PD demo task): ``low_level`` (π_L's env: reference, observation, 9 reward
 terms) and ``dodge`` (π_H's env: the shipped π_L's MLP runs inside every
 step), so the cost of each layer shows.
+``ppo_low_level``, ``ppo_dodge`` time whole PPO training epochs
+(``cassie_mjx.ppo``: rollout, normaliser, 4 passes of SGD) of those envs
+with their configs' networks, laid out as the GPU configs are (one
+``--steps``-long unroll of every env per update, 32 minibatches or one per
+env if fewer), after a first epoch that compiles; ``compile s`` is that
+first epoch's time less a timed one.
 The anchor is Brax's MJX ``humanoid`` (27 DoF, 17 actuators, 5 physics steps
-per env step), run the same way in the same process; ``ratio`` is Cassie's
-physics steps/s over the humanoid's.
+per env step), run the same way in the same process (``ppo_humanoid`` for
+the training rows, with π_H's networks); ``ratio`` is Cassie's physics
+steps/s over the humanoid's. ``--plot FILE`` draws env steps/s against the
+batch size (log-log), one line per row kind.
 """
 
 from __future__ import annotations
@@ -104,6 +112,65 @@ def dodge_env():
 
 
 TASKS = {"cassie": cassie_env, "low_level": low_level_env, "dodge": dodge_env}
+# PPO training rows: (env, hidden sizes of the policy and value networks as
+# in configs/low_level.yaml and configs/dodge_setup*.yaml)
+PPO_TASKS = {"ppo_low_level": (low_level_env, (256, 256, 128), (256, 256, 256)),
+             "ppo_dodge": (dodge_env, (128, 128), (256, 256))}
+PPO_ANCHOR_HIDDEN = ((128, 128), (256, 256))
+
+
+def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden):
+  from cassie_mjx import ppo, training  # pylint: disable=import-outside-toplevel
+  mb = min(32, n_envs)
+  while n_envs % mb:
+    mb -= 1
+  p = training.PPOConfig(num_timesteps=n_envs * n_steps, num_envs=n_envs, num_evals=2,
+                         batch_size=n_envs // mb, num_minibatches=mb, unroll_length=n_steps,
+                         num_updates_per_batch=4, episode_length=1000, obs_clip=5.0,
+                         policy_hidden=hidden[0], value_hidden=hidden[1], run_evals=False)
+  trainer = ppo.PPO(env, p, training._network_factory(p))  # pylint: disable=protected-access
+  state = trainer.init()
+  jax.block_until_ready(state)
+  t0 = time.perf_counter()
+  state, _ = trainer.epoch(state)
+  first = time.perf_counter() - t0
+  walls = []
+  for _ in range(repeats):
+    t0 = time.perf_counter()
+    state, metrics = trainer.epoch(state)
+    walls.append(time.perf_counter() - t0)
+  wall = min(walls)
+  n = trainer.steps_per_epoch
+  return {
+      "envs": n_envs, "steps": n_steps, "compile_s": round(max(first - wall, 0.0), 2), "wall_s": round(wall, 4),
+      "env_steps_per_s": n / wall, "physics_steps_per_s": n * substeps / wall,
+      "sim_s_per_wall_s": n * ctrl_dt / wall,
+      "finite": bool(all(map(lambda v: v == v, metrics.values()))),
+      "minibatches": mb, "updates_per_batch": 4,
+  }
+
+
+def plot(results: dict, out: str) -> None:
+  """env steps/s against the batch size, one line per row kind."""
+  import matplotlib  # pylint: disable=import-outside-toplevel
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
+  fig, ax = plt.subplots(figsize=(6.4, 4.2))
+  kinds = sorted({r["env"] for r in results["rows"]})
+  for k in kinds:
+    rows = sorted((r for r in results["rows"] if r["env"] == k), key=lambda r: r["envs"])
+    ax.plot([r["envs"] for r in rows], [r["env_steps_per_s"] for r in rows], "o-" if "humanoid" not in k else "s--",
+            label=k)
+  ax.set_xscale("log", base=2)
+  ax.set_yscale("log")
+  ax.set_xlabel("envs (batch size)")
+  ax.set_ylabel("env steps / s")
+  ax.set_title(f"{results['device']}, jax {results['jax']}")
+  ax.grid(True, which="both", alpha=0.3)
+  ax.legend(fontsize=8)
+  fig.tight_layout()
+  fig.savefig(out, dpi=120)
+  plt.close(fig)
 
 
 def humanoid_env():
@@ -117,9 +184,10 @@ def main(argv=None) -> dict:
   p.add_argument("--envs", default="1,8,32", help="comma-separated batch sizes")
   p.add_argument("--steps", type=int, default=10, help="control steps per timed rollout")
   p.add_argument("--repeats", type=int, default=2)
-  p.add_argument("--tasks", default="cassie", help=f"comma-separated, of {', '.join(TASKS)}")
+  p.add_argument("--tasks", default="cassie", help=f"comma-separated, of {', '.join(list(TASKS) + list(PPO_TASKS))}")
   p.add_argument("--no-anchor", action="store_true", help="skip the Brax humanoid anchor")
   p.add_argument("--json", default=None, help="write the results here")
+  p.add_argument("--plot", default=None, help="draw env steps/s against the batch size into this PNG")
   args = p.parse_args(argv)
   try:
     sizes = [int(s) for s in args.envs.split(",") if s]
@@ -130,18 +198,22 @@ def main(argv=None) -> dict:
   if args.steps < 1 or args.repeats < 1:
     p.error("--steps and --repeats must be >= 1")
   tasks = [t for t in args.tasks.split(",") if t]
-  bad = [t for t in tasks if t not in TASKS]
+  bad = [t for t in tasks if t not in TASKS and t not in PPO_TASKS]
   if bad or not tasks:
-    p.error(f"--tasks: unknown {bad or tasks}; choose from {', '.join(TASKS)}")
+    p.error(f"--tasks: unknown {bad or tasks}; choose from {', '.join(list(TASKS) + list(PPO_TASKS))}")
 
   dev = jax.devices()[0]
   device = f"{dev.platform}:{getattr(dev, 'device_kind', '')}"
   print(f"device {device}  jax {jax.__version__}  python {platform.python_version()}", flush=True)
-  envs = {t: TASKS[t]() for t in tasks}
+  envs = {t: TASKS[t]() for t in tasks if t in TASKS}
+  trainers = {t: PPO_TASKS[t][0]() + PPO_TASKS[t][1:] for t in tasks if t in PPO_TASKS}
   if not args.no_anchor:
-    envs["humanoid"] = humanoid_env()
+    if envs:
+      envs["humanoid"] = humanoid_env()
+    if trainers:
+      trainers["ppo_humanoid"] = humanoid_env() + PPO_ANCHOR_HIDDEN
   results = {"device": device, "jax": jax.__version__, "rows": []}
-  header = f"{'env':9s} {'envs':>6s} {'compile s':>9s} {'physics st/s':>13s} {'sim s/wall s':>12s} {'env st/s':>10s} {'ratio':>6s}"
+  header = f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'physics st/s':>13s} {'sim s/wall s':>12s} {'env st/s':>10s} {'ratio':>6s}"
   print(header)
   for n in sizes:
     row = {}
@@ -149,13 +221,17 @@ def main(argv=None) -> dict:
       r = _time_env(env, n, args.steps, args.repeats, substeps, dt)
       r.update(env=name, substeps=substeps, ctrl_dt=dt)
       row[name] = r
-    if "humanoid" in row:
-      for name in tasks:
-        row[name]["ratio_vs_humanoid"] = (row[name]["physics_steps_per_s"]
-                                          / row["humanoid"]["physics_steps_per_s"])
+    for name, (env, substeps, dt, pol, val) in trainers.items():
+      r = _time_ppo(env, n, args.steps, args.repeats, substeps, dt, (pol, val))
+      r.update(env=name, substeps=substeps, ctrl_dt=dt, policy_hidden=list(pol), value_hidden=list(val))
+      row[name] = r
+    for name in tasks:
+      anchor = row.get("ppo_humanoid" if name in PPO_TASKS else "humanoid")
+      if anchor is not None:
+        row[name]["ratio_vs_humanoid"] = row[name]["physics_steps_per_s"] / anchor["physics_steps_per_s"]
     for name, r in row.items():
       ratio = r.get("ratio_vs_humanoid")
-      print(f"{name:9s} {n:6d} {r['compile_s']:9.1f} {r['physics_steps_per_s']:13.0f} "
+      print(f"{name:13s} {n:6d} {r['compile_s']:9.1f} {r['physics_steps_per_s']:13.0f} "
             f"{r['sim_s_per_wall_s']:12.2f} {r['env_steps_per_s']:10.0f} "
             f"{'' if ratio is None else f'{ratio:6.2f}'}", flush=True)
       results["rows"].append(r)
@@ -169,6 +245,9 @@ def main(argv=None) -> dict:
     with open(args.json, "w") as f:
       json.dump(results, f, indent=2)
     print(f"wrote {args.json}")
+  if args.plot:
+    plot(results, args.plot)
+    print(f"wrote {args.plot}")
   return results
 
 

@@ -290,7 +290,8 @@ class PPO:
     consumed (its buffers are donated). Returns the new state and the
     epoch's metrics (``training/...``, ``episode/...``)."""
     t = time.time()
-    state, out = self._epoch(state)
+    state, out = self._epoch(_strong(state))
+    state = _strong(state)
     out = jax.device_get(jax.tree.map(lambda x: x[0], out))
     dt = time.time() - t
     metrics = {f"training/{k}": float(v) for k, v in out["losses"].items()}
@@ -321,6 +322,17 @@ class PPO:
       x = np.asarray(x)
       if x.shape[0] > 1 and not (x == x[:1]).all():
         raise AssertionError("PPO state differs between devices")
+
+
+def _strong(tree):
+  """``tree`` with weakly typed arrays made strongly typed (same dtype). A
+  leaf that an env or wrapper computes from a Python scalar can come out
+  of the epoch weakly typed when it went in strong (or the reverse), and
+  the next call would compile the epoch again (as Brax's ppo.train also
+  guards against)."""
+  def leaf(x):
+    return x.astype(x.dtype) if getattr(x, "weak_type", False) else x
+  return jax.tree.map(leaf, tree)
 
 
 def _train_part(state) -> dict:

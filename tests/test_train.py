@@ -304,3 +304,16 @@ def test_multi_host_environment_is_passed_to_jax_distributed(monkeypatch, capsys
   with pytest.raises(SystemExit):
     training.main(["configs/quickstart_low_level_cpu.yaml"])
   assert "JAX_PROCESS_ID must be an integer, got 'first'" in capsys.readouterr().err
+
+
+def test_epoch_inputs_are_strongly_typed():
+  """A weakly typed leaf (from a Python scalar in an env's state) would make
+  the next epoch call compile again: ppo._strong retypes it, same values."""
+  import jax.numpy as jnp
+  import numpy as np
+  from cassie_mjx import ppo
+  weak = jnp.asarray(0.5) * 2  # weak_type=True
+  tree = ppo._strong({"w": weak, "s": jnp.ones(3, jnp.float32), "i": jnp.asarray(3)})
+  assert weak.weak_type and not any(x.weak_type for x in tree.values())
+  assert tree["w"].dtype == weak.dtype and float(tree["w"]) == 1.0
+  np.testing.assert_array_equal(np.asarray(tree["s"]), np.ones(3))
