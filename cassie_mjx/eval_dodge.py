@@ -20,11 +20,15 @@ everything on one page.
 
 All controllers act at 30 Hz through the same ``Dodge.step`` (π_L inside);
 the scripted one reads the ball's relative position and velocity from the
-first six observation entries, as π_H does.
+first six observation entries, as π_H does. The evaluation always uses the
+report's reward and episodes (``dodge_bonus``, ``collision_penalty`` and
+``end_after_pass`` off, whatever the run trained with), so its mean return
+compares with the report's 1000.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
 
@@ -167,6 +171,9 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   """See the module docstring. ``episode_length`` defaults to 1000 (the
   report's); smaller values only for quick checks."""
   cfg = env_config or setup_config(setup)
+  # The report's protocol whatever the run trained with: its 0/1 reward (the
+  # mean return compares with its 1000) and episodes that run to their length.
+  cfg = dataclasses.replace(cfg, dodge_bonus=0.0, collision_penalty=0.0, end_after_pass=0.0)
   env = dodge.Dodge(cfg)
   obs_size = env.observation_size
   learned = policy_io.load_frozen(policy_dir, observation_size=obs_size)

@@ -15,7 +15,7 @@ from cassie_mjx.envs import dodge, low_level
 
 @pytest.fixture(scope="module")
 def env(pi_low):
-  cfg = dodge.DodgeConfig(low_level_policy=pi_low,
+  cfg = dodge.DodgeConfig(low_level_policy=pi_low, end_after_pass=0.19,
                           ball_setup=dodge.BallSetup(distance=(1.2, 1.2), speed=(4.0, 4.0)))
   return dodge.Dodge(cfg)
 
@@ -63,6 +63,26 @@ def test_optional_dodge_and_collision_terms(pi_low):
   assert float(dodge.total_reward(hit, shaped)) == -5.0  # stood while d <= a_dist, and was hit
   with pytest.raises(ValueError, match="dodge_bonus and collision_penalty must be >= 0"):
     dodge.DodgeConfig(low_level_policy=pi_low, collision_penalty=-1.0)
+
+
+def test_episode_ends_the_set_time_after_the_ball_has_passed(env, fns, pi_low):
+  """end_after_pass = 0.19 s (the fixture): the step that makes it 6 control
+  steps (0.2 s) since the pass ends the episode, as neither a collision nor
+  a fall; one step earlier, or with no pass, it goes on."""
+  reset, step = fns
+  s = reset(jax.random.PRNGKey(0))  # the ball 1.2 m away at 4 m/s: no contact in the first step
+  stand = jnp.array([-1.0, 0.0, 0.0, -1.0])
+
+  def after(passed):  # info["passed"]: control steps since the pass + 1 (0: not passed)
+    return step(s.replace(info=dict(s.info, passed=jnp.asarray(passed, jnp.float32))), stand)
+
+  early, late, never = after(5.0), after(6.0), after(0.0)
+  assert float(early.info["passed"]) == 6.0 and float(early.done) == 0.0
+  assert float(late.done) == 1.0
+  assert float(late.metrics["collision"]) == 0.0 and float(late.metrics["fall"]) == 0.0
+  assert float(never.info["passed"]) == 0.0 and float(never.done) == 0.0
+  with pytest.raises(ValueError, match="end_after_pass must be >= 0 seconds"):
+    dodge.DodgeConfig(low_level_policy=pi_low, end_after_pass=-1.0)
 
 
 def test_histories_update_every_third_step(env, fns):

@@ -23,7 +23,9 @@ histories (10 entries, every 3rd step) of a_ref, the relative ball position
 and a_dist.
 
 Termination: any Cassie-ball contact, a fall; episodes last at most
-``episode_length`` steps (1000 in the report: max return 1000).
+``episode_length`` steps (1000 in the report: max return 1000), or, with
+``end_after_pass`` > 0 (beyond the report), end that many seconds after
+the ball has passed.
 
 Per-episode metrics (Brax sums them over the episode): ``dodged`` (1 when
 the ball has passed Cassie without touching it), ``collision``, ``fall``,
@@ -84,6 +86,12 @@ class DodgeConfig:
   # rate falls, because it pays for consistency, not for dodging.
   dodge_bonus: float = 0.0  # added once, when the ball has passed untouched
   collision_penalty: float = 0.0  # subtracted once, at the contact that ends the episode
+  # > 0: the episode ends this many seconds after the ball has passed
+  # untouched (0 = the report's: it runs on to ppo.episode_length). What
+  # follows a pass teaches nothing about dodging; with 1000-step episodes it
+  # is most of every episode. Pair it with dodge_bonus ~ 1 / (1 - discount),
+  # the value the report's reward gives to surviving on.
+  end_after_pass: float = 0.0
 
   def __post_init__(self):
     if not (pathlib.Path(self.low_level_policy) / "network.json").is_file():
@@ -95,6 +103,8 @@ class DodgeConfig:
     if adopted is not None:
       object.__setattr__(self, "low_level", adopted)
     check_low_level_match(self, trained)
+    if self.end_after_pass < 0:
+      raise ValueError(f"end_after_pass must be >= 0 seconds (0 = never), got {self.end_after_pass}")
     if self.dodge_bonus < 0 or self.collision_penalty < 0:
       raise ValueError(f"dodge_bonus and collision_penalty must be >= 0, got {self.dodge_bonus}, "
                        f"{self.collision_penalty}")
@@ -286,7 +296,7 @@ class Dodge(base.CassieEnv):
     fall = self.ll.fallen(data, self.ll.config.fall_height)
     rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
     beyond = jnp.dot(rel, info["ball_dir"]) > cfg.pass_margin
-    newly_passed = beyond & (info["passed"] == 0) & ~hit
+    newly_passed = beyond & (info["passed"] == 0) & ~hit  # passed: control steps since the pass + 1
     first_cross = (d <= a_dist) & (info["crossed"] == 0)
     terms = reward_terms(a_ref, d, a_dist, newly_passed, hit)
     reward = total_reward(terms, cfg)
@@ -300,7 +310,7 @@ class Dodge(base.CassieEnv):
                 h_ref=push(info["h_ref"], a_ref), h_ball=push(info["h_ball"], rel),
                 h_dist=push(info["h_dist"], a_dist / cfg.a_dist_scale),
                 crossed=jnp.maximum(info["crossed"], first_cross.astype(jnp.float32)),
-                passed=jnp.maximum(info["passed"], newly_passed.astype(jnp.float32)))
+                passed=jnp.where(info["passed"] > 0, info["passed"] + 1.0, newly_passed.astype(jnp.float32)))
     metrics = {
         "dodged": newly_passed.astype(jnp.float32),
         "collision": hit.astype(jnp.float32),
@@ -310,7 +320,8 @@ class Dodge(base.CassieEnv):
         "vy_abs": jnp.where(started, jnp.abs(v[1]), 0.0),
         **{f"reward/{k}": v for k, v in terms.items()},
     }
-    done = (hit | fall).astype(jnp.float32)
+    over = (cfg.end_after_pass > 0) & ((info["passed"] - 1.0) * self.dt >= cfg.end_after_pass)
+    done = (hit | fall | over).astype(jnp.float32)
     return self.finish_step(state, data, self._obs(data, info), reward, done, metrics, info)
 
   def obs_layout(self) -> dict[str, tuple[int, int]]:
