@@ -9,8 +9,8 @@ the networks and inference function (``ppo.networks``), the clipped-surrogate
 loss with GAE (``ppo.losses.compute_ppo_loss``), the rollout
 (``acting.generate_unroll``), the pmean'd gradient (``gradients``), the
 observation statistics (``acme.running_statistics``), the training
-wrappers (``envs.training.wrap``: domain-randomised vmap, episodes,
-auto-reset) and the evaluator (``acting.Evaluator``) -- around
+wrappers (domain-randomised vmap, episodes, auto-reset, composed by
+``envs.base.wrap_for_training``) and the evaluator (``acting.Evaluator``) -- around
 :class:`LoopState`, which holds everything the rest of a run depends on.
 :meth:`PPO.save_state` writes it beside each Brax-format checkpoint and
 :meth:`PPO.restore` reads it back, so a resumed run is bit-identical to an
@@ -131,12 +131,12 @@ class PPO:
 
   # -- the env ---------------------------------------------------------------
   def _wrap(self, n_envs: int, key):
-    from brax.envs.wrappers import training as wrappers
+    from cassie_mjx.envs import base  # pylint: disable=import-outside-toplevel
     rand = None
     if self.randomization_fn is not None:  # the same models on every device
       rand = functools.partial(self.randomization_fn, rng=jax.random.split(key, n_envs))
-    return wrappers.wrap(self.raw_env, episode_length=self.p.episode_length, action_repeat=1,
-                         randomization_fn=rand)
+    return base.wrap_for_training(self.raw_env, episode_length=self.p.episode_length,
+                                  randomization_fn=rand)
 
   def _reset_keys(self, key):
     keys = jax.random.split(key, self.local_envs * len(self.devices))

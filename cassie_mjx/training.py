@@ -394,7 +394,10 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
       normalize_observations=p.normalize_observations, network_factory=_network_factory(p))
   trainer = ppo.PPO(env, p, _network_factory(p), randomization_fn=rand_fn)
   if restore is not None:
-    state, held = trainer.restore(restore, ppo_ckpt.load(str(restore)))
+    try:
+      state, held = trainer.restore(restore, ppo_ckpt.load(str(restore)))
+    except ValueError as e:
+      raise cfgmod.ConfigError(f"--resume {run_dir}: {e} (resume with the run's own ppo settings)") from None
     if held != "exact":
       print(f"{restore} holds no complete training state ({held} restored): the episodes"
             + (" and the optimiser" if held == "parameters" else "") + " start afresh")
@@ -521,10 +524,13 @@ def main(argv=None) -> None:
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = pathlib.Path(args.run_dir) if args.run_dir else pathlib.Path("runs") / f"{name}-{stamp}"
   print(f"run directory: {run_dir}  (devices: {jax.devices()})")
-  if stages is not None:
-    curriculum.run(run_dir, stages, resume=bool(args.resume), time_budget=args.time_budget)
-  else:
-    train(cfg, env_cfg, run_dir, resume=bool(args.resume), time_budget=args.time_budget)
+  try:
+    if stages is not None:
+      curriculum.run(run_dir, stages, resume=bool(args.resume), time_budget=args.time_budget)
+    else:
+      train(cfg, env_cfg, run_dir, resume=bool(args.resume), time_budget=args.time_budget)
+  except cfgmod.ConfigError as e:  # e.g. a checkpoint that does not fit the run's networks
+    ap.exit(2, f"train.py: error: {e}\n")
 
 
 if __name__ == "__main__":

@@ -59,6 +59,34 @@ def test_brax_wrappers_step_randomized_envs(wrapped):
   assert np.all(np.asarray(s.info["steps"]) == 1)
 
 
+def test_auto_reset_restores_the_task_info(wrapped):
+  """After the 5-step episode ends, the task's own info (PDStand's
+  last_action) is the first state's again, as the physics and the
+  observation are (Brax's AutoResetWrapper restores only those two)."""
+  reset, step, size = wrapped
+  s0 = reset(jax.random.split(jax.random.PRNGKey(0), N))
+  s = s0
+  for _ in range(5):
+    s = step(s, jnp.full((N, size), 0.3))
+  assert np.all(np.asarray(s.done) == 1.0)
+  np.testing.assert_array_equal(np.asarray(s.info["last_action"]), np.asarray(s0.info["last_action"]))
+  np.testing.assert_array_equal(np.asarray(s.obs), np.asarray(s0.obs))
+  s = step(s, jnp.full((N, size), 0.3))
+  assert np.all(np.asarray(s.info["last_action"]) == np.float32(0.3))
+
+
+def test_restore_task_info_keeps_random_keys_going():
+  done = jnp.array([1.0, 0.0])
+  first = {"rng": jnp.zeros((2, 2)), "t": jnp.zeros(2), "ll": {"rng": jnp.zeros((2, 2)), "phase": jnp.zeros((2, 3))}}
+  now = {"rng": jnp.ones((2, 2)), "t": jnp.full(2, 7.0), "ll": {"rng": jnp.ones((2, 2)), "phase": jnp.ones((2, 3))},
+         "steps": jnp.full(2, 3.0)}
+  out = base.restore_task_info(done, first, now)
+  assert set(out) == {"rng", "t", "ll"}  # the wrappers' own entries are left alone
+  np.testing.assert_array_equal(np.asarray(out["t"]), [0.0, 7.0])
+  np.testing.assert_array_equal(np.asarray(out["ll"]["phase"]), [[0, 0, 0], [1, 1, 1]])
+  assert np.all(np.asarray(out["rng"]) == 1) and np.all(np.asarray(out["ll"]["rng"]) == 1)
+
+
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                  HealthCheck.too_slow])
 @given(data=st.data())

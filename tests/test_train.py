@@ -84,6 +84,18 @@ def test_a_damaged_training_state_is_reported(run, tmp_path):
   assert not list(tmp_path.glob("*.tmp"))  # written through a temporary file, renamed
 
 
+def test_resume_with_other_networks_is_a_one_line_error(run, tmp_path, capsys):
+  import shutil
+  copy = tmp_path / "run"
+  shutil.copytree(run, copy)
+  (copy / training.FINISHED).unlink(missing_ok=True)
+  with pytest.raises(SystemExit) as e:
+    training.main(["--resume", str(copy), "--set", "ppo.policy_hidden=[16]"])
+  assert e.value.code == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert len(err) == 1 and "saved for another training setup" in err[0] and "--resume" in err[0], err
+
+
 def test_truncated_policy_file_is_reported(run, tmp_path):
   import shutil
   bad = tmp_path / "bad_policy"

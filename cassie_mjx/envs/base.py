@@ -14,6 +14,9 @@ A task is a subclass of :class:`CassieEnv` that implements ``reset(rng)`` and
 
 Batching, episodes, auto-reset and domain randomisation come from Brax's own
 wrappers (:func:`wrap_for_training`); tasks are written for a single env.
+One addition (:class:`AutoResetWrapper`): Brax's auto-reset puts back an
+ended episode's physics and observation but not its ``info``, where a task
+keeps state of its own.
 """
 
 from __future__ import annotations
@@ -150,11 +153,59 @@ class CassieEnv(brax_base.Env):
     return (data.qpos[2] < min_height) | (up < 0.5)
 
 
+# What Brax's wrappers keep in ``info`` (everything else is the task's).
+WRAPPER_INFO = frozenset({"steps", "truncation", "episode_done", "episode_metrics", "first_pipeline_state",
+                          "first_obs", "first_info"})
+
+
+def restore_task_info(done: jax.Array, first: dict, now: dict) -> dict:
+  """``now`` with the entries of envs that are ``done`` (batch axis first)
+  replaced by ``first``, except random keys (any entry named ``rng``, at
+  any depth), which go on, so that each episode draws new random numbers."""
+  def pick(path, f, n):
+    if path and getattr(path[-1], "key", None) == "rng":
+      return n
+    d = jnp.reshape(done, done.shape + (1,) * (n.ndim - done.ndim))
+    return jnp.where(d, f, n)
+  return jax.tree_util.tree_map_with_path(pick, first, {k: now[k] for k in first})
+
+
+class AutoResetWrapper(brax_training.AutoResetWrapper):
+  """Brax's auto-reset, and the task's ``info`` reset with it.
+
+  Brax's wrapper gives an env whose episode ended its first physics state
+  and observation back, but leaves ``info`` as the ended episode left it.
+  A task's info is part of its state -- π_L's hop phase, stand timer,
+  reference origin and sensor history; the dodging task's π_L state, ball
+  histories and pass flags -- so without this a new episode started from
+  the first physics state with the last episode's phase, timers and flags
+  (measured before the fix: after its first dodge an env never counted
+  another, as its ``passed`` flag stayed set). The first info is kept in
+  ``info["first_info"]`` and restored with the physics (random keys go on)."""
+
+  def reset(self, rng: jax.Array) -> State:
+    state = super().reset(rng)
+    state.info["first_info"] = {k: v for k, v in state.info.items() if k not in WRAPPER_INFO}
+    return state
+
+  def step(self, state: State, action: jax.Array) -> State:
+    state = super().step(state, action)
+    info = dict(state.info)
+    info.update(restore_task_info(state.done, info["first_info"], info))
+    return state.replace(info=info)
+
+
 def wrap_for_training(env: brax_base.Env, episode_length: int, action_repeat: int = 1,
                       randomization_fn: Callable | None = None) -> brax_base.Env:
-  """Brax's own training wrappers: (DR-)vmap, episodes and auto-reset."""
-  return brax_training.wrap(env, episode_length=episode_length, action_repeat=action_repeat,
-                            randomization_fn=randomization_fn)
+  """Brax's own training wrappers, composed as ``brax...training.wrap``
+  does: (DR-)vmap, episodes, auto-reset -- the last one with the task's
+  info reset too (:class:`AutoResetWrapper`)."""
+  if randomization_fn is None:
+    env = brax_training.VmapWrapper(env)
+  else:
+    env = brax_training.DomainRandomizationVmapWrapper(env, randomization_fn)
+  env = brax_training.EpisodeWrapper(env, episode_length, action_repeat)
+  return AutoResetWrapper(env)
 
 
 def slices(sizes) -> dict[str, tuple[int, int]]:
