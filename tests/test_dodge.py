@@ -34,6 +34,14 @@ def test_decode_action_follows_the_report(env):
   assert float(a_min) == pytest.approx(1.0)  # clipped below at 1 m
 
 
+def test_jump_threshold_shifts_the_hop_request(pi_low):
+  shifted = dodge.Dodge(dodge.DodgeConfig(low_level_policy=pi_low, jump_threshold=0.95))
+  assert float(shifted.decode_action(jnp.array([0.9, 0.0, 0.0, 0.5]))[0]) < 0.0  # not yet a hop request
+  assert float(shifted.decode_action(jnp.array([1.0, 0.0, 0.0, 0.5]))[0]) == pytest.approx(0.05)
+  with pytest.raises(ValueError, match=r"jump_threshold must be in \(-1, 1\)"):
+    dodge.DodgeConfig(low_level_policy=pi_low, jump_threshold=1.0)
+
+
 def test_reward_table_and_latch(env, fns):
   reset, step = fns
   s = reset(jax.random.PRNGKey(0))

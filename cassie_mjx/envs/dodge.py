@@ -5,8 +5,9 @@ The frozen low-level policy π_L runs inside ``step`` (same jitted program,
 
 Action a_H in [-1, 1]^4 = [a_ref, v_x, v_y, a_dist]:
 
-* a_ref >= 0 requests a hop; once a hop starts it is latched on π_L until it
-  ends (the reward still uses the raw a_ref);
+* a_ref >= 0 requests a hop (``jump_threshold``, beyond the report, shifts
+  that point); once a hop starts it is latched on π_L until it ends (the
+  reward still uses the raw a_ref);
 * v_x, v_y are scaled by π_L's ``command_range`` (v_y = 0 when
   ``fix_vy``: setups 1 and 2);
 * a_dist = 10 m x output, clipped below at 1 m.
@@ -92,6 +93,13 @@ class DodgeConfig:
   # is most of every episode. Pair it with dodge_bonus ~ 1 / (1 - discount),
   # the value the report's reward gives to surviving on.
   end_after_pass: float = 0.0
+  # Beyond the report (0 = its rule): a hop is requested when the raw a_ref
+  # output reaches this value (a_ref is reported, rewarded and kept in the
+  # history shifted by it, so "a_ref >= 0" keeps its meaning). PPO's initial
+  # tanh-Gaussian policy (std 1) requests a hop at every other step under
+  # the report's rule, so Cassie hops back to back; at 0.95 it requests one
+  # at 3 % of steps, single hops at random times: exploration of *when*.
+  jump_threshold: float = 0.0
 
   def __post_init__(self):
     if not (pathlib.Path(self.low_level_policy) / "network.json").is_file():
@@ -103,6 +111,8 @@ class DodgeConfig:
     if adopted is not None:
       object.__setattr__(self, "low_level", adopted)
     check_low_level_match(self, trained)
+    if not -1.0 < self.jump_threshold < 1.0:
+      raise ValueError(f"jump_threshold must be in (-1, 1) (the a_ref output's range), got {self.jump_threshold}")
     if self.end_after_pass < 0:
       raise ValueError(f"end_after_pass must be >= 0 seconds (0 = never), got {self.end_after_pass}")
     if self.dodge_bonus < 0 or self.collision_penalty < 0:
@@ -255,7 +265,7 @@ class Dodge(base.CassieEnv):
   def decode_action(self, action):
     cfg = self.config
     action = jnp.clip(action, -1.0, 1.0)
-    a_ref = action[0]
+    a_ref = action[0] - cfg.jump_threshold
     v = action[1:3] * self.ll.config.command_range
     if cfg.fix_vy:
       v = v.at[1].set(0.0)
