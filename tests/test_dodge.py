@@ -69,6 +69,10 @@ def test_optional_dodge_and_collision_terms(pi_low):
   assert float(dodge.total_reward(terms, shaped)) == 11.0
   hit = dodge.reward_terms(jnp.array(-1.0), jnp.array(0.3), jnp.array(1.0), jnp.array(False), jnp.array(True))
   assert float(dodge.total_reward(hit, shaped)) == -5.0  # stood while d <= a_dist, and was hit
+  alive = dodge.DodgeConfig(low_level_policy=pi_low, step_reward="alive")
+  assert float(dodge.total_reward(hit, alive)) == 1.0  # 1 per step alive, agreement or not
+  with pytest.raises(ValueError, match="step_reward must be 'agreement'"):
+    dodge.DodgeConfig(low_level_policy=pi_low, step_reward="dodge")
   with pytest.raises(ValueError, match="dodge_bonus and collision_penalty must be >= 0"):
     dodge.DodgeConfig(low_level_policy=pi_low, collision_penalty=-1.0)
 

@@ -100,6 +100,10 @@ class DodgeConfig:
   # the report's rule, so Cassie hops back to back; at 0.95 it requests one
   # at 3 % of steps, single hops at random times: exploration of *when*.
   jump_threshold: float = 0.0
+  # The per-step reward: "agreement" (the report's 0/1 table) or "alive"
+  # (1 at every step; an ablation: the table without its cost for hop
+  # requests that disagree with a_dist, which then only the log shows).
+  step_reward: str = "agreement"
 
   def __post_init__(self):
     if not (pathlib.Path(self.low_level_policy) / "network.json").is_file():
@@ -111,6 +115,8 @@ class DodgeConfig:
     if adopted is not None:
       object.__setattr__(self, "low_level", adopted)
     check_low_level_match(self, trained)
+    if self.step_reward not in ("agreement", "alive"):
+      raise ValueError(f"step_reward must be 'agreement' (the report's) or 'alive', got {self.step_reward!r}")
     if not -1.0 < self.jump_threshold < 1.0:
       raise ValueError(f"jump_threshold must be in (-1, 1) (the a_ref output's range), got {self.jump_threshold}")
     if self.end_after_pass < 0:
@@ -193,7 +199,8 @@ def reward_terms(a_ref, d, a_dist, passed, hit) -> dict:
 
 
 def total_reward(terms: dict, cfg: "DodgeConfig"):
-  return terms["agreement"] + cfg.dodge_bonus * terms["dodge"] - cfg.collision_penalty * terms["collision"]
+  step = terms["agreement"] if cfg.step_reward == "agreement" else 1.0
+  return step + cfg.dodge_bonus * terms["dodge"] - cfg.collision_penalty * terms["collision"]
 
 
 class Dodge(base.CassieEnv):
