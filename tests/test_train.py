@@ -229,7 +229,11 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
                           stderr=subprocess.PIPE)
   try:
     deadline = time.time() + 600
-    while training.latest_checkpoint(run_dir) is None and proc.poll() is None and time.time() < deadline:
+    def first_whole():  # the first checkpoint with its training state written (the file that lands last)
+      c = training.latest_checkpoint(run_dir)
+      return c is not None and (c / ppo.TRAIN_STATE).is_file()
+
+    while not first_whole() and proc.poll() is None and time.time() < deadline:
       time.sleep(0.2)
     assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
     time.sleep(random.Random().uniform(0.0, 1.5))  # anywhere in a later epoch or checkpoint write
