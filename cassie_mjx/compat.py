@@ -109,7 +109,8 @@ def device_put_stacked(x: Any, devices) -> Any:
 def device_put_replicated(x: Any, devices) -> Any:
   """``jax.device_put_replicated`` as it was before jax 0.10, sharded as
   Brax's ``pmap`` shards its outputs (item 1 of the module doc)."""
-  n = len(list(devices))
+  devices = list(devices)
+  n = len(devices)
   return device_put_stacked(jax.tree.map(lambda leaf: np.broadcast_to(np.asarray(leaf)[None],
                                                                       (n,) + np.shape(leaf)), x),
                             devices)

@@ -71,6 +71,17 @@ class LoopState:
   env_state: Any           # the wrapped env's brax State, num_envs / devices per device
 
 
+def local_device_count(p) -> int:
+  """How many local devices a PPOConfig trains on: all, or at most
+  ``max_devices_per_host``."""
+  local = jax.local_device_count()
+  return min(local, p.max_devices_per_host) if p.max_devices_per_host else local
+
+
+def local_devices(p) -> list:
+  return jax.local_devices()[:local_device_count(p)]
+
+
 def epoch_updates(p) -> int:
   """Updates per epoch for a PPOConfig (Brax's count for its num_evals)."""
   per_update = p.batch_size * p.unroll_length * p.num_minibatches
@@ -94,14 +105,9 @@ class PPO:
     self.p = p
     self.raw_env = env
     self.randomization_fn = randomization_fn
-    local = jax.local_device_count()
-    n = min(local, p.max_devices_per_host) if p.max_devices_per_host else local
-    self.devices = jax.local_devices()[:n]
-    total = n * jax.process_count()
-    if p.num_envs % total or (p.batch_size * p.num_minibatches) % p.num_envs:
-      raise ValueError(f"ppo.num_envs ({p.num_envs}) must split over {total} devices and divide "
-                       f"batch_size x num_minibatches ({p.batch_size * p.num_minibatches})")
-    self.local_envs = p.num_envs // total
+    from cassie_mjx import training  # pylint: disable=import-outside-toplevel
+    self.devices = local_devices(p)
+    self.local_envs = p.num_envs // training.devices_used(p)  # raises if the envs do not split
     self.unrolls = p.batch_size * p.num_minibatches // p.num_envs
     self.steps_per_update = p.batch_size * p.unroll_length * p.num_minibatches
     self.updates_per_epoch = epoch_updates(p)
@@ -203,15 +209,16 @@ class PPO:
       _save_tree(folder / ENV_STATE, {"key": state.key, "env_state": state.env_state})
     _save_tree(folder / TRAIN_STATE, _train_part(state))  # last: it marks the checkpoint whole
 
-  def restore(self, folder: pathlib.Path, brax_params) -> tuple[LoopState, str]:
+  def restore(self, folder: pathlib.Path) -> tuple[LoopState, str]:
     """The state saved in a checkpoint folder; returns it and what it holds:
     ``"exact"`` (all of it), ``"optimizer"`` (training state; envs and keys
-    start afresh) or ``"parameters"`` (Brax's parameters only: also a
-    fresh optimiser)."""
+    start afresh) or ``"parameters"`` (Brax's parameters only, read with
+    Brax's loader: also a fresh optimiser)."""
     folder = pathlib.Path(folder)
     step = int(folder.name) if folder.name.isdigit() else 1
     if not (folder / TRAIN_STATE).is_file():
-      return self.init(brax_params, step=step), "parameters"
+      from brax.training.agents.ppo import checkpoint as ppo_ckpt  # pylint: disable=import-outside-toplevel
+      return self.init(ppo_ckpt.load(str(folder)), step=step), "parameters"
     fresh_env = not (folder / ENV_STATE).is_file() or jax.process_count() > 1
     template = self._template()
     n = len(self.devices)
@@ -291,7 +298,6 @@ class PPO:
     epoch's metrics (``training/...``, ``episode/...``)."""
     t = time.time()
     state, out = self._epoch(_strong(state))
-    state = _strong(state)
     out = jax.device_get(jax.tree.map(lambda x: x[0], out))
     dt = time.time() - t
     metrics = {f"training/{k}": float(v) for k, v in out["losses"].items()}
@@ -329,7 +335,7 @@ def _strong(tree):
   leaf that an env or wrapper computes from a Python scalar can come out
   of the epoch weakly typed when it went in strong (or the reverse), and
   the next call would compile the epoch again (as Brax's ppo.train also
-  guards against)."""
+  guards against); every epoch's input passes through here."""
   def leaf(x):
     return x.astype(x.dtype) if getattr(x, "weak_type", False) else x
   return jax.tree.map(leaf, tree)

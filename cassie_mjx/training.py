@@ -166,12 +166,12 @@ def latest_checkpoint(run_dir: pathlib.Path) -> pathlib.Path | None:
 
 
 def devices_used(p: PPOConfig) -> int:
-  """How many devices Brax PPO will train on (all local ones, or at most
+  """How many devices PPO will train on (all local ones, or at most
   ``ppo.max_devices_per_host``), times the number of processes; raises a
   ``ConfigError`` when ``ppo.num_envs`` (or ``num_eval_envs``) does not split
   evenly over them."""
-  local = jax.local_device_count()
-  n = min(local, p.max_devices_per_host) if p.max_devices_per_host else local
+  from cassie_mjx import ppo  # pylint: disable=import-outside-toplevel
+  n = ppo.local_device_count(p)
   total = n * jax.process_count()
   for name in ("num_envs", "num_eval_envs"):
     v = getattr(p, name)
@@ -395,7 +395,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   trainer = ppo.PPO(env, p, _network_factory(p), randomization_fn=rand_fn)
   if restore is not None:
     try:
-      state, held = trainer.restore(restore, ppo_ckpt.load(str(restore)))
+      state, held = trainer.restore(restore)
     except ValueError as e:
       raise cfgmod.ConfigError(f"--resume {run_dir}: {e} (resume with the run's own ppo settings)") from None
     if held != "exact":
@@ -412,10 +412,9 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
     params = trainer.params(state)
     if main_process:
       compat.save_ppo_checkpoint(str(ckpt_dir), step, params, ckpt_config)
-      trainer.save_state(next(d for d in ckpt_dir.iterdir() if d.name.isdigit() and int(d.name) == step),
-                         state)
       done = sorted((d for d in ckpt_dir.iterdir() if d.is_dir() and d.name.isdigit()),
                     key=lambda d: int(d.name))
+      trainer.save_state(next(d for d in done if int(d.name) == step), state)  # Brax zero-pads the name
       for old in done[:-p.keep_checkpoints]:
         shutil.rmtree(old, ignore_errors=True)
     return params
