@@ -81,7 +81,7 @@ class PPOConfig:
   keep_checkpoints: int = 3  # newest checkpoints kept in the run directory
   # Also checkpoint every env's state (env_state.npz; about 0.1 MB an env):
   # a resume then continues bit for bit. Off at GPU scale, where it would be
-  # ~1 GB an epoch; a resume then keeps the optimiser and restarts episodes.
+  # ~0.8 GB an epoch; a resume then keeps the optimiser and restarts episodes.
   save_env_state: bool = True
   policy_hidden: tuple[int, ...] = (256, 256, 128)
   value_hidden: tuple[int, ...] = (256, 256, 256)

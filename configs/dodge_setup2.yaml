@@ -11,7 +11,7 @@ ppo:
   episode_length: 1000
   num_evals: 21          # a checkpoint (and a stop check) every 1/20 of the budget
   run_evals: false       # training-episode metrics: no 1000-step evaluation rollouts
-  save_env_state: false  # ~1 GB of env states an epoch at 8192 envs (resumes keep the optimiser)
+  save_env_state: false  # ~0.8 GB of env states an epoch at 8192 envs (resumes keep the optimiser)
   num_eval_envs: 1024
   learning_rate: 3.0e-4
   entropy_cost: 1.0e-2

@@ -14,7 +14,7 @@ ppo:
   episode_length: 600
   num_evals: 51          # one checkpoint every ~4.1 M steps
   run_evals: false       # log training episodes instead of separate eval rollouts
-  save_env_state: false  # ~1 GB of env states an epoch at 8192 envs (resumes keep the optimiser)
+  save_env_state: false  # ~0.8 GB of env states an epoch at 8192 envs (resumes keep the optimiser)
   num_eval_envs: 1024
   learning_rate: 3.0e-4
   entropy_cost: 5.0e-3
