@@ -160,6 +160,7 @@ class PPO:
       net = ppo_losses.PPONetworkParams(policy=self.network.policy_network.init(self._k_policy),
                                         value=self.network.value_network.init(self._k_value))
     else:
+      self._check_fits(params)
       norm, policy, value = params
       net = ppo_losses.PPONetworkParams(policy=policy, value=value)
     k_reset, k_loop = self._k_reset, self._k_loop
@@ -167,6 +168,22 @@ class PPO:
       k_reset, k_loop = jax.random.fold_in(k_reset, step), jax.random.fold_in(k_loop, step)
     return ((self.optimizer.init(net), net, norm), jax.random.split(k_loop, len(self.devices)),
             self._reset_keys(k_reset))
+
+  def _check_fits(self, params) -> None:
+    """Raises a ValueError naming the first entry of ``params`` (normaliser,
+    policy, value) whose shape differs from this run's networks."""
+    def fresh():
+      (_, net, norm), _, _ = self._start()
+      return norm, net.policy, net.value
+    want = jax.tree_util.tree_flatten_with_path(jax.eval_shape(fresh))[0]
+    got = jax.tree_util.tree_flatten_with_path(params)[0]
+    names = ("normaliser", "policy", "value")
+    if len(want) != len(got):
+      raise ValueError(f"the parameters hold {len(got)} arrays, this run's networks {len(want)}")
+    for (path, w), (_, g) in zip(want, got):
+      if tuple(w.shape) != tuple(jnp.shape(g)):
+        where = names[path[0].idx] + jax.tree_util.keystr(path[1:])
+        raise ValueError(f"{where} has shape {tuple(jnp.shape(g))}, this run's networks need {tuple(w.shape)}")
 
   def init(self, params=None, step: int = 0) -> LoopState:
     """A fresh state; ``params`` = (normaliser, policy, value) as Brax's

@@ -20,6 +20,11 @@ order its reductions differently); with ``train_state.npz`` alone (say
 the optimiser continues and the episodes start afresh; from a checkpoint
 of Brax's own ``ppo.train`` (parameters only) Adam starts afresh too.
 
+``--init-from RUN_DIR_OR_CHECKPOINT`` starts a new run from another run's
+parameters and normaliser (its newest complete checkpoint, or the named
+checkpoint folder), with a fresh optimiser: fine-tuning with other reward
+weights, say. The networks must be the same sizes.
+
 ``--time-budget SECONDS`` stops a run cleanly after the last checkpoint that
 fits in the budget (and exports that policy): the way to use machines lent for
 a fixed time. An interrupted run (crash, kill) loses at most one epoch.
@@ -165,6 +170,19 @@ def latest_checkpoint(run_dir: pathlib.Path) -> pathlib.Path | None:
   return max(done, key=lambda p: int(p.name)) if done else None
 
 
+def init_checkpoint(path: pathlib.Path) -> pathlib.Path:
+  """The checkpoint folder ``--init-from`` names: the folder itself, or a run
+  directory's newest complete checkpoint."""
+  path = pathlib.Path(path)
+  if (path / "ppo_network_config.json").is_file():
+    return path
+  found = latest_checkpoint(path) if path.is_dir() else None
+  if found is None:
+    raise cfgmod.ConfigError(f"--init-from {path}: neither a checkpoint folder (ppo_network_config.json) "
+                             "nor a run directory with a complete checkpoint")
+  return found
+
+
 def devices_used(p: PPOConfig) -> int:
   """How many devices PPO will train on (all local ones, or at most
   ``ppo.max_devices_per_host``), times the number of processes; raises a
@@ -224,9 +242,9 @@ def metric_value(scalars: dict, name: str) -> float | None:
 
 class _Logger:
   def __init__(self, run_dir: pathlib.Path, total: int, start_step: int,
-               time_budget: float | None = None, stop: StopConfig = StopConfig()):
+               time_budget: float | None = None, stop: StopConfig = StopConfig(), t0: float | None = None):
     self.csv_path = run_dir / "progress.csv"
-    self.t0 = time.time()
+    self.t0 = time.time() if t0 is None else t0  # the time budget counts from here
     self.time_budget = time_budget
     self.stop = stop
     self.t_last = self.t0
@@ -353,6 +371,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   time budget stopped the run (resume it later)."""
   from cassie_mjx import ppo, randomize
 
+  t_start = time.time()
   p = cfg.ppo
   check_multi_process(time_budget, cfg.stop)
   env_cls, _ = envs.get(cfg.task)
@@ -386,7 +405,6 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   if rand_cfg is None and hasattr(env_cfg, "low_level"):
     rand_cfg = env_cfg.low_level.randomization
   rand_fn = randomize.make_randomization_fn(rand_cfg, env.mj_model) if rand_cfg is not None else None
-  logger = _Logger(run_dir, p.num_timesteps, start, time_budget, cfg.stop) if main_process else None
 
   from brax.training.agents.ppo import checkpoint as ppo_ckpt
   ckpt_config = ppo_ckpt.network_config(
@@ -402,9 +420,14 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
       print(f"{restore} holds no complete training state ({held} restored): the episodes"
             + (" and the optimiser" if held == "parameters" else "") + " start afresh")
   elif source is not None:
-    state = trainer.init(ppo_ckpt.load(str(source)))
+    try:
+      state = trainer.init(ppo_ckpt.load(str(source)))
+    except ValueError as e:
+      raise cfgmod.ConfigError(f"warm start from {source}: {e} (set the same ppo.policy_hidden and "
+                               "ppo.value_hidden)") from None
   else:
     state = trainer.init()
+  logger = _Logger(run_dir, p.num_timesteps, start, time_budget, cfg.stop, t0=t_start) if main_process else None
 
   def checkpoint(step, state):
     """Brax-format parameters (orbax, atomic) plus the whole training
@@ -480,6 +503,8 @@ def main(argv=None) -> None:
                   help="override a config value, e.g. --set ppo.num_envs=64 (repeatable)")
   ap.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
   ap.add_argument("--run-dir", metavar="DIR", help="where to write the run (default runs/<name>-<time>)")
+  ap.add_argument("--init-from", metavar="RUN_OR_CHECKPOINT",
+                  help="start from another run's parameters and normaliser (fresh optimiser)")
   ap.add_argument("--time-budget", type=float, metavar="SECONDS",
                   help="stop cleanly after the last checkpoint that fits in this wall time (then resume)")
   args = ap.parse_args(argv)
@@ -490,6 +515,14 @@ def main(argv=None) -> None:
 
   if args.time_budget is not None and not args.time_budget > 0:
     ap.exit(2, f"train.py: error: --time-budget must be > 0 seconds, got {args.time_budget}\n")
+  init_from = None
+  if args.init_from:
+    try:
+      init_from = init_checkpoint(pathlib.Path(args.init_from))
+    except cfgmod.ConfigError as e:
+      ap.exit(2, f"train.py: error: {e}\n")
+    if args.resume:
+      ap.exit(2, "train.py: error: --init-from starts a new run; --resume continues one (use one of them)\n")
   from cassie_mjx import curriculum
 
   stages = None
@@ -523,11 +556,15 @@ def main(argv=None) -> None:
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = pathlib.Path(args.run_dir) if args.run_dir else pathlib.Path("runs") / f"{name}-{stamp}"
   print(f"run directory: {run_dir}  (devices: {jax.devices()})")
+  if init_from is not None and stages is not None:
+    ap.exit(2, "train.py: error: --init-from takes a single-stage config (a curriculum warm-starts "
+            "each stage from the one before)\n")
   try:
     if stages is not None:
       curriculum.run(run_dir, stages, resume=bool(args.resume), time_budget=args.time_budget)
     else:
-      train(cfg, env_cfg, run_dir, resume=bool(args.resume), time_budget=args.time_budget)
+      train(cfg, env_cfg, run_dir, resume=bool(args.resume), time_budget=args.time_budget,
+            init_from=init_from)
   except cfgmod.ConfigError as e:  # e.g. a checkpoint that does not fit the run's networks
     ap.exit(2, f"train.py: error: {e}\n")
 

@@ -96,6 +96,30 @@ def test_resume_with_other_networks_is_a_one_line_error(run, tmp_path, capsys):
   assert len(err) == 1 and "saved for another training setup" in err[0] and "--resume" in err[0], err
 
 
+def test_init_from_names_a_checkpoint_and_refuses_other_networks(run, tmp_path, capsys):
+  """--init-from takes a run directory (its newest complete checkpoint) or a
+  checkpoint folder; parameters for other network sizes stop the new run
+  with one line that names the entry, before it trains. (The warm start
+  itself is the curriculum's, tested in test_curriculum.py.)"""
+  from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN
+  newest = training.latest_checkpoint(run)
+  assert training.init_checkpoint(run) == newest and training.init_checkpoint(newest) == newest
+  with pytest.raises(config.ConfigError, match="neither a checkpoint folder"):
+    training.init_checkpoint(tmp_path)
+  new = tmp_path / "new"
+  with pytest.raises(SystemExit) as e:
+    training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(new), "--init-from", str(run)] + TINY_TRAIN
+                  + ["--set", "ppo.policy_hidden=[16, 16]"])
+  assert e.value.code == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert len(err) == 1 and err[0].startswith("train.py: error: warm start from"), err
+  assert "policy['params']['hidden_0']" in err[0] and "(32,), this run's networks need (16,)" in err[0], err
+  assert not list((new / "checkpoints").glob("*")) if (new / "checkpoints").exists() else True
+  with pytest.raises(SystemExit) as e:
+    training.main(["--resume", str(run), "--init-from", str(run)])
+  assert e.value.code == 2 and "use one of them" in capsys.readouterr().err
+
+
 def test_truncated_policy_file_is_reported(run, tmp_path):
   import shutil
   bad = tmp_path / "bad_policy"

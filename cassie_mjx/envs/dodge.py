@@ -15,7 +15,8 @@ Action a_H in [-1, 1]^4 = [a_ref, v_x, v_y, a_dist]:
 Reward (0 or 1): 1 when the hop decision agrees with the threshold, i.e.
 ``(a_ref >= 0) == (d <= a_dist)``, d the ball-pelvis distance (Euclidean; or
 squared with ``squared_distance``). Optional, off by default: ``dodge_bonus``
-once when the ball passes untouched, ``-collision_penalty`` at a contact
+once when the ball passes untouched, ``-collision_penalty`` at a contact,
+``ball_clearance`` for the soles' height while the ball passes under them
 (:func:`reward_terms`; each term is logged as ``reward/<name>``).
 
 Observation: ball position relative to the pelvis, ball velocity, Cassie's
@@ -43,6 +44,7 @@ import jax
 import jax.numpy as jnp
 
 from cassie_mjx import policy as policy_io
+from cassie_mjx import reference
 from cassie_mjx import robot
 from cassie_mjx import scene
 from cassie_mjx.envs import base, low_level, pd_stand
@@ -104,6 +106,17 @@ class DodgeConfig:
   # (1 at every step; an ablation: the table without its cost for hop
   # requests that disagree with a_dist, which then only the log shows).
   step_reward: str = "agreement"
+  # Beyond the report (0 = off): a dense guide to the hop's timing, for balls
+  # aimed at Cassie (setups 1-2). Paid at every step: this weight x how far
+  # the lower sole is above its standing height, as a fraction of the ball's
+  # diameter (0..1), x exp(-(s / ball_clearance_width)^2), s the ball's
+  # distance along its path from the pelvis. So it pays for being in the air
+  # while the ball passes under, and a hop a few control steps too early or
+  # too late still earns part of it: the report's reward and the ball's
+  # contact give no signal until a hop is timed within about 0.1 s (GPU run
+  # of session 9, docs/high_level.md).
+  ball_clearance: float = 0.0
+  ball_clearance_width: float = 0.5  # m
 
   def __post_init__(self):
     if not (pathlib.Path(self.low_level_policy) / "network.json").is_file():
@@ -124,6 +137,9 @@ class DodgeConfig:
     if self.dodge_bonus < 0 or self.collision_penalty < 0:
       raise ValueError(f"dodge_bonus and collision_penalty must be >= 0, got {self.dodge_bonus}, "
                        f"{self.collision_penalty}")
+    if self.ball_clearance < 0 or not self.ball_clearance_width > 0:
+      raise ValueError(f"need ball_clearance >= 0 and ball_clearance_width > 0 (m), got "
+                       f"{self.ball_clearance}, {self.ball_clearance_width}")
     if not self.a_dist_scale > self.a_dist_min > 0:
       raise ValueError(f"need a_dist_scale > a_dist_min > 0, got a_dist_scale={self.a_dist_scale}, "
                        f"a_dist_min={self.a_dist_min}")
@@ -189,18 +205,29 @@ def check_low_level_match(config: "DodgeConfig", trained=None) -> None:
                      f"(set env.low_level.{bad[0]} to match)")
 
 
-def reward_terms(a_ref, d, a_dist, passed, hit) -> dict:
+def reward_terms(a_ref, d, a_dist, passed, hit, clearance=0.0) -> dict:
   """The dodging reward as named terms (each logged as ``reward/<name>``):
   ``agreement`` is the report's 0/1 table, 1 when ``(a_ref >= 0) == (d <=
   a_dist)``; ``dodge`` and ``collision`` are the optional events, weighted
-  by ``dodge_bonus`` and ``-collision_penalty``."""
+  by ``dodge_bonus`` and ``-collision_penalty``; ``clearance`` (0..1, see
+  :func:`clearance_over_ball`) is weighted by ``ball_clearance``."""
   return {"agreement": jnp.where((a_ref >= 0.0) == (d <= a_dist), 1.0, 0.0),
-          "dodge": jnp.asarray(passed, jnp.float32), "collision": jnp.asarray(hit, jnp.float32)}
+          "dodge": jnp.asarray(passed, jnp.float32), "collision": jnp.asarray(hit, jnp.float32),
+          "clearance": jnp.asarray(clearance, jnp.float32)}
+
+
+def clearance_over_ball(sole_rise, along, diameter, width):
+  """The ``clearance`` term: the lower sole's rise above standing as a
+  fraction of the ball's ``diameter`` (clipped to 0..1), weighted by how
+  close the ball is to passing under the pelvis (``along``: its signed
+  distance along its path, m; ``width``: the kernel's width, m)."""
+  return jnp.clip(sole_rise / diameter, 0.0, 1.0) * jnp.exp(-jnp.square(along / width))
 
 
 def total_reward(terms: dict, cfg: "DodgeConfig"):
   step = terms["agreement"] if cfg.step_reward == "agreement" else 1.0
-  return step + cfg.dodge_bonus * terms["dodge"] - cfg.collision_penalty * terms["collision"]
+  return (step + cfg.dodge_bonus * terms["dodge"] - cfg.collision_penalty * terms["collision"]
+          + cfg.ball_clearance * terms["clearance"])
 
 
 class Dodge(base.CassieEnv):
@@ -216,6 +243,7 @@ class Dodge(base.CassieEnv):
     self._ctrl_lo, self._ctrl_hi = self.ll._ctrl_lo, self.ll._ctrl_hi  # pylint: disable=protected-access
     self._pelvis_body = self.ll._pelvis_body  # pylint: disable=protected-access
     self.config = config
+    self._ball_diameter = 2.0 * config.low_level.core.scene.ball.radius
     self.pi_low = policy_io.load_frozen(config.low_level_policy, observation_size=self.ll.observation_size)
 
   # The DR wrapper swaps ``sys`` on this env: keep the low level in sync.
@@ -266,7 +294,8 @@ class Dodge(base.CassieEnv):
             "crossed": jnp.zeros(()), "passed": jnp.zeros(()), "ball_dir": -jnp.array(
                 [jnp.cos(angle), jnp.sin(angle), 0.0]), "r0": r0, "speed": speed}
     metrics = {k: jnp.zeros(()) for k in ("dodged", "collision", "fall", "jumps", "a_dist_first", "vy_abs",
-                                          "diverged", "reward/agreement", "reward/dodge", "reward/collision")}
+                                          "diverged", "reward/agreement", "reward/dodge", "reward/collision",
+                                          "reward/clearance")}
     return base.State(data, self._obs(data, info), jnp.zeros(()), jnp.zeros(()), metrics, info)
 
   def decode_action(self, action):
@@ -315,7 +344,10 @@ class Dodge(base.CassieEnv):
     beyond = jnp.dot(rel, info["ball_dir"]) > cfg.pass_margin
     newly_passed = beyond & (info["passed"] == 0) & ~hit  # passed: control steps since the pass + 1
     first_cross = (d <= a_dist) & (info["crossed"] == 0)
-    terms = reward_terms(a_ref, d, a_dist, newly_passed, hit)
+    sole_rise = jnp.min(robot.feet_pos(lay, data)[:, 2]) - reference.FOOT_SITE_REST
+    clearance = clearance_over_ball(sole_rise, jnp.dot(rel, info["ball_dir"]), self._ball_diameter,
+                                    cfg.ball_clearance_width)
+    terms = reward_terms(a_ref, d, a_dist, newly_passed, hit, clearance)
     reward = total_reward(terms, cfg)
     t = info["t"] + 1
     roll = (t % HIST_EVERY) == 0
