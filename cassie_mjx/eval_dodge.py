@@ -70,12 +70,9 @@ def setup_of(cfg: dodge.DodgeConfig) -> int:
 
 # -- controllers -----------------------------------------------------------------
 # Where the scripted hop wants the ball at the middle of the reference's
-# flight: its centre this far (m) in front of the pelvis. Swept with the
-# 69.6 M-step π_L on setup 1 (12 balls at 3.5-6 m per value, CPU): 0.28 m
-# ball 0.05/0.10/0.15/0.20/0.25 m -> 17/92/75/17/0 % dodged; a 0.22 m
-# ball -0.20/0.00/0.15/0.34 m -> 0/67/100/0 % (docs/high_level.md). π_L's flight comes a
-# little later than the reference's, hence a lead above 0.
-SCRIPTED_LEAD = 0.10
+# flight (m in front of the pelvis): the lead the optional hop_timing reward
+# term uses too, swept in dodge.py.
+SCRIPTED_LEAD = dodge.HOP_LEAD
 
 
 def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD):
@@ -89,9 +86,7 @@ def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD):
   hops at full speed perpendicular to the ball's path, away from the side
   the ball is offset to.
   """
-  ref = env.ll.ref
-  flight = np.nonzero(ref.stance < 0.5)[0]
-  t_mid = float(flight.mean() + 1) * env.dt if flight.size else 0.5 * ref.n * env.dt
+  t_mid = env.t_mid
   reach = float(lead)
   cfg = env.config
 

@@ -12,6 +12,9 @@
 #            "" for none when extra arguments follow)
 # RUN_NAME   (environment, optional) run directory /tmp/runs/RUN_NAME and
 #            $OUT/RUN_NAME.tgz instead of the config's name
+# INIT_TGZ   (environment, optional) a run packed by an earlier call: a new
+#            run starts from its parameters (train.py --init-from), fresh
+#            optimiser; ignored when SEED_TGZ resumes a run
 #
 # Wheels and environment: scripts/device_env.sh.
 #
@@ -33,6 +36,10 @@ if [ -n "$SEED" ] && [ -f "$SEED" ]; then
   ARGS=(--resume "$RUN")
 else
   ARGS=("$CONFIG" --run-dir "$RUN")
+  if [ -n "${INIT_TGZ:-}" ]; then
+    mkdir -p /tmp/init && tar xzf "$INIT_TGZ" -C /tmp/init || exit 1
+    ARGS+=(--init-from "/tmp/init/$(tar tzf "$INIT_TGZ" | head -1 | cut -d/ -f1)")
+  fi
 fi
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null
 timeout $((SECS + 45)) python3 train.py "${ARGS[@]}" --time-budget "$SECS" "$@" 2>&1 | grep -v -i "warn" | tr '\r' '\n' | grep -v '^$' | tail -40

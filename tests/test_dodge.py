@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from cassie_mjx import config, policy
+from cassie_mjx import config, policy, robot
 from cassie_mjx.envs import dodge, low_level
 
 
@@ -63,7 +63,7 @@ def test_reward_table_and_latch(env, fns):
 def test_optional_dodge_and_collision_terms(pi_low):
   terms = dodge.reward_terms(jnp.array(0.5), jnp.array(2.0), jnp.array(3.0), jnp.array(True), jnp.array(False))
   assert {k: float(v) for k, v in terms.items()} == {"agreement": 1.0, "dodge": 1.0, "collision": 0.0,
-                                                    "clearance": 0.0}
+                                                    "hop_timing": 0.0}
   report = dodge.DodgeConfig(low_level_policy=pi_low)
   shaped = dodge.DodgeConfig(low_level_policy=pi_low, dodge_bonus=10.0, collision_penalty=5.0)
   assert float(dodge.total_reward(terms, report)) == 1.0  # the report's reward by default
@@ -78,38 +78,38 @@ def test_optional_dodge_and_collision_terms(pi_low):
     dodge.DodgeConfig(low_level_policy=pi_low, collision_penalty=-1.0)
 
 
-def test_ball_clearance_pays_for_soles_above_the_passing_ball(env, fns, pi_low):
-  """The optional timing guide: the lower sole's rise as a fraction of the
-  ball's diameter, times a kernel in the ball's distance along its path."""
-  f = dodge.clearance_over_ball
-  assert float(f(0.14, 0.0, 0.28, 0.5)) == pytest.approx(0.5)
-  assert float(f(0.40, 0.0, 0.28, 0.5)) == pytest.approx(1.0)  # clipped: higher pays no more
-  assert float(f(-0.01, 0.0, 0.28, 0.5)) == 0.0
-  assert float(f(0.28, 0.5, 0.28, 0.5)) == pytest.approx(np.exp(-1.0))
-  assert float(f(0.28, -1.5, 0.28, 0.5)) == pytest.approx(np.exp(-9.0))
+def test_hop_timing_scores_a_hop_by_when_the_ball_will_be_under_it(env, fns, pi_low):
+  """The optional timing guide, paid when a hop starts: 1 when the ball
+  will be HOP_LEAD in front of the pelvis at the reference's mid-flight,
+  less the further the hop is from that moment."""
+  f, lead = dodge.hop_timing_score, dodge.HOP_LEAD
+  t_mid = env.t_mid
+  assert 0.3 < t_mid < 1.2  # hop start to mid-flight of the shipped reference
+  right = -(lead + 2.0 * t_mid)  # a ball at 2 m/s this far up its path arrives on time
+  assert float(f(right, 2.0, t_mid, 0.3)) == pytest.approx(1.0)
+  assert float(f(right + 0.6, 2.0, t_mid, 0.3)) == pytest.approx(np.exp(-1.0), rel=1e-5)  # 0.3 s late
+  assert float(f(right - 0.6, 2.0, t_mid, 0.3)) == pytest.approx(np.exp(-1.0), rel=1e-5)  # 0.3 s early
+  assert float(f(right, 0.0, t_mid, 0.3)) == 0.0  # a ball that does not come
   terms = dodge.reward_terms(jnp.array(-1.0), jnp.array(2.0), jnp.array(1.0), False, False, jnp.array(0.25))
-  guided = dodge.DodgeConfig(low_level_policy=pi_low, ball_clearance=2.0)
+  guided = dodge.DodgeConfig(low_level_policy=pi_low, hop_timing=2.0)
   assert float(dodge.total_reward(terms, guided)) == pytest.approx(1.5)
   assert float(dodge.total_reward(terms, dodge.DodgeConfig(low_level_policy=pi_low))) == 1.0  # off by default
-  with pytest.raises(ValueError, match="ball_clearance >= 0 and ball_clearance_width > 0"):
-    dodge.DodgeConfig(low_level_policy=pi_low, ball_clearance_width=0.0)
+  with pytest.raises(ValueError, match="hop_timing >= 0 and hop_timing_width > 0"):
+    dodge.DodgeConfig(low_level_policy=pi_low, hop_timing_width=0.0)
 
-  # In the env: standing, the term is ~0; Cassie lifted 0.3 m with the ball
-  # (at rest) right under the pelvis, it is 1; the ball 1 m up its path, e^-4.
+  # In the env (ball 1.2 m away at 4 m/s: tau = 0.275 s): standing scores
+  # nothing; the step that starts a hop is scored from the ball's state then.
   reset, step = fns
   s = reset(jax.random.PRNGKey(0))
-  stand = jnp.array([-1.0, 0.0, 0.0, -1.0])
-  assert 0.0 <= float(step(s, stand).metrics["reward/clearance"]) < 0.05
+  stand, hop = jnp.array([-1.0, 0.0, 0.0, -1.0]), jnp.array([1.0, 0.0, 0.0, -1.0])
+  assert float(step(s, stand).metrics["reward/hop_timing"]) == 0.0
+  s1 = step(s, hop)
+  assert float(s1.metrics["jumps"]) == 1.0
   lay, data = env.layout, s.pipeline_state
-
-  def lifted(along):
-    qpos = data.qpos.at[2].add(0.3)
-    qpos = qpos.at[lay.ball_qpos:lay.ball_qpos + 2].set(qpos[0:2] - along * s.info["ball_dir"][0:2])
-    qvel = data.qvel.at[lay.ball_qvel:lay.ball_qvel + 6].set(0.0)
-    return step(s.replace(pipeline_state=data.replace(qpos=qpos, qvel=qvel)), stand).metrics["reward/clearance"]
-
-  assert float(lifted(0.0)) == pytest.approx(1.0, abs=0.02)
-  assert float(lifted(1.0)) == pytest.approx(np.exp(-4.0), rel=0.1)
+  rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
+  want = f(jnp.dot(rel, s.info["ball_dir"]), jnp.dot(robot.ball_vel(lay, data), s.info["ball_dir"]), t_mid, 0.3)
+  assert float(s1.metrics["reward/hop_timing"]) == pytest.approx(float(want), rel=1e-5) and float(want) > 0.0
+  assert float(step(s1, hop).metrics["reward/hop_timing"]) == 0.0  # the hop in progress is not scored again
 
 
 def test_episode_ends_the_set_time_after_the_ball_has_passed(env, fns, pi_low):

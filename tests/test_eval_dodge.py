@@ -68,6 +68,9 @@ def test_scripted_baseline_jumps_at_the_kinematic_moment(cfg):
     o = obs.copy()
     o[0:3], o[3:6] = [dist, 0, 0.0], [-2.0, 0, 0]
     assert (np.asarray(act(o))[0] >= 0) == hops, dist
+  # The optional hop_timing reward term scores the scripted moment as right.
+  assert float(dodge.hop_timing_score(-(trigger - 0.02), 2.0, env.t_mid, 0.3)) > 0.99
+  assert float(dodge.hop_timing_score(-(trigger - 0.6), 2.0, env.t_mid, 0.3)) < 0.4  # 0.3 s late
 
 
 def test_bad_setup_is_refused():

@@ -16,7 +16,7 @@ Reward (0 or 1): 1 when the hop decision agrees with the threshold, i.e.
 ``(a_ref >= 0) == (d <= a_dist)``, d the ball-pelvis distance (Euclidean; or
 squared with ``squared_distance``). Optional, off by default: ``dodge_bonus``
 once when the ball passes untouched, ``-collision_penalty`` at a contact,
-``ball_clearance`` for the soles' height while the ball passes under them
+``hop_timing`` at each hop's start for how well it is timed to the ball
 (:func:`reward_terms`; each term is logged as ``reward/<name>``).
 
 Observation: ball position relative to the pelvis, ball velocity, Cassie's
@@ -42,9 +42,9 @@ import pathlib
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from cassie_mjx import policy as policy_io
-from cassie_mjx import reference
 from cassie_mjx import robot
 from cassie_mjx import scene
 from cassie_mjx.envs import base, low_level, pd_stand
@@ -106,17 +106,17 @@ class DodgeConfig:
   # (1 at every step; an ablation: the table without its cost for hop
   # requests that disagree with a_dist, which then only the log shows).
   step_reward: str = "agreement"
-  # Beyond the report (0 = off): a dense guide to the hop's timing, for balls
-  # aimed at Cassie (setups 1-2). Paid at every step: this weight x how far
-  # the lower sole is above its standing height, as a fraction of the ball's
-  # diameter (0..1), x exp(-(s / ball_clearance_width)^2), s the ball's
-  # distance along its path from the pelvis. So it pays for being in the air
-  # while the ball passes under, and a hop a few control steps too early or
-  # too late still earns part of it: the report's reward and the ball's
-  # contact give no signal until a hop is timed within about 0.1 s (GPU run
-  # of session 9, docs/high_level.md).
-  ball_clearance: float = 0.0
-  ball_clearance_width: float = 0.5  # m
+  # Beyond the report (0 = off): a guide to the hop's timing. Paid once per
+  # hop, when it starts: this weight x exp(-((tau - t_mid) / hop_timing_width)^2),
+  # tau the time until the ball's centre is HOP_LEAD in front of the pelvis
+  # (from its distance and speed along its path), t_mid the time from a
+  # hop's start to the middle of its flight (mid_flight_time). So a hop that
+  # would have the ball under the soles at mid-flight earns the weight, one
+  # a few control steps early or late part of it. Neither the report's table
+  # nor the contact tells a hop 0.3 s late from one 1 s late; on the GPU
+  # (session 9, docs/high_level.md) PPO settled on hops 0.46 s late.
+  hop_timing: float = 0.0
+  hop_timing_width: float = 0.3  # s
 
   def __post_init__(self):
     if not (pathlib.Path(self.low_level_policy) / "network.json").is_file():
@@ -137,9 +137,9 @@ class DodgeConfig:
     if self.dodge_bonus < 0 or self.collision_penalty < 0:
       raise ValueError(f"dodge_bonus and collision_penalty must be >= 0, got {self.dodge_bonus}, "
                        f"{self.collision_penalty}")
-    if self.ball_clearance < 0 or not self.ball_clearance_width > 0:
-      raise ValueError(f"need ball_clearance >= 0 and ball_clearance_width > 0 (m), got "
-                       f"{self.ball_clearance}, {self.ball_clearance_width}")
+    if self.hop_timing < 0 or not self.hop_timing_width > 0:
+      raise ValueError(f"need hop_timing >= 0 and hop_timing_width > 0 (s), got "
+                       f"{self.hop_timing}, {self.hop_timing_width}")
     if not self.a_dist_scale > self.a_dist_min > 0:
       raise ValueError(f"need a_dist_scale > a_dist_min > 0, got a_dist_scale={self.a_dist_scale}, "
                        f"a_dist_min={self.a_dist_min}")
@@ -205,29 +205,46 @@ def check_low_level_match(config: "DodgeConfig", trained=None) -> None:
                      f"(set env.low_level.{bad[0]} to match)")
 
 
-def reward_terms(a_ref, d, a_dist, passed, hit, clearance=0.0) -> dict:
+def reward_terms(a_ref, d, a_dist, passed, hit, timing=0.0) -> dict:
   """The dodging reward as named terms (each logged as ``reward/<name>``):
   ``agreement`` is the report's 0/1 table, 1 when ``(a_ref >= 0) == (d <=
   a_dist)``; ``dodge`` and ``collision`` are the optional events, weighted
-  by ``dodge_bonus`` and ``-collision_penalty``; ``clearance`` (0..1, see
-  :func:`clearance_over_ball`) is weighted by ``ball_clearance``."""
+  by ``dodge_bonus`` and ``-collision_penalty``; ``hop_timing`` (0..1 at a
+  hop's start, see :func:`hop_timing_score`) is weighted by ``hop_timing``."""
   return {"agreement": jnp.where((a_ref >= 0.0) == (d <= a_dist), 1.0, 0.0),
           "dodge": jnp.asarray(passed, jnp.float32), "collision": jnp.asarray(hit, jnp.float32),
-          "clearance": jnp.asarray(clearance, jnp.float32)}
+          "hop_timing": jnp.asarray(timing, jnp.float32)}
 
 
-def clearance_over_ball(sole_rise, along, diameter, width):
-  """The ``clearance`` term: the lower sole's rise above standing as a
-  fraction of the ball's ``diameter`` (clipped to 0..1), weighted by how
-  close the ball is to passing under the pelvis (``along``: its signed
-  distance along its path, m; ``width``: the kernel's width, m)."""
-  return jnp.clip(sole_rise / diameter, 0.0, 1.0) * jnp.exp(-jnp.square(along / width))
+# Where a hop should have the ball at the middle of its flight: the ball's
+# centre this far (m) in front of the pelvis. Swept with the 69.6 M-step π_L
+# on setup 1 through the scripted baseline (12 balls at 3.5-6 m per value,
+# CPU): 0.28 m ball 0.05/0.10/0.15/0.20/0.25 m -> 17/92/75/17/0 % dodged; a
+# 0.22 m ball -0.20/0.00/0.15/0.34 m -> 0/67/100/0 % (docs/high_level.md).
+# π_L's flight comes a little later than the reference's, hence a lead above 0.
+HOP_LEAD = 0.10
+
+
+def mid_flight_time(ref, dt: float) -> float:
+  """Seconds from a hop's start to the middle of the reference's flight."""
+  flight = np.nonzero(np.asarray(ref.stance) < 0.5)[0]
+  return float(flight.mean() + 1) * dt if flight.size else 0.5 * ref.n * dt
+
+
+def hop_timing_score(along, speed_along, t_mid, width, lead=HOP_LEAD):
+  """exp(-((tau - t_mid) / width)^2), tau = (-along - lead) / speed_along:
+  the time until the ball (``along``: its signed distance along its path
+  from the pelvis, negative before it passes; ``speed_along``: its speed
+  along the path) is ``lead`` in front of the pelvis. 0 for a ball that
+  does not approach."""
+  tau = (-along - lead) / jnp.maximum(speed_along, 1e-3)
+  return jnp.where(speed_along > 0.05, jnp.exp(-jnp.square((tau - t_mid) / width)), 0.0)
 
 
 def total_reward(terms: dict, cfg: "DodgeConfig"):
   step = terms["agreement"] if cfg.step_reward == "agreement" else 1.0
   return (step + cfg.dodge_bonus * terms["dodge"] - cfg.collision_penalty * terms["collision"]
-          + cfg.ball_clearance * terms["clearance"])
+          + cfg.hop_timing * terms["hop_timing"])
 
 
 class Dodge(base.CassieEnv):
@@ -243,7 +260,7 @@ class Dodge(base.CassieEnv):
     self._ctrl_lo, self._ctrl_hi = self.ll._ctrl_lo, self.ll._ctrl_hi  # pylint: disable=protected-access
     self._pelvis_body = self.ll._pelvis_body  # pylint: disable=protected-access
     self.config = config
-    self._ball_diameter = 2.0 * config.low_level.core.scene.ball.radius
+    self.t_mid = mid_flight_time(self.ll.ref, self.dt)
     self.pi_low = policy_io.load_frozen(config.low_level_policy, observation_size=self.ll.observation_size)
 
   # The DR wrapper swaps ``sys`` on this env: keep the low level in sync.
@@ -295,7 +312,7 @@ class Dodge(base.CassieEnv):
                 [jnp.cos(angle), jnp.sin(angle), 0.0]), "r0": r0, "speed": speed}
     metrics = {k: jnp.zeros(()) for k in ("dodged", "collision", "fall", "jumps", "a_dist_first", "vy_abs",
                                           "diverged", "reward/agreement", "reward/dodge", "reward/collision",
-                                          "reward/clearance")}
+                                          "reward/hop_timing")}
     return base.State(data, self._obs(data, info), jnp.zeros(()), jnp.zeros(()), metrics, info)
 
   def decode_action(self, action):
@@ -344,10 +361,12 @@ class Dodge(base.CassieEnv):
     beyond = jnp.dot(rel, info["ball_dir"]) > cfg.pass_margin
     newly_passed = beyond & (info["passed"] == 0) & ~hit  # passed: control steps since the pass + 1
     first_cross = (d <= a_dist) & (info["crossed"] == 0)
-    sole_rise = jnp.min(robot.feet_pos(lay, data)[:, 2]) - reference.FOOT_SITE_REST
-    clearance = clearance_over_ball(sole_rise, jnp.dot(rel, info["ball_dir"]), self._ball_diameter,
-                                    cfg.ball_clearance_width)
-    terms = reward_terms(a_ref, d, a_dist, newly_passed, hit, clearance)
+    # Scored from the ball's state before this period's physics: when the hop was asked for.
+    rel0 = robot.ball_pos(lay, state.pipeline_state) - robot.pelvis_pos(lay, state.pipeline_state)
+    timing = jnp.where(started, hop_timing_score(
+        jnp.dot(rel0, info["ball_dir"]), jnp.dot(robot.ball_vel(lay, state.pipeline_state), info["ball_dir"]),
+        self.t_mid, cfg.hop_timing_width), 0.0)
+    terms = reward_terms(a_ref, d, a_dist, newly_passed, hit, timing)
     reward = total_reward(terms, cfg)
     t = info["t"] + 1
     roll = (t % HIST_EVERY) == 0
