@@ -423,8 +423,8 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
     try:
       state = trainer.init(ppo_ckpt.load(str(source)))
     except ValueError as e:
-      raise cfgmod.ConfigError(f"warm start from {source}: {e} (set the same ppo.policy_hidden and "
-                               "ppo.value_hidden)") from None
+      raise cfgmod.ConfigError(f"warm start from {source}: {e} (a warm start needs the same task "
+                               "observation and the same ppo.policy_hidden and ppo.value_hidden)") from None
   else:
     state = trainer.init()
   logger = _Logger(run_dir, p.num_timesteps, start, time_budget, cfg.stop, t0=t_start) if main_process else None
@@ -552,13 +552,13 @@ def main(argv=None) -> None:
         check_multi_process(args.time_budget, resolve(st["config"])[0].stop)
   except cfgmod.ConfigError as e:
     ap.exit(2, f"train.py: error: {e}\n")
+  if init_from is not None and stages is not None:
+    ap.exit(2, "train.py: error: --init-from takes a single-stage config (a curriculum warm-starts "
+            "each stage from the one before)\n")
   if not args.resume:
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = pathlib.Path(args.run_dir) if args.run_dir else pathlib.Path("runs") / f"{name}-{stamp}"
   print(f"run directory: {run_dir}  (devices: {jax.devices()})")
-  if init_from is not None and stages is not None:
-    ap.exit(2, "train.py: error: --init-from takes a single-stage config (a curriculum warm-starts "
-            "each stage from the one before)\n")
   try:
     if stages is not None:
       curriculum.run(run_dir, stages, resume=bool(args.resume), time_budget=args.time_budget)

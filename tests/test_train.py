@@ -114,10 +114,13 @@ def test_init_from_names_a_checkpoint_and_refuses_other_networks(run, tmp_path, 
   err = capsys.readouterr().err.strip().splitlines()
   assert len(err) == 1 and err[0].startswith("train.py: error: warm start from"), err
   assert "policy['params']['hidden_0']" in err[0] and "(32,), this run's networks need (16,)" in err[0], err
-  assert not list((new / "checkpoints").glob("*")) if (new / "checkpoints").exists() else True
+  assert not (new / "checkpoints").exists()  # stopped before anything trained
   with pytest.raises(SystemExit) as e:
     training.main(["--resume", str(run), "--init-from", str(run)])
   assert e.value.code == 2 and "use one of them" in capsys.readouterr().err
+  with pytest.raises(SystemExit) as e:
+    training.main([str(training.DEFAULT_CONFIG.parent / "curriculum.yaml"), "--init-from", str(run)])
+  assert e.value.code == 2 and "--init-from takes a single-stage config" in capsys.readouterr().err
 
 
 def test_truncated_policy_file_is_reported(run, tmp_path):
