@@ -218,7 +218,8 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   if out is not None:
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(results, indent=2))
+    # NaN (no crossing of d in any episode of a group) is not JSON: null.
+    (out / "metrics.json").write_text(json.dumps(_json_safe(results), indent=2, allow_nan=False))
     _write_table(table, sweep, out)
     try:
       import matplotlib  # pylint: disable=import-outside-toplevel,unused-import
@@ -234,18 +235,35 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   return results
 
 
+def _json_safe(x):
+  """``x`` with every non-finite float replaced by None (JSON's null)."""
+  if isinstance(x, dict):
+    return {k: _json_safe(v) for k, v in x.items()}
+  if isinstance(x, (list, tuple)):
+    return [_json_safe(v) for v in x]
+  if isinstance(x, float) and not np.isfinite(x):
+    return None
+  return x
+
+
+def _metres(x: float) -> str:
+  """a_dist for the Markdown table; a group whose d never crossed a_dist has none."""
+  return f"{x:.2f}" if np.isfinite(x) else "– (d never crossed a_dist)"
+
+
 def _write_table(table, sweep, out: pathlib.Path) -> None:
   import csv  # pylint: disable=import-outside-toplevel
   with open(out / "table1.csv", "w", newline="") as f:
     w = csv.DictWriter(f, fieldnames=list(table[0]))
     w.writeheader()
-    w.writerows(table)
+    w.writerows([{k: ("" if isinstance(v, float) and not np.isfinite(v) else v) for k, v in r.items()}
+                 for r in table])
   lines = ["| test | r_0 (m) | speed (m/s) | a_dist here (m) | a_dist report (m) | dodged |",
            "|---|---|---|---|---|---|"]
-  lines += [f"| {r['test']} | {r['r0_m']} | {r['speed_mps']} | {r['a_dist_m']:.2f} | {r['report_a_dist_m']} | "
+  lines += [f"| {r['test']} | {r['r0_m']} | {r['speed_mps']} | {_metres(r['a_dist_m'])} | {r['report_a_dist_m']} | "
             f"{r['dodge_rate']:.0%} |" for r in table]
   lines += ["", "| speed (m/s), r_0 = 10 m | a_dist at first crossing (m) | dodged |", "|---|---|---|"]
-  lines += [f"| {r['speed_mps']} | {r['a_dist_first_mean_m']:.2f} | {r['dodge_rate']:.0%} |" for r in sweep]
+  lines += [f"| {r['speed_mps']} | {_metres(r['a_dist_first_mean_m'])} | {r['dodge_rate']:.0%} |" for r in sweep]
   (out / "table1.md").write_text("\n".join(lines) + "\n")
 
 

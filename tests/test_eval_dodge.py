@@ -98,3 +98,20 @@ def test_eval_cli_errors_for_dodging_policies(pi_high, extra, message, capsys):
   assert e.value.code == 2
   err = capsys.readouterr().err.strip().splitlines()
   assert len(err) == 1 and message in err[0]
+
+
+def test_a_group_without_a_crossing_is_written_as_none_not_nan(tmp_path):
+  """A Table-1 group whose d never crossed a_dist has no a_dist: metrics.json
+  stays valid JSON (null), the CSV cell is empty and the Markdown says why."""
+  nan = float("nan")
+  table = [{"test": 1, "r0_m": 10.0, "speed_mps": 1.5, "a_dist_m": nan, "report_a_dist_m": 1.9, "dodge_rate": 0.0},
+           {"test": 2, "r0_m": 3.0, "speed_mps": 1.5, "a_dist_m": 1.25, "report_a_dist_m": 1.9, "dodge_rate": 0.5}]
+  sweep = [{"speed_mps": 1.5, "a_dist_first_mean_m": nan, "dodge_rate": 0.0}]
+  eval_dodge._write_table(table, sweep, tmp_path)  # pylint: disable=protected-access
+  md = (tmp_path / "table1.md").read_text()
+  assert "nan" not in md and md.count("d never crossed a_dist") == 2 and "| 1.25 |" in md
+  rows = (tmp_path / "table1.csv").read_text().splitlines()
+  assert rows[1].split(",")[3] == "" and rows[2].split(",")[3] == "1.25"
+  safe = eval_dodge._json_safe({"table1": table, "x": [nan, 1.0]})  # pylint: disable=protected-access
+  text = json.dumps(safe, allow_nan=False)  # raises on any NaN left
+  assert json.loads(text)["table1"][0]["a_dist_m"] is None and json.loads(text)["x"] == [None, 1.0]
