@@ -308,6 +308,27 @@ def _plots(env, traj, groups, main, setup, out: pathlib.Path, T: int) -> list[st
     dims.append(("theta_rad", main[:, 2]))
   pairs = [(0, 1)] + ([(2, 1)] if setup == 3 else [])
   for a_i, b_i in pairs:
+    if np.ptp(dims[b_i][1]) < 1e-3:  # e.g. setup 1's one speed: a curve over the other variable
+      xa = dims[a_i][1]
+      edges = np.linspace(xa.min(), xa.max() + 1e-6, 9)
+      centre = 0.5 * (edges[1:] + edges[:-1])
+      fig, ax = plt.subplots(figsize=(6, 3.6))
+      for name in ("learned", "scripted"):
+        ok = traj["dodged"][groups[name]].max(1) > 0
+        tot, _ = np.histogram(xa, bins=edges)
+        hit, _ = np.histogram(xa, bins=edges, weights=ok.astype(float))
+        ax.plot(centre, np.where(tot > 0, hit / np.maximum(tot, 1), np.nan), "o-", label=name)
+      ax.set_ylim(-0.02, 1.02)
+      ax.set_xlabel(dims[a_i][0])
+      ax.set_ylabel("dodge rate")
+      ax.set_title(f"{dims[b_i][0]} = {dims[b_i][1][0]:.2f} in every episode", fontsize=9)
+      ax.legend(fontsize=8)
+      fig.tight_layout()
+      name = f"success_{dims[a_i][0]}.png"
+      fig.savefig(out / name, dpi=110)
+      plt.close(fig)
+      files.append(name)
+      continue
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for ax, name in zip(axes, ("learned", "scripted")):
       ok = traj["dodged"][groups[name]].max(1) > 0

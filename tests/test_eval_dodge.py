@@ -3,6 +3,7 @@ the learned policy and both baselines, Table 1, plots, index page; and the
 baselines' behaviour on a ball that is certain to arrive."""
 
 import json
+import pathlib
 
 import jax
 import numpy as np
@@ -19,8 +20,15 @@ def cfg():
   return eval_dodge.setup_config(1, ["env.low_level.randomization.enabled=false"])
 
 
+SHIPPED_PI_HIGH = pathlib.Path(eval_dodge.__file__).parent / "assets" / "policies" / "dodge_setup1"
+
+
 @pytest.fixture(scope="module")
 def pi_high(cfg, tmp_path_factory):
+  """The shipped setup-1 π_H (the notebook evaluates it too: one compiled
+  rollout for both), or a small untrained one where none ships."""
+  if (SHIPPED_PI_HIGH / "network.json").exists():
+    return SHIPPED_PI_HIGH
   env = dodge.Dodge(cfg)
   spec = policy.PolicySpec(observation_size=env.observation_size, action_size=4, hidden=(16,))
   params = policy.make_module(spec).init(jax.random.PRNGKey(1), np.zeros(spec.observation_size))["params"]
@@ -43,7 +51,7 @@ def test_tiny_evaluation_writes_every_artifact(cfg, pi_high, tmp_path):
   assert len(res["speed_sweep"]) == len(eval_dodge.SWEEP_SPEEDS)
   saved = json.loads((tmp_path / "metrics.json").read_text())
   assert saved["seed"] == 0 and saved["episode_length"] == 12
-  for f in ("table1.md", "table1.csv", "fig2.png", "fig4_tests.png", "success_r0_m_speed_mps.png", "index.md"):
+  for f in ("table1.md", "table1.csv", "fig2.png", "fig4_tests.png", "success_r0_m.png", "index.md"):
     assert (tmp_path / f).stat().st_size > 100, f
   assert "| learned |" in (tmp_path / "index.md").read_text()
 
