@@ -6,6 +6,12 @@ env:
   ball_setup: {distance: [3.5, 10.0], speed: [1.75, 10.0], speed_up_to_distance: true,
                angle: [0.0, 6.283185307179586]}
   fix_vy: false
+  # The report's ball keeps its speed ("constant speed"; MuJoCo's default
+  # contact has no rolling resistance): the scene's ball minus its rolling
+  # friction. With the scene's 0.002 m a ball from 10 m arrives at 1.3 m/s,
+  # too slow for π_L's hop in place to clear (docs/high_level.md, session 10).
+  low_level:
+    core: {scene: {ball: {friction: [0.8, 0.005, 0.0]}}}
 ppo:
   obs_clip: 5.0          # normalised observations clipped to [-5, 5] (docs/high_level.md)
   num_timesteps: 60_000_000

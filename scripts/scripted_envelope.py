@@ -1,0 +1,79 @@
+"""What π_L's hop in place can dodge: the scripted π_H over ball speed and rolling friction.
+
+    python scripts/scripted_envelope.py speed     [--per 8] [--out FILE.json]
+    python scripts/scripted_envelope.py friction  [--per 48] [--out FILE.json]
+
+``speed``: balls from 3.5-4.5 m on setup 1's axis at a range of speeds; prints
+the scripted π_H's dodge rate beside the ball's speed when the hop starts.
+``friction``: setup-1 balls (U[3.5, 10] m, 1.75 m/s) with the floor-ball
+rolling friction at 0.002 m (the scene's default), 0.0005 m and 0 (the
+report's constant speed). Both use the shipped π_L, the setup-1 config's
+domain randomisation, and ``eval_dodge.scripted_policy``; docs/high_level.md
+(session 10) quotes their output. A few minutes on a 2-core CPU.
+"""
+import argparse
+import json
+
+import numpy as np
+
+from cassie_mjx import eval_dodge
+from cassie_mjx.envs import dodge
+
+SPEEDS = (1.2, 1.35, 1.5, 1.6, 1.7, 1.85, 2.1, 2.5, 3.5, 5.0)
+ROLLING = (0.002, 0.0005, 0.0)
+
+
+def _env(rolling=None):
+  over = [] if rolling is None else [f"env.low_level.core.scene.ball.friction=[0.8, 0.005, {rolling}]"]
+  return dodge.Dodge(eval_dodge.setup_config(1, over))
+
+
+def speed_sweep(per: int, seed: int) -> dict:
+  env = _env(0.002)  # the scene's ball: it slows down on its way, so speed at the hop is measured
+  rng = np.random.default_rng(seed)
+  balls = np.array([[rng.uniform(3.5, 4.5), s, 0.0] for s in SPEEDS for _ in range(per)])
+  traj = eval_dodge.rollout(env, [eval_dodge.scripted_policy(env)], np.zeros(len(balls), int), balls, 150,
+                            seed=seed)
+  bx = traj["qpos"][:, :, env.layout.ball_qpos]
+  out = {}
+  for i, s in enumerate(SPEEDS):
+    idx = np.arange(i * per, (i + 1) * per)
+    hop = (traj["a_ref"][idx] > 0).argmax(1)
+    v_hop = -(bx[idx, hop] - bx[idx, np.maximum(hop - 1, 0)]) / env.ll.config.core.ctrl_dt
+    out[str(s)] = {"dodge_rate": eval_dodge.episode_stats(traj, idx)["dodge_rate"],
+                   "ball_speed_at_hop_mps": float(v_hop.mean())}
+    print(f"start {s:.2f} m/s  at the hop {v_hop.mean():.2f} m/s  dodged {out[str(s)]['dodge_rate']:.0%}", flush=True)
+  return out
+
+
+def friction_sweep(per: int, seed: int) -> dict:
+  rng = np.random.default_rng(seed)
+  balls = np.array([[r, 1.75, 0.0] for r in rng.uniform(3.5, 10.0, per)])
+  out = {}
+  for roll in ROLLING:
+    env = _env(roll)
+    traj = eval_dodge.rollout(env, [eval_dodge.scripted_policy(env)], np.zeros(per, int), balls, 240, seed=seed)
+    ok = traj["dodged"].max(1) > 0
+    near = balls[:, 0] < 6.75
+    out[str(roll)] = {"dodge_rate": float(ok.mean()), "dodge_rate_r0_below_6.75": float(ok[near].mean()),
+                      "dodge_rate_r0_from_6.75": float(ok[~near].mean()),
+                      "collision_rate": float((traj["collision"].max(1) > 0).mean())}
+    print(f"rolling {roll} m: {out[str(roll)]}", flush=True)
+  return out
+
+
+def main(argv=None):
+  ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  ap.add_argument("sweep", choices=("speed", "friction"))
+  ap.add_argument("--per", type=int, default=None, help="balls per speed (8) or in all (48)")
+  ap.add_argument("--seed", type=int, default=0)
+  ap.add_argument("--out", default=None, help="write the figures as JSON here")
+  a = ap.parse_args(argv)
+  res = (speed_sweep(a.per or 8, a.seed) if a.sweep == "speed" else friction_sweep(a.per or 48, a.seed))
+  if a.out:
+    with open(a.out, "w") as f:
+      json.dump(res, f, indent=1)
+
+
+if __name__ == "__main__":
+  main()
