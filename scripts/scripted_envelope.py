@@ -28,12 +28,12 @@ def _env(rolling=None):
   return dodge.Dodge(eval_dodge.setup_config(1, over))
 
 
-def speed_sweep(per: int, seed: int) -> dict:
+def speed_sweep(per: int, seed: int, rollout_seed: int) -> dict:
   env = _env(0.002)  # the scene's ball: it slows down on its way, so speed at the hop is measured
   rng = np.random.default_rng(seed)
   balls = np.array([[rng.uniform(3.5, 4.5), s, 0.0] for s in SPEEDS for _ in range(per)])
   traj = eval_dodge.rollout(env, [eval_dodge.scripted_policy(env)], np.zeros(len(balls), int), balls, 150,
-                            seed=seed)
+                            seed=rollout_seed)
   bx = traj["qpos"][:, :, env.layout.ball_qpos]
   out = {}
   for i, s in enumerate(SPEEDS):
@@ -46,13 +46,14 @@ def speed_sweep(per: int, seed: int) -> dict:
   return out
 
 
-def friction_sweep(per: int, seed: int) -> dict:
+def friction_sweep(per: int, seed: int, rollout_seed: int) -> dict:
   rng = np.random.default_rng(seed)
   balls = np.array([[r, 1.75, 0.0] for r in rng.uniform(3.5, 10.0, per)])
   out = {}
   for roll in ROLLING:
     env = _env(roll)
-    traj = eval_dodge.rollout(env, [eval_dodge.scripted_policy(env)], np.zeros(per, int), balls, 240, seed=seed)
+    traj = eval_dodge.rollout(env, [eval_dodge.scripted_policy(env)], np.zeros(per, int), balls, 240,
+                              seed=rollout_seed)
     ok = traj["dodged"].max(1) > 0
     near = balls[:, 0] < 6.75
     out[str(roll)] = {"dodge_rate": float(ok.mean()), "dodge_rate_r0_below_6.75": float(ok[near].mean()),
@@ -66,10 +67,15 @@ def main(argv=None):
   ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   ap.add_argument("sweep", choices=("speed", "friction"))
   ap.add_argument("--per", type=int, default=None, help="balls per speed (8) or in all (48)")
-  ap.add_argument("--seed", type=int, default=0)
+  ap.add_argument("--seed", type=int, default=None, help="ball draws (default: speed 0, friction 2)")
+  ap.add_argument("--rollout-seed", type=int, default=None,
+                  help="the rollout's keys (default: speed 5, friction 7; the defaults give the docs' figures)")
   ap.add_argument("--out", default=None, help="write the figures as JSON here")
   a = ap.parse_args(argv)
-  res = (speed_sweep(a.per or 8, a.seed) if a.sweep == "speed" else friction_sweep(a.per or 48, a.seed))
+  seeds = {"speed": (0, 5), "friction": (2, 7)}[a.sweep]
+  seed = seeds[0] if a.seed is None else a.seed
+  rseed = seeds[1] if a.rollout_seed is None else a.rollout_seed
+  res = (speed_sweep(a.per or 8, seed, rseed) if a.sweep == "speed" else friction_sweep(a.per or 48, seed, rseed))
   if a.out:
     with open(a.out, "w") as f:
       json.dump(res, f, indent=1)

@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from cassie_mjx import config, policy, robot
+from cassie_mjx import config, policy, robot, scene
 from cassie_mjx.envs import dodge, low_level
 
 
@@ -248,4 +248,10 @@ def test_setup_configs_validate(pi_low):
     cfg, env_cfg = training.resolve(data)
     assert cfg.task == "dodge" and env_cfg.ball_setup.speed == setup
     assert env_cfg.fix_vy == (n < 3)
+    # The report's ball keeps its speed: no rolling friction in the setups,
+    # the scene's other ball settings (and the scene default's 0.002 m) untouched.
+    ball = env_cfg.low_level.core.scene.ball
+    assert ball.friction[2] == 0.0 and ball.friction[:2] == scene.BallConfig().friction[:2]
+    assert (ball.radius, ball.mass) == (scene.BallConfig().radius, scene.BallConfig().mass)
+    assert scene.BallConfig().friction[2] > 0
   assert env_cfg.ball_setup.speed_up_to_distance and env_cfg.ball_setup.angle[1] > 6.28
