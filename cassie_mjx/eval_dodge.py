@@ -235,20 +235,23 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   return results
 
 
+def _missing(x) -> bool:
+  """A float with no value (NaN/inf: e.g. no crossing of d in a group)."""
+  return isinstance(x, float) and not np.isfinite(x)
+
+
 def _json_safe(x):
   """``x`` with every non-finite float replaced by None (JSON's null)."""
   if isinstance(x, dict):
     return {k: _json_safe(v) for k, v in x.items()}
   if isinstance(x, (list, tuple)):
     return [_json_safe(v) for v in x]
-  if isinstance(x, float) and not np.isfinite(x):
-    return None
-  return x
+  return None if _missing(x) else x
 
 
 def _metres(x: float) -> str:
   """a_dist for the Markdown table; a group whose d never crossed a_dist has none."""
-  return f"{x:.2f}" if np.isfinite(x) else "– (d never crossed a_dist)"
+  return "– (d never crossed a_dist)" if _missing(x) else f"{x:.2f}"
 
 
 def _write_table(table, sweep, out: pathlib.Path) -> None:
@@ -256,8 +259,7 @@ def _write_table(table, sweep, out: pathlib.Path) -> None:
   with open(out / "table1.csv", "w", newline="") as f:
     w = csv.DictWriter(f, fieldnames=list(table[0]))
     w.writeheader()
-    w.writerows([{k: ("" if isinstance(v, float) and not np.isfinite(v) else v) for k, v in r.items()}
-                 for r in table])
+    w.writerows([{k: ("" if _missing(v) else v) for k, v in r.items()} for r in table])
   lines = ["| test | r_0 (m) | speed (m/s) | a_dist here (m) | a_dist report (m) | dodged |",
            "|---|---|---|---|---|---|"]
   lines += [f"| {r['test']} | {r['r0_m']} | {r['speed_mps']} | {_metres(r['a_dist_m'])} | {r['report_a_dist_m']} | "

@@ -16,20 +16,22 @@ import json
 
 import numpy as np
 
-from cassie_mjx import eval_dodge
+from cassie_mjx import eval_dodge, scene
 from cassie_mjx.envs import dodge
 
 SPEEDS = (1.2, 1.35, 1.5, 1.6, 1.7, 1.85, 2.1, 2.5, 3.5, 5.0)
-ROLLING = (0.002, 0.0005, 0.0)
+SLIDE, TORSION, SCENE_ROLLING = scene.BallConfig().friction  # the scene's ball
+ROLLING = (SCENE_ROLLING, 0.0005, 0.0)
 
 
-def _env(rolling=None):
-  over = [] if rolling is None else [f"env.low_level.core.scene.ball.friction=[0.8, 0.005, {rolling}]"]
+def _env(rolling: float):
+  """Setup 1 with the scene's ball, its rolling friction set to ``rolling`` (m)."""
+  over = [f"env.low_level.core.scene.ball.friction=[{SLIDE}, {TORSION}, {rolling}]"]
   return dodge.Dodge(eval_dodge.setup_config(1, over))
 
 
 def speed_sweep(per: int, seed: int, rollout_seed: int) -> dict:
-  env = _env(0.002)  # the scene's ball: it slows down on its way, so speed at the hop is measured
+  env = _env(SCENE_ROLLING)  # the scene's ball: it slows down on its way, so speed at the hop is measured
   rng = np.random.default_rng(seed)
   balls = np.array([[rng.uniform(3.5, 4.5), s, 0.0] for s in SPEEDS for _ in range(per)])
   traj = eval_dodge.rollout(env, [eval_dodge.scripted_policy(env)], np.zeros(len(balls), int), balls, 150,
@@ -54,11 +56,12 @@ def friction_sweep(per: int, seed: int, rollout_seed: int) -> dict:
     env = _env(roll)
     traj = eval_dodge.rollout(env, [eval_dodge.scripted_policy(env)], np.zeros(per, int), balls, 240,
                               seed=rollout_seed)
-    ok = traj["dodged"].max(1) > 0
     near = balls[:, 0] < 6.75
-    out[str(roll)] = {"dodge_rate": float(ok.mean()), "dodge_rate_r0_below_6.75": float(ok[near].mean()),
-                      "dodge_rate_r0_from_6.75": float(ok[~near].mean()),
-                      "collision_rate": float((traj["collision"].max(1) > 0).mean())}
+    every = eval_dodge.episode_stats(traj, np.arange(per))
+    out[str(roll)] = {"dodge_rate": every["dodge_rate"],
+                      "dodge_rate_r0_below_6.75": eval_dodge.episode_stats(traj, np.nonzero(near)[0])["dodge_rate"],
+                      "dodge_rate_r0_from_6.75": eval_dodge.episode_stats(traj, np.nonzero(~near)[0])["dodge_rate"],
+                      "collision_rate": every["collision_rate"]}
     print(f"rolling {roll} m: {out[str(roll)]}", flush=True)
   return out
 
