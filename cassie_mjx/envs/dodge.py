@@ -51,6 +51,10 @@ from cassie_mjx.envs import base, low_level, pd_stand
 
 ASSETS = pathlib.Path(__file__).resolve().parent.parent / "assets" / "policies"
 DEFAULT_LOW_LEVEL = ASSETS / "low_level"
+# A policy folder shipped in the package is named "shipped:<folder>" in
+# configs, so that a run's config.yaml and an exported task.yaml read the
+# same on every machine (not the absolute path of one checkout).
+SHIPPED = "shipped:"
 HIST = 10
 HIST_EVERY = 3
 
@@ -77,7 +81,7 @@ class BallSetup:
 @dataclasses.dataclass(frozen=True)
 class DodgeConfig:
   low_level: low_level.LowLevelConfig = dataclasses.field(default_factory=low_level.LowLevelConfig)
-  low_level_policy: str = str(DEFAULT_LOW_LEVEL)
+  low_level_policy: str = SHIPPED + DEFAULT_LOW_LEVEL.name  # a folder, or "shipped:<name>"
   ball_setup: BallSetup = dataclasses.field(default_factory=BallSetup)
   fix_vy: bool = True
   a_dist_scale: float = 10.0
@@ -119,7 +123,8 @@ class DodgeConfig:
   hop_timing_width: float = 0.3  # s
 
   def __post_init__(self):
-    if not (pathlib.Path(self.low_level_policy) / "network.json").is_file():
+    object.__setattr__(self, "low_level_policy", portable_policy_name(self.low_level_policy))
+    if not (policy_dir(self.low_level_policy) / "network.json").is_file():
       raise ValueError(f"low_level_policy: no policy folder (network.json) at {self.low_level_policy}; "
                        "the package ships one in cassie_mjx/assets/policies/low_level, or train one "
                        "with configs/low_level.yaml (docs/low_level.md)")
@@ -163,10 +168,39 @@ def _meaning(ll: "low_level.LowLevelConfig", key: str):
   return _with_ball_of(value, scene.SceneConfig()) if key == "core" else value
 
 
-def trained_low_level_config(policy_dir) -> "low_level.LowLevelConfig | None":
+def policy_dir(name) -> pathlib.Path:
+  """The folder a ``low_level_policy`` value names: ``"shipped:<name>"`` is
+  ``cassie_mjx/assets/policies/<name>``; anything else is a path."""
+  name = str(name)
+  return ASSETS / name[len(SHIPPED):] if name.startswith(SHIPPED) else pathlib.Path(name)
+
+
+def portable_policy_name(name) -> str:
+  """``name`` as configs store it: a folder inside the package's shipped
+  policies becomes ``"shipped:<name>"``. So does the absolute path of a
+  shipped folder in another checkout (a config.yaml written on another
+  machine, e.g. the GPU one) when that path no longer exists here."""
+  name = str(name)
+  if name.startswith(SHIPPED):
+    return name
+  path = pathlib.Path(name)
+  try:
+    rel = path.resolve().relative_to(ASSETS)
+  except ValueError:
+    rel = None
+  if rel is not None and len(rel.parts) == 1:
+    return SHIPPED + rel.parts[0]
+  parts = path.parts
+  if (not path.exists() and len(parts) >= 4 and parts[-4:-1] == ("cassie_mjx", "assets", "policies")
+      and (ASSETS / parts[-1] / "network.json").is_file()):
+    return SHIPPED + parts[-1]
+  return name
+
+
+def trained_low_level_config(policy) -> "low_level.LowLevelConfig | None":
   """The low-level config a π_L folder was trained with (its ``task.yaml``,
   written by train.py), or None for a folder without one."""
-  task_file = pathlib.Path(policy_dir) / "task.yaml"
+  task_file = policy_dir(policy) / "task.yaml"
   if not task_file.is_file():
     return None
   import yaml  # pylint: disable=import-outside-toplevel
@@ -261,7 +295,7 @@ class Dodge(base.CassieEnv):
     self._pelvis_body = self.ll._pelvis_body  # pylint: disable=protected-access
     self.config = config
     self.t_mid = mid_flight_time(self.ll.ref, self.dt)
-    self.pi_low = policy_io.load_frozen(config.low_level_policy, observation_size=self.ll.observation_size)
+    self.pi_low = policy_io.load_frozen(policy_dir(config.low_level_policy), observation_size=self.ll.observation_size)
 
   # The DR wrapper swaps ``sys`` on this env: keep the low level in sync.
   @property

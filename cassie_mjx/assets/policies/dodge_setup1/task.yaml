@@ -92,7 +92,7 @@ env:
     obs_noise: 0.01
     fall_height: 0.55
     start_mid_hop: 0.0
-  low_level_policy: /work/main/cassie_mjx/assets/policies/low_level
+  low_level_policy: shipped:low_level
   ball_setup:
     distance:
     - 3.5
