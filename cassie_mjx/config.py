@@ -124,10 +124,26 @@ def to_dict(obj) -> Any:
   return obj
 
 
-def load_yaml(path: str | pathlib.Path) -> dict:
+BASE_KEY = "base"
+
+
+def merge(base: dict, over: dict) -> dict:
+  """``over`` on top of ``base``: mappings merge key by key, anything else
+  (numbers, lists, strings) in ``over`` replaces the value in ``base``."""
+  out = dict(base)
+  for k, v in over.items():
+    out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+  return out
+
+
+def load_yaml(path: str | pathlib.Path, _seen: tuple = ()) -> dict:
+  """A YAML config as a mapping. A top-level ``base: other.yaml`` (relative
+  to this file) loads that file first and merges this one on top of it
+  (:func:`merge`), so that related configs state only what differs."""
   path = pathlib.Path(path)
   if not path.is_file():
-    raise ConfigError(f"config file not found: {path}")
+    where = f" (the base of {_seen[-1]})" if _seen else ""
+    raise ConfigError(f"config file not found: {path}{where}")
   try:
     data = yaml.safe_load(path.read_text())
   except yaml.YAMLError as e:
@@ -138,7 +154,17 @@ def load_yaml(path: str | pathlib.Path) -> dict:
     return {}
   if not isinstance(data, dict):
     raise ConfigError(f"{path}: the top level must be a mapping of keys, got {type(data).__name__}")
-  return data
+  base = data.pop(BASE_KEY, None)
+  if base is None:
+    return data
+  if not isinstance(base, str) or not base:
+    raise ConfigError(f"{path}: {BASE_KEY} must name a YAML file, got {base!r}")
+  base_path = (path.parent / base).resolve()
+  chain = _seen + (path.resolve(),)
+  if base_path in chain:
+    raise ConfigError(f"{path}: {BASE_KEY}: {base} includes itself "
+                      f"({' -> '.join(p.name for p in chain + (base_path,))})")
+  return merge(load_yaml(base_path, chain), data)
 
 
 def apply_overrides(data: dict, overrides: list[str]) -> dict:

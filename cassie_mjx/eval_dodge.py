@@ -21,9 +21,9 @@ everything on one page.
 All controllers act at 30 Hz through the same ``Dodge.step`` (π_L inside);
 the scripted one reads the ball's relative position and velocity from the
 first six observation entries, as π_H does. The evaluation always uses the
-report's reward and episodes (``dodge_bonus``, ``collision_penalty`` and
-``end_after_pass`` off, whatever the run trained with), so its mean return
-compares with the report's 1000.
+report's reward and episodes (:func:`report_protocol`: every reward term
+beyond the report and ``end_after_pass`` off, whatever the run or the setup
+config trains with), so its mean return compares with the report's 1000.
 """
 
 from __future__ import annotations
@@ -160,6 +160,15 @@ def episode_stats(traj: dict, idx) -> dict:
 
 
 # -- the whole evaluation -----------------------------------------------------------
+def report_protocol(cfg: dodge.DodgeConfig) -> dodge.DodgeConfig:
+  """``cfg`` with the report's reward and episodes: every term beyond the
+  report off (``dodge_bonus``, ``collision_penalty``, ``hop_timing``), the
+  0/1 agreement step reward, and episodes that run to their length
+  (``end_after_pass`` 0). The ball, π_L and the action's meaning stay."""
+  return dataclasses.replace(cfg, dodge_bonus=0.0, collision_penalty=0.0, hop_timing=0.0,
+                             step_reward="agreement", end_after_pass=0.0)
+
+
 def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, out=None,
              env_config: dodge.DodgeConfig | None = None, episode_length: int | None = None,
              table_episodes: int = 16, render: bool = True) -> dict:
@@ -168,7 +177,7 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   cfg = env_config or setup_config(setup)
   # The report's protocol whatever the run trained with: its 0/1 reward (the
   # mean return compares with its 1000) and episodes that run to their length.
-  cfg = dataclasses.replace(cfg, dodge_bonus=0.0, collision_penalty=0.0, end_after_pass=0.0)
+  cfg = report_protocol(cfg)
   env = dodge.Dodge(cfg)
   obs_size = env.observation_size
   learned = policy_io.load_frozen(policy_dir, observation_size=obs_size)

@@ -148,7 +148,7 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
   cfg = eval_dodge.setup_config(setup, [f"env.low_level_policy={policy_dir}",
                                         "env.low_level.randomization.enabled=false",
                                         "env.low_level.push_prob=0.0", *overrides])
-  env = dodge.Dodge(cfg)
+  env = dodge.Dodge(eval_dodge.report_protocol(cfg))  # episodes run on after a pass, as in eval.py
   if high_level in ("scripted", "never"):
     act = (eval_dodge.scripted_policy if high_level == "scripted" else eval_dodge.never_policy)(env)
   else:

@@ -1,5 +1,7 @@
 # Ball setup 1 (PAPER.md): ball on the +x axis at r_0 ~ U[3.5, 10] m,
 # rolling at Cassie at 1.75 m/s; v_y fixed to 0.
+# dodge_setup2.yaml and dodge_setup3.yaml start from this file (`base:`)
+# and state only what differs.
 task: dodge
 run_name: dodge_setup1
 env:
@@ -11,6 +13,14 @@ env:
   # too slow for π_L's hop in place to clear (docs/high_level.md, session 10).
   low_level:
     core: {scene: {ball: {friction: [0.8, 0.005, 0.0]}}}
+  # Beyond the report's reward (docs/high_level.md, sessions 9-10): the
+  # recipe the shipped π_H policies were trained with. Set all four to 0
+  # for the report's reward alone (0 % dodged after 24.6 M env steps on an
+  # H100, session 9).
+  hop_timing: 10.0        # a bonus for a hop timed to have the ball under the soles at mid-flight
+  hop_timing_width: 0.15  # s
+  dodge_bonus: 33.0       # once, when the ball has passed untouched (~ 1 / (1 - discounting))
+  end_after_pass: 0.5     # s after a pass, the episode ends
 ppo:
   obs_clip: 5.0          # normalised observations clipped to [-5, 5] (docs/high_level.md)
   num_timesteps: 30_000_000

@@ -61,6 +61,27 @@ def test_top_level_must_be_mapping(tmp_path):
     config.load_yaml(p)
 
 
+def test_base_config_merges_under_the_file(tmp_path):
+  (tmp_path / "a.yaml").write_text("run_name: a\nenv: {ball_setup: {speed: [1, 1], distance: [4, 5]}, fix_vy: true}\n"
+                                   "ppo: {num_envs: 8}\n")
+  (tmp_path / "sub").mkdir()
+  (tmp_path / "sub" / "b.yaml").write_text("base: ../a.yaml\nrun_name: b\nenv: {ball_setup: {speed: [1, 9]}}\n")
+  data = config.load_yaml(tmp_path / "sub" / "b.yaml")
+  # Mappings merge key by key; lists and scalars replace; `base` itself is gone.
+  assert data == {"run_name": "b", "env": {"ball_setup": {"speed": [1, 9], "distance": [4, 5]}, "fix_vy": True},
+                  "ppo": {"num_envs": 8}}
+  (tmp_path / "loop.yaml").write_text("base: loop2.yaml\n")
+  (tmp_path / "loop2.yaml").write_text("base: loop.yaml\n")
+  with pytest.raises(config.ConfigError, match=r"includes itself \(loop.yaml -> loop2.yaml -> loop.yaml\)"):
+    config.load_yaml(tmp_path / "loop.yaml")
+  (tmp_path / "c.yaml").write_text("base: nowhere.yaml\n")
+  with pytest.raises(config.ConfigError, match=r"not found: .*nowhere.yaml \(the base of .*c.yaml\)"):
+    config.load_yaml(tmp_path / "c.yaml")
+  (tmp_path / "d.yaml").write_text("base: [a.yaml]\n")
+  with pytest.raises(config.ConfigError, match="base must name a YAML file"):
+    config.load_yaml(tmp_path / "d.yaml")
+
+
 def test_set_overrides():
   data = config.apply_overrides({"core": {"ctrl_dt": 0.03}}, ["core.scene.ball.mass=0.6", "action_scale=0.2"])
   cfg = config.from_dict(pd_stand.PDStandConfig, data)

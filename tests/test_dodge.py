@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from cassie_mjx import config, policy, robot, scene
+from cassie_mjx import config, eval_dodge, policy, robot, scene
 from cassie_mjx.envs import dodge, low_level
 
 
@@ -268,4 +268,13 @@ def test_setup_configs_validate(pi_low):
     assert ball.friction[2] == 0.0 and ball.friction[:2] == scene.BallConfig().friction[:2]
     assert (ball.radius, ball.mass) == (scene.BallConfig().radius, scene.BallConfig().mass)
     assert scene.BallConfig().friction[2] > 0
+    # Setups 2 and 3 inherit setup 1's recipe (`base: dodge_setup1.yaml`) ...
+    assert (env_cfg.hop_timing, env_cfg.hop_timing_width, env_cfg.dodge_bonus, env_cfg.end_after_pass) == \
+        (10.0, 0.15, 33.0, 0.5)
+    assert cfg.run_name == f"dodge_setup{n}" and cfg.ppo.num_envs == 8192
+    # ... and the evaluation strips it back to the report's reward and episodes.
+    report = eval_dodge.report_protocol(env_cfg)
+    assert (report.hop_timing, report.dodge_bonus, report.collision_penalty, report.end_after_pass,
+            report.step_reward) == (0.0, 0.0, 0.0, 0.0, "agreement")
+    assert report.ball_setup == env_cfg.ball_setup and report.low_level == env_cfg.low_level
   assert env_cfg.ball_setup.speed_up_to_distance and env_cfg.ball_setup.angle[1] > 6.28
