@@ -28,6 +28,11 @@ per env step), run the same way in the same process (``ppo_humanoid`` for
 the training rows, with π_H's networks); ``ratio`` is Cassie's physics
 steps/s over the humanoid's. ``--plot FILE`` draws env steps/s against the
 batch size (log-log), one line per row kind.
+``MiB`` (``program_bytes`` in the JSON) is the device memory the timed
+program needs while it runs, from XLA's buffer assignment of the compiled
+rollout or epoch (arguments, outputs, temporaries): the memory a batch size
+costs, per row, on any backend. ``peak_bytes_so_far`` is the process's
+device peak after each batch size (GPU only; it includes every row before).
 """
 
 from __future__ import annotations
@@ -69,6 +74,7 @@ def _time_env(env, n_envs, n_steps, repeats, substeps, ctrl_dt):
   t0 = time.perf_counter()
   compiled = fn.lower(key).compile()
   compile_s = time.perf_counter() - t0
+  memory = compiled_bytes(compiled)
   jax.block_until_ready(compiled(key))  # warm-up (includes the reset)
   walls = []
   for r in range(repeats):
@@ -82,7 +88,24 @@ def _time_env(env, n_envs, n_steps, repeats, substeps, ctrl_dt):
       "envs": n_envs, "steps": n_steps, "compile_s": round(compile_s, 2), "wall_s": round(wall, 4),
       "env_steps_per_s": n / wall, "physics_steps_per_s": n * substeps / wall,
       "sim_s_per_wall_s": n * ctrl_dt / wall, "finite": bool(jnp.all(jnp.isfinite(out))),
+      "program_bytes": memory,
   }
+
+
+def compiled_bytes(compiled) -> int | None:
+  """Device memory one compiled program needs while it runs, from XLA's
+  buffer assignment: arguments + outputs (less buffers they share) +
+  temporaries. Exact for that program, on any backend (unlike the
+  process-wide peak, which mixes every row run before)."""
+  try:
+    m = compiled.memory_analysis()
+  except Exception:  # pragma: no cover - backend without the analysis
+    return None
+  if m is None:
+    return None
+  peak = getattr(m, "peak_memory_in_bytes", 0) or 0
+  total = m.argument_size_in_bytes + m.output_size_in_bytes - m.alias_size_in_bytes + m.temp_size_in_bytes
+  return int(max(peak, total))
 
 
 def _peak_memory():
@@ -131,6 +154,9 @@ def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden):
   trainer = ppo.PPO(env, p, training._network_factory(p))  # pylint: disable=protected-access
   state = trainer.init()
   jax.block_until_ready(state)
+  # The epoch's own footprint (a second compile of the same program: the
+  # persistent compilation cache serves it when one is set).
+  memory = compiled_bytes(trainer._epoch.lower(ppo._strong(state)).compile())  # pylint: disable=protected-access
   t0 = time.perf_counter()
   state, _ = trainer.epoch(state)
   first = time.perf_counter() - t0
@@ -146,7 +172,7 @@ def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden):
       "env_steps_per_s": n / wall, "physics_steps_per_s": n * substeps / wall,
       "sim_s_per_wall_s": n * ctrl_dt / wall,
       "finite": bool(all(map(lambda v: v == v, metrics.values()))),
-      "minibatches": mb, "updates_per_batch": 4,
+      "minibatches": mb, "updates_per_batch": 4, "program_bytes": memory,
   }
 
 
@@ -213,7 +239,8 @@ def main(argv=None) -> dict:
     if trainers:
       trainers["ppo_humanoid"] = humanoid_env() + PPO_ANCHOR_HIDDEN
   results = {"device": device, "jax": jax.__version__, "rows": []}
-  header = f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'physics st/s':>13s} {'sim s/wall s':>12s} {'env st/s':>10s} {'ratio':>6s}"
+  header = (f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'physics st/s':>13s} {'sim s/wall s':>12s} "
+            f"{'env st/s':>10s} {'ratio':>6s} {'MiB':>8s}")
   print(header)
   for n in sizes:
     row = {}
@@ -229,11 +256,15 @@ def main(argv=None) -> dict:
       anchor = row.get("ppo_humanoid" if name in PPO_TASKS else "humanoid")
       if anchor is not None:
         row[name]["ratio_vs_humanoid"] = row[name]["physics_steps_per_s"] / anchor["physics_steps_per_s"]
+    peak = _peak_memory()
     for name, r in row.items():
+      r["peak_bytes_so_far"] = peak  # the process-wide device peak after this batch size
       ratio = r.get("ratio_vs_humanoid")
+      mib = r.get("program_bytes")
       print(f"{name:13s} {n:6d} {r['compile_s']:9.1f} {r['physics_steps_per_s']:13.0f} "
             f"{r['sim_s_per_wall_s']:12.2f} {r['env_steps_per_s']:10.0f} "
-            f"{'' if ratio is None else f'{ratio:6.2f}'}", flush=True)
+            f"{'' if ratio is None else f'{ratio:6.2f}':>6s} {'' if mib is None else f'{mib / 2**20:8.0f}':>8s}",
+            flush=True)
       results["rows"].append(r)
     if args.json:  # after every batch size, so a cut-off run keeps its rows
       with open(args.json, "w") as f:

@@ -29,6 +29,21 @@ def test_bench_refuses_bad_arguments(args, message, capsys):
   assert message in capsys.readouterr().err
 
 
+def test_bench_program_bytes_counts_arguments_and_temporaries():
+  """The bench's per-row memory: XLA's buffer assignment of a compiled
+  program, at least its inputs and outputs, and growing with the batch."""
+  import jax
+  import jax.numpy as jnp
+
+  def f(x):
+    return jnp.tanh(x @ x.T).sum(axis=0)
+
+  small = bench.compiled_bytes(jax.jit(f).lower(jnp.ones((64, 32))).compile())
+  big = bench.compiled_bytes(jax.jit(f).lower(jnp.ones((512, 32))).compile())
+  assert small >= 64 * 32 * 4 + 64 * 4
+  assert big >= 512 * 32 * 4 + 512 * 4 and big > 4 * small
+
+
 def test_dodging_in_c_mujoco_sees_the_same_collisions():
   """The shipped π_L, standing still (never-jump π_H), a ball at 1.5 m
   rolling at 4 m/s: both engines end both episodes on the contact, read
