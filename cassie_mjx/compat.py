@@ -28,6 +28,12 @@ brax 0.14.2 on jax >= 0.10
    asleep); orbax also refuses to write process-local ``jax.Array`` s there.
    :func:`save_ppo_checkpoint` saves host copies with orbax limited to the
    calling process; with one process it is ``ppo.checkpoint.save``.
+5. Brax's checkpoint ``save`` and ``load`` hand the path to orbax, which
+   refuses a relative one (``ValueError: Checkpoint path should be
+   absolute``), so ``--init-from runs/<run>`` failed where
+   ``--init-from /abs/runs/<run>`` worked. :func:`load_ppo_params`,
+   :func:`load_ppo_policy` and :func:`save_ppo_checkpoint` resolve the path
+   first.
 
 XLA's CPU backend on small machines
 -----------------------------------
@@ -168,16 +174,31 @@ def load_ppo_policy(path, network_factory=None, deterministic: bool = True):
   from brax.training.agents.ppo import networks as ppo_networks
 
   network_factory = network_factory or ppo_networks.make_ppo_networks
+  path = _absolute(path)
   config = load_ppo_config(path)
   params = brax_ckpt.load(path)
   network = brax_ckpt.get_network(config, network_factory)
   return ppo_networks.make_inference_fn(network)(params, deterministic=deterministic)
 
+def _absolute(path) -> str:
+  """orbax takes absolute paths only (item 5 of the module doc)."""
+  return os.path.abspath(os.fspath(path))
+
+
+def load_ppo_params(path):
+  """``brax.training.agents.ppo.checkpoint.load`` (normaliser, policy,
+  value) of a checkpoint folder, relative paths included (item 5)."""
+  from brax.training.agents.ppo import checkpoint as ppo_ckpt
+  return ppo_ckpt.load(_absolute(path))
+
+
 def save_ppo_checkpoint(path, step: int, params, config) -> None:
   """``brax.training.agents.ppo.checkpoint.save`` that also works when only
-  this process of several calls it (item 4 of the module doc)."""
+  this process of several calls it (item 4 of the module doc), and from a
+  relative path (item 5)."""
   from brax.training import checkpoint as brax_ckpt
   from brax.training.agents.ppo import checkpoint as ppo_ckpt
+  path = _absolute(path)
   if jax.process_count() == 1:
     ppo_ckpt.save(path, step, params, config)
     return

@@ -234,8 +234,7 @@ class PPO:
     folder = pathlib.Path(folder)
     step = int(folder.name) if folder.name.isdigit() else 1
     if not (folder / TRAIN_STATE).is_file():
-      from brax.training.agents.ppo import checkpoint as ppo_ckpt  # pylint: disable=import-outside-toplevel
-      return self.init(ppo_ckpt.load(str(folder)), step=step), "parameters"
+      return self.init(compat.load_ppo_params(folder), step=step), "parameters"
     fresh_env = not (folder / ENV_STATE).is_file() or jax.process_count() > 1
     template = self._template()
     n = len(self.devices)

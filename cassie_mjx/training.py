@@ -421,7 +421,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
             + (" and the optimiser" if held == "parameters" else "") + " start afresh")
   elif source is not None:
     try:
-      state = trainer.init(ppo_ckpt.load(str(source)))
+      state = trainer.init(compat.load_ppo_params(source))
     except ValueError as e:
       raise cfgmod.ConfigError(f"warm start from {source}: {e} (a warm start needs the same task "
                                "observation and the same ppo.policy_hidden and ppo.value_hidden)") from None

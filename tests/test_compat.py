@@ -105,3 +105,26 @@ def test_checkpoint_save_of_one_process_among_several(trained, tmp_path, monkeyp
     np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
   name = "ppo_network_config.json"
   assert (tmp_path / "000000001280" / name).read_text() == (pathlib.Path(ckpt) / name).read_text()
+
+
+def test_checkpoints_load_and_save_from_relative_paths(trained, tmp_path, monkeypatch):
+  """orbax refuses relative paths (item 5): Brax's own loader fails on
+  one, the compat loader and saver resolve it (``--init-from runs/<run>``)."""
+  import os
+  _, ckpt = trained
+  monkeypatch.chdir(pathlib.Path(ckpt).parent)
+  rel = pathlib.Path(ckpt).name
+  with pytest.raises(ValueError, match="should be absolute"):
+    brax_ppo_checkpoint.load(rel)
+  params = compat.load_ppo_params(rel)
+  for x, y in zip(jax.tree.leaves(params), jax.tree.leaves(trained[0]), strict=True):
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+  assert compat.load_ppo_policy(rel) is not None
+  monkeypatch.chdir(tmp_path)
+  from cassie_mjx import training
+  config = brax_ppo_checkpoint.network_config(
+      observation_size=139, action_size=10, normalize_observations=True,
+      network_factory=training._network_factory(training.PPOConfig(policy_hidden=(32, 32),
+                                                                   value_hidden=(32, 32))))
+  compat.save_ppo_checkpoint("saved", 7, params, config)
+  assert os.path.isfile(tmp_path / "saved" / "000000000007" / "ppo_network_config.json")

@@ -1,0 +1,103 @@
+"""Behaviour cloning of the scripted π_H (cassie_mjx.distill): real MJX
+rollouts of the dodging env (2 episodes of 6 steps), a real fit, a real
+Brax checkpoint that a PPO warm start and eval.py read."""
+
+import json
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cassie_mjx import config, distill, policy, training
+from cassie_mjx.envs import dodge
+
+ROOT = pathlib.Path(training.__file__).resolve().parent.parent
+
+
+def _cfg(pi_low):
+  data = config.apply_overrides(config.load_yaml(ROOT / "configs" / "dodge_setup1.yaml"), [
+      f"env.low_level_policy={pi_low}", "env.ball_setup.distance=[5.0,5.3]", "env.ball_setup.speed=[6,6]",
+      "ppo.policy_hidden=[32]", "ppo.value_hidden=[16]"])
+  return training.resolve(data)
+
+
+@pytest.fixture(scope="module")
+def distilled(pi_low, tmp_path_factory):
+  cfg, env_cfg = _cfg(pi_low)
+  out = tmp_path_factory.mktemp("distill") / "run"
+  summary = distill.distill(cfg, env_cfg, out, envs=2, steps=6, iterations=2, fit_steps=300, minibatch=64,
+                            std=0.3, seed=0, log=lambda *_: None)
+  return cfg, env_cfg, out, summary
+
+
+def test_distill_writes_a_run_that_warm_starts_ppo_and_evaluates(distilled):
+  cfg, env_cfg, out, summary = distilled
+  assert [r["beta"] for r in summary["iterations"]] == [1.0, 0.5]
+  assert summary["iterations"][1]["samples"] > summary["iterations"][0]["samples"] > 0  # DAgger aggregates
+  assert json.loads((out / "distill.json").read_text())["clone_episodes"] == 2
+  # --init-from finds the checkpoint, and its networks are the run's.
+  ckpt = training.init_checkpoint(out)
+  from brax.training.agents.ppo import checkpoint as ppo_ckpt
+  norm, pol, val = ppo_ckpt.load(str(ckpt))
+  env = dodge.Dodge(env_cfg)
+  net, _ = distill._networks(env, cfg.ppo)  # pylint: disable=protected-access
+  fresh = (net.policy_network.init(jax.random.PRNGKey(1)), net.value_network.init(jax.random.PRNGKey(2)))
+  shapes = lambda t: jax.tree.map(jnp.shape, t)  # noqa: E731
+  assert shapes((pol, val)) == shapes(fresh)
+  assert np.all(np.asarray(norm.std) > 0) and float(np.sum(np.asarray(norm.mean) ** 2)) > 0  # fitted normaliser
+  # The exported policy folder loads as eval.py loads it.
+  act = policy.load_frozen(out / "policy", observation_size=env.observation_size)
+  assert act(jnp.zeros(env.observation_size)).shape == (4,)
+
+
+def test_clone_imitates_the_scripted_controller(distilled):
+  """On the states of its first iteration (the scripted controller's own
+  rollout, replayed with the same key), the clone's hop decision (the sign
+  of a_ref) and a_dist follow the scripted controller's; its std is the
+  one asked for (PPO's exploration at the warm start)."""
+  cfg, env_cfg, out, _ = distilled
+  env = dodge.Dodge(env_cfg)
+  net, _ = distill._networks(env, cfg.ppo)  # pylint: disable=protected-access
+  collect = distill.make_collect(env, net, 2, 6)
+  from brax.training.agents.ppo import checkpoint as ppo_ckpt
+  norm, pol, _ = ppo_ckpt.load(str(training.init_checkpoint(out)))
+  _, k_iters, _ = distill.seeds(0, 2)
+  traj = jax.device_get(collect(k_iters[0], (norm, pol), jnp.float32(1.0)))  # beta 1: the expert's states
+  alive = traj["alive"].reshape(-1) > 0
+  obs = traj["obs"].reshape(-1, env.observation_size)[alive]
+  expert = traj["expert"].reshape(-1, 4)[alive]
+  raw = np.asarray(net.policy_network.apply(norm, pol, jnp.asarray(obs)))
+  mean, std = np.tanh(raw[:, :4]), np.logaddexp(0.0, raw[:, 4:]) + 0.001
+  assert np.mean(np.sign(mean[:, 0]) == np.sign(expert[:, 0])) >= 0.9
+  assert np.abs(mean[:, 3] - expert[:, 3]).mean() < 0.1
+  assert np.abs(std - 0.3).max() < 0.1
+  # The balls start 5.0-5.3 m away at 6 m/s and the scripted controller
+  # hops at 4.4 m (0.1 m + 6 m/s x 0.72 s to mid-flight): within these 6
+  # steps, so both signs of a_ref were there to learn.
+  assert (expert[:, 0] > 0).any() and (expert[:, 0] < 0).any()
+
+
+def test_discounted_returns_stop_at_the_episode_end():
+  r = jnp.array([[1.0, 1.0, 1.0, 5.0]])
+  alive = jnp.array([[1.0, 1.0, 0.0, 0.0]])
+  g = np.asarray(distill.discounted_returns(r, alive, 0.5))
+  np.testing.assert_allclose(g, [[1.5, 1.0, 0.0, 0.0]])
+
+
+@pytest.mark.parametrize("kw, message", [
+    ({"envs": 0}, "--envs must be >= 1"),
+    ({"beta": 1.5}, r"--beta must be in \[0, 1\]"),
+    ({"std": 0.0}, "--std must be > 0"),
+])
+def test_distill_refuses_bad_arguments(pi_low, tmp_path, kw, message):
+  cfg, env_cfg = _cfg(pi_low)
+  with pytest.raises(config.ConfigError, match=message):
+    distill.distill(cfg, env_cfg, tmp_path / "x", **kw)
+
+
+def test_distill_refuses_a_non_dodging_config(tmp_path, capsys):
+  with pytest.raises(SystemExit):
+    distill.main([str(ROOT / "configs" / "quickstart_low_level_cpu.yaml"), "--out", str(tmp_path / "x")])
+  assert "distill clones the scripted π_H of the dodging task" in capsys.readouterr().err
