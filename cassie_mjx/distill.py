@@ -141,6 +141,21 @@ def make_fit(net, p, action_size: int, std: float, target_clip: float, lr: float
   return opt, step
 
 
+def fit_quality(net, action_size: int, norm, policy_params, pool: dict) -> dict:
+  """How closely the clone follows the labels on the states it was fitted
+  to: the fraction of states where its hop decision (the sign of a_ref)
+  is the scripted one, the fraction the scripted controller hops at, the
+  mean |a_dist - label| (action units) and the mean std (before tanh)."""
+  raw = np.asarray(jax.jit(net.policy_network.apply)(norm, policy_params, jnp.asarray(pool["obs"])))
+  mean = np.tanh(raw[:, :action_size])
+  std = np.logaddexp(0.0, raw[:, action_size:]) + 0.001  # softplus, as Brax's NormalTanhDistribution
+  label = pool["expert"]
+  return {"hop_agreement": float(np.mean((mean[:, 0] >= 0) == (label[:, 0] >= 0))),
+          "hop_fraction": float(np.mean(label[:, 0] >= 0)),
+          "a_dist_error": float(np.mean(np.abs(mean[:, 3] - label[:, 3]))),
+          "std_mean": float(std.mean()), "states": int(len(label))}
+
+
 def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.Path, envs: int = 64,
             steps: int = 200, iterations: int = 4, beta: float = 0.5, fit_steps: int = 1500,
             minibatch: int = 512, std: float = 0.3, target_clip: float = 0.95, lr: float = 1e-3,
@@ -195,6 +210,9 @@ def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.
     history.append(row)
     log(f"iteration {it}: beta {b:.3f}  rollout dodged {dodged:6.1%}  samples {row['samples']:6d}  "
         f"policy loss {row['loss_policy']:.4f}  value loss {row['loss_value']:.3f}  {row['wall_s']:.0f} s")
+  fit = fit_quality(net, env.action_size, norm, tp[0], pool)
+  log(f"fit on its {len(pool['obs'])} states: hop decision agrees {fit['hop_agreement']:.1%}, "
+      f"a_dist off by {fit['a_dist_error']:.3f}, std {fit['std_mean']:.2f}")
   # The clone alone, on fresh balls (beta 0).
   final = jax.device_get(collect(k_final, (norm, tp[0]), jnp.float32(0.0)))
   clone_dodged = float((final["dodged"].max(1) > 0).mean())
@@ -209,7 +227,7 @@ def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.
                                         network_factory=training._network_factory(p))  # pylint: disable=protected-access
   compat.save_ppo_checkpoint(str(out / "checkpoints"), 1, params, ckpt_config)
   training.export_policy(out, params, env, cfg)
-  summary = {"config": cfg.run_name, "envs": envs, "steps": steps, "iterations": history,
+  summary = {"config": cfg.run_name, "envs": envs, "steps": steps, "iterations": history, "fit": fit,
              "clone_dodged": clone_dodged, "clone_episodes": envs, "std": std, "seed": seed,
              "device": str(jax.devices()[0]), "wall_s": round(time.time() - t0, 1)}
   (out / "distill.json").write_text(json.dumps(summary, indent=2))

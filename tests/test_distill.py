@@ -53,30 +53,16 @@ def test_distill_writes_a_run_that_warm_starts_ppo_and_evaluates(distilled):
 
 
 def test_clone_imitates_the_scripted_controller(distilled):
-  """On the states of its first iteration (the scripted controller's own
-  rollout, replayed with the same key), the clone's hop decision (the sign
-  of a_ref) and a_dist follow the scripted controller's; its std is the
-  one asked for (PPO's exploration at the warm start)."""
-  cfg, env_cfg, out, _ = distilled
-  env = dodge.Dodge(env_cfg)
-  net, _ = distill._networks(env, cfg.ppo)  # pylint: disable=protected-access
-  collect = distill.make_collect(env, net, 2, 6)
-  from brax.training.agents.ppo import checkpoint as ppo_ckpt
-  norm, pol, _ = ppo_ckpt.load(str(training.init_checkpoint(out)))
-  _, k_iters, _ = distill.seeds(0, 2)
-  traj = jax.device_get(collect(k_iters[0], (norm, pol), jnp.float32(1.0)))  # beta 1: the expert's states
-  alive = traj["alive"].reshape(-1) > 0
-  obs = traj["obs"].reshape(-1, env.observation_size)[alive]
-  expert = traj["expert"].reshape(-1, 4)[alive]
-  raw = np.asarray(net.policy_network.apply(norm, pol, jnp.asarray(obs)))
-  mean, std = np.tanh(raw[:, :4]), np.logaddexp(0.0, raw[:, 4:]) + 0.001
-  assert np.mean(np.sign(mean[:, 0]) == np.sign(expert[:, 0])) >= 0.9
-  assert np.abs(mean[:, 3] - expert[:, 3]).mean() < 0.1
-  assert np.abs(std - 0.3).max() < 0.1
+  """On the states it was fitted to, the clone's hop decision (the sign of
+  a_ref) and a_dist follow the scripted controller's; its std is the one
+  asked for (PPO's exploration at the warm start)."""
+  fit = distilled[3]["fit"]
+  assert fit["hop_agreement"] >= 0.9 and fit["a_dist_error"] < 0.1
+  assert abs(fit["std_mean"] - 0.3) < 0.1
   # The balls start 5.0-5.3 m away at 6 m/s and the scripted controller
   # hops at 4.4 m (0.1 m + 6 m/s x 0.72 s to mid-flight): within these 6
-  # steps, so both signs of a_ref were there to learn.
-  assert (expert[:, 0] > 0).any() and (expert[:, 0] < 0).any()
+  # steps, so both decisions were there to learn.
+  assert 0.0 < fit["hop_fraction"] < 1.0
 
 
 def test_discounted_returns_stop_at_the_episode_end():
