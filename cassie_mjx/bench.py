@@ -33,6 +33,8 @@ program needs while it runs, from XLA's buffer assignment of the compiled
 rollout or epoch (arguments, outputs, temporaries): the memory a batch size
 costs, per row, on any backend. ``peak_bytes_so_far`` is the process's
 device peak after each batch size (GPU only; it includes every row before).
+``--compile-only`` compiles the env rows and reports their memory without
+running them, for batch sizes this machine could not run in time.
 """
 
 from __future__ import annotations
@@ -68,13 +70,15 @@ def _rollout_fn(env, n_envs: int, n_steps: int):
   return run
 
 
-def _time_env(env, n_envs, n_steps, repeats, substeps, ctrl_dt):
+def _time_env(env, n_envs, n_steps, repeats, substeps, ctrl_dt, compile_only=False):
   fn = jax.jit(_rollout_fn(env, n_envs, n_steps))
   key = jax.random.PRNGKey(0)
   t0 = time.perf_counter()
   compiled = fn.lower(key).compile()
   compile_s = time.perf_counter() - t0
   memory = compiled_bytes(compiled)
+  if compile_only:
+    return {"envs": n_envs, "steps": n_steps, "compile_s": round(compile_s, 2), "program_bytes": memory}
   jax.block_until_ready(compiled(key))  # warm-up (includes the reset)
   walls = []
   for r in range(repeats):
@@ -205,6 +209,29 @@ def humanoid_env():
   return env, env._n_frames, float(env.dt)  # pylint: disable=protected-access
 
 
+def _memory_only(args, sizes, tasks) -> dict:
+  """``--compile-only``: each env row's compile time and program memory."""
+  dev = jax.devices()[0]
+  results = {"device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}", "jax": jax.__version__,
+             "compile_only": True, "rows": []}
+  print(f"device {results['device']}  jax {jax.__version__}  (compile only: memory, no timing)", flush=True)
+  print(f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'MiB':>8s} {'KiB/env':>8s}")
+  envs = {t: TASKS[t]() for t in tasks}
+  for n in sizes:
+    for name, (env, substeps, dt) in envs.items():
+      r = _time_env(env, n, args.steps, 1, substeps, dt, compile_only=True)
+      r.update(env=name, substeps=substeps, ctrl_dt=dt)
+      b = r["program_bytes"]
+      print(f"{name:13s} {n:6d} {r['compile_s']:9.1f} {'' if b is None else f'{b / 2**20:8.0f}':>8s} "
+            f"{'' if b is None else f'{b / 2**10 / n:8.1f}':>8s}", flush=True)
+      results["rows"].append(r)
+  if args.json:
+    with open(args.json, "w") as f:
+      json.dump(results, f, indent=2)
+    print(f"wrote {args.json}")
+  return results
+
+
 def main(argv=None) -> dict:
   p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   p.add_argument("--envs", default="1,8,32", help="comma-separated batch sizes")
@@ -214,6 +241,8 @@ def main(argv=None) -> dict:
   p.add_argument("--no-anchor", action="store_true", help="skip the Brax humanoid anchor")
   p.add_argument("--json", default=None, help="write the results here")
   p.add_argument("--plot", default=None, help="draw env steps/s against the batch size into this PNG")
+  p.add_argument("--compile-only", action="store_true",
+                 help="env rows: compile and report the program's memory, run nothing (sizes beyond this machine)")
   args = p.parse_args(argv)
   try:
     sizes = [int(s) for s in args.envs.split(",") if s]
@@ -227,6 +256,10 @@ def main(argv=None) -> dict:
   bad = [t for t in tasks if t not in TASKS and t not in PPO_TASKS]
   if bad or not tasks:
     p.error(f"--tasks: unknown {bad or tasks}; choose from {', '.join(list(TASKS) + list(PPO_TASKS))}")
+  if args.compile_only and any(t in PPO_TASKS for t in tasks):
+    p.error("--compile-only covers the env rows only (of " + ", ".join(TASKS) + ")")
+  if args.compile_only:
+    return _memory_only(args, sizes, tasks)
 
   dev = jax.devices()[0]
   device = f"{dev.platform}:{getattr(dev, 'device_kind', '')}"

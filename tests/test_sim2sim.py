@@ -22,6 +22,7 @@ def test_c_mujoco_and_mjx_agree_under_the_same_policy(pi_low):
     (["--tasks", "walk"], "--tasks: unknown"),
     (["--envs", "0"], "--envs needs batch sizes >= 1"),
     (["--envs", "a,b"], "--envs must be comma-separated integers"),
+    (["--tasks", "ppo_dodge", "--compile-only"], "--compile-only covers the env rows only"),
 ])
 def test_bench_refuses_bad_arguments(args, message, capsys):
   with pytest.raises(SystemExit):
