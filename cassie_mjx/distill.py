@@ -227,7 +227,8 @@ def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.
                                         network_factory=training._network_factory(p))  # pylint: disable=protected-access
   compat.save_ppo_checkpoint(str(out / "checkpoints"), 1, params, ckpt_config)
   training.export_policy(out, params, env, cfg)
-  summary = {"config": cfg.run_name, "envs": envs, "steps": steps, "iterations": history, "fit": fit,
+  summary = {"config": cfg.run_name, "observation_size": env.observation_size, "action_size": env.action_size,
+             "envs": envs, "steps": steps, "iterations": history, "fit": fit,
              "clone_dodged": clone_dodged, "clone_episodes": envs, "std": std, "seed": seed,
              "device": str(jax.devices()[0]), "wall_s": round(time.time() - t0, 1)}
   (out / "distill.json").write_text(json.dumps(summary, indent=2))

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from cassie_mjx import config, distill, policy, training
-from cassie_mjx.envs import dodge
 
 ROOT = pathlib.Path(training.__file__).resolve().parent.parent
 
@@ -41,15 +40,16 @@ def test_distill_writes_a_run_that_warm_starts_ppo_and_evaluates(distilled):
   ckpt = training.init_checkpoint(out)
   from brax.training.agents.ppo import checkpoint as ppo_ckpt
   norm, pol, val = ppo_ckpt.load(str(ckpt))
-  env = dodge.Dodge(env_cfg)
-  net, _ = distill._networks(env, cfg.ppo)  # pylint: disable=protected-access
+  n_obs, n_act = summary["observation_size"], summary["action_size"]
+  from brax.training.acme import running_statistics
+  net = training._network_factory(cfg.ppo)(n_obs, n_act, preprocess_observations_fn=running_statistics.normalize)  # pylint: disable=protected-access
   fresh = (net.policy_network.init(jax.random.PRNGKey(1)), net.value_network.init(jax.random.PRNGKey(2)))
   shapes = lambda t: jax.tree.map(jnp.shape, t)  # noqa: E731
   assert shapes((pol, val)) == shapes(fresh)
   assert np.all(np.asarray(norm.std) > 0) and float(np.sum(np.asarray(norm.mean) ** 2)) > 0  # fitted normaliser
   # The exported policy folder loads as eval.py loads it.
-  act = policy.load_frozen(out / "policy", observation_size=env.observation_size)
-  assert act(jnp.zeros(env.observation_size)).shape == (4,)
+  act = policy.load_frozen(out / "policy", observation_size=n_obs)
+  assert act(jnp.zeros(n_obs)).shape == (n_act,) == (4,)
 
 
 def test_clone_imitates_the_scripted_controller(distilled):
