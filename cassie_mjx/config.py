@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+import re
 import types
 import typing
 from typing import Any, Mapping
@@ -20,6 +21,9 @@ import yaml
 
 class ConfigError(ValueError):
   """A config value is missing, unknown, of the wrong type or out of range."""
+
+
+_SCIENTIFIC = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)[eE][+-]?\d+$")
 
 
 def _type_name(tp) -> str:
@@ -73,6 +77,8 @@ def _convert(tp, value, path: str):
       raise ConfigError(f"{path}: expected an integer, got {value!r}")
     return value
   if tp is float:
+    if isinstance(value, str) and _SCIENTIFIC.match(value.strip()):
+      value = float(value)  # "1e-4": YAML 1.1 reads a number without a dot as a string
     if isinstance(value, bool) or not isinstance(value, (int, float)):
       raise ConfigError(f"{path}: expected a number, got {value!r}")
     return float(value)

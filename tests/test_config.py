@@ -61,6 +61,16 @@ def test_top_level_must_be_mapping(tmp_path):
     config.load_yaml(p)
 
 
+def test_scientific_notation_without_a_dot_is_a_number():
+  # YAML 1.1 reads 1e-4 as the string "1e-4"; a float field takes it as 1e-4.
+  data = config.apply_overrides({}, ["action_scale=1e-4"])
+  assert data["action_scale"] == "1e-4"
+  assert config.from_dict(pd_stand.PDStandConfig, data).action_scale == 1e-4
+  assert config.from_dict(pd_stand.PDStandConfig, {"action_scale": "2.5E-1"}).action_scale == 0.25
+  with pytest.raises(config.ConfigError, match="action_scale: expected a number"):
+    config.from_dict(pd_stand.PDStandConfig, {"action_scale": "1e-4x"})
+
+
 def test_base_config_merges_under_the_file(tmp_path):
   (tmp_path / "a.yaml").write_text("run_name: a\nenv: {ball_setup: {speed: [1, 1], distance: [4, 5]}, fix_vy: true}\n"
                                    "ppo: {num_envs: 8}\n")
