@@ -158,9 +158,6 @@ def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden):
   trainer = ppo.PPO(env, p, training._network_factory(p))  # pylint: disable=protected-access
   state = trainer.init()
   jax.block_until_ready(state)
-  # The epoch's own footprint (a second compile of the same program: the
-  # persistent compilation cache serves it when one is set).
-  memory = compiled_bytes(trainer._epoch.lower(ppo._strong(state)).compile())  # pylint: disable=protected-access
   t0 = time.perf_counter()
   state, _ = trainer.epoch(state)
   first = time.perf_counter() - t0
@@ -171,6 +168,10 @@ def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden):
     walls.append(time.perf_counter() - t0)
   wall = min(walls)
   n = trainer.steps_per_epoch
+  # The epoch's own footprint, after the timing: lowering it again before
+  # the first epoch would let the persistent cache serve that epoch's
+  # compile and understate compile_s.
+  memory = compiled_bytes(trainer._epoch.lower(ppo._strong(state)).compile())  # pylint: disable=protected-access
   return {
       "envs": n_envs, "steps": n_steps, "compile_s": round(max(first - wall, 0.0), 2), "wall_s": round(wall, 4),
       "env_steps_per_s": n / wall, "physics_steps_per_s": n * substeps / wall,

@@ -162,7 +162,6 @@ def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.
             seed: int = 0, log=print) -> dict:
   """See the module docstring. Returns the summary written to distill.json."""
   from brax.training.acme import running_statistics  # pylint: disable=import-outside-toplevel
-  from brax.training.agents.ppo import checkpoint as ppo_ckpt  # pylint: disable=import-outside-toplevel
   if cfg.task != "dodge":
     raise cfgmod.ConfigError(f"task: distill clones the scripted π_H of the dodging task, got {cfg.task!r}")
   for name, v in (("--envs", envs), ("--steps", steps), ("--iterations", iterations),
@@ -222,10 +221,7 @@ def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.
   out.mkdir(parents=True, exist_ok=True)
   (out / "config.yaml").write_text(yaml.safe_dump(cfgmod.to_dict(cfg), sort_keys=False))
   params = (norm, tp[0], tp[1])
-  ckpt_config = ppo_ckpt.network_config(observation_size=env.observation_size, action_size=env.action_size,
-                                        normalize_observations=p.normalize_observations,
-                                        network_factory=training._network_factory(p))  # pylint: disable=protected-access
-  compat.save_ppo_checkpoint(str(out / "checkpoints"), 1, params, ckpt_config)
+  compat.save_ppo_checkpoint(str(out / "checkpoints"), 1, params, training.checkpoint_config(env, p))
   training.export_policy(out, params, env, cfg)
   summary = {"config": cfg.run_name, "observation_size": env.observation_size, "action_size": env.action_size,
              "envs": envs, "steps": steps, "iterations": history, "fit": fit,

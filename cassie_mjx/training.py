@@ -200,6 +200,15 @@ def devices_used(p: PPOConfig) -> int:
   return total
 
 
+def checkpoint_config(env, ppo_cfg: PPOConfig):
+  """The network config Brax's checkpoints store beside the parameters
+  (what ``--init-from`` and the policy loaders read)."""
+  from brax.training.agents.ppo import checkpoint as ppo_ckpt
+  return ppo_ckpt.network_config(observation_size=env.observation_size, action_size=env.action_size,
+                                 normalize_observations=ppo_cfg.normalize_observations,
+                                 network_factory=_network_factory(ppo_cfg))
+
+
 def _network_factory(ppo_cfg: PPOConfig):
   from brax.training.agents.ppo import networks as ppo_networks
   make = functools.partial(ppo_networks.make_ppo_networks,
@@ -406,10 +415,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
     rand_cfg = env_cfg.low_level.randomization
   rand_fn = randomize.make_randomization_fn(rand_cfg, env.mj_model) if rand_cfg is not None else None
 
-  from brax.training.agents.ppo import checkpoint as ppo_ckpt
-  ckpt_config = ppo_ckpt.network_config(
-      observation_size=env.observation_size, action_size=env.action_size,
-      normalize_observations=p.normalize_observations, network_factory=_network_factory(p))
+  ckpt_config = checkpoint_config(env, p)
   trainer = ppo.PPO(env, p, _network_factory(p), randomization_fn=rand_fn)
   if restore is not None:
     try:
