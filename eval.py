@@ -50,6 +50,9 @@ def main(argv=None):
   ap.add_argument("--out", default=None, help="output folder (default: RUN/eval or ./eval)")
   ap.add_argument("--video", action="store_true", help="low-level policies: also render a GIF")
   ap.add_argument("--no-render", action="store_true", help="dodging policies: skip strips and GIFs")
+  ap.add_argument("--randomize", action="store_true",
+                  help="dodging policies: every episode on its own domain-randomised model, drawn as "
+                       "in training (default: the nominal model)")
   args = ap.parse_args(argv)
   target = pathlib.Path(args.target)
   from cassie_mjx import curriculum  # pylint: disable=import-outside-toplevel
@@ -86,7 +89,8 @@ def main(argv=None):
       if setup is None:
         ap.exit(2, "eval.py: error: a bare dodging policy needs --setup 1, 2 or 3\n")
       res = eval_dodge.evaluate(pol, setup, episodes, args.seed, out, env_config=env_cfg,
-                                episode_length=args.episode_length, render=not args.no_render)
+                                episode_length=args.episode_length, render=not args.no_render,
+                                randomization=args.randomize)
     else:
       ap.exit(2, f"eval.py: error: no evaluation for task {task!r} (dodge and low_level have one)\n")
   except (FileNotFoundError, ValueError, RuntimeError) as e:

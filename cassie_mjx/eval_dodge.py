@@ -38,6 +38,7 @@ import numpy as np
 
 from cassie_mjx import config as cfgmod
 from cassie_mjx import policy as policy_io
+from cassie_mjx import randomize
 from cassie_mjx.envs import dodge
 
 CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "configs"
@@ -111,10 +112,15 @@ def never_policy(_env):
 
 
 # -- rollout -----------------------------------------------------------------------
-def rollout(env: dodge.Dodge, actors, controller, balls, T: int, seed: int = 0) -> dict:
+def rollout(env: dodge.Dodge, actors, controller, balls, T: int, seed: int = 0,
+            randomization: bool = False, model_index=None) -> dict:
   """One batched rollout. ``controller`` (n,) indexes ``actors``; ``balls``
   (n, 3) = (r_0, speed, angle). Returns per-step arrays (n, T, ...); steps
-  after an episode's end are masked by ``alive``."""
+  after an episode's end are masked by ``alive``. ``randomization``: each
+  episode on its own model drawn from the config's domain randomisation
+  (``env.low_level.randomization``), as in training; off: the nominal model.
+  ``model_index`` (n,): episodes with equal entries share a randomised
+  model (default: each its own)."""
   n = len(controller)
   keys = jax.random.split(jax.random.PRNGKey(seed), n)
 
@@ -136,7 +142,10 @@ def rollout(env: dodge.Dodge, actors, controller, balls, T: int, seed: int = 0) 
     _, traj = jax.lax.scan(body, (s, jnp.ones(())), None, length=T)
     return traj
 
-  f = jax.jit(jax.vmap(one))
+  dr = env.config.low_level.randomization if randomization else None
+  idx = np.arange(n) if model_index is None else np.asarray(model_index)
+  model_keys = jax.random.split(jax.random.PRNGKey(seed + 2), int(idx.max()) + 1)[idx]
+  f = randomize.vmap_models(env, one, dr, model_keys)
   traj = f(keys, jnp.asarray(controller, jnp.int32), jnp.asarray(balls, jnp.float32))
   return jax.tree.map(np.asarray, traj)
 
@@ -171,9 +180,11 @@ def report_protocol(cfg: dodge.DodgeConfig) -> dodge.DodgeConfig:
 
 def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, out=None,
              env_config: dodge.DodgeConfig | None = None, episode_length: int | None = None,
-             table_episodes: int = 16, render: bool = True) -> dict:
+             table_episodes: int = 16, render: bool = True, randomization: bool = False) -> dict:
   """See the module docstring. ``episode_length`` defaults to 1000 (the
-  report's); smaller values only for quick checks."""
+  report's); smaller values only for quick checks. ``randomization``: every
+  episode on its own domain-randomised model, drawn as in training (the
+  same models for the three controllers); off (default): the nominal model."""
   cfg = env_config or setup_config(setup)
   # The report's protocol whatever the run trained with: its 0/1 reward (the
   # mean return compares with its 1000) and episodes that run to their length.
@@ -204,10 +215,14 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   if setup == 3:
     for th in FIG4_ANGLES:
       add(f"theta_{th:.3f}", 0, np.tile([6.0, 3.0, th], (1, 1)))
-  traj = rollout(env, actors, np.asarray(ctrl), np.asarray(balls), T, seed)
+  # Under randomisation the three controllers meet the same models too.
+  model = np.arange(len(ctrl))
+  model[:len(CONTROLLERS) * episodes] %= episodes
+  traj = rollout(env, actors, np.asarray(ctrl), np.asarray(balls), T, seed, randomization, model)
 
   results = {"policy": str(policy_dir), "setup": setup, "episodes": episodes, "seed": seed,
              "episode_length": T, "device": str(jax.devices()[0]),
+             "domain_randomization": bool(randomization and cfg.low_level.randomization.enabled),
              "ball_setup": cfgmod.to_dict(cfg.ball_setup)}
   for name in CONTROLLERS:
     results[name] = episode_stats(traj, groups[name])

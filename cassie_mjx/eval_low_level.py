@@ -73,14 +73,8 @@ def rollout(env: low_level.LowLevel, act, script: np.ndarray, seed: int, randomi
   n = script.shape[0]
   keys = jax.random.split(jax.random.PRNGKey(seed), n)
   lay = env.layout
-  sys_v, in_axes = None, None
-  if randomization and env.config.randomization.enabled:
-    fn = randomize.make_randomization_fn(env.config.randomization, env.mj_model)
-    sys_v, in_axes = fn(env.sys, jax.random.split(jax.random.PRNGKey(seed + 1), n))
 
-  def one(sys, key, cmds):
-    if sys is not None:
-      env.sys = sys
+  def one(key, cmds):
     s = env.reset_standing(key)
 
     def body(s, c):
@@ -94,16 +88,9 @@ def rollout(env: low_level.LowLevel, act, script: np.ndarray, seed: int, randomi
     _, traj = jax.lax.scan(body, s, cmds)
     return traj
 
-  original = env.sys
-  try:
-    if sys_v is None:
-      f = jax.jit(jax.vmap(lambda k, c: one(None, k, c)))
-      traj = f(keys, jnp.asarray(script))
-    else:
-      f = jax.jit(jax.vmap(one, in_axes=(in_axes, 0, 0)))
-      traj = f(sys_v, keys, jnp.asarray(script))
-  finally:
-    env.sys = original
+  cfg = env.config.randomization if randomization else None
+  model_keys = jax.random.split(jax.random.PRNGKey(seed + 1), n)
+  traj = randomize.vmap_models(env, one, cfg, model_keys)(keys, jnp.asarray(script))
   return jax.tree.map(np.asarray, traj)
 
 

@@ -142,7 +142,7 @@ class PPO:
     if self.randomization_fn is not None:  # the same models on every device
       rand = functools.partial(self.randomization_fn, rng=jax.random.split(key, n_envs))
     return base.wrap_for_training(self.raw_env, episode_length=self.p.episode_length,
-                                  randomization_fn=rand)
+                                  randomization_fn=rand, fresh_resets=self.p.fresh_resets)
 
   def _reset_keys(self, key):
     keys = jax.random.split(key, self.local_envs * len(self.devices))

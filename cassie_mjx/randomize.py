@@ -98,3 +98,34 @@ def make_randomization_fn(cfg: DomainRandomization, mj_model: mujoco.MjModel):
     return sys_v, in_axes
 
   return randomize
+
+
+def vmap_models(env, one, cfg: DomainRandomization | None, model_keys: jax.Array):
+  """``jit(vmap(one))`` over episodes, each on its own randomised model.
+
+  ``one(*args)`` simulates one episode with ``env`` (its arguments batched
+  on axis 0). With ``cfg`` enabled, episode ``i`` runs on the model drawn
+  from ``cfg`` with ``model_keys[i]`` (equal keys, equal models), swapped into
+  ``env.sys`` inside the vmapped function, as Brax's
+  ``DomainRandomizationVmapWrapper`` does in training; with ``cfg`` None or
+  disabled, every episode runs on ``env.sys``. The evaluations use this, so
+  that a policy can be scored on the models it was trained on. Returns
+  ``run(*args)``, which leaves ``env.sys`` as it found it.
+  """
+  fn = make_randomization_fn(cfg, env.mj_model) if cfg is not None else None
+  if fn is None:
+    return jax.jit(jax.vmap(one))
+  sys_v, in_axes = fn(env.sys, model_keys)
+
+  def on_model(sys, *args):
+    env.sys = sys
+    return one(*args)
+
+  def run(*args):
+    original = env.sys
+    try:
+      return jax.jit(jax.vmap(on_model, in_axes=(in_axes,) + (0,) * len(args)))(sys_v, *args)
+    finally:
+      env.sys = original
+
+  return run

@@ -88,6 +88,11 @@ class PPOConfig:
   # a resume then continues bit for bit. Off at GPU scale, where it would be
   # ~0.8 GB an epoch; a resume then keeps the optimiser and restarts episodes.
   save_env_state: bool = True
+  # True: an env whose episode ended starts a fresh one (the task's reset,
+  # a new key: a new ball or command schedule); False: Brax's replay of the
+  # env's first start, so N envs see N starts in the whole run
+  # (envs.base.AutoResetWrapper).
+  fresh_resets: bool = False
   policy_hidden: tuple[int, ...] = (256, 256, 128)
   value_hidden: tuple[int, ...] = (256, 256, 256)
   max_devices_per_host: int = 0  # 0 = all local devices

@@ -36,6 +36,21 @@ def test_disabled_randomization_is_none(env):
   assert randomize.make_randomization_fn(randomize.DomainRandomization(enabled=False), env.mj_model) is None
 
 
+def test_vmap_models_runs_each_episode_on_its_keys_model(env):
+  """Evaluations score a policy on training's models: episode i on the
+  model of model_keys[i] (equal keys, equal models), env.sys restored."""
+  original = env.sys
+  one = lambda x: env.sys.body_mass[1] + 0.0 * x  # what model this episode ran on
+  keys = jax.random.split(jax.random.PRNGKey(3), 3)[np.array([0, 1, 0, 2])]
+  mass = np.asarray(randomize.vmap_models(env, one, randomize.DomainRandomization(), keys)(jnp.zeros(4)))
+  assert mass[0] == mass[2] and len(set(mass.round(6))) == 3
+  assert env.sys is original
+  nominal = float(original.body_mass[1])
+  assert not np.any(np.isclose(mass, nominal, rtol=0, atol=1e-9))
+  for cfg in (None, randomize.DomainRandomization(enabled=False)):
+    np.testing.assert_array_equal(randomize.vmap_models(env, one, cfg, keys)(jnp.zeros(4)), nominal)
+
+
 N = 16  # also the batch of the env-step fuzz below
 
 
@@ -73,6 +88,36 @@ def test_auto_reset_restores_the_task_info(wrapped):
   np.testing.assert_array_equal(np.asarray(s.obs), np.asarray(s0.obs))
   s = step(s, jnp.full((N, size), 0.3))
   assert np.all(np.asarray(s.info["last_action"]) == np.float32(0.3))
+
+
+def test_fresh_resets_start_new_episodes_where_done(wrapped, env):
+  """ppo.fresh_resets: an env whose episode ended gets the task's reset
+  with a new key (here: a new ball), the others go on untouched, and a
+  task that keeps no key in info['rng'] is refused by name."""
+  reset, _, _ = wrapped
+  fn = randomize.make_randomization_fn(randomize.DomainRandomization(), env.mj_model)
+  fn = functools.partial(fn, rng=jax.random.split(jax.random.PRNGKey(1), N))
+  w = base.wrap_for_training(env, episode_length=5, randomization_fn=fn, fresh_resets=True)
+  s0 = reset(jax.random.split(jax.random.PRNGKey(0), N))
+  s0 = s0.replace(info=dict(s0.info, last_action=jnp.full((N, 10), 0.3)))
+  done = jnp.zeros(N).at[::2].set(1.0)
+  s = jax.jit(w._fresh_where_done)(s0.replace(done=done))  # pylint: disable=protected-access
+  lay = env.layout
+  ball0 = np.asarray(s0.pipeline_state.qpos[:, lay.ball_qpos])
+  ball = np.asarray(s.pipeline_state.qpos[:, lay.ball_qpos])
+  assert np.all(ball[::2] != ball0[::2]) and np.all(ball[1::2] == ball0[1::2])
+  np.testing.assert_array_equal(np.asarray(s.obs[1::2]), np.asarray(s0.obs[1::2]))
+  assert np.all(np.asarray(s.info["last_action"][::2]) == 0) and np.all(np.asarray(s.info["last_action"][1::2]) == 0.3)
+  assert not np.any(np.all(np.asarray(s.info["rng"]) == np.asarray(s0.info["rng"]), axis=-1))  # keys move on
+  np.testing.assert_array_equal(np.asarray(s.info["steps"]), np.asarray(s0.info["steps"]))  # the wrappers' own
+
+  class NoKey(type(env)):
+    def reset(self, rng):
+      st = super().reset(rng)
+      return st.replace(info={k: v for k, v in st.info.items() if k != "rng"})
+  with pytest.raises(ValueError, match="info\\['rng'\\].*NoKey"):
+    jax.eval_shape(base.wrap_for_training(NoKey(), episode_length=5, fresh_resets=True).reset,
+                   jax.random.split(jax.random.PRNGKey(0), 2))
 
 
 def test_restore_task_info_keeps_random_keys_going():

@@ -171,7 +171,8 @@ def restore_task_info(done: jax.Array, first: dict, now: dict) -> dict:
 
 
 class AutoResetWrapper(brax_training.AutoResetWrapper):
-  """Brax's auto-reset, and the task's ``info`` reset with it.
+  """Brax's auto-reset, and the task's ``info`` reset with it; optionally a
+  fresh episode instead of a replay.
 
   Brax's wrapper gives an env whose episode ended its first physics state
   and observation back, but leaves ``info`` as the ended episode left it.
@@ -181,10 +182,27 @@ class AutoResetWrapper(brax_training.AutoResetWrapper):
   the first physics state with the last episode's phase, timers and flags
   (measured before the fix: after its first dodge an env never counted
   another, as its ``passed`` flag stayed set). The first info is kept in
-  ``info["first_info"]`` and restored with the physics (random keys go on)."""
+  ``info["first_info"]`` and restored with the physics (random keys go on).
+
+  ``fresh=True`` (``ppo.fresh_resets``): an env whose episode ended starts
+  a new one from the task's ``reset`` with a new key (a new ball, a new
+  command schedule) instead of replaying its first episode's start. Brax's
+  replay means a run of N envs sees only N starts for its whole training:
+  32 balls in the CPU configs (docs/high_level.md, session 12). The reset
+  is computed for the whole batch in a ``lax.cond`` that runs only at
+  steps where some episode ended, and its state is kept only where one
+  did; each env keeps its own domain-randomised model.
+  """
+
+  def __init__(self, env: brax_base.Env, fresh: bool = False):
+    super().__init__(env)
+    self.fresh = fresh
 
   def reset(self, rng: jax.Array) -> State:
     state = super().reset(rng)
+    if self.fresh and "rng" not in state.info:
+      raise ValueError(f"fresh resets need the task to keep its random key in info['rng']; "
+                       f"{type(self.env.unwrapped).__name__} does not")
     state.info["first_info"] = {k: v for k, v in state.info.items() if k not in WRAPPER_INFO}
     return state
 
@@ -192,20 +210,40 @@ class AutoResetWrapper(brax_training.AutoResetWrapper):
     state = super().step(state, action)
     info = dict(state.info)
     info.update(restore_task_info(state.done, info["first_info"], info))
-    return state.replace(info=info)
+    state = state.replace(info=info)
+    if self.fresh:
+      state = jax.lax.cond(jnp.any(state.done > 0), self._fresh_where_done, lambda s: s, state)
+    return state
+
+  def _fresh_where_done(self, state: State) -> State:
+    keys = jax.vmap(jax.random.split)(state.info["rng"])  # (n, 2, key)
+    new = self.env.reset(keys[:, 1])
+    done = state.done > 0
+
+    def where(n, s):
+      d = jnp.reshape(done, done.shape + (1,) * (s.ndim - done.ndim))
+      return jnp.where(d, n, s)
+
+    info = dict(state.info)
+    task_keys = [k for k in info if k not in WRAPPER_INFO]
+    info.update(jax.tree.map(where, {k: new.info[k] for k in task_keys}, {k: info[k] for k in task_keys}))
+    info["rng"] = where(new.info["rng"], keys[:, 0])  # the envs that go on: a key not used for a reset
+    return state.replace(pipeline_state=jax.tree.map(where, new.pipeline_state, state.pipeline_state),
+                         obs=jax.tree.map(where, new.obs, state.obs), info=info)
 
 
 def wrap_for_training(env: brax_base.Env, episode_length: int, action_repeat: int = 1,
-                      randomization_fn: Callable | None = None) -> brax_base.Env:
+                      randomization_fn: Callable | None = None, fresh_resets: bool = False) -> brax_base.Env:
   """Brax's own training wrappers, composed as ``brax...training.wrap``
   does: (DR-)vmap, episodes, auto-reset -- the last one with the task's
-  info reset too (:class:`AutoResetWrapper`)."""
+  info reset too, and fresh episodes with ``fresh_resets``
+  (:class:`AutoResetWrapper`)."""
   if randomization_fn is None:
     env = brax_training.VmapWrapper(env)
   else:
     env = brax_training.DomainRandomizationVmapWrapper(env, randomization_fn)
   env = brax_training.EpisodeWrapper(env, episode_length, action_repeat)
-  return AutoResetWrapper(env)
+  return AutoResetWrapper(env, fresh=fresh_resets)
 
 
 def slices(sizes) -> dict[str, tuple[int, int]]:
