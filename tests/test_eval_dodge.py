@@ -6,6 +6,7 @@ import json
 import pathlib
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -123,3 +124,20 @@ def test_a_group_without_a_crossing_is_written_as_none_not_nan(tmp_path):
   safe = eval_dodge._json_safe({"table1": table, "x": [nan, 1.0]})  # pylint: disable=protected-access
   text = json.dumps(safe, allow_nan=False)  # raises on any NaN left
   assert json.loads(text)["table1"][0]["a_dist_m"] is None and json.loads(text)["x"] == [None, 1.0]
+
+
+def test_every_shipped_pi_high_loads_for_its_setup(cfg):
+  """Each shipped π_H folder (dodge_setup<N>[_<variant>]) is a frozen MLP of
+  the dodging env's observation size, was trained for setup N (its
+  task.yaml's ball), and its task names the shipped π_L."""
+  import yaml  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import training  # pylint: disable=import-outside-toplevel
+  folders = sorted(SHIPPED_PI_HIGH.parent.glob("dodge_setup*"))
+  assert {f.name for f in folders} >= {"dodge_setup1", "dodge_setup2", "dodge_setup2_clone", "dodge_setup3_clone"}
+  n_obs = dodge.Dodge(cfg).observation_size
+  for folder in folders:
+    act = policy.load_frozen(folder, observation_size=n_obs)
+    assert np.all(np.isfinite(np.asarray(act(jnp.zeros(n_obs))))), folder.name
+    _, env_cfg = training.resolve(yaml.safe_load((folder / training.TASK_FILE).read_text()))
+    assert eval_dodge.setup_of(env_cfg) == int(folder.name[len("dodge_setup")]), folder.name
+    assert env_cfg.low_level_policy == "shipped:low_level", folder.name
