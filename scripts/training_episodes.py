@@ -1,0 +1,117 @@
+"""How a π_H fares in PPO's training episodes, beside the evaluation's.
+
+    python scripts/training_episodes.py wrappers POLICY [--setup 2] [--envs 32] [--steps 300] [--randomize]
+    python scripts/training_episodes.py sampled  POLICY [--setup 2] [--episodes 128] [--steps 200]
+
+``wrappers``: the deterministic policy stepped through the training's own
+wrappers (``envs.base.wrap_for_training``: Brax's vmap or domain-
+randomisation vmap, episodes, auto-reset with replayed starts); prints the
+dodge rate over every episode that ended (what ``progress.csv`` logs) beside
+the rate over each env's first episode (one ball per env, as an evaluation
+counts).
+``sampled``: the evaluation's balls (``eval.py``'s seed and protocol, the
+nominal model) played by the policy's mean and by actions sampled from its
+tanh-Gaussian as in training; prints both dodge rates and the mean std.
+docs/high_level.md (session 12) quotes their output. Minutes on a 2-core CPU.
+"""
+import argparse
+import functools
+import json
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cassie_mjx import eval_dodge, randomize
+from cassie_mjx import policy as policy_io
+from cassie_mjx.envs import base, dodge
+
+
+def wrappers(pol, setup: int, n: int, T: int, randomized: bool) -> dict:
+  over = [] if randomized else ["env.low_level.randomization.enabled=false"]
+  cfg = eval_dodge.setup_config(setup, over)
+  env = dodge.Dodge(cfg)
+  fn = randomize.make_randomization_fn(cfg.low_level.randomization, env.mj_model)
+  rand = functools.partial(fn, rng=jax.random.split(jax.random.PRNGKey(7), n)) if fn else None
+  w = base.wrap_for_training(env, episode_length=1000, randomization_fn=rand)
+  act = jax.vmap(policy_io.load_frozen(pol, observation_size=env.observation_size))
+
+  @jax.jit
+  def roll(s):
+    def body(s, _):
+      s2 = w.step(s, act(s.obs))
+      return s2, (s2.done, s2.metrics["dodged"])
+    return jax.lax.scan(body, s, None, length=T)
+
+  _, (done, dodged) = roll(jax.jit(w.reset)(jax.random.split(jax.random.PRNGKey(0), n)))
+  done, dodged = np.asarray(done), np.asarray(dodged)
+  ended = done.any(0)
+  first_end = done.argmax(0)
+  first = np.array([dodged[:first_end[i] + 1, i].sum() > 0 for i in range(n) if ended[i]])
+  return {"policy": str(pol), "setup": setup, "envs": n, "steps": T, "randomized": randomized,
+          "episodes_ended": int(done.sum()), "dodged_per_ended_episode": float(dodged.sum() / max(done.sum(), 1)),
+          "dodged_first_episode_per_env": float(first.mean()) if len(first) else None}
+
+
+def sampled(pol, setup: int, n: int, T: int) -> dict:
+  env = dodge.Dodge(eval_dodge.report_protocol(eval_dodge.setup_config(setup)))
+  spec, bundle = policy_io.load(pol)
+  if spec.output != "tanh_normal":
+    raise ValueError(f"{pol}: a sampled policy needs a tanh_normal head, this one is {spec.output!r}")
+  consts = jax.tree.map(jnp.asarray, bundle)
+  net = policy_io.make_module(spec)
+  k = spec.action_size
+
+  def act(obs, key, noise):
+    out = net.apply({"params": consts["params"]}, policy_io.normalize(spec, consts, obs))
+    scale = jax.nn.softplus(out[k:]) + 0.001  # Brax's NormalTanhDistribution (min_std 0.001)
+    return jnp.tanh(out[:k] + noise * scale * jax.random.normal(key, (k,))), scale
+
+  draw = jax.jit(jax.vmap(env.sample_ball))  # the evaluation's balls (eval_dodge.evaluate, seed 0)
+  balls = np.stack([np.asarray(x) for x in draw(jax.random.split(jax.random.PRNGKey(1), n))], 1)
+
+  def one(key, ball, noise):
+    s = env.reset_to(key, ball[0], ball[1], ball[2])
+
+    def body(carry, kk):
+      s, alive = carry
+      a, scale = act(s.obs, kk, noise)
+      s2 = env.step(s, a)
+      return (s2, alive * (1 - s2.done)), (jnp.where(alive > 0, s2.metrics["dodged"], 0.0), scale)
+
+    _, (d, scale) = jax.lax.scan(body, (s, jnp.ones(())), jax.random.split(jax.random.fold_in(key, 9), T))
+    return d.max(), scale.mean(0)
+
+  keys = jax.random.split(jax.random.PRNGKey(0), 2 * n)
+  d, scale = jax.jit(jax.vmap(one))(keys, jnp.asarray(np.concatenate([balls, balls]), jnp.float32),
+                                    jnp.concatenate([jnp.zeros(n), jnp.ones(n)]))
+  d = np.asarray(d)
+  return {"policy": str(pol), "setup": setup, "episodes": n, "steps": T,
+          "deterministic_dodged": float(d[:n].mean()), "sampled_dodged": float(d[n:].mean()),
+          "mean_std_before_tanh": np.asarray(scale).mean(0).round(3).tolist()}
+
+
+def main(argv=None):
+  ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  ap.add_argument("what", choices=("wrappers", "sampled"))
+  ap.add_argument("policy", help="a π_H policy folder (network.json + params.msgpack) or a run directory")
+  ap.add_argument("--setup", type=int, default=2)
+  ap.add_argument("--envs", "--episodes", dest="n", type=int, default=None)
+  ap.add_argument("--steps", type=int, default=None)
+  ap.add_argument("--randomize", action="store_true", help="wrappers: the training's domain randomisation on")
+  ap.add_argument("--out", default=None, help="also write the result here (JSON)")
+  args = ap.parse_args(argv)
+  pol = pathlib.Path(args.policy)
+  pol = pol / "policy" if (pol / "policy" / "network.json").exists() else pol
+  if args.what == "wrappers":
+    res = wrappers(pol, args.setup, args.n or 32, args.steps or 300, args.randomize)
+  else:
+    res = sampled(pol, args.setup, args.n or 128, args.steps or 200)
+  print(json.dumps(res))
+  if args.out:
+    pathlib.Path(args.out).write_text(json.dumps(res, indent=2))
+
+
+if __name__ == "__main__":
+  main()
