@@ -62,7 +62,7 @@ env:
       action_rate: -0.02
       impact: -0.05
     randomization:
-      enabled: true
+      enabled: false
       mass:
       - 0.8
       - 1.2
