@@ -52,6 +52,7 @@ import yaml
 from cassie_mjx import compat
 from cassie_mjx import config as cfgmod
 from cassie_mjx import eval_dodge, training
+from cassie_mjx import policy as policy_io
 from cassie_mjx.envs import dodge
 
 
@@ -123,7 +124,7 @@ def make_fit(net, p, action_size: int, std: float, target_clip: float, lr: float
     policy_params, value_params = tp
     out = net.policy_network.apply(norm, policy_params, batch["obs"])
     mean = jnp.tanh(out[..., :action_size])
-    scale = jax.nn.softplus(out[..., action_size:]) + 0.001  # Brax's NormalTanhDistribution
+    scale = policy_io.tanh_normal_scale(out, action_size)
     target = jnp.clip(batch["expert"], -target_clip, target_clip)
     w = batch["alive"]
     pol = jnp.sum(w * jnp.sum((mean - target) ** 2, -1)) / jnp.maximum(jnp.sum(w), 1.0)
@@ -148,7 +149,7 @@ def fit_quality(net, action_size: int, norm, policy_params, pool: dict) -> dict:
   mean |a_dist - label| (action units) and the mean std (before tanh)."""
   raw = np.asarray(jax.jit(net.policy_network.apply)(norm, policy_params, jnp.asarray(pool["obs"])))
   mean = np.tanh(raw[:, :action_size])
-  std = np.logaddexp(0.0, raw[:, action_size:]) + 0.001  # softplus, as Brax's NormalTanhDistribution
+  std = np.asarray(policy_io.tanh_normal_scale(raw, action_size))
   label = pool["expert"]
   return {"hop_agreement": float(np.mean((mean[:, 0] >= 0) == (label[:, 0] >= 0))),
           "hop_fraction": float(np.mean(label[:, 0] >= 0)),

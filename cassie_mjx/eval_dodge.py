@@ -217,7 +217,8 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
       add(f"theta_{th:.3f}", 0, np.tile([6.0, 3.0, th], (1, 1)))
   # Under randomisation the three controllers meet the same models too.
   model = np.arange(len(ctrl))
-  model[:len(CONTROLLERS) * episodes] %= episodes
+  for name in CONTROLLERS:
+    model[groups[name]] = np.arange(episodes)
   traj = rollout(env, actors, np.asarray(ctrl), np.asarray(balls), T, seed, randomization, model)
 
   results = {"policy": str(policy_dir), "setup": setup, "episodes": episodes, "seed": seed,

@@ -121,6 +121,16 @@ def make_module(spec: PolicySpec) -> nn.Module:
   return LSTMPolicy(tuple(spec.hidden), spec.action_size)
 
 
+TANH_NORMAL_MIN_STD = 0.001  # brax.training.distribution.NormalTanhDistribution's min_std
+
+
+def tanh_normal_scale(out, action_size: int):
+  """The std (before tanh) of a ``tanh_normal`` head's raw output ``out``:
+  softplus of its second half plus Brax's minimum, as Brax's
+  ``NormalTanhDistribution`` computes it."""
+  return jax.nn.softplus(out[..., action_size:]) + TANH_NORMAL_MIN_STD
+
+
 def _head(spec: PolicySpec, out):
   if spec.output == "tanh_normal":
     return jnp.tanh(out[..., :spec.action_size])

@@ -65,7 +65,7 @@ def sampled(pol, setup: int, n: int, T: int) -> dict:
 
   def act(obs, key, noise):
     out = net.apply({"params": consts["params"]}, policy_io.normalize(spec, consts, obs))
-    scale = jax.nn.softplus(out[k:]) + 0.001  # Brax's NormalTanhDistribution (min_std 0.001)
+    scale = policy_io.tanh_normal_scale(out, k)
     return jnp.tanh(out[:k] + noise * scale * jax.random.normal(key, (k,))), scale
 
   draw = jax.jit(jax.vmap(env.sample_ball))  # the evaluation's balls (eval_dodge.evaluate, seed 0)

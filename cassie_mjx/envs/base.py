@@ -22,6 +22,7 @@ keeps state of its own.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Callable
 
 import jax
@@ -158,6 +159,12 @@ WRAPPER_INFO = frozenset({"steps", "truncation", "episode_done", "episode_metric
                           "first_obs", "first_info"})
 
 
+def where_done(done: jax.Array, if_done: jax.Array, otherwise: jax.Array) -> jax.Array:
+  """Per env (batch axis first): ``if_done`` where ``done``, else ``otherwise``."""
+  d = jnp.reshape(done, done.shape + (1,) * (otherwise.ndim - done.ndim))
+  return jnp.where(d, if_done, otherwise)
+
+
 def restore_task_info(done: jax.Array, first: dict, now: dict) -> dict:
   """``now`` with the entries of envs that are ``done`` (batch axis first)
   replaced by ``first``, except random keys (any entry named ``rng``, at
@@ -165,8 +172,7 @@ def restore_task_info(done: jax.Array, first: dict, now: dict) -> dict:
   def pick(path, f, n):
     if path and getattr(path[-1], "key", None) == "rng":
       return n
-    d = jnp.reshape(done, done.shape + (1,) * (n.ndim - done.ndim))
-    return jnp.where(d, f, n)
+    return where_done(done, f, n)
   return jax.tree_util.tree_map_with_path(pick, first, {k: now[k] for k in first})
 
 
@@ -218,12 +224,7 @@ class AutoResetWrapper(brax_training.AutoResetWrapper):
   def _fresh_where_done(self, state: State) -> State:
     keys = jax.vmap(jax.random.split)(state.info["rng"])  # (n, 2, key)
     new = self.env.reset(keys[:, 1])
-    done = state.done > 0
-
-    def where(n, s):
-      d = jnp.reshape(done, done.shape + (1,) * (s.ndim - done.ndim))
-      return jnp.where(d, n, s)
-
+    where = functools.partial(where_done, state.done > 0)
     info = dict(state.info)
     task_keys = [k for k in info if k not in WRAPPER_INFO]
     info.update(jax.tree.map(where, {k: new.info[k] for k in task_keys}, {k: info[k] for k in task_keys}))
