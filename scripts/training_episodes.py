@@ -2,6 +2,7 @@
 
     python scripts/training_episodes.py wrappers POLICY [--setup 2] [--envs 32] [--steps 300] [--randomize]
     python scripts/training_episodes.py sampled  POLICY [--setup 2] [--episodes 128] [--steps 200]
+    python scripts/training_episodes.py reset_cost [--setup 2] [--envs 32] [--steps 150]
 
 ``wrappers``: the deterministic policy stepped through the training's own
 wrappers (``envs.base.wrap_for_training``: Brax's vmap or domain-
@@ -12,12 +13,17 @@ counts).
 ``sampled``: the evaluation's balls (``eval.py``'s seed and protocol, the
 nominal model) played by the policy's mean and by actions sampled from its
 tanh-Gaussian as in training; prints both dodge rates and the mean std.
+``reset_cost``: random actions through the training's wrappers (no
+randomisation) with Brax's replayed starts and with ``ppo.fresh_resets``;
+prints, for each, the first call's time (compilation and one run) and the
+env steps/s of a second, compiled run.
 docs/high_level.md (session 12) quotes their output. Minutes on a 2-core CPU.
 """
 import argparse
 import functools
 import json
 import pathlib
+import time
 
 import jax
 import jax.numpy as jnp
@@ -92,22 +98,56 @@ def sampled(pol, setup: int, n: int, T: int) -> dict:
           "mean_std_before_tanh": np.asarray(scale).mean(0).round(3).tolist()}
 
 
+def reset_cost(setup: int, n: int, T: int) -> dict:
+  env = dodge.Dodge(eval_dodge.setup_config(setup, ["env.low_level.randomization.enabled=false"]))
+  out = {"setup": setup, "envs": n, "steps": T, "device": str(jax.devices()[0])}
+  for fresh in (False, True):
+    w = base.wrap_for_training(env, episode_length=1000, fresh_resets=fresh)
+
+    @jax.jit
+    def roll(s, key):
+      def body(s, k):
+        s2 = w.step(s, jax.random.uniform(k, (n, env.action_size), minval=-1.0, maxval=1.0))  # pylint: disable=cell-var-from-loop
+        return s2, s2.done.sum()
+      return jax.lax.scan(body, s, jax.random.split(key, T))
+
+    s = jax.jit(w.reset)(jax.random.split(jax.random.PRNGKey(0), n))
+    t0 = time.time()
+    s, _ = roll(s, jax.random.PRNGKey(1))
+    jax.block_until_ready(s.obs)
+    first = time.time() - t0
+    t0 = time.time()
+    s, ended = roll(s, jax.random.PRNGKey(2))
+    jax.block_until_ready(s.obs)
+    run = time.time() - t0
+    out["fresh" if fresh else "replay"] = {"first_call_s": round(first, 1), "run_s": round(run, 2),
+                                           "env_steps_per_s": round(n * T / run, 1),
+                                           "episodes_ended": int(np.asarray(ended).sum())}
+  return out
+
+
 def main(argv=None):
   ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-  ap.add_argument("what", choices=("wrappers", "sampled"))
-  ap.add_argument("policy", help="a π_H policy folder (network.json + params.msgpack) or a run directory")
+  ap.add_argument("what", choices=("wrappers", "sampled", "reset_cost"))
+  ap.add_argument("policy", nargs="?", help="a π_H policy folder (network.json + params.msgpack) or a run "
+                                            "directory (wrappers, sampled)")
   ap.add_argument("--setup", type=int, default=2)
   ap.add_argument("--envs", "--episodes", dest="n", type=int, default=None)
   ap.add_argument("--steps", type=int, default=None)
   ap.add_argument("--randomize", action="store_true", help="wrappers: the training's domain randomisation on")
   ap.add_argument("--out", default=None, help="also write the result here (JSON)")
   args = ap.parse_args(argv)
-  pol = pathlib.Path(args.policy)
-  pol = pol / "policy" if (pol / "policy" / "network.json").exists() else pol
-  if args.what == "wrappers":
-    res = wrappers(pol, args.setup, args.n or 32, args.steps or 300, args.randomize)
+  if args.what == "reset_cost":
+    res = reset_cost(args.setup, args.n or 32, args.steps or 150)
+  elif args.policy is None:
+    ap.error(f"{args.what} needs a POLICY (a π_H policy folder or run directory)")
   else:
-    res = sampled(pol, args.setup, args.n or 128, args.steps or 200)
+    pol = pathlib.Path(args.policy)
+    pol = pol / "policy" if (pol / "policy" / "network.json").exists() else pol
+    if args.what == "wrappers":
+      res = wrappers(pol, args.setup, args.n or 32, args.steps or 300, args.randomize)
+    else:
+      res = sampled(pol, args.setup, args.n or 128, args.steps or 200)
   print(json.dumps(res))
   if args.out:
     pathlib.Path(args.out).write_text(json.dumps(res, indent=2))
