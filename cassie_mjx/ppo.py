@@ -17,7 +17,8 @@ wrappers (domain-randomised vmap, episodes, auto-reset, composed by
 uninterrupted one on the CPU (``tests/test_train.py``).
 
 One update: ``batch_size * num_minibatches / num_envs`` unrolls of
-``unroll_length`` steps of every env; the normaliser takes the batch; then
+``unroll_length`` steps of every env; the normaliser takes the batch (unless
+``ppo.update_normalizer`` is false); then
 ``num_updates_per_batch`` passes over it in ``num_minibatches`` shuffled
 minibatches, one Adam step (after global-norm clipping) each. An epoch is
 ``ceil(num_timesteps / ((num_evals - 1) * steps per update))`` updates, one
@@ -274,7 +275,8 @@ class PPO:
     (env_state, _), data = jax.lax.scan(unroll, (env_state, k_unroll), None, length=self.unrolls)
     # [unrolls, time, envs, ...] -> [unrolls * envs, time, ...]
     data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2).reshape((-1, x.shape[1]) + x.shape[3:]), data)
-    norm = self._running_statistics.update(norm, data.observation, pmap_axis_name=AXIS)
+    if p.update_normalizer:
+      norm = self._running_statistics.update(norm, data.observation, pmap_axis_name=AXIS)
 
     def sgd_pass(c, _):
       opt, net, k = c

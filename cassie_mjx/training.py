@@ -74,6 +74,14 @@ class PPOConfig:
   num_minibatches: int = 4
   num_updates_per_batch: int = 4
   normalize_observations: bool = True
+  # False: the observation normaliser stays as the run started (a warm
+  # start's, from --init-from or a curriculum stage), instead of taking
+  # every batch. PPO's first update at 8192 envs merges 164 k states into
+  # it; for the setup-3 clone, whose normaliser had seen 39 k states of
+  # other episodes, that alone took it from 57.8 % to 0 % dodged
+  # (docs/high_level.md, session 13). Keep it true where the run meets
+  # states its warm start has not seen (a curriculum's next setup).
+  update_normalizer: bool = True
   # > 0: the normalised observation is clipped to [-obs_clip, obs_clip]
   # before the networks (0 = Brax's default, no clip). Protects the first
   # updates from inputs whose running std is still ~0 (docs/high_level.md).

@@ -4,6 +4,7 @@ skips finished stages."""
 
 import pathlib
 
+import jax
 import numpy as np
 import pytest
 import yaml
@@ -43,7 +44,8 @@ def test_dodge_config_names_a_missing_low_level_policy(tmp_path):
 
 def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path):
   """A real curriculum run: stage "a" is conftest's tiny run (finished), so
-  only stage "b" trains (PPO, tiny), starting from a's last checkpoint; a
+  only stage "b" trains (PPO, tiny), starting from a's last checkpoint, with
+  its observation normaliser held (``ppo.update_normalizer: false``); a
   resume of the finished curriculum trains nothing."""
   import shutil
   from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN, normalizer_count
@@ -52,7 +54,7 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   (run / "a" / training.FINISHED).write_text("{}")
   cur = tmp_path / "cur.yaml"
   stage = {"config": str(LOW_LEVEL_QUICKSTART)}
-  cur.write_text(yaml.safe_dump({"run_name": "t", "stages": [dict(stage, name="a"), dict(stage, name="b")]}))
+  cur.write_text(yaml.safe_dump({"run_name": "t", "stages": [dict(stage, name="a"), dict(stage, name="b", set=["ppo.update_normalizer=false"])]}))
   one_epoch = ["--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2"]
   training.main([str(cur), "--run-dir", str(run)] + TINY_TRAIN + one_epoch)
   a, b = run / "a", run / "b"
@@ -60,10 +62,14 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   before = int(training.latest_checkpoint(a).name)
   assert int(training.latest_checkpoint(b).name) == 640
   from brax.training.agents.ppo import checkpoint as ppo_ckpt
-  na = ppo_ckpt.load(str(training.latest_checkpoint(a)))[0]
-  nb = ppo_ckpt.load(str(training.latest_checkpoint(b)))[0]
-  # Stage b's observation statistics continue stage a's (warm start).
-  assert normalizer_count(nb) == normalizer_count(na) + 640
+  (na, pa, _), (nb, pb, _) = (ppo_ckpt.load(str(training.latest_checkpoint(r))) for r in (a, b))
+  # Stage b starts from stage a's observation statistics (warm start) and,
+  # with update_normalizer false, keeps them while its policy trains. (With
+  # the default, each update adds its batch: test_multidevice counts them.)
+  assert normalizer_count(nb) == normalizer_count(na) > 0
+  np.testing.assert_array_equal(np.asarray(nb.mean), np.asarray(na.mean))
+  np.testing.assert_array_equal(np.asarray(nb.std), np.asarray(na.std))
+  assert any(not np.array_equal(x, y) for x, y in zip(jax.tree.leaves(pa), jax.tree.leaves(pb)))
   assert int(training.latest_checkpoint(a).name) == before  # a was not retrained
   assert (b / "policy" / "network.json").is_file()
   assert (run / "curves.png").is_file()  # both stages on one step axis
