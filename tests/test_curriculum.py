@@ -44,9 +44,10 @@ def test_dodge_config_names_a_missing_low_level_policy(tmp_path):
 
 def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path):
   """A real curriculum run: stage "a" is conftest's tiny run (finished), so
-  only stage "b" trains (PPO, tiny), starting from a's last checkpoint, with
-  its observation normaliser held (``ppo.update_normalizer: false``); a
-  resume of the finished curriculum trains nothing."""
+  only stages "b" and "c" train (PPO, tiny), each starting from the previous
+  stage's last checkpoint, c with its observation normaliser held
+  (``ppo.update_normalizer: false``); a resume of the finished curriculum
+  trains nothing."""
   import shutil
   from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN, normalizer_count
   run = tmp_path / "run"
@@ -54,26 +55,29 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   (run / "a" / training.FINISHED).write_text("{}")
   cur = tmp_path / "cur.yaml"
   stage = {"config": str(LOW_LEVEL_QUICKSTART)}
-  cur.write_text(yaml.safe_dump({"run_name": "t", "stages": [dict(stage, name="a"), dict(stage, name="b", set=["ppo.update_normalizer=false"])]}))
+  cur.write_text(yaml.safe_dump({"run_name": "t", "stages": [dict(stage, name="a"), dict(stage, name="b"),
+                                                           dict(stage, name="c", set=["ppo.update_normalizer=false"])]}))
   one_epoch = ["--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2"]
   training.main([str(cur), "--run-dir", str(run)] + TINY_TRAIN + one_epoch)
-  a, b = run / "a", run / "b"
-  assert training.is_finished(b) and "all steps" in (b / training.FINISHED).read_text()
+  a, b, c = run / "a", run / "b", run / "c"
+  for r in (b, c):
+    assert training.is_finished(r) and "all steps" in (r / training.FINISHED).read_text()
+    assert int(training.latest_checkpoint(r).name) == 640
   before = int(training.latest_checkpoint(a).name)
-  assert int(training.latest_checkpoint(b).name) == 640
   from brax.training.agents.ppo import checkpoint as ppo_ckpt
-  (na, pa, _), (nb, pb, _) = (ppo_ckpt.load(str(training.latest_checkpoint(r))) for r in (a, b))
-  # Stage b starts from stage a's observation statistics (warm start) and,
-  # with update_normalizer false, keeps them while its policy trains. (With
-  # the default, each update adds its batch: test_multidevice counts them.)
-  assert normalizer_count(nb) == normalizer_count(na) > 0
-  np.testing.assert_array_equal(np.asarray(nb.mean), np.asarray(na.mean))
-  np.testing.assert_array_equal(np.asarray(nb.std), np.asarray(na.std))
-  assert any(not np.array_equal(x, y) for x, y in zip(jax.tree.leaves(pa), jax.tree.leaves(pb)))
+  (na, _, _), (nb, pb, _), (nc, pc, _) = (ppo_ckpt.load(str(training.latest_checkpoint(r))) for r in (a, b, c))
+  # Stage b's observation statistics continue stage a's (warm start).
+  assert normalizer_count(nb) == normalizer_count(na) + 640
+  # Stage c starts from b's and, with update_normalizer false, keeps them
+  # while its policy trains.
+  assert normalizer_count(nc) == normalizer_count(nb)
+  np.testing.assert_array_equal(np.asarray(nc.mean), np.asarray(nb.mean))
+  np.testing.assert_array_equal(np.asarray(nc.std), np.asarray(nb.std))
+  assert any(not np.array_equal(x, y) for x, y in zip(jax.tree.leaves(pb), jax.tree.leaves(pc)))
   assert int(training.latest_checkpoint(a).name) == before  # a was not retrained
   assert (b / "policy" / "network.json").is_file()
   assert (run / "curves.png").is_file()  # both stages on one step axis
   stored = yaml.safe_load((run / curriculum.CURRICULUM_FILE).read_text())
-  assert [s["name"] for s in stored["stages"]] == ["a", "b"]
+  assert [s["name"] for s in stored["stages"]] == ["a", "b", "c"]
   training.main(["--resume", str(run)])
-  assert int(training.latest_checkpoint(b).name) == 640
+  assert int(training.latest_checkpoint(b).name) == 640 and int(training.latest_checkpoint(c).name) == 640
