@@ -21,8 +21,10 @@ step), so the cost of each layer shows.
 (``cassie_mjx.ppo``: rollout, normaliser, 4 passes of SGD) of those envs
 with their configs' networks, laid out as the GPU configs are (one
 ``--steps``-long unroll of every env per update, 32 minibatches or one per
-env if fewer), after a first epoch that compiles; ``compile s`` is that
-first epoch's time less a timed one.
+env if fewer), after a first epoch that compiles; ``compile s`` is the
+epoch's compilation alone (``training/compile_s``: ``cassie_mjx.ppo``
+compiles it ahead of its first call; until session 14 it was the first
+epoch's time less a timed one).
 The anchor is Brax's MJX ``humanoid`` (27 DoF, 17 actuators, 5 physics steps
 per env step), run the same way in the same process (``ppo_humanoid`` for
 the training rows, with π_H's networks); ``ratio`` is Cassie's physics
@@ -70,22 +72,32 @@ def _rollout_fn(env, n_envs: int, n_steps: int):
   return run
 
 
-def _time_env(env, n_envs, n_steps, repeats, substeps, ctrl_dt, compile_only=False):
+def _phase(label: str, what: str, seconds: float) -> None:
+  """One line on stderr as each phase of a row ends, so that a run cut off
+  by a deadline still shows how far each row got (e.g. compiled, not run)."""
+  print(f"  [{label}] {what}: {seconds:.1f} s", file=sys.stderr, flush=True)
+
+
+def _time_env(env, n_envs, n_steps, repeats, substeps, ctrl_dt, compile_only=False, label=""):
   fn = jax.jit(_rollout_fn(env, n_envs, n_steps))
   key = jax.random.PRNGKey(0)
   t0 = time.perf_counter()
   compiled = fn.lower(key).compile()
   compile_s = time.perf_counter() - t0
+  _phase(label, "compiled", compile_s)
   memory = compiled_bytes(compiled)
   if compile_only:
     return {"envs": n_envs, "steps": n_steps, "compile_s": round(compile_s, 2), "program_bytes": memory}
+  t0 = time.perf_counter()
   jax.block_until_ready(compiled(key))  # warm-up (includes the reset)
+  _phase(label, "warm-up run", time.perf_counter() - t0)
   walls = []
   for r in range(repeats):
     t0 = time.perf_counter()
     out = compiled(jax.random.PRNGKey(r + 1))
     jax.block_until_ready(out)
     walls.append(time.perf_counter() - t0)
+    _phase(label, f"timed run {r + 1}/{repeats}", walls[-1])
   wall = min(walls)
   n = n_envs * n_steps
   return {
@@ -146,7 +158,7 @@ PPO_TASKS = {"ppo_low_level": (low_level_env, (256, 256, 128), (256, 256, 256)),
 PPO_ANCHOR_HIDDEN = ((128, 128), (256, 256))
 
 
-def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden):
+def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label=""):
   from cassie_mjx import ppo, training  # pylint: disable=import-outside-toplevel
   mb = min(32, n_envs)
   while n_envs % mb:
@@ -156,24 +168,24 @@ def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden):
                          num_updates_per_batch=4, episode_length=1000, obs_clip=5.0,
                          policy_hidden=hidden[0], value_hidden=hidden[1], run_evals=False)
   trainer = ppo.PPO(env, p, training._network_factory(p))  # pylint: disable=protected-access
+  t0 = time.perf_counter()
   state = trainer.init()
   jax.block_until_ready(state)
+  _phase(label, "envs reset", time.perf_counter() - t0)
   t0 = time.perf_counter()
-  state, _ = trainer.epoch(state)
-  first = time.perf_counter() - t0
+  state, first = trainer.epoch(state)  # compiles it (training/compile_s), then runs it once
+  _phase(label, f"first epoch (compilation {first['training/compile_s']:.1f} s)", time.perf_counter() - t0)
   walls = []
-  for _ in range(repeats):
+  for r in range(repeats):
     t0 = time.perf_counter()
     state, metrics = trainer.epoch(state)
     walls.append(time.perf_counter() - t0)
+    _phase(label, f"timed epoch {r + 1}/{repeats}", walls[-1])
   wall = min(walls)
   n = trainer.steps_per_epoch
-  # The epoch's own footprint, after the timing: lowering it again before
-  # the first epoch would let the persistent cache serve that epoch's
-  # compile and understate compile_s.
-  memory = compiled_bytes(trainer._epoch.lower(ppo._strong(state)).compile())  # pylint: disable=protected-access
+  memory = compiled_bytes(trainer.epoch_program)
   return {
-      "envs": n_envs, "steps": n_steps, "compile_s": round(max(first - wall, 0.0), 2), "wall_s": round(wall, 4),
+      "envs": n_envs, "steps": n_steps, "compile_s": round(first["training/compile_s"], 2), "wall_s": round(wall, 4),
       "env_steps_per_s": n / wall, "physics_steps_per_s": n * substeps / wall,
       "sim_s_per_wall_s": n * ctrl_dt / wall,
       "finite": bool(all(map(lambda v: v == v, metrics.values()))),
@@ -220,7 +232,7 @@ def _memory_only(args, sizes, tasks) -> dict:
   envs = {t: TASKS[t]() for t in tasks}
   for n in sizes:
     for name, (env, substeps, dt) in envs.items():
-      r = _time_env(env, n, args.steps, 1, substeps, dt, compile_only=True)
+      r = _time_env(env, n, args.steps, 1, substeps, dt, compile_only=True, label=f"{name} {n}")
       r.update(env=name, substeps=substeps, ctrl_dt=dt)
       b = r["program_bytes"]
       print(f"{name:13s} {n:6d} {r['compile_s']:9.1f} {'' if b is None else f'{b / 2**20:8.0f}':>8s} "
@@ -279,11 +291,11 @@ def main(argv=None) -> dict:
   for n in sizes:
     row = {}
     for name, (env, substeps, dt) in envs.items():
-      r = _time_env(env, n, args.steps, args.repeats, substeps, dt)
+      r = _time_env(env, n, args.steps, args.repeats, substeps, dt, label=f"{name} {n}")
       r.update(env=name, substeps=substeps, ctrl_dt=dt)
       row[name] = r
     for name, (env, substeps, dt, pol, val) in trainers.items():
-      r = _time_ppo(env, n, args.steps, args.repeats, substeps, dt, (pol, val))
+      r = _time_ppo(env, n, args.steps, args.repeats, substeps, dt, (pol, val), label=f"{name} {n}")
       r.update(env=name, substeps=substeps, ctrl_dt=dt, policy_hidden=list(pol), value_hidden=list(val))
       row[name] = r
     for name in tasks:

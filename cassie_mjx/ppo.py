@@ -133,6 +133,7 @@ class PPO:
     self._grad = gradients.loss_and_pgrad(loss, pmap_axis_name=AXIS, has_aux=True)
     self._running_statistics = running_statistics
     self._epoch = jax.pmap(self._epoch_fn, axis_name=AXIS, devices=self.devices, donate_argnums=0)
+    self._compiled_epoch = None  # self._epoch compiled for the state's shapes, at the first epoch
     self._reset = jax.pmap(self.env.reset, axis_name=AXIS, devices=self.devices)
     self._evaluator = None
 
@@ -313,18 +314,37 @@ class PPO:
   def epoch(self, state: LoopState) -> tuple[LoopState, dict[str, float]]:
     """One epoch (``steps_per_epoch`` env steps); the state passed in is
     consumed (its buffers are donated). Returns the new state and the
-    epoch's metrics (``training/...``, ``episode/...``)."""
+    epoch's metrics (``training/...``, ``episode/...``); the first epoch's
+    include ``training/compile_s``, the time its compilation took (or its
+    load from the persistent cache), which ``training/sps`` leaves out."""
+    state = _strong(state)
+    compile_s = None
+    if self._compiled_epoch is None:
+      # Compiled ahead of the call so that its time is known apart from the
+      # run's: ``training/sps`` is then the compiled epoch's speed, and a
+      # time budget estimates the next epoch without the compilation.
+      t = time.time()
+      self._compiled_epoch = self._epoch.lower(state).compile()
+      compile_s = time.time() - t
     t = time.time()
-    state, out = self._epoch(_strong(state))
+    state, out = self._compiled_epoch(state)
     out = jax.device_get(jax.tree.map(lambda x: x[0], out))
     dt = time.time() - t
     metrics = {f"training/{k}": float(v) for k, v in out["losses"].items()}
     metrics["training/sps"] = self.steps_per_epoch / max(dt, 1e-9)
+    if compile_s is not None:
+      metrics["training/compile_s"] = compile_s
     n = float(out["episodes"])
     metrics["episode/count"] = n
     if n > 0:
       metrics.update({f"episode/{k}": float(v) / n for k, v in out["episode_sums"].items()})
     return state, metrics
+
+  @property
+  def epoch_program(self):
+    """The compiled epoch (``jax.stages.Compiled``: its cost and memory
+    analyses), once the first epoch has run; None before."""
+    return self._compiled_epoch
 
   def evaluate(self, params, step: int) -> dict[str, float]:
     """Brax's evaluator (deterministic actions, ``num_eval_envs`` episodes),

@@ -291,6 +291,12 @@ class _Logger:
                     desc="train")
     self.last = start_step
 
+  def begin_epochs(self) -> None:
+    """The epochs start now: the set-up before (envs, first reset, restore)
+    does not count into the first epoch's time, from which a time budget
+    estimates the next."""
+    self.t_last = time.time()
+
   def __call__(self, step: int, metrics: dict) -> None:
     """One progress row: ``step`` counts from the start of the run (a
     resumed run goes on from its checkpoint's step)."""
@@ -313,8 +319,8 @@ class _Logger:
     self.bar.set_postfix(post)
     self.bar.update(max(0, step - self.last))
     now = time.time()
-    if step > self.last:
-      self.last_epoch = now - self.t_last
+    if step > self.last:  # the next epoch's estimate: this one's time without its compilation
+      self.last_epoch = now - self.t_last - scalars.get("training/compile_s", 0.0)
     self.t_last = now
     self.last = step
     if step <= self.start_step:
@@ -466,6 +472,8 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   try:
     if p.run_evals and start == 0 and p.num_evals > 1 and main_process:
       logger(0, trainer.evaluate(trainer.params(state), 0))
+    if logger is not None:
+      logger.begin_epochs()
     while step < p.num_timesteps:
       state, metrics = trainer.epoch(state)
       step += trainer.steps_per_epoch

@@ -4,6 +4,7 @@
     python scripts/training_episodes.py sampled  POLICY [--setup 2] [--episodes 128] [--steps 200]
     python scripts/training_episodes.py reset_cost [--setup 2] [--envs 32] [--steps 150]
     python scripts/training_episodes.py normalizer POLICY --prior-count N [--batch 163840] [--setup 2] [--episodes 64]
+    python scripts/training_episodes.py swap POLICY --with OTHER [--setup 2] [--episodes 64]
 
 ``wrappers``: the deterministic policy stepped through the training's own
 wrappers (``envs.base.wrap_for_training``: Brax's vmap or domain-
@@ -24,6 +25,11 @@ samples the normaliser has seen, e.g. a clone's ``distill.json`` samples;
 ``--batch``: one update's samples, 163840 in the GPU configs); prints the
 deterministic dodge rate on the evaluation's balls with the old and the
 merged normaliser, and how far the merge moves the network's inputs.
+``swap``: two policies of one network shape (e.g. a run before and after
+some PPO updates) with their weights and observation normalisers crossed:
+the deterministic dodge rate of each of the four pairs on the evaluation's
+balls, which tells whether a change in the rate came with the new weights
+or with the new normaliser.
 docs/high_level.md (sessions 12 and 13) quotes their output. Minutes on a 2-core CPU.
 """
 import argparse
@@ -173,6 +179,24 @@ def normalizer_shift(pol, setup: int, n: int, T: int, prior_count: int, batch: i
           "largest_input_shifts": {int(i): round(float(shift[i]), 3) for i in top}}
 
 
+def swap(pol_a, pol_b, setup: int, n: int, T: int) -> dict:
+  spec_a, ca = _load_tanh_normal(pol_a)
+  spec_b, cb = _load_tanh_normal(pol_b)
+  if spec_a != spec_b:
+    raise ValueError(f"swap needs two policies of one network: {pol_a} has {spec_a}, {pol_b} has {spec_b}")
+  env = dodge.Dodge(eval_dodge.report_protocol(eval_dodge.setup_config(setup)))
+  balls = _eval_balls(env, n)
+  both = np.concatenate([balls, balls])
+  norms = jax.tree.map(lambda a, b: jnp.concatenate([jnp.stack([a] * n), jnp.stack([b] * n)]),
+                       ca["normalizer"], cb["normalizer"])
+  out = {"a": str(pol_a), "b": str(pol_b), "setup": setup, "episodes": n, "steps": T}
+  for w, consts in (("a", ca), ("b", cb)):
+    d, _ = _play(env, _actor(spec_a, consts), both, np.zeros(2 * n), norms, T)
+    out[f"weights_{w}_normalizer_a"] = float(d[:n].mean())
+    out[f"weights_{w}_normalizer_b"] = float(d[n:].mean())
+  return out
+
+
 def reset_cost(setup: int, n: int, T: int) -> dict:
   env = dodge.Dodge(eval_dodge.setup_config(setup, ["env.low_level.randomization.enabled=false"]))
   out = {"setup": setup, "envs": n, "steps": T, "device": str(jax.devices()[0])}
@@ -203,7 +227,7 @@ def reset_cost(setup: int, n: int, T: int) -> dict:
 
 def main(argv=None):
   ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-  ap.add_argument("what", choices=("wrappers", "sampled", "reset_cost", "normalizer"))
+  ap.add_argument("what", choices=("wrappers", "sampled", "reset_cost", "normalizer", "swap"))
   ap.add_argument("policy", nargs="?", help="a π_H policy folder (network.json + params.msgpack) or a run "
                                             "directory (wrappers, sampled)")
   ap.add_argument("--setup", type=int, default=2)
@@ -212,6 +236,7 @@ def main(argv=None):
   ap.add_argument("--randomize", action="store_true", help="wrappers: the training's domain randomisation on")
   ap.add_argument("--prior-count", type=int, default=None, help="normalizer: samples behind the policy's normaliser")
   ap.add_argument("--batch", type=int, default=163840, help="normalizer: samples of one PPO update")
+  ap.add_argument("--with", dest="other", default=None, help="swap: the second policy folder or run directory")
   ap.add_argument("--out", default=None, help="also write the result here (JSON)")
   args = ap.parse_args(argv)
   if args.what == "reset_cost":
@@ -219,9 +244,15 @@ def main(argv=None):
   elif args.policy is None:
     ap.error(f"{args.what} needs a POLICY (a π_H policy folder or run directory)")
   else:
-    pol = pathlib.Path(args.policy)
-    pol = pol / "policy" if (pol / "policy" / "network.json").exists() else pol
-    if args.what == "wrappers":
+    def folder(path):
+      path = pathlib.Path(path)
+      return path / "policy" if (path / "policy" / "network.json").exists() else path
+    pol = folder(args.policy)
+    if args.what == "swap":
+      if args.other is None:
+        ap.error("swap needs --with OTHER (a second π_H policy folder or run directory)")
+      res = swap(pol, folder(args.other), args.setup, args.n or 64, args.steps or 200)
+    elif args.what == "wrappers":
       res = wrappers(pol, args.setup, args.n or 32, args.steps or 300, args.randomize)
     elif args.what == "sampled":
       res = sampled(pol, args.setup, args.n or 128, args.steps or 200)

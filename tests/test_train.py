@@ -3,6 +3,7 @@ resume; and the one-line errors for bad input."""
 
 import csv
 import pathlib
+import time
 
 import pytest
 import yaml
@@ -201,6 +202,20 @@ def test_logger_stops_at_target_and_budget(tmp_path):
   assert [int(r["step"]) for r in rows] == [10, 15, 25, 30]  # every row kept, columns merged
   assert rows[2]["episode/dodged"] == "0.95" and rows[2]["training/sps"] == "2.0"
   assert rows[-1]["eval/episode_dodged"] == "" and rows[-1]["training/sps"] == "1.0"
+  # The next epoch is estimated from this one's time without its
+  # compilation: 50 s into a 60-s budget, after an epoch of 45 s of which
+  # 40 s compiled, one more epoch (about 5 s) fits; without that it would not.
+  for compile_s, stops in ((40.0, False), (0.0, True)):
+    (tmp_path / str(compile_s)).mkdir()
+    log = training._Logger(tmp_path / str(compile_s), total=100, start_step=0, time_budget=60.0)
+    log.t0, log.t_last = time.time() - 50.0, time.time() - 45.0
+    try:
+      log(10, {"training/compile_s": compile_s} if compile_s else {})
+      stopped = False
+    except training.BudgetReached:
+      stopped = True
+    log.close()
+    assert stopped == stops, compile_s
   # Resumed from an older checkpoint (the newer one was lost): the rows of
   # the epochs that will run again are dropped.
   training._Logger(tmp_path, total=100, start_step=15).close()
@@ -299,9 +314,13 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
         assert a[k].tobytes() == b[k].tobytes(), (name, k)
   rows = list(csv.DictReader(open(run_dir / "progress.csv")))
   assert [int(r["step"]) for r in rows] == [640, 1280]  # no epoch logged twice
-  uninterrupted = {int(r["step"]): r for r in csv.DictReader(open(tiny_run / "progress.csv"))}[1280]
+  tiny_rows = {int(r["step"]): r for r in csv.DictReader(open(tiny_run / "progress.csv"))}
+  assert float(tiny_rows[640]["training/compile_s"]) > 0  # the first epoch compiled
+  uninterrupted = tiny_rows[1280]
   differ = {k for k in rows[-1] if rows[-1][k] != uninterrupted[k]}
-  assert differ <= {"wall_s", "training/sps"}, differ  # the same epoch, timed differently
+  # The same epoch, timed differently (and compiled again by the new process).
+  assert differ <= {"wall_s", "training/sps", "training/compile_s"}, differ
+  assert float(rows[-1]["training/compile_s"]) > 0 and uninterrupted["training/compile_s"] == ""
   # The exported policy is the one of the last checkpoint.
   saved = ppo_ckpt.load(str(after))
   exported = policy.load(run_dir / "policy")[1]
