@@ -368,6 +368,29 @@ class PPO:
         raise AssertionError("PPO state differs between devices")
 
 
+def with_constant_std(params, std: float, action_size: int):
+  """Brax PPO parameters (normaliser, policy, value) whose policy's action
+  std before the tanh is ``std`` in every state: the std half of the last
+  layer's outputs gets zero weights and the bias that Brax's tanh-normal
+  (softplus + 0.001) maps to ``std``. The mean half, the normaliser and
+  the value network are unchanged (``ppo.warm_start_std``)."""
+  from cassie_mjx import policy as policy_io  # pylint: disable=import-outside-toplevel
+  norm, pol, value = params
+  layers = pol["params"]
+  last = max(layers, key=lambda name: int(name.rpartition("_")[2]))
+  kernel, bias = np.asarray(layers[last]["kernel"]), np.asarray(layers[last]["bias"])
+  if kernel.shape[-1] != 2 * action_size:
+    raise ValueError(f"the policy's last layer {last!r} has {kernel.shape[-1]} outputs; a tanh-normal "
+                     f"head over {action_size} actions has {2 * action_size}")
+  if not std > policy_io.TANH_NORMAL_MIN_STD:
+    raise ValueError(f"std must be > {policy_io.TANH_NORMAL_MIN_STD}, got {std}")
+  kernel, bias = kernel.copy(), bias.copy()
+  kernel[..., action_size:] = 0.0
+  bias[action_size:] = np.log(np.expm1(std - policy_io.TANH_NORMAL_MIN_STD))  # softplus^-1
+  layers = {**layers, last: {**layers[last], "kernel": jnp.asarray(kernel), "bias": jnp.asarray(bias)}}
+  return norm, {**pol, "params": layers}, value
+
+
 def _strong(tree):
   """``tree`` with weakly typed arrays made strongly typed (same dtype). A
   leaf that an env or wrapper computes from a Python scalar can come out

@@ -27,7 +27,10 @@ weights, say. The networks must be the same sizes.
 
 ``--time-budget SECONDS`` stops a run cleanly after the last checkpoint that
 fits in the budget (and exports that policy): the way to use machines lent for
-a fixed time. An interrupted run (crash, kill) loses at most one epoch.
+a fixed time. The budget counts from the start of the run; the next epoch is
+estimated from the last one's time less its compilation
+(``training/compile_s``), so the first epoch's compile does not stop a run
+that has room for more. An interrupted run (crash, kill) loses at most one epoch.
 """
 
 from __future__ import annotations
@@ -82,6 +85,15 @@ class PPOConfig:
   # (docs/high_level.md, session 13). Keep it true where the run meets
   # states its warm start has not seen (a curriculum's next setup).
   update_normalizer: bool = True
+  # > 0: a warm start's (--init-from, a curriculum stage's) action std
+  # before the tanh is set to this, the same for every state (the std half
+  # of the policy's last layer: weights 0, bias to match); 0 keeps the
+  # warm start's. PPO optimises the sampled policy; a clone whose std is
+  # large beside its a_ref margin dodges far less sampled than
+  # deterministic (setup 3: 30.5 % against 60.2 %), and PPO's first epoch
+  # took its deterministic rate from 57.8 % to 34.4 % (docs/high_level.md,
+  # session 14). Not applied on --resume.
+  warm_start_std: float = 0.0
   # > 0: the normalised observation is clipped to [-obs_clip, obs_clip]
   # before the networks (0 = Brax's default, no clip). Protects the first
   # updates from inputs whose running std is still ~0 (docs/high_level.md).
@@ -124,6 +136,9 @@ class PPOConfig:
                        f"must be a multiple of ppo.num_envs ({self.num_envs})")
     if not self.init_noise_std > 0:
       raise ValueError(f"ppo.init_noise_std must be > 0, got {self.init_noise_std}")
+    if self.warm_start_std != 0 and not 0.01 <= self.warm_start_std <= 10:
+      raise ValueError(f"ppo.warm_start_std must be 0 (keep the warm start's std) or in [0.01, 10], "
+                       f"got {self.warm_start_std}")
     if self.obs_clip < 0:
       raise ValueError(f"ppo.obs_clip must be >= 0 (0 = no clip), got {self.obs_clip}")
     if self.keep_checkpoints < 1:
@@ -446,7 +461,11 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
             + (" and the optimiser" if held == "parameters" else "") + " start afresh")
   elif source is not None:
     try:
-      state = trainer.init(compat.load_ppo_params(source))
+      params = compat.load_ppo_params(source)
+      if p.warm_start_std > 0:
+        params = ppo.with_constant_std(params, p.warm_start_std, env.action_size)
+        print(f"warm start's action std set to {p.warm_start_std} (ppo.warm_start_std)")
+      state = trainer.init(params)
     except ValueError as e:
       raise cfgmod.ConfigError(f"warm start from {source}: {e} (a warm start needs the same task "
                                "observation and the same ppo.policy_hidden and ppo.value_hidden)") from None

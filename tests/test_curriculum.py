@@ -46,7 +46,8 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   """A real curriculum run: stage "a" is conftest's tiny run (finished), so
   only stages "b" and "c" train (PPO, tiny), each starting from the previous
   stage's last checkpoint, c with its observation normaliser held
-  (``ppo.update_normalizer: false``); a resume of the finished curriculum
+  (``ppo.update_normalizer: false``) and its action std reset
+  (``ppo.warm_start_std``); a resume of the finished curriculum
   trains nothing."""
   import shutil
   from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN, normalizer_count
@@ -56,7 +57,8 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   cur = tmp_path / "cur.yaml"
   stage = {"config": str(LOW_LEVEL_QUICKSTART)}
   cur.write_text(yaml.safe_dump({"run_name": "t", "stages": [dict(stage, name="a"), dict(stage, name="b"),
-                                                           dict(stage, name="c", set=["ppo.update_normalizer=false"])]}))
+                                                           dict(stage, name="c", set=["ppo.update_normalizer=false",
+                                                                                     "ppo.warm_start_std=0.2"])]}))
   one_epoch = ["--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2"]
   training.main([str(cur), "--run-dir", str(run)] + TINY_TRAIN + one_epoch)
   a, b, c = run / "a", run / "b", run / "c"
@@ -74,6 +76,16 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   np.testing.assert_array_equal(np.asarray(nc.mean), np.asarray(nb.mean))
   np.testing.assert_array_equal(np.asarray(nc.std), np.asarray(nb.std))
   assert any(not np.array_equal(x, y) for x, y in zip(jax.tree.leaves(pb), jax.tree.leaves(pc)))
+  # ... and with ppo.warm_start_std its action std started at 0.2 in every
+  # state: one epoch of 16 Adam steps later the std half of its last layer
+  # has near-zero weights and a bias still near softplus^-1(0.2 - 0.001).
+  def std_half(p):
+    last = p["params"][max(p["params"], key=lambda k: int(k.rpartition("_")[2]))]
+    n = last["bias"].shape[0] // 2
+    return np.asarray(last["kernel"])[:, n:], np.asarray(jax.nn.softplus(last["bias"][n:])) + 0.001
+  (kb, sb), (kc, sc) = std_half(pb), std_half(pc)
+  assert np.abs(kc).max() < 0.02 < np.abs(kb).max()
+  np.testing.assert_allclose(sc, 0.2, rtol=0.05)
   assert int(training.latest_checkpoint(a).name) == before  # a was not retrained
   assert (b / "policy" / "network.json").is_file()
   assert (run / "curves.png").is_file()  # both stages on one step axis

@@ -49,3 +49,26 @@ def test_obs_clip_bounds_the_network_input():
     policy_io.PolicySpec(observation_size=2, action_size=1, hidden=(4,), obs_clip=-1.0)
   with pytest.raises(ValueError, match="ppo.obs_clip must be >= 0"):
     training.PPOConfig(obs_clip=-1.0)
+
+
+def test_warm_start_std_sets_the_sampled_std_and_keeps_the_mean():
+  """ppo.warm_start_std: Brax's own tanh-normal sees the set std in every
+  state; the deterministic action, the normaliser and the value network
+  stay as they were."""
+  from cassie_mjx import ppo
+  net, params = _brax_params(6, 0.0)
+  params = (params[0], jax.tree.map(lambda x: x + 0.1, params[1]), params[2])  # the std half now varies
+  new = ppo.with_constant_std(params, 0.05, 3)
+  obs = jax.random.normal(jax.random.PRNGKey(3), (5, 6))
+  raw = lambda p: net.policy_network.apply(p[0], p[1], obs)  # noqa: E731
+  dist = net.parametric_action_distribution
+  scale = lambda p: dist.create_dist(raw(p)).scale  # noqa: E731  (softplus + min_std, Brax's code)
+  assert float(jnp.std(scale(params))) > 1e-4  # it varied with the state before
+  np.testing.assert_allclose(np.asarray(scale(new)), 0.05, rtol=1e-5)
+  np.testing.assert_allclose(np.asarray(raw(new)[:, :3]), np.asarray(raw(params)[:, :3]), atol=1e-6)
+  for a, b in zip(jax.tree.leaves((params[0], params[2])), jax.tree.leaves((new[0], new[2])), strict=True):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  with pytest.raises(ValueError, match="last layer 'hidden_2' has 6 outputs; a tanh-normal head over 4"):
+    ppo.with_constant_std(params, 0.05, 4)
+  with pytest.raises(ValueError, match=r"ppo.warm_start_std must be 0 .* or in \[0.01, 10\], got -1"):
+    training.PPOConfig(warm_start_std=-1.0)
