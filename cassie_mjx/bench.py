@@ -222,10 +222,15 @@ def humanoid_env():
   return env, env._n_frames, float(env.dt)  # pylint: disable=protected-access
 
 
+def device_name() -> str:
+  """The first device as every measurement file names it, e.g. ``gpu:NVIDIA H100 80GB HBM3``."""
+  dev = jax.devices()[0]
+  return f"{dev.platform}:{getattr(dev, 'device_kind', '')}"
+
+
 def _memory_only(args, sizes, tasks) -> dict:
   """``--compile-only``: each env row's compile time and program memory."""
-  dev = jax.devices()[0]
-  results = {"device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}", "jax": jax.__version__,
+  results = {"device": device_name(), "jax": jax.__version__,
              "compile_only": True, "rows": []}
   print(f"device {results['device']}  jax {jax.__version__}  (compile only: memory, no timing)", flush=True)
   print(f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'MiB':>8s} {'KiB/env':>8s}")
@@ -274,8 +279,7 @@ def main(argv=None) -> dict:
   if args.compile_only:
     return _memory_only(args, sizes, tasks)
 
-  dev = jax.devices()[0]
-  device = f"{dev.platform}:{getattr(dev, 'device_kind', '')}"
+  device = device_name()
   print(f"device {device}  jax {jax.__version__}  python {platform.python_version()}", flush=True)
   envs = {t: TASKS[t]() for t in tasks if t in TASKS}
   trainers = {t: PPO_TASKS[t][0]() + PPO_TASKS[t][1:] for t in tasks if t in PPO_TASKS}

@@ -153,6 +153,7 @@ def main(argv=None) -> dict:
   args = p.parse_args(argv)
   if args.envs < 1 or args.steps < 1 or args.chunk < 1:
     p.error(f"--envs, --steps and --chunk must be >= 1, got {args.envs}, {args.steps}, {args.chunk}")
+  from cassie_mjx import bench  # pylint: disable=import-outside-toplevel
   from cassie_mjx import config as cfgmod
   try:
     env, wrapped = make_env(args.config, args.envs, args.overrides, args.seed)
@@ -166,7 +167,7 @@ def main(argv=None) -> dict:
     except (FileNotFoundError, ValueError) as e:
       p.exit(2, f"{p.prog}: error: --policy {args.policy}: {e}\n")
   about = {"actions": args.policy, "config": str(args.config), "overrides": args.overrides,
-           "device": f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}",
+           "device": bench.device_name(),
            "jax": jax.__version__, "python": platform.python_version(), "seed": args.seed}
 
   def write(result):
