@@ -78,6 +78,12 @@ class MLP(nn.Module):
     return x
 
 
+def output_layer(layers) -> str:
+  """The name of an :class:`MLP`'s (or Brax's) output layer among its
+  ``hidden_i`` parameter groups: the highest ``i``."""
+  return max(layers, key=lambda name: int(name.rpartition("_")[2]))
+
+
 class TorchLSTMCell(nn.Module):
   """One LSTM layer with PyTorch's equations and parameter names
   (``weight_ih`` (4H, I), ``weight_hh`` (4H, H), ``bias_ih``, ``bias_hh``;

@@ -377,7 +377,7 @@ def with_constant_std(params, std: float, action_size: int):
   from cassie_mjx import policy as policy_io  # pylint: disable=import-outside-toplevel
   norm, pol, value = params
   layers = pol["params"]
-  last = max(layers, key=lambda name: int(name.rpartition("_")[2]))
+  last = policy_io.output_layer(layers)
   kernel, bias = np.asarray(layers[last]["kernel"]), np.asarray(layers[last]["bias"])
   if kernel.shape[-1] != 2 * action_size:
     raise ValueError(f"the policy's last layer {last!r} has {kernel.shape[-1]} outputs; a tanh-normal "

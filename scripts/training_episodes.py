@@ -99,6 +99,12 @@ def _actor(spec, consts):
   return act
 
 
+def _per_episode(n: int, *normalizers):
+  """One normaliser per episode: each of ``normalizers`` for ``n`` episodes
+  in turn (the layout ``_play`` takes)."""
+  return jax.tree.map(lambda *xs: jnp.concatenate([jnp.stack([x] * n) for x in xs]), *normalizers)
+
+
 def _play(env, act, balls, noise, normalizers, T: int):
   """Episode i of ``balls`` played with noise[i] and normalizers[i]: (dodged, mean std)."""
   def one(key, ball, noise, normalizer):
@@ -123,9 +129,8 @@ def sampled(pol, setup: int, n: int, T: int) -> dict:
   env = dodge.Dodge(eval_dodge.report_protocol(eval_dodge.setup_config(setup)))
   spec, consts = _load_tanh_normal(pol)
   balls = _eval_balls(env, n)
-  norms = jax.tree.map(lambda x: jnp.stack([x] * (2 * n)), consts["normalizer"])
   d, scale = _play(env, _actor(spec, consts), np.concatenate([balls, balls]),
-                   np.concatenate([np.zeros(n), np.ones(n)]), norms, T)
+                   np.concatenate([np.zeros(n), np.ones(n)]), _per_episode(2 * n, consts["normalizer"]), T)
   return {"policy": str(pol), "setup": setup, "episodes": n, "steps": T,
           "deterministic_dodged": float(d[:n].mean()), "sampled_dodged": float(d[n:].mean()),
           "mean_std_before_tanh": scale.mean(0).round(3).tolist()}
@@ -169,8 +174,7 @@ def normalizer_shift(pol, setup: int, n: int, T: int, prior_count: int, batch: i
   shift = np.abs(z_new - z_old).mean(0)
   env = dodge.Dodge(eval_dodge.report_protocol(eval_dodge.setup_config(setup)))
   balls = _eval_balls(env, n)
-  norms = jax.tree.map(lambda a, b: jnp.concatenate([jnp.stack([a] * n), jnp.stack([b] * n)]), old, merged)
-  d, _ = _play(env, act, np.concatenate([balls, balls]), np.zeros(2 * n), norms, T)
+  d, _ = _play(env, act, np.concatenate([balls, balls]), np.zeros(2 * n), _per_episode(n, old, merged), T)
   top = np.argsort(-shift)[:8]
   return {"policy": str(pol), "setup": setup, "episodes": n, "steps": T, "prior_count": prior_count,
           "batch": batch, "training_states": int(len(obs)),
@@ -187,8 +191,7 @@ def swap(pol_a, pol_b, setup: int, n: int, T: int) -> dict:
   env = dodge.Dodge(eval_dodge.report_protocol(eval_dodge.setup_config(setup)))
   balls = _eval_balls(env, n)
   both = np.concatenate([balls, balls])
-  norms = jax.tree.map(lambda a, b: jnp.concatenate([jnp.stack([a] * n), jnp.stack([b] * n)]),
-                       ca["normalizer"], cb["normalizer"])
+  norms = _per_episode(n, ca["normalizer"], cb["normalizer"])
   out = {"a": str(pol_a), "b": str(pol_b), "setup": setup, "episodes": n, "steps": T}
   for w, consts in (("a", ca), ("b", cb)):
     d, _ = _play(env, _actor(spec_a, consts), both, np.zeros(2 * n), norms, T)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from cassie_mjx import config, curriculum, training
+from cassie_mjx import config, curriculum, policy, training
 
 CONFIGS = training.DEFAULT_CONFIG.parent
 
@@ -80,7 +80,7 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   # state: one epoch of 16 Adam steps later the std half of its last layer
   # has near-zero weights and a bias still near softplus^-1(0.2 - 0.001).
   def std_half(p):
-    last = p["params"][max(p["params"], key=lambda k: int(k.rpartition("_")[2]))]
+    last = p["params"][policy.output_layer(p["params"])]
     n = last["bias"].shape[0] // 2
     return np.asarray(last["kernel"])[:, n:], np.asarray(jax.nn.softplus(last["bias"][n:])) + 0.001
   (kb, sb), (kc, sc) = std_half(pb), std_half(pc)
