@@ -19,11 +19,17 @@ Writes ``metrics.json`` and ``hop.png`` (pelvis and feet heights of one
 hop; achieved vs commanded velocity) into ``--out``; with ``--video`` also
 ``hop.gif`` and a five-frame ``hop_strip.png`` (offscreen rendering, see
 ``cassie_mjx.render``).
+
+The env is the default low-level task with what the policy's actions mean
+(action scale, command range, physics, the hop reference) taken from the
+folder's ``task.yaml`` (:func:`env_config_for`), so that a π_L trained
+with, e.g., ``env.jump.foot_placement`` is measured on its own reference.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pathlib
 import sys
@@ -35,7 +41,7 @@ import numpy as np
 
 from cassie_mjx import policy as policy_io
 from cassie_mjx import randomize, reference, robot
-from cassie_mjx.envs import low_level
+from cassie_mjx.envs import dodge, low_level
 
 TARGETS = {"stand_success": 0.99, "landing_success": 0.95, "five_success": 0.90, "velocity_error": 0.25}
 
@@ -138,11 +144,22 @@ def hop_metrics(env, traj, script, steps_per_s):
   }, v_cmd, v_achieved
 
 
+def env_config_for(policy_dir) -> low_level.LowLevelConfig:
+  """The evaluation's low-level config: the defaults (randomisation, pushes,
+  schedule), with ``dodge.MEANING_KEYS`` from the folder's ``task.yaml``
+  when it has one."""
+  cfg = low_level.LowLevelConfig()
+  trained = dodge.trained_low_level_config(policy_dir)
+  if trained is None:
+    return cfg
+  return dataclasses.replace(cfg, **{k: getattr(trained, k) for k in dodge.MEANING_KEYS})
+
+
 def evaluate(policy_dir, episodes: int = 100, seed: int = 0, out=None, env_config=None,
              video: bool = False, stand_time: float = 10.0, n_hops: int = 5) -> dict:
   """Runs the three protocols (``stand_time`` and ``n_hops`` are 10 s and 5
   in the reported figures; smaller values only for quick checks)."""
-  env = low_level.LowLevel(env_config or low_level.LowLevelConfig())
+  env = low_level.LowLevel(env_config or env_config_for(policy_dir))
   act = policy_io.load_frozen(policy_dir, observation_size=env.observation_size)
   sps = 1.0 / env.dt
   rng = np.random.default_rng(seed)

@@ -18,8 +18,15 @@ inverse kinematics of Cassie's leg with MuJoCo for the motor angles.
 * Commanded hop velocity (vx, vy) shapes the reference through a profile
   ``s(t)`` in [0, 1] (0 while crouching, rising during push-off, 1 in flight,
   back to 0 during landing): reference pelvis velocity ``v s(t)`` and
-  displacement ``v integral(s)``. The motor reference is the same for every
-  velocity (the policy's residual action adds the lean a fast hop needs).
+  displacement ``v integral(s)``. With ``foot_placement`` 0 (the default,
+  and the shipped π_L's reference) the motor reference is the same for every
+  velocity and the policy's residual action has to add the lean a moving
+  hop needs. With ``foot_placement`` g > 0 the feet are placed as a moving
+  hop places them: planted on the floor in stance while the pelvis travels
+  over them (behind the hip at take-off, ahead of it at touchdown), swung
+  between the two in flight; the offsets per m/s are scaled by g. The IK is
+  solved at +-1 m/s along x and along y, and the env interpolates the motor
+  angles piecewise linearly in (vx, vy) (``JumpReference.motor_delta``).
 
 Everything is computed once, in numpy, into fixed-size arrays that the
 jitted env indexes by phase (``JumpReference``).
@@ -55,11 +62,16 @@ class JumpConfig:
   # the pelvis then meets a foot instead of passing between the feet.
   stance_half_width: float = 0.10
   landing_speed_fraction: float = 0.3  # s(t) at the end of absorption
+  # Gain on the planted-foot offsets of a moving hop (module docstring):
+  # 0 = feet under the hips whatever the command, 1 = feet planted in stance.
+  foot_placement: float = 0.0
 
   def __post_init__(self):
     for f in dataclasses.fields(self):
-      if getattr(self, f.name) <= 0:
+      if f.name != "foot_placement" and getattr(self, f.name) <= 0:
         raise ValueError(f"jump.{f.name} must be > 0, got {getattr(self, f.name)}")
+    if not 0 <= self.foot_placement <= 1.5:
+      raise ValueError(f"jump.foot_placement must be in [0, 1.5], got {self.foot_placement}")
     if not self.crouch_height < self.stand_height:
       raise ValueError(f"jump.crouch_height ({self.crouch_height}) must be below "
                        f"jump.stand_height ({self.stand_height})")
@@ -74,7 +86,13 @@ class JumpReference:
   travel: np.ndarray  # (n,) integral of s(t) dt: horizontal displacement per (m/s)
   foot_z: np.ndarray  # (n,) foot-site height of both feet
   stance: np.ndarray  # (n,) 1 where the feet should be on the floor
-  motors: np.ndarray  # (n, 10) motor angle reference
+  motors: np.ndarray  # (n, 10) motor angle reference (hop in place)
+  # (n,) horizontal foot-site offset from the hip per m/s of command (planted
+  # feet; already scaled by ``foot_placement``)
+  foot_offset: np.ndarray
+  # (4, n, 10) motor angles at a command of +1, -1 m/s along x, then +1, -1
+  # along y, minus ``motors`` (zeros when ``foot_placement`` is 0)
+  motor_delta: np.ndarray
   stand_motors: np.ndarray  # (10,) standing motor reference
   qpos: np.ndarray  # (n, nq) whole-model pose of each row (pelvis at x = y = 0), for resets mid-hop
   qvel: np.ndarray  # (n, nv) its velocity (hop velocity excluded: it scales with the command)
@@ -198,13 +216,15 @@ class LegIK:
                        f"(error {np.linalg.norm(r[:3]) * 1e3:.1f} mm): out of reach?")
     return x
 
-  def motors_for_leg_length(self, length, half_width, x0=None):
+  def motors_for_leg_length(self, length, half_width, x0=None, offset=(0.0, 0.0)):
     """All 10 motor angles for both feet ``half_width`` either side of the
-    pelvis centre line, ``length`` (pelvis-to-foot-site) below the pelvis."""
+    pelvis centre line, ``length`` (pelvis-to-foot-site) below the pelvis,
+    both shifted horizontally by ``offset`` (x, y; pelvis frame)."""
     out, sol = [], {}
     for side, sign in (("left", 1.0), ("right", -1.0)):
-      y = sign * half_width
-      sol[side] = self.solve(side, np.array([0.0, y, -length]), None if x0 is None else x0[side])
+      y = sign * half_width + offset[1]
+      sol[side] = self.solve(side, np.array([offset[0], y, -length]),
+                             None if x0 is None else x0[side])
       roll, pitch, knee, foot = sol[side]
       out += [roll, 0.0, pitch, knee, foot]
     return np.array(out), sol
@@ -264,6 +284,23 @@ def _profiles(cfg: JumpConfig):
 FOOT_SITE_REST = 0.02  # foot-site height above the floor with the sole on it
 
 
+def _foot_offset(travel, flight):
+  """Foot-site offset from the hip (per m/s) of feet that stay where they
+  are on the floor while the pelvis travels ``travel``: planted at the
+  origin until take-off, swung (smoothly) in flight to where the pelvis
+  ends the hop, planted there from touchdown on."""
+  first, last = flight
+  end = travel[-1]
+  off = np.empty_like(travel)
+  off[:first] = -travel[:first]
+  take, land = -travel[first - 1], end - travel[last]
+  nf = last - first + 1
+  for k in range(nf):
+    off[first + k] = take + (land - take) * _smooth((k + 1) / nf)
+  off[last + 1:] = end - travel[last + 1:]
+  return off
+
+
 @functools.lru_cache(maxsize=8)
 def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "default") -> JumpReference:
   """Builds the hop reference (cached per config)."""
@@ -272,11 +309,22 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
   ik = LegIK(scene.make_model())
   z, vz, s, travel, fz, stance, flight = _profiles(cfg)
   hw = cfg.stance_half_width
-  motors, poses, x0 = [], [], None
+  motors, poses, sols, x0 = [], [], [], None
   for zi, fi in zip(z, fz):
     m, x0 = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), hw, x0)
     motors.append(m)
+    sols.append(x0)
     poses.append(ik.qpos_for(x0, zi))
+  motors = np.array(motors)
+  offset = cfg.foot_placement * _foot_offset(travel, flight)
+  delta = np.zeros((4,) + motors.shape)
+  if cfg.foot_placement > 0:
+    for d, (ax, sign) in enumerate(((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0))):
+      for i, (zi, fi) in enumerate(zip(z, fz)):
+        xy = np.zeros(2)
+        xy[ax] = sign * offset[i]
+        m, _ = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), hw, sols[i], offset=xy)
+        delta[d, i] = m - motors[i]
   stand, sol = ik.motors_for_leg_length(cfg.stand_height - FOOT_SITE_REST, hw)
   poses = np.array(poses)
   # Central differences of the poses (one-sided at the ends) = joint velocities.
@@ -286,6 +334,7 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
     a, b = max(i - 1, 0), min(i + 1, len(poses) - 1)
     mujoco.mj_differentiatePos(model, vel[i], (b - a) * cfg.ctrl_dt, poses[a], poses[b])
   return JumpReference(pelvis_z=z, pelvis_vz=vz, speed=s, travel=travel, foot_z=FOOT_SITE_REST + fz,
-                       stance=stance, motors=np.array(motors), stand_motors=stand,
+                       stance=stance, motors=motors, foot_offset=offset, motor_delta=delta,
+                       stand_motors=stand,
                        qpos=poses, qvel=vel, stand_qpos=ik.qpos_for(sol, cfg.stand_height),
                        stand_height=cfg.stand_height, flight=flight)

@@ -44,6 +44,57 @@ def test_jump_config_validation():
     reference.JumpConfig(crouch_height=1.2)
   with pytest.raises(ValueError, match="jump.flight_time"):
     reference.JumpConfig(flight_time=0.0)
+  with pytest.raises(ValueError, match=r"jump.foot_placement must be in \[0, 1.5\], got -0.1"):
+    reference.JumpConfig(foot_placement=-0.1)
+
+
+def test_default_reference_has_no_velocity_lean(ref):
+  assert not ref.motor_delta.any() and not ref.foot_offset.any()
+
+
+@pytest.fixture(scope="module")
+def placed_ref():
+  return reference.make_jump_reference(reference.JumpConfig(foot_placement=1.0))
+
+
+def test_foot_placement_keeps_the_feet_planted_in_stance(placed_ref):
+  """With foot_placement 1 the stance feet stay where they are on the
+  floor while the pelvis travels (per m/s of command): at the origin up to
+  take-off, at the hop's end point from touchdown on; and forward kinematics
+  of the leaning motor angles puts each foot site there (x and y commands,
+  both signs), at the in-place hop's height."""
+  ref = placed_ref
+  first, last = ref.flight
+  np.testing.assert_allclose((ref.travel + ref.foot_offset)[:first], 0.0, atol=1e-9)
+  np.testing.assert_allclose((ref.travel + ref.foot_offset)[last + 1:], ref.travel[-1], atol=1e-9)
+  assert ref.foot_offset[first - 1] < -0.1 and ref.foot_offset[last] > 0.1  # behind, then ahead
+  ik = reference.LegIK(scene.make_model())
+  hw = reference.JumpConfig().stance_half_width
+  for d, (ax, sign) in enumerate(((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0))):
+    for t in (first - 1, (first + last) // 2, last, ref.n - 8):
+      x = ref.motors[t] + ref.motor_delta[d, t]
+      for side, base_i, y0 in (("left", 0, hw), ("right", 5, -hw)):
+        q = ik._set(side, ik.home, x[[base_i, base_i + 2, base_i + 3, base_i + 4]])  # pylint: disable=protected-access
+        ik._fk(q)  # pylint: disable=protected-access
+        foot = ik.d.site_xpos[ik.site[side]] - q[0:3]
+        want = np.array([0.0, y0, -(ref.pelvis_z[t] - ref.foot_z[t])])
+        want[ax] += sign * ref.foot_offset[t]
+        np.testing.assert_allclose(foot, want, atol=2e-3, err_msg=f"{side} foot, row {t}, command {d}")
+
+
+def test_env_reference_motors_follow_the_command(placed_ref):
+  """The env's motor reference is the in-place hop's plus the lean,
+  piecewise linear in (vx, vy); standing rows and foot_placement 0 have none."""
+  env = low_level.LowLevel(low_level.LowLevelConfig(jump=reference.JumpConfig(foot_placement=1.0)))
+  row = placed_ref.flight[0] - 1
+  m0 = placed_ref.motors[row]
+  got = env.ref_motors(row, jnp.array([0.5, -0.25]))
+  want = m0 + 0.5 * placed_ref.motor_delta[0, row] + 0.25 * placed_ref.motor_delta[3, row]
+  np.testing.assert_allclose(got, want, atol=1e-6)
+  stand = env.n_jump
+  np.testing.assert_allclose(env.ref_motors(stand, jnp.array([1.0, 1.0])), placed_ref.stand_motors, atol=1e-6)
+  plain = low_level.LowLevel()
+  np.testing.assert_allclose(plain.ref_motors(row, jnp.array([1.0, 1.0])), m0, atol=1e-6)
 
 
 @pytest.fixture(scope="module")

@@ -125,6 +125,9 @@ class LowLevel(base.CassieEnv):
     self._r_foot = jnp.asarray(np.append(ref.foot_z, reference.FOOT_SITE_REST))
     self._r_stance = jnp.asarray(np.append(ref.stance, 1.0))
     self._r_motors = jnp.asarray(np.vstack([ref.motors, ref.stand_motors]))
+    # Velocity-dependent motor change (+x, -x, +y, -y), zero on the standing row.
+    self._placement = config.jump.foot_placement > 0
+    self._r_dmotors = jnp.asarray(np.concatenate([ref.motor_delta, np.zeros((4, 1, 10))], axis=1))
     self._r_qpos = jnp.asarray(np.vstack([ref.qpos, ref.stand_qpos]))
     self._r_qvel = jnp.asarray(np.vstack([ref.qvel, np.zeros(ref.qvel.shape[1])]))
     self.n_jump = n
@@ -133,6 +136,17 @@ class LowLevel(base.CassieEnv):
     self._gap = (int(round(config.stand_gap[0] / self.dt)), int(round(config.stand_gap[1] / self.dt)))
 
   # -- reference ------------------------------------------------------------
+  def ref_motors(self, row, cmd_v):
+    """Motor angle reference of ``row`` for a hop commanded at ``cmd_v``:
+    the in-place hop's angles plus, with ``jump.foot_placement`` > 0, the
+    planted-foot lean, piecewise linear in vx and vy."""
+    m = self._r_motors[row]
+    if not self._placement:
+      return m
+    w = jnp.stack([jnp.maximum(cmd_v[0], 0.0), jnp.maximum(-cmd_v[0], 0.0),
+                   jnp.maximum(cmd_v[1], 0.0), jnp.maximum(-cmd_v[1], 0.0)])
+    return m + jnp.einsum("k,kj->j", w, self._r_dmotors[:, row])
+
   def _row(self, mode, phase, k):
     """Reference row ``k`` steps ahead (standing row when not hopping)."""
     idx = jnp.where(mode > 0, jnp.minimum(phase + k, self.n_jump), self.n_jump)
@@ -148,7 +162,7 @@ class LowLevel(base.CassieEnv):
     phase = i.astype(jnp.float32) / self.n_jump
     return jnp.concatenate([
         jnp.stack([self._r_z[i], self._r_vz[i], v[0], v[1], self._r_foot[i], self._r_stance[i],
-                   hopping, phase]), info["cmd_v"] * hopping, self._r_motors[i]])
+                   hopping, phase]), info["cmd_v"] * hopping, self.ref_motors(i, info["cmd_v"])])
 
   # -- Brax API ---------------------------------------------------------------
   def reset(self, rng: jax.Array) -> base.State:
@@ -242,7 +256,7 @@ class LowLevel(base.CassieEnv):
 
     action = jnp.clip(action, -1.0, 1.0)
     row = self._row(mode, phase, 1)
-    targets = self._r_motors[row] + cfg.action_scale * action
+    targets = self.ref_motors(row, cmd_v) + cfg.action_scale * action
     rng, k_push, k_pf, k_noise = jax.random.split(info["rng"], 4)
     push_on = jax.random.uniform(k_push) < cfg.push_prob
     pf = jax.random.uniform(k_pf, (2,), minval=-cfg.push_force, maxval=cfg.push_force)
@@ -305,7 +319,7 @@ class LowLevel(base.CassieEnv):
     across = -s * rel[:, 0] + c * rel[:, 1]
     hw = self.config.jump.stance_half_width
     return {
-        "motor_pos": jnp.exp(-4.0 * jnp.sum(jnp.square(mp - self._r_motors[row]))),
+        "motor_pos": jnp.exp(-4.0 * jnp.sum(jnp.square(mp - self.ref_motors(row, info["cmd_v"])))),
         "pelvis_height": jnp.exp(-40.0 * jnp.square(z - self._r_z[row])),
         "pelvis_vel": jnp.exp(-3.0 * jnp.sum(jnp.square(vel[0:2] - v_ref))
                               - 1.0 * jnp.square(vel[2] - self._r_vz[row])),
