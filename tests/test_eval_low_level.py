@@ -42,3 +42,18 @@ def test_wrong_policy_size_is_refused(tmp_path):
                                                  "params": params})
   with pytest.raises(ValueError, match="expects observations of size 50"):
     eval_low_level.evaluate(path, episodes=1)
+
+
+def test_evaluation_takes_the_action_meaning_from_the_policy_folder(random_policy, tmp_path):
+  """A π_L trained with a leaning reference (task.yaml: jump.foot_placement)
+  is evaluated on that reference; the protocol's randomisation and pushes
+  stay the evaluation's defaults, whatever the training used."""
+  import shutil  # pylint: disable=import-outside-toplevel
+  folder = tmp_path / "leaning"
+  shutil.copytree(random_policy, folder)
+  (folder / "task.yaml").write_text(
+      "task: low_level\nenv:\n  jump:\n    foot_placement: 1.0\n  push_force: 5.0\n")
+  cfg = eval_low_level.env_config_for(folder)
+  assert cfg.jump.foot_placement == 1.0
+  assert cfg.push_force == low_level.LowLevelConfig().push_force
+  assert eval_low_level.env_config_for(random_policy) == low_level.LowLevelConfig()
