@@ -11,7 +11,9 @@ randomisation and pushes as configured in the low-level task):
   sole's highest point during the hop), flight time (both soles > 1 cm
   above the floor), landing success (no fall up to 1 s after touchdown),
   achieved hop velocity (pelvis displacement over the hop / the reference's
-  travel per unit velocity) against the command.
+  travel per unit velocity) against the command: the mean error and the
+  gain (slope of achieved over commanded, per axis; 1 = follows, 0 = hops
+  on the spot).
 * ``five``   -- five hops in a row, standing U[0.5, 2] s between them;
   success = all five hops done and no fall.
 
@@ -141,6 +143,10 @@ def hop_metrics(env, traj, script, steps_per_s):
       "flight_time_s": {"mean": float(flight_time.mean())},
       "velocity_error": float(err[ok].mean()) if ok.any() else float("nan"),
       "velocity_samples": int(ok.sum()),
+      # Least-squares slope of the achieved over the commanded velocity, per
+      # axis (x, y): 1 follows the command, 0 hops on the spot.
+      "velocity_gain": [float(np.polyfit(v_cmd[ok, i], v_achieved[ok, i], 1)[0]) if ok.sum() > 1
+                        else float("nan") for i in range(2)],
   }, v_cmd, v_achieved
 
 

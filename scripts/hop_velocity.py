@@ -33,13 +33,13 @@ def measure(policy_dir, foot_placement=None, episodes: int = 48, seed: int = 0) 
   sps = 1.0 / env.dt
   script = eval_low_level._script("hop", episodes, np.random.default_rng(seed), sps, env.n_jump)  # pylint: disable=protected-access
   traj = eval_low_level.rollout(env, act, script, seed)
-  hop, v_cmd, v_ach = eval_low_level.hop_metrics(env, traj, script, sps)
+  hop, v_cmd, _ = eval_low_level.hop_metrics(env, traj, script, sps)
   start, (first, last) = int(sps), env.ref.flight
   travel = np.concatenate([[0.0], env.ref.travel])  # displacement per m/s after k steps of the hop
   phases = {"push": (0, first), "flight": (first, last + 1), "landing": (last + 1, env.n_jump)}
   out = {"foot_placement": cfg.jump.foot_placement, "episodes": episodes,
          "velocity_error": hop["velocity_error"], "landing_success": hop["landing_success"],
-         "slope_whole_hop": [float(np.polyfit(v_cmd[:, i], v_ach[:, i], 1)[0]) for i in range(2)],
+         "slope_whole_hop": hop["velocity_gain"],  # hops that did not fall
          "phases": {}}
   for name, (a, b) in phases.items():
     d = traj["xy"][:, start - 1 + b] - traj["xy"][:, start - 1 + a]

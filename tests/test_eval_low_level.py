@@ -57,3 +57,25 @@ def test_evaluation_takes_the_action_meaning_from_the_policy_folder(random_polic
   assert cfg.jump.foot_placement == 1.0
   assert cfg.push_force == low_level.LowLevelConfig().push_force
   assert eval_low_level.env_config_for(random_policy) == low_level.LowLevelConfig()
+
+
+@pytest.mark.parametrize("follow", [1.0, 0.5, 0.0])
+def test_hop_velocity_figures_on_a_known_trajectory(follow):
+  """hop_metrics on a pelvis path that travels ``follow`` x the commanded
+  reference displacement: the gain is ``follow`` on both axes and the mean
+  error is (1 - follow) x the mean commanded speed."""
+  env = low_level.LowLevel()
+  sps = 1.0 / env.dt
+  n = 16
+  script = eval_low_level._script("hop", n, np.random.default_rng(3), sps, env.n_jump)  # pylint: disable=protected-access
+  T, start = script.shape[1], int(sps)
+  v = script[:, start, 1:]
+  travel = np.concatenate([np.zeros(start), env.ref.travel, np.full(T - start - env.n_jump, env.ref.travel[-1])])
+  traj = {"xy": follow * travel[None, :, None] * v[:, None, :], "fall": np.zeros((n, T)),
+          "feet": np.full((n, T, 2), 0.1)}
+  res, v_cmd, v_ach = eval_low_level.hop_metrics(env, traj, script, sps)
+  np.testing.assert_allclose(v_cmd, v)
+  np.testing.assert_allclose(v_ach, follow * v, atol=1e-6)
+  np.testing.assert_allclose(res["velocity_gain"], [follow, follow], atol=1e-6)
+  assert res["velocity_error"] == pytest.approx((1 - follow) * np.linalg.norm(v, axis=1).mean(), abs=1e-6)
+  assert res["velocity_samples"] == n and res["landing_success"] == 1.0
