@@ -93,6 +93,9 @@ class JumpReference:
   # (4, n, 10) motor angles at a command of +1, -1 m/s along x, then +1, -1
   # along y, minus ``motors`` (zeros when ``foot_placement`` is 0)
   motor_delta: np.ndarray
+  # (4, n, nq) the same for the whole-model pose ``qpos`` (legs only; for
+  # resets mid-hop on the leaning reference)
+  qpos_delta: np.ndarray
   stand_motors: np.ndarray  # (10,) standing motor reference
   qpos: np.ndarray  # (n, nq) whole-model pose of each row (pelvis at x = y = 0), for resets mid-hop
   qvel: np.ndarray  # (n, nv) its velocity (hop velocity excluded: it scales with the command)
@@ -318,13 +321,15 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
   motors = np.array(motors)
   offset = cfg.foot_placement * _foot_offset(travel, flight)
   delta = np.zeros((4,) + motors.shape)
+  qdelta = np.zeros((4, len(poses), len(poses[0])))
   if cfg.foot_placement > 0:
     for d, (ax, sign) in enumerate(((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0))):
       for i, (zi, fi) in enumerate(zip(z, fz)):
         xy = np.zeros(2)
         xy[ax] = sign * offset[i]
-        m, _ = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), hw, sols[i], offset=xy)
+        m, sol_d = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), hw, sols[i], offset=xy)
         delta[d, i] = m - motors[i]
+        qdelta[d, i] = ik.qpos_for(sol_d, zi) - poses[i]
   stand, sol = ik.motors_for_leg_length(cfg.stand_height - FOOT_SITE_REST, hw)
   poses = np.array(poses)
   # Central differences of the poses (one-sided at the ends) = joint velocities.
@@ -335,6 +340,7 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
     mujoco.mj_differentiatePos(model, vel[i], (b - a) * cfg.ctrl_dt, poses[a], poses[b])
   return JumpReference(pelvis_z=z, pelvis_vz=vz, speed=s, travel=travel, foot_z=FOOT_SITE_REST + fz,
                        stance=stance, motors=motors, foot_offset=offset, motor_delta=delta,
+                       qpos_delta=qdelta,
                        stand_motors=stand,
                        qpos=poses, qvel=vel, stand_qpos=ik.qpos_for(sol, cfg.stand_height),
                        stand_height=cfg.stand_height, flight=flight)

@@ -95,6 +95,20 @@ def test_env_reference_motors_follow_the_command(placed_ref):
   np.testing.assert_allclose(env.ref_motors(stand, jnp.array([1.0, 1.0])), placed_ref.stand_motors, atol=1e-6)
   plain = low_level.LowLevel()
   np.testing.assert_allclose(plain.ref_motors(row, jnp.array([1.0, 1.0])), m0, atol=1e-6)
+  # A mid-hop reset on the leaning reference starts from the leaning pose:
+  # at take-off under a (1, 0) command both feet are planted behind the hip.
+  import mujoco  # pylint: disable=import-outside-toplevel
+  m = scene.make_model()
+  d = mujoco.MjData(m)
+  lay = robot.Layout.from_model(m)
+  hw = reference.JumpConfig().stance_half_width
+  d.qpos[:] = np.asarray(env.ref_qpos(row, jnp.array([1.0, 0.0])))
+  mujoco.mj_kinematics(m, d)
+  feet = d.site_xpos[lay.foot_sites] - d.qpos[0:3]
+  np.testing.assert_allclose(feet[:, 0], placed_ref.foot_offset[row], atol=3e-3)
+  np.testing.assert_allclose(feet[:, 1], [hw, -hw], atol=3e-3)
+  np.testing.assert_allclose(feet[:, 2], placed_ref.foot_z[row] - placed_ref.pelvis_z[row], atol=3e-3)
+  np.testing.assert_allclose(env.ref_qpos(stand, jnp.array([1.0, 1.0])), placed_ref.stand_qpos, atol=1e-6)
 
 
 @pytest.fixture(scope="module")

@@ -128,6 +128,7 @@ class LowLevel(base.CassieEnv):
     # Velocity-dependent motor change (+x, -x, +y, -y), zero on the standing row.
     self._placement = config.jump.foot_placement > 0
     self._r_dmotors = jnp.asarray(np.concatenate([ref.motor_delta, np.zeros((4, 1, 10))], axis=1))
+    self._r_dqpos = jnp.asarray(np.concatenate([ref.qpos_delta, np.zeros((4, 1, ref.qpos.shape[1]))], axis=1))
     self._r_qpos = jnp.asarray(np.vstack([ref.qpos, ref.stand_qpos]))
     self._r_qvel = jnp.asarray(np.vstack([ref.qvel, np.zeros(ref.qvel.shape[1])]))
     self.n_jump = n
@@ -143,9 +144,21 @@ class LowLevel(base.CassieEnv):
     m = self._r_motors[row]
     if not self._placement:
       return m
-    w = jnp.stack([jnp.maximum(cmd_v[0], 0.0), jnp.maximum(-cmd_v[0], 0.0),
-                   jnp.maximum(cmd_v[1], 0.0), jnp.maximum(-cmd_v[1], 0.0)])
-    return m + jnp.einsum("k,kj->j", w, self._r_dmotors[:, row])
+    return m + jnp.einsum("k,kj->j", self._lean_weights(cmd_v), self._r_dmotors[:, row])
+
+  def ref_qpos(self, row, cmd_v):
+    """Whole-model pose of ``row`` (the start of a mid-hop reset) for a hop
+    commanded at ``cmd_v``, leaning like :meth:`ref_motors`."""
+    q = self._r_qpos[row]
+    if not self._placement:
+      return q
+    return q + jnp.einsum("k,kj->j", self._lean_weights(cmd_v), self._r_dqpos[:, row])
+
+  @staticmethod
+  def _lean_weights(cmd_v):
+    """Weights of the +x, -x, +y, -y leans for a command (piecewise linear)."""
+    return jnp.stack([jnp.maximum(cmd_v[0], 0.0), jnp.maximum(-cmd_v[0], 0.0),
+                      jnp.maximum(cmd_v[1], 0.0), jnp.maximum(-cmd_v[1], 0.0)])
 
   def _row(self, mode, phase, k):
     """Reference row ``k`` steps ahead (standing row when not hopping)."""
@@ -187,7 +200,7 @@ class LowLevel(base.CassieEnv):
     lay = self.layout
     rng, k_q, k_gap, k_noise = jax.random.split(rng, 4)
     hop = row < self.n_jump
-    qpos = self._r_qpos[row]
+    qpos = self.ref_qpos(row, cmd_v * hop)
     qpos = qpos.at[lay.motor_qpos].add(0.02 * jax.random.normal(k_q, (10,)))
     qvel = self._r_qvel[row].at[0:2].set(cmd_v * self._r_s[row])
     data = self.init_data(qpos, qvel)
