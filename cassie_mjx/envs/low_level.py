@@ -141,24 +141,21 @@ class LowLevel(base.CassieEnv):
     """Motor angle reference of ``row`` for a hop commanded at ``cmd_v``:
     the in-place hop's angles plus, with ``jump.foot_placement`` > 0, the
     planted-foot lean, piecewise linear in vx and vy."""
-    m = self._r_motors[row]
-    if not self._placement:
-      return m
-    return m + jnp.einsum("k,kj->j", self._lean_weights(cmd_v), self._r_dmotors[:, row])
+    return self._leaning(self._r_motors, self._r_dmotors, row, cmd_v)
 
   def ref_qpos(self, row, cmd_v):
     """Whole-model pose of ``row`` (the start of a mid-hop reset) for a hop
     commanded at ``cmd_v``, leaning like :meth:`ref_motors`."""
-    q = self._r_qpos[row]
-    if not self._placement:
-      return q
-    return q + jnp.einsum("k,kj->j", self._lean_weights(cmd_v), self._r_dqpos[:, row])
+    return self._leaning(self._r_qpos, self._r_dqpos, row, cmd_v)
 
-  @staticmethod
-  def _lean_weights(cmd_v):
-    """Weights of the +x, -x, +y, -y leans for a command (piecewise linear)."""
-    return jnp.stack([jnp.maximum(cmd_v[0], 0.0), jnp.maximum(-cmd_v[0], 0.0),
-                      jnp.maximum(cmd_v[1], 0.0), jnp.maximum(-cmd_v[1], 0.0)])
+  def _leaning(self, table, delta, row, cmd_v):
+    """``table[row]`` plus the lean of ``delta`` (+x, -x, +y, -y at 1 m/s)
+    weighted piecewise linearly by ``cmd_v``."""
+    if not self._placement:
+      return table[row]
+    w = jnp.stack([jnp.maximum(cmd_v[0], 0.0), jnp.maximum(-cmd_v[0], 0.0),
+                   jnp.maximum(cmd_v[1], 0.0), jnp.maximum(-cmd_v[1], 0.0)])
+    return table[row] + jnp.einsum("k,kj->j", w, delta[:, row])
 
   def _row(self, mode, phase, k):
     """Reference row ``k`` steps ahead (standing row when not hopping)."""
