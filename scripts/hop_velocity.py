@@ -56,6 +56,8 @@ def main():
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--out", default=None)
   args = ap.parse_args()
+  if args.episodes < 2:
+    ap.error(f"--episodes must be >= 2 (a slope needs two hops), got {args.episodes}")
   res = [measure(args.policy, fp, args.episodes, args.seed) for fp in (args.foot_placement or [None])]
   for r in res:
     print(json.dumps(r), flush=True)
