@@ -43,7 +43,7 @@ import numpy as np
 
 from cassie_mjx import policy as policy_io
 from cassie_mjx import randomize, reference, robot
-from cassie_mjx.envs import dodge, low_level
+from cassie_mjx.envs import low_level
 
 TARGETS = {"stand_success": 0.99, "landing_success": 0.95, "five_success": 0.90, "velocity_error": 0.25}
 
@@ -152,13 +152,13 @@ def hop_metrics(env, traj, script, steps_per_s):
 
 def env_config_for(policy_dir) -> low_level.LowLevelConfig:
   """The evaluation's low-level config: the defaults (randomisation, pushes,
-  schedule), with ``dodge.MEANING_KEYS`` from the folder's ``task.yaml``
+  schedule), with ``low_level.MEANING_KEYS`` from the folder's ``task.yaml``
   when it has one."""
   cfg = low_level.LowLevelConfig()
-  trained = dodge.trained_low_level_config(policy_dir)
+  trained = low_level.trained_config(policy_dir)
   if trained is None:
     return cfg
-  return dataclasses.replace(cfg, **{k: getattr(trained, k) for k in dodge.MEANING_KEYS})
+  return dataclasses.replace(cfg, **{k: getattr(trained, k) for k in low_level.MEANING_KEYS})
 
 
 def evaluate(policy_dir, episodes: int = 100, seed: int = 0, out=None, env_config=None,

@@ -36,6 +36,43 @@ ACTIVATIONS: dict[str, Callable] = {"swish": nn.swish, "silu": nn.swish, "relu":
                                     "tanh": jnp.tanh, "elu": nn.elu}
 
 
+ASSETS = pathlib.Path(__file__).resolve().parent / "assets" / "policies"
+# A policy folder shipped in the package is named "shipped:<folder>" in
+# configs, so that a run's config.yaml and an exported task.yaml read the
+# same on every machine (not the absolute path of one checkout).
+SHIPPED = "shipped:"
+
+
+def folder(name) -> pathlib.Path:
+  """The folder a policy name (e.g. a ``low_level_policy`` value) names:
+  ``"shipped:<name>"`` is ``cassie_mjx/assets/policies/<name>``; anything
+  else is a path."""
+  name = str(name)
+  return ASSETS / name[len(SHIPPED):] if name.startswith(SHIPPED) else pathlib.Path(name)
+
+
+def portable_name(name) -> str:
+  """``name`` as configs store it: a folder inside the package's shipped
+  policies becomes ``"shipped:<name>"``. So does the absolute path of a
+  shipped folder in another checkout (a config.yaml written on another
+  machine, e.g. the GPU one) when that path no longer exists here."""
+  name = str(name)
+  if name.startswith(SHIPPED):
+    return name
+  path = pathlib.Path(name)
+  try:
+    rel = path.resolve().relative_to(ASSETS)
+  except ValueError:
+    rel = None
+  if rel is not None and len(rel.parts) == 1:
+    return SHIPPED + rel.parts[0]
+  parts = path.parts
+  if (not path.exists() and len(parts) >= 4 and parts[-4:-1] == ("cassie_mjx", "assets", "policies")
+      and (ASSETS / parts[-1] / "network.json").is_file()):
+    return SHIPPED + parts[-1]
+  return name
+
+
 @dataclasses.dataclass(frozen=True)
 class PolicySpec:
   observation_size: int

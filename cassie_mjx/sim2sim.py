@@ -193,7 +193,7 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
       if s.done:
         break
   agree = np.mean(np.all(np.stack(mjx_out) == c_out, axis=0))
-  return {"low_level_policy": dodge.portable_policy_name(policy_dir), "high_level": str(high_level), "setup": setup,
+  return {"low_level_policy": policy_io.portable_name(policy_dir), "high_level": str(high_level), "setup": setup,
           "episodes": episodes, "seconds": T * env.dt, "seed": seed, "device": str(jax.devices()[0]),
           "mjx": _outcomes(*mjx_out), "c_mujoco": _outcomes(*c_out), "same_outcome": float(agree)}
 

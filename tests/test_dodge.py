@@ -200,13 +200,13 @@ def test_config_errors_name_the_key(pi_low):
 def test_shipped_low_level_policy_is_named_portably(pi_low):
   """Configs name the package's π_L "shipped:low_level", never the absolute
   path of one checkout, so a run's config.yaml reads the same elsewhere."""
-  shipped = dodge.ASSETS / "low_level"
-  assert dodge.portable_policy_name(str(shipped)) == "shipped:low_level"
+  shipped = policy.ASSETS / "low_level"
+  assert policy.portable_name(str(shipped)) == "shipped:low_level"
   assert dodge.DodgeConfig(low_level_policy=str(shipped)).low_level_policy == "shipped:low_level"
   # The absolute path written on another machine (a GPU run's config.yaml).
-  assert dodge.portable_policy_name("/elsewhere/repo/cassie_mjx/assets/policies/low_level") == "shipped:low_level"
-  assert dodge.portable_policy_name(pi_low) == pi_low  # a user's folder stays a path
-  assert dodge.policy_dir("shipped:low_level") == shipped
+  assert policy.portable_name("/elsewhere/repo/cassie_mjx/assets/policies/low_level") == "shipped:low_level"
+  assert policy.portable_name(pi_low) == pi_low  # a user's folder stays a path
+  assert policy.folder("shipped:low_level") == shipped
   with pytest.raises(ValueError, match="no policy folder .* at shipped:nothing"):
     dodge.DodgeConfig(low_level_policy="shipped:nothing")
 

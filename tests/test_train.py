@@ -226,7 +226,7 @@ def test_default_quickstart_uses_the_shipped_low_level_policy():
   cfg, env_cfg = training.resolve(config.load_yaml(training.DEFAULT_CONFIG))
   from cassie_mjx.envs import dodge
   assert cfg.task == "dodge" and env_cfg.low_level_policy == "shipped:low_level"
-  assert dodge.policy_dir(env_cfg.low_level_policy) == \
+  assert policy.folder(env_cfg.low_level_policy) == \
       pathlib.Path(training.__file__).resolve().parent / "assets" / "policies" / "low_level"
   dodge.check_low_level_match(env_cfg)  # the shipped π_L was trained with these settings
 

@@ -38,7 +38,6 @@ the ball has passed Cassie without touching it), ``collision``, ``fall``,
 from __future__ import annotations
 
 import dataclasses
-import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -49,12 +48,7 @@ from cassie_mjx import robot
 from cassie_mjx import scene
 from cassie_mjx.envs import base, low_level, pd_stand
 
-ASSETS = pathlib.Path(__file__).resolve().parent.parent / "assets" / "policies"
-DEFAULT_LOW_LEVEL = ASSETS / "low_level"
-# A policy folder shipped in the package is named "shipped:<folder>" in
-# configs, so that a run's config.yaml and an exported task.yaml read the
-# same on every machine (not the absolute path of one checkout).
-SHIPPED = "shipped:"
+DEFAULT_LOW_LEVEL = policy_io.ASSETS / "low_level"
 HIST = 10
 HIST_EVERY = 3
 
@@ -81,7 +75,7 @@ class BallSetup:
 @dataclasses.dataclass(frozen=True)
 class DodgeConfig:
   low_level: low_level.LowLevelConfig = dataclasses.field(default_factory=low_level.LowLevelConfig)
-  low_level_policy: str = SHIPPED + DEFAULT_LOW_LEVEL.name  # a folder, or "shipped:<name>"
+  low_level_policy: str = policy_io.SHIPPED + DEFAULT_LOW_LEVEL.name  # a folder, or "shipped:<name>"
   ball_setup: BallSetup = dataclasses.field(default_factory=BallSetup)
   fix_vy: bool = True
   a_dist_scale: float = 10.0
@@ -123,12 +117,12 @@ class DodgeConfig:
   hop_timing_width: float = 0.3  # s
 
   def __post_init__(self):
-    object.__setattr__(self, "low_level_policy", portable_policy_name(self.low_level_policy))
-    if not (policy_dir(self.low_level_policy) / "network.json").is_file():
+    object.__setattr__(self, "low_level_policy", policy_io.portable_name(self.low_level_policy))
+    if not (policy_io.folder(self.low_level_policy) / "network.json").is_file():
       raise ValueError(f"low_level_policy: no policy folder (network.json) at {self.low_level_policy}; "
                        "the package ships one in cassie_mjx/assets/policies/low_level, or train one "
                        "with configs/low_level.yaml (docs/low_level.md)")
-    trained = trained_low_level_config(self.low_level_policy)  # read once
+    trained = low_level.trained_config(self.low_level_policy)  # read once
     adopted = adopt_low_level_meaning(self, trained)
     if adopted is not None:
       object.__setattr__(self, "low_level", adopted)
@@ -150,10 +144,6 @@ class DodgeConfig:
                        f"a_dist_min={self.a_dist_min}")
 
 
-# Low-level settings that change what π_L's actions and commands mean.
-MEANING_KEYS = ("action_scale", "command_range", "core", "jump")
-
-
 def _with_ball_of(core: base.CoreConfig, other: scene.SceneConfig) -> base.CoreConfig:
   """``core`` with the ball (size, mass, friction, resting place) of ``other``."""
   return dataclasses.replace(core, scene=dataclasses.replace(
@@ -168,58 +158,18 @@ def _meaning(ll: "low_level.LowLevelConfig", key: str):
   return _with_ball_of(value, scene.SceneConfig()) if key == "core" else value
 
 
-def policy_dir(name) -> pathlib.Path:
-  """The folder a ``low_level_policy`` value names: ``"shipped:<name>"`` is
-  ``cassie_mjx/assets/policies/<name>``; anything else is a path."""
-  name = str(name)
-  return ASSETS / name[len(SHIPPED):] if name.startswith(SHIPPED) else pathlib.Path(name)
-
-
-def portable_policy_name(name) -> str:
-  """``name`` as configs store it: a folder inside the package's shipped
-  policies becomes ``"shipped:<name>"``. So does the absolute path of a
-  shipped folder in another checkout (a config.yaml written on another
-  machine, e.g. the GPU one) when that path no longer exists here."""
-  name = str(name)
-  if name.startswith(SHIPPED):
-    return name
-  path = pathlib.Path(name)
-  try:
-    rel = path.resolve().relative_to(ASSETS)
-  except ValueError:
-    rel = None
-  if rel is not None and len(rel.parts) == 1:
-    return SHIPPED + rel.parts[0]
-  parts = path.parts
-  if (not path.exists() and len(parts) >= 4 and parts[-4:-1] == ("cassie_mjx", "assets", "policies")
-      and (ASSETS / parts[-1] / "network.json").is_file()):
-    return SHIPPED + parts[-1]
-  return name
-
-
-def trained_low_level_config(policy) -> "low_level.LowLevelConfig | None":
-  """The low-level config a π_L folder was trained with (its ``task.yaml``,
-  written by train.py), or None for a folder without one."""
-  task_file = policy_dir(policy) / "task.yaml"
-  if not task_file.is_file():
-    return None
-  import yaml  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import config as cfgmod  # pylint: disable=import-outside-toplevel
-  return cfgmod.from_dict(low_level.LowLevelConfig, (yaml.safe_load(task_file.read_text()) or {}).get("env", {}))
-
-
 def adopt_low_level_meaning(config: "DodgeConfig", trained=None) -> "low_level.LowLevelConfig | None":
   """The π_L folder is the source of truth for what its actions mean: each
-  of ``MEANING_KEYS`` left at its default in ``config.low_level`` takes the
+  of ``low_level.MEANING_KEYS`` left at its default in ``config.low_level`` takes the
   value π_L was trained with. Returns the updated low-level config (None
   when nothing changes). Values set to something else are left for
   :func:`check_low_level_match` to refuse. ``trained``: the folder's
-  config if already read (:func:`trained_low_level_config`)."""
-  trained = trained or trained_low_level_config(config.low_level_policy)
+  config if already read (:func:`cassie_mjx.envs.low_level.trained_config`)."""
+  trained = trained or low_level.trained_config(config.low_level_policy)
   if trained is None:
     return None
   default = low_level.LowLevelConfig()
-  take = {k: getattr(trained, k) for k in MEANING_KEYS
+  take = {k: getattr(trained, k) for k in low_level.MEANING_KEYS
           if _meaning(config.low_level, k) == _meaning(default, k) != _meaning(trained, k)}
   if "core" in take:  # π_L's physics settings, this task's ball
     take["core"] = _with_ball_of(take["core"], config.low_level.core.scene)
@@ -229,10 +179,10 @@ def adopt_low_level_meaning(config: "DodgeConfig", trained=None) -> "low_level.L
 def check_low_level_match(config: "DodgeConfig", trained=None) -> None:
   """Raises if the π_L folder records a low-level config whose action
   meaning differs from ``config.low_level`` (``trained``: as above)."""
-  trained = trained or trained_low_level_config(config.low_level_policy)
+  trained = trained or low_level.trained_config(config.low_level_policy)
   if trained is None:
     return
-  bad = [k for k in MEANING_KEYS if _meaning(trained, k) != _meaning(config.low_level, k)]
+  bad = [k for k in low_level.MEANING_KEYS if _meaning(trained, k) != _meaning(config.low_level, k)]
   if bad:
     raise ValueError(f"low_level.{bad[0]}: π_L at {config.low_level_policy} was trained with "
                      f"{getattr(trained, bad[0])!r}, the dodging env has {getattr(config.low_level, bad[0])!r} "
@@ -295,7 +245,7 @@ class Dodge(base.CassieEnv):
     self._pelvis_body = self.ll._pelvis_body  # pylint: disable=protected-access
     self.config = config
     self.t_mid = mid_flight_time(self.ll.ref, self.dt)
-    self.pi_low = policy_io.load_frozen(policy_dir(config.low_level_policy), observation_size=self.ll.observation_size)
+    self.pi_low = policy_io.load_frozen(policy_io.folder(config.low_level_policy), observation_size=self.ll.observation_size)
 
   # The DR wrapper swaps ``sys`` on this env: keep the low level in sync.
   @property

@@ -34,6 +34,10 @@ from cassie_mjx import randomize, reference, robot
 from cassie_mjx.envs import base
 
 LOOKAHEAD = (1, 3, 7)
+# Low-level settings that change what π_L's actions and commands mean: a π_L
+# folder's task.yaml is the source of truth for them (the dodging env adopts
+# them, eval_low_level evaluates with them).
+MEANING_KEYS = ("action_scale", "command_range", "core", "jump")
 REF_SIZE = 20
 FLIGHT_CLEARANCE = 0.05  # m: both soles this high = airborne (metric and reward)
 
@@ -103,6 +107,19 @@ class LowLevelConfig:
         raise ValueError(f"{name} must be in [0, 1], got {v}")
     if self.push_force < 0 or self.obs_noise < 0:
       raise ValueError("push_force and obs_noise must be >= 0")
+
+
+def trained_config(policy) -> LowLevelConfig | None:
+  """The low-level config a π_L folder (a path or ``"shipped:<name>"``) was
+  trained with (its ``task.yaml``, written by train.py), or None for a
+  folder without one."""
+  import yaml  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import config as cfgmod  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import policy as policy_io  # pylint: disable=import-outside-toplevel
+  task_file = policy_io.folder(policy) / "task.yaml"
+  if not task_file.is_file():
+    return None
+  return cfgmod.from_dict(LowLevelConfig, (yaml.safe_load(task_file.read_text()) or {}).get("env", {}))
 
 
 class LowLevel(base.CassieEnv):
