@@ -21,6 +21,19 @@ from hypothesis import strategies as st  # noqa: E402
 from cassie_mjx.envs import pd_stand  # noqa: E402
 
 
+# CASSIE_COMPILE_LOG=FILE: append one line per XLA compilation (test id,
+# function, seconds; cache hits are not compilations) to FILE, to see which
+# tests' compilations make up the suite's time (scripts/compile_profile.py
+# sums them).
+if os.environ.get("CASSIE_COMPILE_LOG"):
+  def _log_compile(event, secs, fun_name="?", **_):
+    if event == "/jax/core/compile/backend_compile_duration":
+      test = os.environ.get("PYTEST_CURRENT_TEST", "(collection)").rsplit(" ", 1)[0]
+      with open(os.environ["CASSIE_COMPILE_LOG"], "a", encoding="utf-8") as f:
+        f.write(f"{test}\t{fun_name}\t{secs:.2f}\n")
+  jax.monitoring.register_event_duration_secs_listener(_log_compile)
+
+
 # pytest-xdist (``-n 2`` in pyproject.toml): XLA compiles one program on one
 # core, so two workers nearly halve a suite that is mostly compilation. Each
 # test module runs whole on one worker (its module fixtures compile once),
