@@ -4,6 +4,7 @@ the contact flag and batching. Small batches, shared compiled functions."""
 import jax
 import jax.numpy as jnp
 import mujoco
+from mujoco import mjx
 import numpy as np
 import pytest
 
@@ -118,6 +119,28 @@ def test_jit_vmap_reset_and_step(env, batched, n):
   assert s2.obs.shape == (n, env.observation_size)
   assert bool(jnp.all(jnp.isfinite(s2.obs)))
   assert not np.allclose(np.asarray(s.pipeline_state.qpos), np.asarray(s2.pipeline_state.qpos))
+
+
+def test_light_reset_data_steps_like_a_forward_one(env, batched):
+  """``init_data`` skips the dynamics of ``mjx.forward`` (mass matrix,
+  constraints, solve): the same state completed by ``mjx.forward`` gives
+  bit-identical physics and observations over two steps, and the reset's
+  poses and contact list are already forward's."""
+  s = batched.reset(batched.keys(1, seed=5))
+  full = jax.jit(jax.vmap(lambda d: mjx.forward(env.sys, d)))(s.pipeline_state)
+  np.testing.assert_array_equal(np.asarray(s.pipeline_state.site_xpos), np.asarray(full.site_xpos))
+  np.testing.assert_array_equal(np.asarray(s.pipeline_state.xquat), np.asarray(full.xquat))
+  first = lambda d: jax.tree_util.tree_map(lambda x: x[0], d)  # noqa: E731
+  np.testing.assert_array_equal(np.asarray(robot.min_ball_clearance(env.layout, first(s.pipeline_state))),
+                                np.asarray(robot.min_ball_clearance(env.layout, first(full))))
+  assert float(jnp.abs(full.qacc).max()) > 0  # forward did compute what init_data skips
+  a, b = s, s.replace(pipeline_state=full)
+  for k in range(2):
+    act = jnp.full((1, 10), 0.2 * (k + 1))
+    a, b = batched.step(a, act), batched.step(b, act)
+    for x, y in ((a.pipeline_state.qpos, b.pipeline_state.qpos), (a.pipeline_state.qvel, b.pipeline_state.qvel),
+                 (a.obs, b.obs)):
+      np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
 def test_same_seed_gives_bit_identical_rollouts_on_cpu(batched):

@@ -87,10 +87,23 @@ class CassieEnv(brax_base.Env):
 
   # -- physics --------------------------------------------------------------
   def init_data(self, qpos: jax.Array, qvel: jax.Array) -> mjx.Data:
-    """mjx.Data at (qpos, qvel), with kinematics and contacts computed."""
+    """mjx.Data at (qpos, qvel) with what a reset's observation reads: the
+    kinematics (body and site poses) and the contact list.
+
+    The dynamics (mass matrix, constraints, the solve) are left out on
+    purpose: ``mjx.step`` recomputes all of them from qpos, qvel and ctrl
+    and reads nothing else that ``mjx.forward`` would have set (the
+    solver's warm start stays zero either way), so a rollout from here is
+    bit-identical to one from ``mjx.forward``
+    (``test_light_reset_data_steps_like_a_forward_one``), and a reset
+    compiles in about half the time (64 envs on the 2-core CPU: 29 s
+    against 52 s). This matters most where a reset sits inside the step
+    (``ppo.fresh_resets``)."""
     data = mjx.make_data(self.sys)
     data = data.replace(qpos=qpos, qvel=qvel, ctrl=qpos[self.layout.motor_qpos])
-    return mjx.forward(self.sys, data)
+    data = mjx.kinematics(self.sys, data)
+    data = mjx.com_pos(self.sys, data)
+    return mjx.collision(self.sys, data)
 
   def physics_step(self, data: mjx.Data, motor_targets: jax.Array,
                    push: jax.Array | None = None) -> mjx.Data:
