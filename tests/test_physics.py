@@ -136,7 +136,7 @@ def test_light_reset_data_steps_like_a_forward_one(env, batched):
   assert float(jnp.abs(full.qacc).max()) > 0  # forward did compute what init_data skips
   a, b = s, s.replace(pipeline_state=full)
   for k in range(2):
-    act = jnp.full((1, 10), 0.2 * (k + 1))
+    act = jnp.full((1, 10), 0.2 * (k + 1), jnp.float32)  # not weak-typed: the compiled step is reused
     a, b = batched.step(a, act), batched.step(b, act)
     for x, y in ((a.pipeline_state.qpos, b.pipeline_state.qpos), (a.pipeline_state.qvel, b.pipeline_state.qvel),
                  (a.obs, b.obs)):

@@ -82,11 +82,11 @@ def test_auto_reset_restores_the_task_info(wrapped):
   s0 = reset(jax.random.split(jax.random.PRNGKey(0), N))
   s = s0
   for _ in range(5):
-    s = step(s, jnp.full((N, size), 0.3))
+    s = step(s, jnp.full((N, size), 0.3, jnp.float32))
   assert np.all(np.asarray(s.done) == 1.0)
   np.testing.assert_array_equal(np.asarray(s.info["last_action"]), np.asarray(s0.info["last_action"]))
   np.testing.assert_array_equal(np.asarray(s.obs), np.asarray(s0.obs))
-  s = step(s, jnp.full((N, size), 0.3))
+  s = step(s, jnp.full((N, size), 0.3, jnp.float32))
   assert np.all(np.asarray(s.info["last_action"]) == np.float32(0.3))
 
 
@@ -99,7 +99,7 @@ def test_fresh_resets_start_new_episodes_where_done(wrapped, env):
   fn = functools.partial(fn, rng=jax.random.split(jax.random.PRNGKey(1), N))
   w = base.wrap_for_training(env, episode_length=5, randomization_fn=fn, fresh_resets=True)
   s0 = reset(jax.random.split(jax.random.PRNGKey(0), N))
-  s0 = s0.replace(info=dict(s0.info, last_action=jnp.full((N, 10), 0.3)))
+  s0 = s0.replace(info=dict(s0.info, last_action=jnp.full((N, 10), 0.3, jnp.float32)))
   done = jnp.zeros(N).at[::2].set(1.0)
   s = jax.jit(w._fresh_where_done)(s0.replace(done=done))  # pylint: disable=protected-access
   lay = env.layout
