@@ -16,8 +16,11 @@ def _actions(k, n=10, amp=0.2):
 
 
 def test_mjx_matches_c_mujoco_over_one_second(env, batched):
-  """Same initial state, same PD targets at 30 Hz for 1 s: pelvis within 5 mm."""
-  s = batched.reset(batched.keys(1))
+  """Same initial state, same PD targets at 30 Hz for 1 s: pelvis within 5 mm.
+  Env 0 of a batch of 64, the batch size whose compiled reset and step the
+  other tests here share (a batch of 1 would compile both once more)."""
+  n = 64
+  s = batched.reset(batched.keys(n))
   m = env.mj_model
   d = mujoco.MjData(m)
   d.qpos[:] = np.asarray(s.pipeline_state.qpos[0])
@@ -25,7 +28,7 @@ def test_mjx_matches_c_mujoco_over_one_second(env, batched):
   errs = []
   for k in range(int(round(1.0 / env.dt))):
     a = _actions(k)
-    s = batched.step(s, jnp.asarray(a[None], jnp.float32))
+    s = batched.step(s, jnp.asarray(np.tile(a, (n, 1)), jnp.float32))
     d.ctrl[:] = np.clip(robot.NEUTRAL_MOTORS + env.config.action_scale * a,
                         m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1])
     for _ in range(env.n_substeps):
@@ -111,8 +114,8 @@ def test_ball_rolls_and_decelerates(env, ball_rollout):
   np.testing.assert_allclose(vel1[4] * r, vel1[0], rtol=0.05)
 
 
-@pytest.mark.parametrize("n", [1, 64])
-def test_jit_vmap_reset_and_step(env, batched, n):
+def test_jit_vmap_reset_and_step(env, batched):
+  n = 64  # batch 1: the dodging env's fuzz test (test_dodge.py)
   s = batched.reset(batched.keys(n, seed=4))
   assert s.obs.shape == (n, env.observation_size)
   s2 = batched.step(s, jnp.zeros((n, 10)))
@@ -126,7 +129,7 @@ def test_light_reset_data_steps_like_a_forward_one(env, batched):
   constraints, solve): the same state completed by ``mjx.forward`` gives
   bit-identical physics and observations over two steps, and the reset's
   poses and contact list are already forward's."""
-  s = batched.reset(batched.keys(1, seed=5))
+  s = batched.reset(batched.keys(64, seed=5))
   full = jax.jit(jax.vmap(lambda d: mjx.forward(env.sys, d)))(s.pipeline_state)
   np.testing.assert_array_equal(np.asarray(s.pipeline_state.site_xpos), np.asarray(full.site_xpos))
   np.testing.assert_array_equal(np.asarray(s.pipeline_state.xquat), np.asarray(full.xquat))
@@ -136,7 +139,7 @@ def test_light_reset_data_steps_like_a_forward_one(env, batched):
   assert float(jnp.abs(full.qacc).max()) > 0  # forward did compute what init_data skips
   a, b = s, s.replace(pipeline_state=full)
   for k in range(2):
-    act = jnp.full((1, 10), 0.2 * (k + 1), jnp.float32)  # not weak-typed: the compiled step is reused
+    act = jnp.full((64, 10), 0.2 * (k + 1), jnp.float32)  # not weak-typed: the compiled step is reused
     a, b = batched.step(a, act), batched.step(b, act)
     for x, y in ((a.pipeline_state.qpos, b.pipeline_state.qpos), (a.pipeline_state.qvel, b.pipeline_state.qvel),
                  (a.obs, b.obs)):
