@@ -260,7 +260,7 @@ class PPO:
     return state, "optimizer" if fresh_env else "exact"
 
   # -- training ----------------------------------------------------------------
-  def _update(self, carry, _):
+  def _update(self, update_normalizer, carry, _):
     from brax.training import acting
     p = self.p
     opt, net, norm, key, env_state = carry
@@ -276,8 +276,11 @@ class PPO:
     (env_state, _), data = jax.lax.scan(unroll, (env_state, k_unroll), None, length=self.unrolls)
     # [unrolls, time, envs, ...] -> [unrolls * envs, time, ...]
     data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2).reshape((-1, x.shape[1]) + x.shape[3:]), data)
-    if p.update_normalizer:
-      norm = self._running_statistics.update(norm, data.observation, pmap_axis_name=AXIS)
+    # A traced flag, not a Python branch: runs that hold the normaliser
+    # (``ppo.update_normalizer: false``) share the compiled epoch with runs
+    # that update it (one compilation, one persistent-cache entry).
+    updated = self._running_statistics.update(norm, data.observation, pmap_axis_name=AXIS)
+    norm = jax.tree.map(lambda new, old: jnp.where(update_normalizer, new, old), updated, norm)
 
     def sgd_pass(c, _):
       opt, net, k = c
@@ -303,9 +306,10 @@ class PPO:
     sums = {k: jnp.sum(done * (v / length if k.endswith("_per_step") else v)) for k, v in ends.items()}
     return (opt, net, norm, key, env_state), (losses, sums, jnp.sum(done))
 
-  def _epoch_fn(self, state: LoopState):
+  def _epoch_fn(self, state: LoopState, update_normalizer: jax.Array):
     carry = (state.optimizer_state, state.params, state.normalizer_params, state.key, state.env_state)
-    carry, (losses, sums, ended) = jax.lax.scan(self._update, carry, None, length=self.updates_per_epoch)
+    carry, (losses, sums, ended) = jax.lax.scan(functools.partial(self._update, update_normalizer), carry,
+                                                None, length=self.updates_per_epoch)
     out = {"losses": jax.lax.pmean(jax.tree.map(jnp.mean, losses), AXIS),
            "episode_sums": jax.tree.map(lambda x: jax.lax.psum(jnp.sum(x), AXIS), sums),
            "episodes": jax.lax.psum(jnp.sum(ended), AXIS)}
@@ -318,16 +322,17 @@ class PPO:
     include ``training/compile_s``, the time its compilation took (or its
     load from the persistent cache), which ``training/sps`` leaves out."""
     state = _strong(state)
+    update_normalizer = jnp.full((len(self.devices),), bool(self.p.update_normalizer))
     compile_s = None
     if self._compiled_epoch is None:
       # Compiled ahead of the call so that its time is known apart from the
       # run's: ``training/sps`` is then the compiled epoch's speed, and a
       # time budget estimates the next epoch without the compilation.
       t = time.time()
-      self._compiled_epoch = self._epoch.lower(state).compile()
+      self._compiled_epoch = self._epoch.lower(state, update_normalizer).compile()
       compile_s = time.time() - t
     t = time.time()
-    state, out = self._compiled_epoch(state)
+    state, out = self._compiled_epoch(state, update_normalizer)
     out = jax.device_get(jax.tree.map(lambda x: x[0], out))
     dt = time.time() - t
     metrics = {f"training/{k}": float(v) for k, v in out["losses"].items()}
