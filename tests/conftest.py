@@ -11,6 +11,13 @@ import pathlib
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".jax_cache"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "2")
+# The tests compile with LLVM at -O1 instead of XLA's default -O2: on the
+# 2-core CPU the 64-env Cassie step then compiles in 52-54 s of CPU time
+# instead of 60-61 s and runs no slower (docs/performance.md, "The CPU test
+# suite"). Last-bit rounding differs from a default build; no test depends
+# on it. The train.py subprocesses of the tests inherit it.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+  os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1").strip()
 
 import cassie_mjx  # noqa: E402,F401  (sets XLA flags before jax starts)
 import jax  # noqa: E402
