@@ -58,8 +58,11 @@ pack_run() {
 # While training runs, pack the run after each new checkpoint too: a command
 # that the device tool cuts off at its limit (less device time left than
 # the command's deadline) still brings back the newest epoch to resume from.
+# It stops at the next look once $STOP exists, never in the middle of a pack.
+STOP=/tmp/runs/.$NAME.stop; rm -f "$STOP"
 ( last=""
-  while sleep 10; do
+  while [ ! -e "$STOP" ]; do
+    sleep 2
     new=$(ls -d "$RUN"/checkpoints/[0-9]* 2>/dev/null | sort | tail -1)
     if [ -n "$new" ] && [ "$new" != "$last" ] && { [ -e "$new/commit_success.txt" ] || [ -e "$new/_CHECKPOINT_METADATA" ]; }; then
       sleep 5; pack_run && last=$new  # 5 s: train_state.npz is written after the Brax checkpoint
@@ -67,12 +70,8 @@ pack_run() {
   done ) &
 WATCH=$!
 timeout $((SECS + 45)) python3 train.py "${ARGS[@]}" --time-budget "$SECS" "$@" 2>&1 | grep -v -i "warn" | tr '\r' '\n' | grep -v '^$' | tail -40
-kill $WATCH 2>/dev/null; wait $WATCH 2>/dev/null
-# Only the newest checkpoint travels (files from $OUT are limited to 16 MiB).
-ls -d "$RUN"/checkpoints/[0-9]* 2>/dev/null | sort | head -n -1 | xargs -r rm -rf
-rm -f "$RUN"/checkpoints/*/env_state.npz  # if written: too large to travel (train_state.npz does)
-rm -f "$OUT/$NAME.part.tgz"
-tar czf "$OUT/$NAME.part.tgz" -C /tmp/runs "$NAME" && mv "$OUT/$NAME.part.tgz" "$OUT/$NAME.tgz"
+touch "$STOP"; wait $WATCH; rm -f "$STOP"
+pack_run
 cp "$RUN/progress.csv" "$OUT/" 2>/dev/null
 tar czf /tmp/jaxcache.tgz -C /tmp/jaxcache . && [ "$(stat -c %s /tmp/jaxcache.tgz)" -lt 16000000 ] \
   && cp /tmp/jaxcache.tgz "$OUT/" || echo "compilation cache too large to bring back"
