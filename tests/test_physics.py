@@ -10,17 +10,19 @@ import pytest
 
 from cassie_mjx import robot
 
+# Every test here runs on this batch size, so the module compiles one reset
+# and one step (batch 1 is the dodging env's fuzz test, test_dodge.py).
+N = 64
+
 
 def _actions(k, n=10, amp=0.2):
   return amp * np.sin(np.arange(n) * 0.7 + k * 0.3)
 
 
 def test_mjx_matches_c_mujoco_over_one_second(env, batched):
-  """Same initial state, same PD targets at 30 Hz for 1 s: pelvis within 5 mm.
-  Env 0 of a batch of 64, the batch size whose compiled reset and step the
-  other tests here share (a batch of 1 would compile both once more)."""
-  n = 64
-  s = batched.reset(batched.keys(n))
+  """Same initial state, same PD targets at 30 Hz for 1 s: pelvis within 5 mm
+  (env 0 of the module's batch)."""
+  s = batched.reset(batched.keys(N))
   m = env.mj_model
   d = mujoco.MjData(m)
   d.qpos[:] = np.asarray(s.pipeline_state.qpos[0])
@@ -28,7 +30,7 @@ def test_mjx_matches_c_mujoco_over_one_second(env, batched):
   errs = []
   for k in range(int(round(1.0 / env.dt))):
     a = _actions(k)
-    s = batched.step(s, jnp.asarray(np.tile(a, (n, 1)), jnp.float32))
+    s = batched.step(s, jnp.asarray(np.tile(a, (N, 1)), jnp.float32))
     d.ctrl[:] = np.clip(robot.NEUTRAL_MOTORS + env.config.action_scale * a,
                         m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1])
     for _ in range(env.n_substeps):
@@ -40,9 +42,9 @@ def test_mjx_matches_c_mujoco_over_one_second(env, batched):
 
 def test_no_nan_256_envs_two_seconds_random_targets(env, batched):
   """Random targets for 2 s on 256 envs, run as four batches of 64 (the size
-  that used to hang XLA on 2 CPU cores; one compiled step shared with the
-  other 64-env tests here): no NaN, no divergence flagged by the guard."""
-  n, batches = 64, 4
+  that used to hang XLA on 2 CPU cores; the module's compiled step): no NaN,
+  no divergence flagged by the guard."""
+  n, batches = N, 4
   steps = int(round(2.0 / env.dt))
   for b in range(batches):
     s = batched.reset(batched.keys(n, seed=100 + b))
@@ -69,16 +71,16 @@ def _set_ball(state, i, lay, pos, vel, radius):
 
 @pytest.fixture(scope="module")
 def ball_rollout(env, batched):
-  """Batch of 64, PD hold (zero action) for 1 s. Env 0: ball rolled into the
+  """The module's batch, PD hold (zero action) for 1 s. Env 0: ball rolled into the
   legs; env 1: ball rolling past 0.8 m to the side; env 2: ball far away."""
   lay, r = env.layout, env.layout.ball_radius
-  s = batched.reset(batched.keys(64, seed=3))
+  s = batched.reset(batched.keys(N, seed=3))
   s = _set_ball(s, 0, lay, [1.2, 0.0, r], [-3.0, 0.0, 0.0], r)
   s = _set_ball(s, 1, lay, [1.2, 0.8, r], [-3.0, 0.0, 0.0], r)
   s = _set_ball(s, 2, lay, [8.0, 4.0, r], [-2.0, 0.0, 0.0], r)
   contact, dist, traj = [], [], []
   for _ in range(int(round(1.0 / env.dt))):
-    s = batched.step(s, jnp.zeros((64, 10)))
+    s = batched.step(s, jnp.zeros((N, 10)))
     contact.append(np.asarray(s.metrics["ball_contact"][:3]))
     ps = s.pipeline_state
     dist.append(np.asarray(jax.vmap(lambda d: robot.ball_pelvis_distance(lay, d))(ps))[:3])
@@ -115,11 +117,10 @@ def test_ball_rolls_and_decelerates(env, ball_rollout):
 
 
 def test_jit_vmap_reset_and_step(env, batched):
-  n = 64  # batch 1: the dodging env's fuzz test (test_dodge.py)
-  s = batched.reset(batched.keys(n, seed=4))
-  assert s.obs.shape == (n, env.observation_size)
-  s2 = batched.step(s, jnp.zeros((n, 10)))
-  assert s2.obs.shape == (n, env.observation_size)
+  s = batched.reset(batched.keys(N, seed=4))
+  assert s.obs.shape == (N, env.observation_size)
+  s2 = batched.step(s, jnp.zeros((N, 10)))
+  assert s2.obs.shape == (N, env.observation_size)
   assert bool(jnp.all(jnp.isfinite(s2.obs)))
   assert not np.allclose(np.asarray(s.pipeline_state.qpos), np.asarray(s2.pipeline_state.qpos))
 
@@ -129,7 +130,7 @@ def test_light_reset_data_steps_like_a_forward_one(env, batched):
   constraints, solve): the same state completed by ``mjx.forward`` gives
   bit-identical physics and observations over two steps, and the reset's
   poses and contact list are already forward's."""
-  s = batched.reset(batched.keys(64, seed=5))
+  s = batched.reset(batched.keys(N, seed=5))
   full = jax.jit(jax.vmap(lambda d: mjx.forward(env.sys, d)))(s.pipeline_state)
   np.testing.assert_array_equal(np.asarray(s.pipeline_state.site_xpos), np.asarray(full.site_xpos))
   np.testing.assert_array_equal(np.asarray(s.pipeline_state.xquat), np.asarray(full.xquat))
@@ -139,7 +140,7 @@ def test_light_reset_data_steps_like_a_forward_one(env, batched):
   assert float(jnp.abs(full.qacc).max()) > 0  # forward did compute what init_data skips
   a, b = s, s.replace(pipeline_state=full)
   for k in range(2):
-    act = jnp.full((64, 10), 0.2 * (k + 1), jnp.float32)  # not weak-typed: the compiled step is reused
+    act = jnp.full((N, 10), 0.2 * (k + 1), jnp.float32)  # not weak-typed: the compiled step is reused
     a, b = batched.step(a, act), batched.step(b, act)
     for x, y in ((a.pipeline_state.qpos, b.pipeline_state.qpos), (a.pipeline_state.qvel, b.pipeline_state.qvel),
                  (a.obs, b.obs)):
@@ -150,11 +151,11 @@ def test_same_seed_gives_bit_identical_rollouts_on_cpu(batched):
   """Determinism: the same keys and actions give the same bits (CPU); a
   different seed gives a different episode."""
   def run(seed):
-    s = batched.reset(batched.keys(64, seed=seed))  # a batch size other tests compile too
+    s = batched.reset(batched.keys(N, seed=seed))
     key = jax.random.PRNGKey(seed)
     for _ in range(3):
       key, k = jax.random.split(key)
-      s = batched.step(s, jax.random.uniform(k, (64, 10), minval=-1.0, maxval=1.0))
+      s = batched.step(s, jax.random.uniform(k, (N, 10), minval=-1.0, maxval=1.0))
     return np.asarray(s.pipeline_state.qpos), np.asarray(s.obs)
   a, b, c = run(7), run(7), run(8)
   assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
