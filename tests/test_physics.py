@@ -160,3 +160,28 @@ def test_same_seed_gives_bit_identical_rollouts_on_cpu(batched):
   a, b, c = run(7), run(7), run(8)
   assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
   assert not np.array_equal(a[0], c[0])
+
+
+def test_programs_share_one_traced_mjx_step(env, batched):
+  """The env step calls MJX through the module-level jitted functions of
+  ``envs.base``, whose traced jaxpr every later program of the process
+  reuses (tracing MJX's Python costs 10-30 s a program on 2 CPU cores):
+  the step's jaxpr holds them as nested calls, not inlined MJX code."""
+  s = jax.eval_shape(batched.reset, batched.keys(N, seed=6))
+  step_jaxpr = jax.make_jaxpr(jax.vmap(env.step))(s, jnp.zeros((N, 10)))
+  reset_jaxpr = jax.make_jaxpr(jax.vmap(env.reset))(batched.keys(N))
+
+  def nested(jaxpr):
+    names = []
+    for eqn in jaxpr.eqns:
+      if "jaxpr" in eqn.params and eqn.primitive.name in ("pjit", "jit"):
+        names.append(eqn.params["name"])
+      for p in eqn.params.values():
+        for sub in (p if isinstance(p, (tuple, list)) else [p]):
+          inner = getattr(sub, "jaxpr", None)
+          if inner is not None:
+            names += nested(getattr(inner, "jaxpr", inner))
+    return names
+
+  assert "step" in nested(step_jaxpr.jaxpr)
+  assert "_mjx_light_forward" in nested(reset_jaxpr.jaxpr)

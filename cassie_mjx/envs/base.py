@@ -38,6 +38,23 @@ State = brax_base.State
 MAX_QVEL = 1e3  # rad/s or m/s: beyond this the physics has blown up
 
 
+# MJX's physics, each function jitted once per process and called from the
+# tasks' (traced) code. Tracing MJX's Python (its kinematic-tree scans, the
+# collision table, the solver) takes 10-30 s per program on a 2-core CPU;
+# JAX caches a nested jit's traced jaxpr by its argument shapes, so the
+# reset, the env step, the PPO epoch and the evaluation rollout of a
+# process -- and every task on the same scene -- trace it once. XLA inlines
+# the call: the compiled program and its results are bit-identical to the
+# unnested ones (docs/performance.md, "Tracing MJX once per process").
+_mjx_step = jax.jit(mjx.step)
+
+
+@jax.jit
+def _mjx_light_forward(sys: mjx.Model, data: mjx.Data) -> mjx.Data:
+  """Kinematics, centre of mass and contacts: what a reset's observation reads."""
+  return mjx.collision(sys, mjx.com_pos(sys, mjx.kinematics(sys, data)))
+
+
 @dataclasses.dataclass(frozen=True)
 class CoreConfig:
   """Physics and control-rate settings common to all Cassie tasks."""
@@ -101,9 +118,7 @@ class CassieEnv(brax_base.Env):
     (``ppo.fresh_resets``)."""
     data = mjx.make_data(self.sys)
     data = data.replace(qpos=qpos, qvel=qvel, ctrl=qpos[self.layout.motor_qpos])
-    data = mjx.kinematics(self.sys, data)
-    data = mjx.com_pos(self.sys, data)
-    return mjx.collision(self.sys, data)
+    return _mjx_light_forward(self.sys, data)
 
   def physics_step(self, data: mjx.Data, motor_targets: jax.Array,
                    push: jax.Array | None = None) -> mjx.Data:
@@ -131,7 +146,7 @@ class CassieEnv(brax_base.Env):
 
     def body(_, carry):
       d, seen = carry
-      d = mjx.step(self.sys, d)
+      d = _mjx_step(self.sys, d)
       return d, (seen | watch(d)) if watch is not None else seen
 
     return jax.lax.fori_loop(0, self.n_substeps, body, (data, jnp.zeros((), bool)))
