@@ -230,7 +230,7 @@ def test_the_ball_cannot_roll_between_the_standing_feet(ref):
   assert deepest < -0.03  # overlaps by more than 3 cm
 
 
-def test_training_resets_start_mid_hop_on_the_reference():
+def test_training_resets_start_mid_hop_on_the_reference(ll_fns):
   env = low_level.LowLevel(low_level.LowLevelConfig(start_mid_hop=1.0))
   s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(5), 8))
   phase = np.asarray(s.info["phase"])
@@ -244,7 +244,10 @@ def test_training_resets_start_mid_hop_on_the_reference():
   # The hop started where the travelled reference distance says.
   origin = np.asarray(s.info["origin"])
   np.testing.assert_allclose(origin + env.ref.travel[phase][:, None] * cmd, qpos[:, 0:2], atol=1e-5)
-  standing = jax.jit(env.reset_standing)(jax.random.PRNGKey(6))
+  # The default config (start_mid_hop 0) resets with reset_standing: the
+  # module's compiled reset.
+  assert low_level.LowLevelConfig().start_mid_hop == 0.0
+  standing = ll_fns[0](jax.random.PRNGKey(6))
   assert int(standing.info["mode"]) == 0 and float(standing.pipeline_state.qvel[2]) == 0.0
   with pytest.raises(ValueError, match="start_mid_hop"):
     low_level.LowLevelConfig(start_mid_hop=1.5)
