@@ -46,7 +46,8 @@ if os.environ.get("CASSIE_COMPILE_LOG"):
 # test module runs whole on one worker (its module fixtures compile once),
 # and the modules that share the session's training run (``tiny_run``) run
 # on the same worker.
-SHARED_GROUPS = {"test_train": "tiny_run", "test_compat": "tiny_run", "test_curriculum": "tiny_run"}
+SHARED_GROUPS = {"test_train": "tiny_run", "test_compat": "tiny_run", "test_curriculum": "tiny_run",
+                 "test_multidevice": "tiny_run"}
 
 
 @pytest.hookimpl(tryfirst=True)  # before xdist reads the marks
