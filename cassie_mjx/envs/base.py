@@ -44,8 +44,9 @@ MAX_QVEL = 1e3  # rad/s or m/s: beyond this the physics has blown up
 # JAX caches a nested jit's traced jaxpr by its argument shapes, so the
 # reset, the env step, the PPO epoch and the evaluation rollout of a
 # process -- and every task on the same scene -- trace it once. XLA inlines
-# the call: the compiled program and its results are bit-identical to the
-# unnested ones (docs/performance.md, "Tracing MJX once per process").
+# the call: on the CPU, 15 steps of 64 envs gave bit-identical states with
+# and without the nesting (docs/performance.md, "Tracing MJX once per
+# process").
 _mjx_step = jax.jit(mjx.step)
 
 
