@@ -4,7 +4,6 @@ the contact flag and batching. Small batches, shared compiled functions."""
 import jax
 import jax.numpy as jnp
 import mujoco
-from mujoco import mjx
 import numpy as np
 import pytest
 
@@ -125,26 +124,47 @@ def test_jit_vmap_reset_and_step(env, batched):
   assert not np.allclose(np.asarray(s.pipeline_state.qpos), np.asarray(s2.pipeline_state.qpos))
 
 
+# What a step takes from the state it starts at; every other float field of
+# mjx.Data is an output of the physics (kinematics, dynamics, contacts).
+_STEP_INPUTS = {"time", "qpos", "qvel", "act", "history", "qacc_warmstart", "plugin_state", "ctrl",
+                "qfrc_applied", "xfrc_applied", "eq_active", "mocap_pos", "mocap_quat", "userdata"}
+
+
 def test_light_reset_data_steps_like_a_forward_one(env, batched):
   """``init_data`` skips the dynamics of ``mjx.forward`` (mass matrix,
-  constraints, solve): the same state completed by ``mjx.forward`` gives
-  bit-identical physics and observations over two steps, and the reset's
-  poses and contact list are already forward's."""
+  constraints, solve). (1) The step reads none of what it skips: with every
+  field but the step's inputs set to NaN, two steps give bit-identical
+  physics and observations. (2) What the reset's observation reads is
+  forward's: body and site poses and the active contacts agree with C
+  MuJoCo's ``mj_forward`` of the same state (env 0 and env 7)."""
   s = batched.reset(batched.keys(N, seed=5))
-  full = jax.jit(jax.vmap(lambda d: mjx.forward(env.sys, d)))(s.pipeline_state)
-  np.testing.assert_array_equal(np.asarray(s.pipeline_state.site_xpos), np.asarray(full.site_xpos))
-  np.testing.assert_array_equal(np.asarray(s.pipeline_state.xquat), np.asarray(full.xquat))
-  first = lambda d: jax.tree_util.tree_map(lambda x: x[0], d)  # noqa: E731
-  np.testing.assert_array_equal(np.asarray(robot.min_ball_clearance(env.layout, first(s.pipeline_state))),
-                                np.asarray(robot.min_ball_clearance(env.layout, first(full))))
-  assert float(jnp.abs(full.qacc).max()) > 0  # forward did compute what init_data skips
-  a, b = s, s.replace(pipeline_state=full)
+  paths, tree = jax.tree_util.tree_flatten_with_path(s.pipeline_state)
+  names = [jax.tree_util.keystr(p).rpartition(".")[2] for p, _ in paths]
+  assert _STEP_INPUTS <= set(names), _STEP_INPUTS - set(names)  # MJX renamed a field
+  poisoned = [x if n in _STEP_INPUTS or not jnp.issubdtype(x.dtype, jnp.floating) else jnp.full_like(x, jnp.nan)
+              for n, (_, x) in zip(names, paths)]
+  assert sum(n not in _STEP_INPUTS for n in names) > 40  # the outputs really were poisoned
+  a, b = s, s.replace(pipeline_state=jax.tree_util.tree_unflatten(tree, poisoned))
   for k in range(2):
     act = jnp.full((N, 10), 0.2 * (k + 1), jnp.float32)  # not weak-typed: the compiled step is reused
     a, b = batched.step(a, act), batched.step(b, act)
     for x, y in ((a.pipeline_state.qpos, b.pipeline_state.qpos), (a.pipeline_state.qvel, b.pipeline_state.qvel),
-                 (a.obs, b.obs)):
+                 (a.obs, b.obs), (a.reward, b.reward)):
       np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+  m = env.mj_model
+  for i in (0, 7):
+    d = jax.tree_util.tree_map(lambda x: np.asarray(x[i]), s.pipeline_state)  # noqa: B023
+    c = mujoco.MjData(m)
+    c.qpos[:], c.qvel[:] = d.qpos, d.qvel
+    mujoco.mj_forward(m, c)
+    for field in ("xpos", "xquat", "site_xpos", "geom_xpos"):
+      np.testing.assert_allclose(getattr(d, field), getattr(c, field), atol=1e-5, err_msg=field)
+    con = robot._contact(d)
+    mjx_active = sorted((int(g1), int(g2), float(x)) for g1, g2, x in zip(con.geom1, con.geom2, con.dist) if x < 0)
+    c_active = sorted((int(k.geom1), int(k.geom2), float(k.dist)) for k in c.contact[:c.ncon])
+    assert len(c_active) >= 2, c_active  # both feet on the floor
+    assert [p[:2] for p in mjx_active] == [p[:2] for p in c_active], (mjx_active, c_active)
+    np.testing.assert_allclose([p[2] for p in mjx_active], [p[2] for p in c_active], atol=1e-4)
 
 
 def test_same_seed_gives_bit_identical_rollouts_on_cpu(batched):
