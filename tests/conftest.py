@@ -11,13 +11,17 @@ import pathlib
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".jax_cache"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "2")
-# The tests compile with LLVM at -O1 instead of XLA's default -O2: on the
-# 2-core CPU the 64-env Cassie step then compiles in 52-54 s of CPU time
-# instead of 60-61 s and runs no slower (docs/performance.md, "The CPU test
-# suite"). Last-bit rounding differs from a default build; no test depends
-# on it. The train.py subprocesses of the tests inherit it.
+# The tests compile with LLVM at -O0 instead of XLA's default -O2: on the
+# 2-core CPU the 64-env Cassie step then compiles in 28 s instead of 43 s
+# (-O1) and its reset in 11 s instead of 19 s, and compilation is most of
+# the suite. The code runs about 2.2 times slower, which matters only where a
+# test is bound by running the physics: ``Batched`` below compiles those at
+# -O1 (docs/performance.md, "The CPU test suite"). Last-bit rounding differs
+# from a default build; no test depends on it. The train.py subprocesses of
+# the tests inherit the flag.
+TEST_OPT_LEVEL = "--xla_backend_optimization_level=0"
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-  os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1").strip()
+  os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + TEST_OPT_LEVEL).strip()
 
 import cassie_mjx  # noqa: E402,F401  (sets XLA flags before jax starts)
 import jax  # noqa: E402
@@ -65,10 +69,14 @@ def env():
 class Batched:
   """jit(vmap(reset)) and jit(vmap(step)) of one env, compiled lazily."""
 
+  # The step runs 2 s of 256 envs in test_physics.py: optimised code (-O1)
+  # runs it in about half the time that the tests' -O0 would.
+  STEP_OPTIONS = {"xla_backend_optimization_level": 1}
+
   def __init__(self, env):
     self.env = env
     self.reset = jax.jit(jax.vmap(env.reset))
-    self.step = jax.jit(jax.vmap(env.step))
+    self.step = jax.jit(jax.vmap(env.step), compiler_options=self.STEP_OPTIONS)
 
   def keys(self, n, seed=0):
     return jax.random.split(jax.random.PRNGKey(seed), n)
