@@ -143,7 +143,7 @@ def test_light_reset_data_steps_like_a_forward_one(env, batched):
   assert _STEP_INPUTS <= set(names), _STEP_INPUTS - set(names)  # MJX renamed a field
   poisoned = [x if n in _STEP_INPUTS or not jnp.issubdtype(x.dtype, jnp.floating) else jnp.full_like(x, jnp.nan)
               for n, (_, x) in zip(names, paths)]
-  assert sum(n not in _STEP_INPUTS for n in names) > 40  # the outputs really were poisoned
+  assert sum(y is not x for y, (_, x) in zip(poisoned, paths)) > 40  # the outputs really were poisoned
   a, b = s, s.replace(pipeline_state=jax.tree_util.tree_unflatten(tree, poisoned))
   for k in range(2):
     act = jnp.full((N, 10), 0.2 * (k + 1), jnp.float32)  # not weak-typed: the compiled step is reused
