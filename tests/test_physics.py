@@ -7,7 +7,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from cassie_mjx import robot
+from cassie_mjx import robot, sim2sim
 
 # Every test here runs on this batch size, so the module compiles one reset
 # and one step (batch 1 is the dodging env's fuzz test, test_dodge.py).
@@ -154,9 +154,7 @@ def test_light_reset_data_steps_like_a_forward_one(env, batched):
   m = env.mj_model
   for i in (0, 7):
     d = jax.tree_util.tree_map(lambda x: np.asarray(x[i]), s.pipeline_state)  # noqa: B023
-    c = mujoco.MjData(m)
-    c.qpos[:], c.qvel[:] = d.qpos, d.qvel
-    mujoco.mj_forward(m, c)
+    c = sim2sim._c_data(m, d)  # mj_forward at env i's state
     for field in ("xpos", "xquat", "site_xpos", "geom_xpos"):
       np.testing.assert_allclose(getattr(d, field), getattr(c, field), atol=1e-5, err_msg=field)
     con = robot._contact(d)
