@@ -128,6 +128,9 @@ def pi_low(tmp_path_factory):
 
 
 # Fuzzed actions (test_randomize.py, test_dodge.py): ordinary values, any
-# float32 (+-3e38, inf, nan) and the extremes by name.
+# float32 (+-3e38, inf, nan) and the extremes by name. The named values are
+# float32 numbers themselves: hypothesis >= 6.175 refuses an element that
+# changes when it is stored (1e30 as a float64 is not a float32).
+_HUGE = float(np.float32(1e30))
 FUZZ_VALUES = st.one_of(st.floats(-1.5, 1.5, width=32), st.floats(width=32),
-                        st.sampled_from([np.nan, np.inf, -np.inf, 1e30, -1e30]))
+                        st.sampled_from([np.nan, np.inf, -np.inf, _HUGE, -_HUGE]))
