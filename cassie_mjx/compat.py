@@ -51,6 +51,20 @@ XLA's CPU backend on small machines
    help. The flag only touches the CPU compiler. Opt out with
    ``CASSIE_MJX_KEEP_XLA_FLAGS=1``.
 
+6. Not a failure, a cost: the tests compile with LLVM at -O0
+   (``--xla_backend_optimization_level=0``), which compiles most Cassie
+   programs a third faster and runs them 2-3 times slower. The PPO training
+   epoch is the exception: it compiles as fast at -O1 and runs three times
+   faster (tests/conftest.py's tiny training run on the 2-core CPU: compile
+   58.4 s at -O0, 59.4 s at -O1; an epoch of 640 env steps 26 s and 7 s), and
+   the tests run many epochs. :func:`epoch_compiler_options` reads
+   ``CASSIE_MJX_EPOCH_OPT_LEVEL`` (e.g. ``1``) and returns the per-program
+   ``compiler_options`` that override the flag for the epoch alone. Unset
+   (the default, and on the GPU), the epoch compiles as XLA_FLAGS say. The
+   evaluation rollouts were measured too and stay with the flag: at -O1 the
+   π_L protocols' test took 81 s instead of 93 s, the dodging evaluation's
+   76 s instead of 58 s.
+
 ``tests/test_compat.py`` shows that each failure is real (without the fix) and
 that the fix works. Everything else in the package calls :func:`install` on
 import, so user code never sees the broken paths.
@@ -91,6 +105,21 @@ def configure_xla() -> None:
     warnings.warn("cassie_mjx was imported after jax started its backend: XLA_FLAGS "
                   f"{CPU_SCHEDULER_FLAG} is not in effect; CPU batches of 64+ envs may hang. "
                   "Import cassie_mjx before running any jax computation.", stacklevel=3)
+
+
+EPOCH_OPT_ENV = "CASSIE_MJX_EPOCH_OPT_LEVEL"
+
+
+def epoch_compiler_options() -> dict[str, Any] | None:
+  """``compiler_options`` for the PPO training epoch (item 6 of the module
+  doc): ``{"xla_backend_optimization_level": N}`` with N from
+  ``CASSIE_MJX_EPOCH_OPT_LEVEL``, or None (XLA_FLAGS decide) when it is unset."""
+  value = os.environ.get(EPOCH_OPT_ENV, "").strip()
+  if not value:
+    return None
+  if value not in ("0", "1", "2", "3"):
+    raise ValueError(f"{EPOCH_OPT_ENV} must be an LLVM optimisation level 0-3, got {value!r}")
+  return {"xla_backend_optimization_level": int(value)}
 
 
 PMAP_AXIS = "i"  # brax.training.agents.ppo.train._PMAP_AXIS_NAME (checked by a test)

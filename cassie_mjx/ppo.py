@@ -329,7 +329,7 @@ class PPO:
       # run's: ``training/sps`` is then the compiled epoch's speed, and a
       # time budget estimates the next epoch without the compilation.
       t = time.time()
-      self._compiled_epoch = self._epoch.lower(state, update_normalizer).compile()
+      self._compiled_epoch = self._epoch.lower(state, update_normalizer).compile(compat.epoch_compiler_options())
       compile_s = time.time() - t
     t = time.time()
     state, out = self._compiled_epoch(state, update_normalizer)

@@ -128,3 +128,16 @@ def test_checkpoints_load_and_save_from_relative_paths(trained, tmp_path, monkey
                                                                    value_hidden=(32, 32))))
   compat.save_ppo_checkpoint("saved", 7, params, config)
   assert os.path.isfile(tmp_path / "saved" / "000000000007" / "ppo_network_config.json")
+
+
+def test_epoch_opt_level_comes_from_the_environment(monkeypatch):
+  """CASSIE_MJX_EPOCH_OPT_LEVEL (item 6 of compat's doc): unset, the epoch
+  compiles as XLA_FLAGS say; set, at that LLVM level; anything else is an
+  error that names the variable."""
+  monkeypatch.delenv(compat.EPOCH_OPT_ENV, raising=False)
+  assert compat.epoch_compiler_options() is None
+  monkeypatch.setenv(compat.EPOCH_OPT_ENV, "1")
+  assert compat.epoch_compiler_options() == {"xla_backend_optimization_level": 1}
+  monkeypatch.setenv(compat.EPOCH_OPT_ENV, "fast")
+  with pytest.raises(ValueError, match="CASSIE_MJX_EPOCH_OPT_LEVEL must be"):
+    compat.epoch_compiler_options()
