@@ -118,7 +118,22 @@ def ll_env():
 
 @pytest.fixture(scope="module")
 def ll_fns(ll_env):
-  return jax.jit(ll_env.reset), jax.jit(ll_env.command_step), jax.jit(ll_env.step)
+  """The module's two compiled functions. ``command_step`` (the explicit
+  commands of the tasks above) is tested through ``step``, its random
+  schedule, which calls it: one compiled physics step instead of two (each
+  about 35 s of compilation on 2 cores)."""
+  return jax.jit(ll_env.reset), jax.jit(ll_env.step)
+
+
+def _hop_now(s):
+  """The state with the schedule's standing timer run out: the next
+  ``step`` asks for a hop."""
+  return s.replace(info=dict(s.info, stand_timer=jnp.asarray(0, jnp.int32)))
+
+
+def _stand_on(s):
+  """The state with a standing timer far in the future: no hop is asked for."""
+  return s.replace(info=dict(s.info, stand_timer=jnp.asarray(10_000, jnp.int32)))
 
 
 def test_observation_layout(ll_env, ll_fns):
@@ -129,17 +144,23 @@ def test_observation_layout(ll_env, ll_fns):
 
 
 def test_command_latch_and_reference_preview(ll_env, ll_fns):
-  reset, command_step, _ = ll_fns
-  s = reset(jax.random.PRNGKey(1))
+  """The schedule asks for a hop at a random velocity, then, mid-hop, asks
+  for none and draws a new velocity every step (``step`` hands both to
+  ``command_step``): the hop runs on at the velocity latched at its start."""
+  reset, step = ll_fns
+  s = _hop_now(reset(jax.random.PRNGKey(1)))
   zero = jnp.zeros(10)
-  s = command_step(s, zero, jnp.array(True), jnp.array([0.5, -0.3]))
+  s = step(s, zero)
   assert int(s.info["mode"]) == 1 and int(s.info["phase"]) == 1
-  np.testing.assert_allclose(np.asarray(s.info["cmd_v"]), [0.5, -0.3])
-  # Withdrawing the request mid-hop does not stop it; a new velocity is ignored.
+  latched = np.asarray(s.info["cmd_v"])
+  assert np.all(np.abs(latched) <= ll_env.config.command_range)
+  drawn = set()
   for _ in range(5):
-    s = command_step(s, zero, jnp.array(False), jnp.array([-1.0, 1.0]))
+    s = step(s, zero)
+    drawn.add(tuple(np.asarray(s.info["rng"]).ravel()))
+  assert len(drawn) == 5  # a new random draw at every step
   assert int(s.info["mode"]) == 1 and int(s.info["phase"]) == 6
-  np.testing.assert_allclose(np.asarray(s.info["cmd_v"]), [0.5, -0.3])
+  np.testing.assert_array_equal(np.asarray(s.info["cmd_v"]), latched)
   # The observation previews the reference 1, 3 and 7 steps ahead.
   lay = ll_env.obs_layout()
   r1 = np.asarray(s.obs[slice(*lay["ref_1"])])
@@ -149,7 +170,7 @@ def test_command_latch_and_reference_preview(ll_env, ll_fns):
 
 
 def test_random_schedule_hops_and_logs_named_terms(ll_env, ll_fns):
-  reset, _, step = ll_fns
+  reset, step = ll_fns
   s = reset(jax.random.PRNGKey(2))
   s = s.replace(info=dict(s.info, stand_timer=jnp.asarray(2, jnp.int32)))
   modes = []
@@ -164,13 +185,12 @@ def test_random_schedule_hops_and_logs_named_terms(ll_env, ll_fns):
 
 def test_no_global_position_in_observation(ll_env, ll_fns):
   """Shifting the robot on the floor leaves the observation unchanged."""
-  reset, command_step, _ = ll_fns
-  s = reset(jax.random.PRNGKey(3))
+  reset, step = ll_fns
+  s = _stand_on(reset(jax.random.PRNGKey(3)))
   moved = s.pipeline_state.qpos.at[0:2].add(jnp.array([3.0, -2.0]))
   s2 = s.replace(pipeline_state=s.pipeline_state.replace(qpos=moved),
                  info=dict(s.info, origin=s.info["origin"] + jnp.array([3.0, -2.0])))
-  a = command_step(s, jnp.zeros(10), jnp.array(False), jnp.zeros(2))
-  b = command_step(s2, jnp.zeros(10), jnp.array(False), jnp.zeros(2))
+  a, b = step(s, jnp.zeros(10)), step(s2, jnp.zeros(10))
   # Equal up to float32 rounding of positions 3 m away from the origin.
   np.testing.assert_allclose(np.asarray(a.obs), np.asarray(b.obs), atol=1e-3)
   assert not np.allclose(np.asarray(a.pipeline_state.qpos[0:2]), np.asarray(b.pipeline_state.qpos[0:2]))
@@ -179,12 +199,12 @@ def test_no_global_position_in_observation(ll_env, ll_fns):
 def test_diverged_physics_ends_the_episode_without_nans(ll_env, ll_fns):
   """A blown-up state (NaN velocity) is flagged, ends the episode (Brax's
   auto-reset replaces it) and never reaches the learner as NaN."""
-  reset, command_step, _ = ll_fns
-  s = reset(jax.random.PRNGKey(4))
-  ok = command_step(s, jnp.zeros(10), jnp.array(False), jnp.zeros(2))
+  reset, step = ll_fns
+  s = _stand_on(reset(jax.random.PRNGKey(4)))
+  ok = step(s, jnp.zeros(10))
   assert float(ok.metrics["diverged"]) == 0.0
   bad = s.replace(pipeline_state=s.pipeline_state.replace(qvel=s.pipeline_state.qvel.at[7].set(jnp.nan)))
-  out = command_step(bad, jnp.zeros(10), jnp.array(False), jnp.zeros(2))
+  out = step(bad, jnp.zeros(10))
   assert float(out.metrics["diverged"]) == 1.0 and float(out.done) == 1.0
   assert np.all(np.isfinite(np.asarray(out.obs))) and np.isfinite(float(out.reward))
   # Exploding (finite but absurd) velocities count as divergence too.
