@@ -18,10 +18,14 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "2")
 # test is bound by running the physics: ``Batched`` below compiles those at
 # -O1 (docs/performance.md, "The CPU test suite"). Last-bit rounding differs
 # from a default build; no test depends on it. The train.py subprocesses of
-# the tests inherit the flag.
+# the tests inherit the flag. The PPO training epoch compiles as fast at -O1
+# and runs three times faster, so it is compiled at -O1
+# (CASSIE_MJX_EPOCH_OPT_LEVEL, cassie_mjx/compat.py item 6): the tiny training
+# run took 160 s instead of 202 s.
 TEST_OPT_LEVEL = "--xla_backend_optimization_level=0"
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
   os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + TEST_OPT_LEVEL).strip()
+os.environ.setdefault("CASSIE_MJX_EPOCH_OPT_LEVEL", "1")
 
 import cassie_mjx  # noqa: E402,F401  (sets XLA flags before jax starts)
 import jax  # noqa: E402
@@ -45,6 +49,20 @@ if os.environ.get("CASSIE_COMPILE_LOG"):
   jax.monitoring.register_event_duration_secs_listener(_log_compile)
 
 
+# CASSIE_TEST_TIMELINE=FILE: append one line per test (worker, test id,
+# start and end, epoch seconds) to FILE, to see how the two workers share
+# the suite and whether one waits at the end.
+if os.environ.get("CASSIE_TEST_TIMELINE"):
+  import time as _time
+
+  @pytest.hookimpl(hookwrapper=True)
+  def pytest_runtest_protocol(item, nextitem):  # pylint: disable=unused-argument
+    start = _time.time()
+    yield
+    with open(os.environ["CASSIE_TEST_TIMELINE"], "a", encoding="utf-8") as f:
+      f.write(f"{os.environ.get('PYTEST_XDIST_WORKER', 'main')}\t{item.nodeid}\t{start:.1f}\t{_time.time():.1f}\n")
+
+
 # pytest-xdist (``-n 2`` in pyproject.toml): XLA compiles one program on one
 # core, so two workers nearly halve a suite that is mostly compilation. Each
 # test module runs whole on one worker (its module fixtures compile once),
@@ -54,11 +72,37 @@ SHARED_GROUPS = {"test_train": "tiny_run", "test_compat": "tiny_run", "test_curr
                  "test_multidevice": "tiny_run"}
 
 
+# The groups in the order the workers take them: the longest first (wall
+# seconds in a cold run on 2 cores, session 20, in brackets), so that the
+# last ones handed out are short and the two workers finish together. In
+# collection order (alphabetical) test_notebook came last, onto the worker
+# that finished 96 s after the other. test_notebook comes after
+# test_eval_dodge, whose compiled rollout it loads from the cache. Groups
+# not listed run after these, in collection order.
+LONGEST_FIRST = ("tiny_run",             # 525: train, compat, curriculum, two devices
+                 "test_physics",         # 320
+                 "test_sim2sim",         # 204
+                 "test_randomize",       # 156
+                 "test_eval_low_level",  # 126
+                 "test_eval_dodge",      # 70
+                 "test_low_level",       # 96
+                 "test_divergence",      # 90
+                 "test_dodge",           # 88
+                 "test_distill",         # 84
+                 "test_notebook")        # 51
+
+
+def _group(item) -> str:
+  module = item.module.__name__.rpartition(".")[2]
+  return SHARED_GROUPS.get(module, module)
+
+
 @pytest.hookimpl(tryfirst=True)  # before xdist reads the marks
 def pytest_collection_modifyitems(config, items):
+  rank = {g: i for i, g in enumerate(LONGEST_FIRST)}
+  items.sort(key=lambda item: rank.get(_group(item), len(rank)))  # stable: a module's tests stay in order
   for item in items:
-    module = item.module.__name__.rpartition(".")[2]
-    item.add_marker(pytest.mark.xdist_group(SHARED_GROUPS.get(module, module)))
+    item.add_marker(pytest.mark.xdist_group(_group(item)))
 
 
 @pytest.fixture(scope="session")
