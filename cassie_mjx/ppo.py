@@ -360,8 +360,9 @@ class PPO:
       self._evaluator = acting.Evaluator(
           env, functools.partial(self.make_policy, deterministic=True), num_eval_envs=self.p.num_eval_envs,
           episode_length=self.p.episode_length, action_repeat=1, key=self._k_eval)
-    if hasattr(self._evaluator, "_key"):  # Brax keeps the next key there
-      self._evaluator._key = jax.random.fold_in(self._k_eval, step)  # pylint: disable=protected-access
+    # Brax's Evaluator draws each evaluation's key from ``_key`` (brax 0.14.2;
+    # tests/test_compat.py fails if that changes): set from the step.
+    self._evaluator._key = jax.random.fold_in(self._k_eval, step)  # pylint: disable=protected-access
     metrics = self._evaluator.run_evaluation(params, training_metrics={})
     return {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0}
 

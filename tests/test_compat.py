@@ -141,3 +141,13 @@ def test_epoch_opt_level_comes_from_the_environment(monkeypatch):
   monkeypatch.setenv(compat.EPOCH_OPT_ENV, "fast")
   with pytest.raises(ValueError, match="CASSIE_MJX_EPOCH_OPT_LEVEL must be"):
     compat.epoch_compiler_options()
+
+
+def test_brax_evaluator_draws_its_keys_from_key_attribute():
+  """PPO.evaluate seeds each evaluation from the training step by setting
+  the private ``_key`` of Brax's Evaluator, so that a resumed run evaluates
+  alike; this fails if Brax stops drawing its evaluation keys from there."""
+  import inspect  # pylint: disable=import-outside-toplevel
+  from brax.training import acting  # pylint: disable=import-outside-toplevel
+  assert "self._key = key" in inspect.getsource(acting.Evaluator.__init__)
+  assert "self._key, unroll_key = jax.random.split(self._key)" in inspect.getsource(acting.Evaluator.run_evaluation)
