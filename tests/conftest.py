@@ -25,9 +25,11 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "2")
 TEST_OPT_LEVEL = "--xla_backend_optimization_level=0"
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
   os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + TEST_OPT_LEVEL).strip()
-os.environ.setdefault("CASSIE_MJX_EPOCH_OPT_LEVEL", "1")
 
 import cassie_mjx  # noqa: E402,F401  (sets XLA flags before jax starts)
+from cassie_mjx import compat  # noqa: E402
+
+os.environ.setdefault(compat.EPOCH_OPT_ENV, "1")  # read when the epoch compiles; subprocesses inherit it
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -73,7 +75,7 @@ SHARED_GROUPS = {"test_train": "tiny_run", "test_compat": "tiny_run", "test_curr
 
 
 # The groups in the order the workers take them: the longest first (wall
-# seconds in a cold run on 2 cores, session 20, in brackets), so that the
+# seconds in a cold run on 2 cores, session 20, in the comments), so that the
 # last ones handed out are short and the two workers finish together. In
 # collection order (alphabetical) test_notebook came last, onto the worker
 # that finished 96 s after the other. test_notebook comes after

@@ -148,19 +148,22 @@ def test_command_latch_and_reference_preview(ll_env, ll_fns):
   for none and draws a new velocity every step (``step`` hands both to
   ``command_step``): the hop runs on at the velocity latched at its start."""
   reset, step = ll_fns
-  s = _hop_now(reset(jax.random.PRNGKey(1)))
+  s = _hop_now(reset(jax.random.PRNGKey(2)))  # a seed whose hop is not one of the in-place ones
   zero = jnp.zeros(10)
   s = step(s, zero)
   assert int(s.info["mode"]) == 1 and int(s.info["phase"]) == 1
   latched = np.asarray(s.info["cmd_v"])
-  assert np.all(np.abs(latched) <= ll_env.config.command_range)
-  drawn = set()
+  assert np.all(np.abs(latched) <= ll_env.config.command_range) and np.abs(latched).min() > 0.1
   for _ in range(5):
     s = step(s, zero)
-    drawn.add(tuple(np.asarray(s.info["rng"]).ravel()))
-  assert len(drawn) == 5  # a new random draw at every step
   assert int(s.info["mode"]) == 1 and int(s.info["phase"]) == 6
   np.testing.assert_array_equal(np.asarray(s.info["cmd_v"]), latched)
+  # The schedule did offer another velocity: had Cassie been standing at
+  # this state, the hop it asked for would have started at a different one.
+  standing = s.replace(info=dict(s.info, mode=jnp.zeros_like(s.info["mode"])))
+  offered = step(_hop_now(standing), zero)
+  assert int(offered.info["mode"]) == 1
+  assert not np.array_equal(np.asarray(offered.info["cmd_v"]), latched)
   # The observation previews the reference 1, 3 and 7 steps ahead.
   lay = ll_env.obs_layout()
   r1 = np.asarray(s.obs[slice(*lay["ref_1"])])
