@@ -242,6 +242,37 @@ def test_num_envs_must_split_over_the_devices(monkeypatch):
                                                   max_devices_per_host=2)) == 2
 
 
+def test_run_evals_logs_evaluations_whose_reward_is_the_weighted_terms(tiny_run, tmp_path):
+  """``ppo.run_evals: true`` (the default; the low-level quickstart uses it):
+  Brax's evaluator runs before the first epoch and after every epoch, and
+  its ``eval/`` columns land in progress.csv beside the training ones. The
+  evaluation's summed reward is the weighted sum of its summed reward terms
+  (the env's reward is exactly that), its episodes last 1 to
+  ``episode_length`` steps, and the training itself is untouched: the same
+  first epoch as ``tiny_run`` (same config and seed, no evaluations)."""
+  import math
+
+  from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN
+
+  run_dir = tmp_path / "evals"
+  training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
+                + ["--set", "ppo.run_evals=true", "--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2"])
+  rows = {int(r["step"]): r for r in csv.DictReader(open(run_dir / "progress.csv"))}
+  assert sorted(rows) == [0, 640]  # the evaluation before training, then one epoch
+  scales = yaml.safe_load((run_dir / "config.yaml").read_text())["env"]["reward"]  # resolved: every term
+  for step, r in rows.items():
+    total = float(r["eval/episode_reward"])
+    terms = {k: float(r[f"eval/episode_reward/{k}"]) for k in scales}
+    weighted = sum(scales[k] * v for k, v in terms.items())
+    assert math.isfinite(total) and total == pytest.approx(weighted, rel=1e-4, abs=1e-4), (step, total, weighted)
+    assert 1.0 <= float(r["eval/avg_episode_length"]) <= 16.0  # ppo.episode_length in TINY_TRAIN
+  assert rows[0]["episode/sum_reward"] == ""  # step 0 is the evaluation alone
+  # Evaluations take no step of training: the first epoch is tiny_run's.
+  first = {int(r["step"]): r for r in csv.DictReader(open(tiny_run / "progress.csv"))}[640]
+  assert rows[640]["episode/sum_reward"] == first["episode/sum_reward"]
+  assert rows[640]["training/policy_loss"] == first["training/policy_loss"]
+
+
 def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
   """A real train.py process killed with SIGKILL at a random moment after its
   first checkpoint leaves only complete checkpoints; its step-640 checkpoint
