@@ -65,6 +65,25 @@ if os.environ.get("CASSIE_TEST_TIMELINE"):
       f.write(f"{os.environ.get('PYTEST_XDIST_WORKER', 'main')}\t{item.nodeid}\t{start:.1f}\t{_time.time():.1f}\n")
 
 
+def _cpu_model() -> str:
+  try:
+    for line in open("/proc/cpuinfo", encoding="utf-8"):
+      if line.startswith("model name"):
+        return line.split(":", 1)[1].strip()
+  except OSError:
+    pass
+  import platform
+  return platform.processor() or "unknown CPU"
+
+
+def pytest_terminal_summary(terminalreporter):
+  """The CPU, on the line before the pass count (also under ``-q``): the
+  suite's time depends on it more than on most changes of ours
+  (docs/performance.md, "The CPU test suite": the same code took 6.5 min on
+  one 2-core VM and 14-17 min on another)."""
+  terminalreporter.write_line(f"cpu: {_cpu_model()}, {os.cpu_count()} cores; jax {jax.__version__}")
+
+
 # pytest-xdist (``-n 2`` in pyproject.toml): XLA compiles one program on one
 # core, so two workers nearly halve a suite that is mostly compilation. Each
 # test module runs whole on one worker (its module fixtures compile once),
