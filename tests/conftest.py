@@ -65,6 +65,21 @@ if os.environ.get("CASSIE_TEST_TIMELINE"):
       f.write(f"{os.environ.get('PYTEST_XDIST_WORKER', 'main')}\t{item.nodeid}\t{start:.1f}\t{_time.time():.1f}\n")
 
 
+def _cpu_ticks():
+  """(steal, total) CPU time of the whole machine so far, from /proc/stat
+  (Linux; None elsewhere). Steal is time the hypervisor gave this VM's
+  cores to other guests."""
+  try:
+    with open("/proc/stat", encoding="utf-8") as f:
+      ticks = [int(x) for x in f.readline().split()[1:]]
+  except (OSError, ValueError):
+    return None
+  return ticks[7] if len(ticks) > 7 else 0, sum(ticks[:8])
+
+
+_TICKS_AT_START = _cpu_ticks()
+
+
 def _cpu_model() -> str:
   try:
     for line in open("/proc/cpuinfo", encoding="utf-8"):
@@ -77,11 +92,16 @@ def _cpu_model() -> str:
 
 
 def pytest_terminal_summary(terminalreporter):
-  """The CPU, on the line before the pass count (also under ``-q``): the
-  suite's time depends on it more than on most changes of ours
-  (docs/performance.md, "The CPU test suite": the same code took 6.5 min on
-  one 2-core VM and 14-17 min on another)."""
-  terminalreporter.write_line(f"cpu: {_cpu_model()}, {os.cpu_count()} cores; jax {jax.__version__}")
+  """The CPU and the time the hypervisor stole from it, on the line before
+  the pass count (also under ``-q``): the suite's time depends on them more
+  than on most changes of ours (docs/performance.md, "The CPU test suite":
+  the same code took 6.5 min on one 2-core VM and 14-17 min on another)."""
+  line = f"cpu: {_cpu_model()}, {os.cpu_count()} cores; jax {jax.__version__}"
+  now = _cpu_ticks()
+  if now is not None and _TICKS_AT_START is not None and now[1] > _TICKS_AT_START[1]:
+    steal = (now[0] - _TICKS_AT_START[0]) / (now[1] - _TICKS_AT_START[1])
+    line += f"; {100 * steal:.1f} % of the CPU time stolen by the hypervisor during the run"
+  terminalreporter.write_line(line)
 
 
 # pytest-xdist (``-n 2`` in pyproject.toml): XLA compiles one program on one
