@@ -3,7 +3,9 @@
 
 With no config it trains ``configs/quickstart_cpu.yaml``. See cassie_mjx/training.py.
 """
+from cassie_mjx import cache
 from cassie_mjx.training import main
 
 if __name__ == "__main__":
+  cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
   main()

@@ -333,4 +333,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
+  from cassie_mjx import cache
+  cache.disable()  # the compile columns are cold compilations (cassie_mjx/cache.py)
   main(sys.argv[1:])

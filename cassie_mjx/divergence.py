@@ -183,4 +183,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
+  from cassie_mjx import cache
+  cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
   sys.exit(0 if main() else 1)

@@ -616,4 +616,6 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
+  from cassie_mjx import cache
+  cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
   main()
