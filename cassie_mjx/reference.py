@@ -86,22 +86,35 @@ class JumpReference:
   travel: np.ndarray  # (n,) integral of s(t) dt: horizontal displacement per (m/s)
   foot_z: np.ndarray  # (n,) foot-site height of both feet
   stance: np.ndarray  # (n,) 1 where the feet should be on the floor
-  motors: np.ndarray  # (n, 10) motor angle reference (hop in place)
   # (n,) horizontal foot-site offset from the hip per m/s of command (planted
   # feet; already scaled by ``foot_placement``)
   foot_offset: np.ndarray
-  # (4, n, 10) motor angles at a command of +1, -1 m/s along x, then +1, -1
-  # along y, minus ``motors`` (zeros when ``foot_placement`` is 0)
-  motor_delta: np.ndarray
-  # (4, n, nq) the same for the whole-model pose ``qpos`` (legs only; for
-  # resets mid-hop on the leaning reference)
+  # (4, n, nq) whole-model pose at a command of +1, -1 m/s along x, then
+  # +1, -1 along y, minus ``qpos`` (legs only; zeros when ``foot_placement``
+  # is 0)
   qpos_delta: np.ndarray
-  stand_motors: np.ndarray  # (10,) standing motor reference
   qpos: np.ndarray  # (n, nq) whole-model pose of each row (pelvis at x = y = 0), for resets mid-hop
   qvel: np.ndarray  # (n, nv) its velocity (hop velocity excluded: it scales with the command)
   stand_qpos: np.ndarray  # (nq,) standing pose
   stand_height: float
   flight: tuple[int, int]  # [first, last] flight step
+  motor_qpos: np.ndarray  # (10,) qpos addresses of the motor joints (robot.Layout.motor_qpos)
+
+  # The motor references are the motor joints of the poses: one source.
+  @property
+  def motors(self) -> np.ndarray:
+    """(n, 10) motor angle reference (hop in place)."""
+    return self.qpos[:, self.motor_qpos]
+
+  @property
+  def motor_delta(self) -> np.ndarray:
+    """(4, n, 10) the motor part of ``qpos_delta``: the lean of the legs."""
+    return self.qpos_delta[:, :, self.motor_qpos]
+
+  @property
+  def stand_motors(self) -> np.ndarray:
+    """(10,) standing motor reference."""
+    return self.stand_qpos[self.motor_qpos]
 
   @property
   def n(self) -> int:
@@ -325,25 +338,21 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
   ik = LegIK(scene.make_model())
   z, vz, s, travel, fz, stance, flight = _profiles(cfg)
   hw = cfg.stance_half_width
-  motors, poses, sols, x0 = [], [], [], None
+  poses, sols, x0 = [], [], None
   for zi, fi in zip(z, fz):
-    m, x0 = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), hw, x0)
-    motors.append(m)
+    _, x0 = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), hw, x0)
     sols.append(x0)
     poses.append(ik.qpos_for(x0, zi))
-  motors = np.array(motors)
   offset = cfg.foot_placement * _foot_offset(travel, flight)
-  delta = np.zeros((4,) + motors.shape)
   qdelta = np.zeros((4, len(poses), len(poses[0])))
   if cfg.foot_placement > 0:
     for d, (ax, sign) in enumerate(((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0))):
       for i, (zi, fi) in enumerate(zip(z, fz)):
         xy = np.zeros(2)
         xy[ax] = sign * offset[i]
-        m, sol_d = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), hw, sols[i], offset=xy)
-        delta[d, i] = m - motors[i]
+        _, sol_d = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), hw, sols[i], offset=xy)
         qdelta[d, i] = ik.qpos_for(sol_d, zi) - poses[i]
-  stand, sol = ik.motors_for_leg_length(cfg.stand_height - FOOT_SITE_REST, hw)
+  _, sol = ik.motors_for_leg_length(cfg.stand_height - FOOT_SITE_REST, hw)
   poses = np.array(poses)
   # Central differences of the poses (one-sided at the ends) = joint velocities.
   model = ik.m
@@ -352,8 +361,6 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
     a, b = max(i - 1, 0), min(i + 1, len(poses) - 1)
     mujoco.mj_differentiatePos(model, vel[i], (b - a) * cfg.ctrl_dt, poses[a], poses[b])
   return JumpReference(pelvis_z=z, pelvis_vz=vz, speed=s, travel=travel, foot_z=FOOT_SITE_REST + fz,
-                       stance=stance, motors=motors, foot_offset=offset, motor_delta=delta,
-                       qpos_delta=qdelta,
-                       stand_motors=stand,
+                       stance=stance, foot_offset=offset, qpos_delta=qdelta,
                        qpos=poses, qvel=vel, stand_qpos=ik.qpos_for(sol, cfg.stand_height),
-                       stand_height=cfg.stand_height, flight=flight)
+                       stand_height=cfg.stand_height, flight=flight, motor_qpos=np.asarray(ik.lay.motor_qpos))
