@@ -37,6 +37,11 @@ costs, per row, on any backend. ``peak_bytes_so_far`` is the process's
 device peak after each batch size (GPU only; it includes every row before).
 ``--compile-only`` compiles the env rows and reports their memory without
 running them, for batch sizes this machine could not run in time.
+``--scene KEY=VALUE`` changes a physics setting of the ``cassie``,
+``low_level`` and ``ppo_low_level`` rows (``cassie_mjx.scene.SceneConfig``,
+e.g. ``--scene ls_iterations=3``; recorded under ``scene`` in the JSON), to
+time a solver variant whose fidelity ``scripts/solver_variants.py``
+measured; the dodge rows keep the shipped π_L's physics.
 """
 
 from __future__ import annotations
@@ -132,22 +137,63 @@ def _peak_memory():
     return None
 
 
-def cassie_env():
+def _core(scene_cfg):
+  from cassie_mjx.envs import base  # pylint: disable=import-outside-toplevel
+  return base.CoreConfig() if scene_cfg is None else base.CoreConfig(scene=scene_cfg)
+
+
+def cassie_env(scene_cfg=None):
   from cassie_mjx.envs import pd_stand
-  env = pd_stand.PDStand()
+  env = pd_stand.PDStand(pd_stand.PDStandConfig(core=_core(scene_cfg)))
   return env, env.n_substeps, env.dt
 
 
-def low_level_env():
+def low_level_env(scene_cfg=None):
   from cassie_mjx.envs import low_level
-  env = low_level.LowLevel()
+  env = low_level.LowLevel(low_level.LowLevelConfig(core=_core(scene_cfg)))
   return env, env.n_substeps, env.dt
 
 
-def dodge_env():
+def dodge_env(scene_cfg=None):
+  # The dodging env runs the shipped π_L, whose physics settings are part
+  # of what its actions mean (dodge.check_low_level_match): no --scene.
+  assert scene_cfg is None, "the dodge rows keep the shipped π_L's physics"
   from cassie_mjx.envs import dodge
   env = dodge.Dodge()
   return env, env.n_substeps, env.dt
+
+
+# Rows whose physics settings ``--scene`` may change.
+SCENE_ROWS = ("cassie", "low_level", "ppo_low_level")
+
+
+def scene_overrides(items) -> dict:
+  """``--scene KEY=VALUE`` items as SceneConfig fields; raises ValueError
+  naming a bad item."""
+  import dataclasses  # pylint: disable=import-outside-toplevel
+
+  import yaml  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
+  fields = {f.name: f for f in dataclasses.fields(scene.SceneConfig)}
+  out = {}
+  for item in items:
+    key, sep, value = item.partition("=")
+    if not sep:
+      raise ValueError(f"--scene {item!r}: expected KEY=VALUE")
+    if key not in fields or key in ("ball", "ball_park"):
+      raise ValueError(f"--scene {key!r}: unknown; choose from "
+                       + ", ".join(k for k in fields if k not in ("ball", "ball_park")))
+    v = yaml.safe_load(value)
+    want = type(getattr(scene.SceneConfig(), key))
+    if want is tuple and isinstance(v, list):
+      v = tuple(v)
+    if want is float and isinstance(v, int) and not isinstance(v, bool):
+      v = float(v)
+    if not isinstance(v, want) or isinstance(v, bool):
+      raise ValueError(f"--scene {key}={value}: expected {want.__name__}")
+    out[key] = v
+  scene.SceneConfig(**out)  # its own range checks
+  return out
 
 
 TASKS = {"cassie": cassie_env, "low_level": low_level_env, "dodge": dodge_env}
@@ -228,13 +274,13 @@ def device_name() -> str:
   return f"{dev.platform}:{getattr(dev, 'device_kind', '')}"
 
 
-def _memory_only(args, sizes, tasks) -> dict:
+def _memory_only(args, sizes, tasks, scene_cfg=None) -> dict:
   """``--compile-only``: each env row's compile time and program memory."""
-  results = {"device": device_name(), "jax": jax.__version__,
+  results = {"device": device_name(), "jax": jax.__version__, "scene": scene_overrides(args.scene),
              "compile_only": True, "rows": []}
   print(f"device {results['device']}  jax {jax.__version__}  (compile only: memory, no timing)", flush=True)
   print(f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'MiB':>8s} {'KiB/env':>8s}")
-  envs = {t: TASKS[t]() for t in tasks}
+  envs = {t: TASKS[t](scene_cfg) for t in tasks}
   for n in sizes:
     for name, (env, substeps, dt) in envs.items():
       r = _time_env(env, n, args.steps, 1, substeps, dt, compile_only=True, label=f"{name} {n}")
@@ -259,6 +305,9 @@ def main(argv=None) -> dict:
   p.add_argument("--no-anchor", action="store_true", help="skip the Brax humanoid anchor")
   p.add_argument("--json", default=None, help="write the results here")
   p.add_argument("--plot", default=None, help="draw env steps/s against the batch size into this PNG")
+  p.add_argument("--scene", action="append", default=[], metavar="KEY=VALUE",
+                 help="a physics setting of the " + ", ".join(SCENE_ROWS) + " rows (cassie_mjx.scene.SceneConfig), "
+                      "e.g. --scene ls_iterations=3 (repeatable; the anchor is unchanged)")
   p.add_argument("--compile-only", action="store_true",
                  help="env rows: compile and report the program's memory, run nothing (sizes beyond this machine)")
   args = p.parse_args(argv)
@@ -276,19 +325,30 @@ def main(argv=None) -> dict:
     p.error(f"--tasks: unknown {bad or tasks}; choose from {', '.join(list(TASKS) + list(PPO_TASKS))}")
   if args.compile_only and any(t in PPO_TASKS for t in tasks):
     p.error("--compile-only covers the env rows only (of " + ", ".join(TASKS) + ")")
+  try:
+    overrides = scene_overrides(args.scene)
+  except ValueError as e:
+    p.error(str(e))
+  if overrides and [t for t in tasks if t not in SCENE_ROWS]:
+    p.error(f"--scene applies to the {', '.join(SCENE_ROWS)} rows only, not "
+            f"{', '.join(t for t in tasks if t not in SCENE_ROWS)}")
+  scene_cfg = None
+  if overrides:
+    from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
+    scene_cfg = scene.SceneConfig(**overrides)
   if args.compile_only:
-    return _memory_only(args, sizes, tasks)
+    return _memory_only(args, sizes, tasks, scene_cfg)
 
   device = device_name()
   print(f"device {device}  jax {jax.__version__}  python {platform.python_version()}", flush=True)
-  envs = {t: TASKS[t]() for t in tasks if t in TASKS}
-  trainers = {t: PPO_TASKS[t][0]() + PPO_TASKS[t][1:] for t in tasks if t in PPO_TASKS}
+  envs = {t: TASKS[t](scene_cfg) for t in tasks if t in TASKS}
+  trainers = {t: PPO_TASKS[t][0](scene_cfg) + PPO_TASKS[t][1:] for t in tasks if t in PPO_TASKS}
   if not args.no_anchor:
     if envs:
       envs["humanoid"] = humanoid_env()
     if trainers:
       trainers["ppo_humanoid"] = humanoid_env() + PPO_ANCHOR_HIDDEN
-  results = {"device": device, "jax": jax.__version__, "rows": []}
+  results = {"device": device, "jax": jax.__version__, "scene": overrides, "rows": []}
   header = (f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'physics st/s':>13s} {'sim s/wall s':>12s} "
             f"{'env st/s':>10s} {'ratio':>6s} {'MiB':>8s}")
   print(header)

@@ -1,0 +1,188 @@
+"""Constraint-solver variants: what each costs in fidelity and buys in speed.
+
+    python scripts/solver_variants.py [--variants 4:6,4:3,...] [--envs 32] [--json out.json]
+
+A variant is ``ITERATIONS:LS_ITERATIONS[:TOLERANCE]`` (``scene.iterations``,
+``scene.ls_iterations``, MuJoCo's ``opt.tolerance``; the shipped scene is
+4:6:1e-8). For each one, on this machine:
+
+* ``pd_err_mm``: the largest pelvis-position gap to a converged C MuJoCo
+  reference (float64, 100 Newton and 50 line-search iterations, tolerance
+  1e-12, same loop softness) over 1 s of the PD motion of
+  ``tests/test_physics.py`` (targets ``0.2 sin(0.7 i + 0.3 k)``), the MJX
+  side run with the variant. The shipped settings give 0.12 mm
+  (docs/model.md).
+* ``hop_gap_mm``: the shipped π_L standing 0.5 s, one commanded hop
+  (vx, vy) per env, then standing again, 3 s in all, MJX with the variant
+  against MJX with the shipped settings (same seeds): the largest pelvis
+  gap over the run, its median over the envs, and the envs that fell.
+* ``physics_steps_per_s``: ``mjx.step`` of the variant, vmapped over
+  ``--envs`` envs with a different random PD target per env and step
+  (so ``vmap`` shares no work), after a compile and one warm-up.
+
+The line search is a fixed-length scan with a ``cond`` per iteration
+(MJX's ``_while_loop_scan``): under ``vmap`` the ``cond`` becomes a select,
+so every env pays all ``ls_iterations`` of every Newton iteration. The
+Newton loop is a ``while_loop``, which under ``vmap`` runs until the last
+env of the batch has converged (or ``iterations``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import cassie_mjx  # noqa: F401  (XLA flags)
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from cassie_mjx import policy as policy_io
+from cassie_mjx import randomize, robot, scene
+from cassie_mjx.envs import base, low_level
+
+SHIPPED = (4, 6, 1e-8)
+
+
+def parse(text: str):
+  out = []
+  for item in text.split(","):
+    parts = item.split(":")
+    if len(parts) not in (2, 3):
+      raise SystemExit(f"--variants: {item!r} is not ITERATIONS:LS_ITERATIONS[:TOLERANCE]")
+    out.append((int(parts[0]), int(parts[1]), float(parts[2]) if len(parts) == 3 else SHIPPED[2]))
+  return out
+
+
+def _model(it, ls, tol):
+  m = scene.make_model(scene.SceneConfig(iterations=it, ls_iterations=ls))
+  m.opt.tolerance = tol
+  return m
+
+
+def _actions(k, n=10, amp=0.2):
+  return amp * np.sin(np.arange(n) * 0.7 + k * 0.3)
+
+
+def pd_error_mm(variant, env) -> float:
+  """MJX (variant) vs converged C MuJoCo over 1 s of the PD motion."""
+  m_v = _model(*variant)
+  m_ref = _model(100, 50, 1e-12)
+  s = env.reset(jax.random.PRNGKey(0))
+  d_ref = mujoco.MjData(m_ref)
+  d_ref.qpos[:] = np.asarray(s.pipeline_state.qpos)
+  d_ref.qvel[:] = np.asarray(s.pipeline_state.qvel)
+  sys_v = mjx.put_model(m_v)
+  dx = mjx.put_data(m_v, d_ref)
+  lo, hi = m_v.actuator_ctrlrange[:, 0], m_v.actuator_ctrlrange[:, 1]
+
+  @jax.jit
+  def period(dx, ctrl):
+    dx = dx.replace(ctrl=ctrl)
+    return jax.lax.fori_loop(0, env.n_substeps, lambda _, d: mjx.step(sys_v, d), dx)
+
+  err = 0.0
+  for k in range(int(round(1.0 / env.dt))):
+    ctrl = np.clip(robot.NEUTRAL_MOTORS + env.config.action_scale * _actions(k), lo, hi)
+    dx = period(dx, jnp.asarray(ctrl, jnp.float32))
+    d_ref.ctrl[:] = ctrl
+    for _ in range(env.n_substeps):
+      mujoco.mj_step(m_ref, d_ref)
+    err = max(err, float(np.abs(np.asarray(dx.qpos[:3]) - d_ref.qpos[:3]).max()))
+  return 1e3 * err
+
+
+def hop_rollout(variant, n_envs: int, seconds: float = 3.0):
+  """Pelvis positions (envs, T, 3) and fall flags of the shipped π_L: stand
+  0.5 s, one hop at a per-env command, stand; MJX with the variant."""
+  it, ls, tol = variant
+  cfg = low_level.LowLevelConfig(core=base.CoreConfig(scene=scene.SceneConfig(iterations=it, ls_iterations=ls)),
+                                 randomization=randomize.DomainRandomization(enabled=False), push_prob=0.0)
+  env = low_level.LowLevel(cfg)
+  if tol != SHIPPED[2]:
+    env.mj_model.opt.tolerance = tol
+    env.sys = mjx.put_model(env.mj_model)
+  act = policy_io.load_frozen(policy_io.folder("shipped:low_level"), observation_size=env.observation_size)
+  T, hop_at = int(round(seconds / env.dt)), int(round(0.5 / env.dt))
+  vs = jax.random.uniform(jax.random.PRNGKey(7), (n_envs, 2), minval=-1.0, maxval=1.0)
+
+  def episode(key, v):
+    s = env.reset_standing(key)
+
+    def body(s, t):
+      s2 = env.command_step(s, act(s.obs), t == hop_at, v)
+      return s2, (s2.pipeline_state.qpos[0:3], s2.done)
+
+    _, (pos, done) = jax.lax.scan(body, s, jnp.arange(T))
+    return pos, done.max()
+
+  pos, fell = jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(0), n_envs), vs)
+  return np.asarray(pos), np.asarray(fell) > 0
+
+
+def physics_speed(variant, n_envs: int, steps: int = 160, repeats: int = 2) -> float:
+  m = _model(*variant)
+  sys_v = mjx.put_model(m)
+  d0 = mjx.put_data(m, mujoco.MjData(m))
+  lay = robot.Layout.from_model(m)
+  d0 = d0.replace(qpos=jnp.asarray(lay.home_qpos, d0.qpos.dtype))
+  batch = jax.tree.map(lambda x: jnp.broadcast_to(x, (n_envs,) + x.shape), d0)
+  lo, hi = jnp.asarray(m.actuator_ctrlrange[:, 0]), jnp.asarray(m.actuator_ctrlrange[:, 1])
+
+  @jax.jit
+  def run(batch, key):
+    def body(b, k):
+      u = jax.random.uniform(k, (n_envs, m.nu), minval=-0.3, maxval=0.3)
+      ctrl = jnp.clip(jnp.asarray(robot.NEUTRAL_MOTORS) + u, lo, hi)
+      return jax.vmap(lambda d, c: mjx.step(sys_v, d.replace(ctrl=c)))(b, ctrl), None
+    return jax.lax.scan(body, batch, jax.random.split(key, steps))[0].qpos
+
+  jax.block_until_ready(run(batch, jax.random.PRNGKey(0)))  # compile + warm-up
+  best = float("inf")
+  for r in range(repeats):
+    t0 = time.perf_counter()
+    jax.block_until_ready(run(batch, jax.random.PRNGKey(r + 1)))
+    best = min(best, time.perf_counter() - t0)
+  return n_envs * steps / best
+
+
+def main(argv=None):
+  ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  ap.add_argument("--variants", default="4:6,4:4,4:3,3:6,3:3,2:6,4:6:1e-6")
+  ap.add_argument("--envs", type=int, default=32, help="batch of the speed and hop runs")
+  ap.add_argument("--hop-envs", type=int, default=16)
+  ap.add_argument("--json", default=None)
+  args = ap.parse_args(argv)
+  variants = parse(args.variants)
+  if SHIPPED not in variants:
+    variants.insert(0, SHIPPED)
+  from cassie_mjx.envs import pd_stand
+  pd_env = pd_stand.PDStand()
+  print(f"device {jax.devices()[0]}  jax {jax.__version__}  mujoco {mujoco.__version__}", flush=True)
+  base_pos, _ = hop_rollout(SHIPPED, args.hop_envs)
+  rows = []
+  for v in variants:
+    pd = pd_error_mm(v, pd_env)
+    pos, fell = hop_rollout(v, args.hop_envs)
+    gap = 1e3 * np.linalg.norm(pos - base_pos, axis=-1).max(axis=1)  # per env, mm
+    sps = physics_speed(v, args.envs)
+    row = dict(iterations=v[0], ls_iterations=v[1], tolerance=v[2], pd_err_mm=pd,
+               hop_gap_max_mm=float(gap.max()), hop_gap_median_mm=float(np.median(gap)),
+               hop_falls=int(fell.sum()), hop_envs=args.hop_envs, physics_steps_per_s=sps, envs=args.envs)
+    rows.append(row)
+    print(f"{v[0]}:{v[1]}:{v[2]:g}  pd {pd:9.5f} mm  hop gap max {row['hop_gap_max_mm']:10.4g} mm "
+          f"median {row['hop_gap_median_mm']:10.4g} mm  falls {row['hop_falls']}/{args.hop_envs}  "
+          f"{sps:9,.0f} physics steps/s", flush=True)
+  out = {"device": str(jax.devices()[0]), "jax": jax.__version__, "mujoco": mujoco.__version__, "rows": rows}
+  if args.json:
+    with open(args.json, "w", encoding="utf-8") as f:
+      json.dump(out, f, indent=1)
+  return out
+
+
+if __name__ == "__main__":
+  main(sys.argv[1:])
