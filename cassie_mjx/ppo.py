@@ -363,6 +363,14 @@ class PPO:
     # Brax's Evaluator draws each evaluation's key from ``_key`` (brax 0.14.2;
     # tests/test_compat.py fails if that changes): set from the step.
     self._evaluator._key = jax.random.fold_in(self._k_eval, step)  # pylint: disable=protected-access
+    # The parameters are device 0's slice of the pmapped state: their type
+    # carries its mesh axis "i" (compat item 1; jax.device_put keeps that).
+    # The evaluator's jitted unroll hands the mesh on to the env state it
+    # keeps for its next call, whose input type then differs from the first
+    # call's, so the second evaluation compiled the unroll again (2 x 30 s on
+    # the CPU; tests/test_train.py). Fresh arrays from the host (the
+    # networks' few MB) have no mesh, and the state's type stays put.
+    params = jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), params)
     metrics = self._evaluator.run_evaluation(params, training_metrics={})
     return {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0}
 

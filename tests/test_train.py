@@ -249,14 +249,23 @@ def test_run_evals_logs_evaluations_whose_reward_is_the_weighted_terms(tiny_run,
   evaluation's summed reward is the weighted sum of its summed reward terms
   (the env's reward is exactly that), its episodes last 1 to
   ``episode_length`` steps, and the training itself is untouched: the same
-  first epoch as ``tiny_run`` (same config and seed, no evaluations)."""
+  first epoch as ``tiny_run`` (same config and seed, no evaluations). The
+  evaluation rollout compiles once for both evaluations."""
   import math
 
   from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN
 
+  import jax
+
+  traced = []
+  def count(event, _secs, fun_name="", **_):
+    if event == "/jax/core/compile/jaxpr_trace_duration" and fun_name == "generate_eval_unroll":
+      traced.append(fun_name)
+  jax.monitoring.register_event_duration_secs_listener(count)
   run_dir = tmp_path / "evals"
   training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
                 + ["--set", "ppo.run_evals=true", "--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2"])
+  assert len(traced) == 1, "the evaluation rollout was traced (and compiled) again for the second evaluation"
   rows = {int(r["step"]): r for r in csv.DictReader(open(run_dir / "progress.csv"))}
   assert sorted(rows) == [0, 640]  # the evaluation before training, then one epoch
   scales = yaml.safe_load((run_dir / "config.yaml").read_text())["env"]["reward"]  # resolved: every term
