@@ -168,32 +168,23 @@ SCENE_ROWS = ("cassie", "low_level", "ppo_low_level")
 
 
 def scene_overrides(items) -> dict:
-  """``--scene KEY=VALUE`` items as SceneConfig fields; raises ValueError
-  naming a bad item."""
-  import dataclasses  # pylint: disable=import-outside-toplevel
-
-  import yaml  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
-  fields = {f.name: f for f in dataclasses.fields(scene.SceneConfig)}
-  out = {}
+  """``--scene KEY=VALUE`` items as SceneConfig fields, parsed and checked
+  as ``train.py --set`` values are (``cassie_mjx.config``: YAML scalars,
+  the field's type, the config's own range checks); raises
+  ``config.ConfigError`` naming the bad item."""
+  from cassie_mjx import config, scene  # pylint: disable=import-outside-toplevel
   for item in items:
-    key, sep, value = item.partition("=")
-    if not sep:
-      raise ValueError(f"--scene {item!r}: expected KEY=VALUE")
-    if key not in fields or key in ("ball", "ball_park"):
-      raise ValueError(f"--scene {key!r}: unknown; choose from "
-                       + ", ".join(k for k in fields if k not in ("ball", "ball_park")))
-    v = yaml.safe_load(value)
-    want = type(getattr(scene.SceneConfig(), key))
-    if want is tuple and isinstance(v, list):
-      v = tuple(v)
-    if want is float and isinstance(v, int) and not isinstance(v, bool):
-      v = float(v)
-    if not isinstance(v, want) or isinstance(v, bool):
-      raise ValueError(f"--scene {key}={value}: expected {want.__name__}")
-    out[key] = v
-  scene.SceneConfig(**out)  # its own range checks
-  return out
+    if "=" not in item:
+      raise config.ConfigError(f"--scene {item!r}: expected KEY=VALUE")
+    key = item.split("=", 1)[0].strip()
+    if key.split(".")[0] in ("ball", "ball_park"):
+      raise config.ConfigError(f"--scene {key}: the ball is not a setting of these rows (they park it)")
+  data = config.apply_overrides({}, list(items))
+  try:
+    cfg = config.from_dict(scene.SceneConfig, data, "scene")
+  except config.ConfigError as e:
+    raise config.ConfigError(f"--scene: {e}") from None
+  return {k: getattr(cfg, k) for k in data}
 
 
 TASKS = {"cassie": cassie_env, "low_level": low_level_env, "dodge": dodge_env}
@@ -274,9 +265,9 @@ def device_name() -> str:
   return f"{dev.platform}:{getattr(dev, 'device_kind', '')}"
 
 
-def _memory_only(args, sizes, tasks, scene_cfg=None) -> dict:
+def _memory_only(args, sizes, tasks, overrides, scene_cfg) -> dict:
   """``--compile-only``: each env row's compile time and program memory."""
-  results = {"device": device_name(), "jax": jax.__version__, "scene": scene_overrides(args.scene),
+  results = {"device": device_name(), "jax": jax.__version__, "scene": overrides,
              "compile_only": True, "rows": []}
   print(f"device {results['device']}  jax {jax.__version__}  (compile only: memory, no timing)", flush=True)
   print(f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'MiB':>8s} {'KiB/env':>8s}")
@@ -337,7 +328,7 @@ def main(argv=None) -> dict:
     from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
     scene_cfg = scene.SceneConfig(**overrides)
   if args.compile_only:
-    return _memory_only(args, sizes, tasks, scene_cfg)
+    return _memory_only(args, sizes, tasks, overrides, scene_cfg)
 
   device = device_name()
   print(f"device {device}  jax {jax.__version__}  python {platform.python_version()}", flush=True)

@@ -23,9 +23,10 @@ def test_c_mujoco_and_mjx_agree_under_the_same_policy(pi_low):
     (["--envs", "0"], "--envs needs batch sizes >= 1"),
     (["--envs", "a,b"], "--envs must be comma-separated integers"),
     (["--tasks", "ppo_dodge", "--compile-only"], "--compile-only covers the env rows only"),
-    (["--scene", "substeps=8"], "--scene 'substeps': unknown; choose from timestep, iterations"),
+    (["--scene", "substeps=8"], "--scene: unknown key scene.substeps; allowed keys: ball, ball_park, floor_friction"),
+    (["--scene", "ball.radius=0.2"], "--scene ball.radius: the ball is not a setting of these rows"),
     (["--scene", "ls_iterations"], "expected KEY=VALUE"),
-    (["--scene", "ls_iterations=three"], "--scene ls_iterations=three: expected int"),
+    (["--scene", "ls_iterations=three"], "--scene: scene.ls_iterations: expected an integer, got 'three'"),
     (["--scene", "ls_iterations=0"], "scene.iterations and scene.ls_iterations must be >= 1"),
     (["--scene", "ls_iterations=3", "--tasks", "low_level,dodge"], "--scene applies to the cassie, low_level"),
 ])
@@ -36,8 +37,8 @@ def test_bench_refuses_bad_arguments(args, message, capsys):
 
 
 def test_bench_scene_settings_reach_the_rows_physics():
-  over = bench.scene_overrides(["ls_iterations=3", "timestep=0.002", "kp=[1, 2, 3, 4, 5]"])
-  assert over == {"ls_iterations": 3, "timestep": 0.002, "kp": (1, 2, 3, 4, 5)}
+  over = bench.scene_overrides(["ls_iterations=3", "timestep=2e-3", "kp=[1, 2, 3, 4, 5]"])
+  assert over == {"ls_iterations": 3, "timestep": 0.002, "kp": (1.0, 2.0, 3.0, 4.0, 5.0)}
   from cassie_mjx import scene
   env, substeps, _ = bench.cassie_env(scene.SceneConfig(ls_iterations=3))
   assert env.mj_model.opt.ls_iterations == 3 and env.sys.opt.ls_iterations == 3 and substeps == 16
