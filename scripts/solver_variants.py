@@ -68,16 +68,34 @@ def _actions(k, n=10, amp=0.2):
   return amp * np.sin(np.arange(n) * 0.7 + k * 0.3)
 
 
-def pd_error_mm(variant, env) -> float:
-  """MJX (variant) vs converged C MuJoCo over 1 s of the PD motion."""
-  m_v = _model(*variant)
+def c_reference(env):
+  """The converged C MuJoCo side of the PD motion, run once for every
+  variant: (initial MjData, its model, pelvis positions after each control
+  period)."""
   m_ref = _model(100, 50, 1e-12)
   s = env.reset(jax.random.PRNGKey(0))
-  d_ref = mujoco.MjData(m_ref)
-  d_ref.qpos[:] = np.asarray(s.pipeline_state.qpos)
-  d_ref.qvel[:] = np.asarray(s.pipeline_state.qvel)
+  d = mujoco.MjData(m_ref)
+  d.qpos[:] = np.asarray(s.pipeline_state.qpos)
+  d.qvel[:] = np.asarray(s.pipeline_state.qvel)
+  start = mujoco.MjData(m_ref)
+  start.qpos[:], start.qvel[:] = d.qpos, d.qvel
+  lo, hi = m_ref.actuator_ctrlrange[:, 0], m_ref.actuator_ctrlrange[:, 1]
+  pelvis = []
+  for k in range(int(round(1.0 / env.dt))):
+    d.ctrl[:] = np.clip(robot.NEUTRAL_MOTORS + env.config.action_scale * _actions(k), lo, hi)
+    for _ in range(env.n_substeps):
+      mujoco.mj_step(m_ref, d)
+    pelvis.append(d.qpos[:3].copy())
+  return start, np.array(pelvis)
+
+
+def pd_error_mm(variant, env, reference) -> float:
+  """MJX (variant) vs the converged C MuJoCo ``reference`` (:func:`c_reference`)
+  over 1 s of the PD motion: the largest pelvis gap."""
+  start, pelvis = reference
+  m_v = _model(*variant)
   sys_v = mjx.put_model(m_v)
-  dx = mjx.put_data(m_v, d_ref)
+  dx = mjx.put_data(m_v, start)
   lo, hi = m_v.actuator_ctrlrange[:, 0], m_v.actuator_ctrlrange[:, 1]
 
   @jax.jit
@@ -86,13 +104,10 @@ def pd_error_mm(variant, env) -> float:
     return jax.lax.fori_loop(0, env.n_substeps, lambda _, d: mjx.step(sys_v, d), dx)
 
   err = 0.0
-  for k in range(int(round(1.0 / env.dt))):
+  for k, ref in enumerate(pelvis):
     ctrl = np.clip(robot.NEUTRAL_MOTORS + env.config.action_scale * _actions(k), lo, hi)
     dx = period(dx, jnp.asarray(ctrl, jnp.float32))
-    d_ref.ctrl[:] = ctrl
-    for _ in range(env.n_substeps):
-      mujoco.mj_step(m_ref, d_ref)
-    err = max(err, float(np.abs(np.asarray(dx.qpos[:3]) - d_ref.qpos[:3]).max()))
+    err = max(err, float(np.abs(np.asarray(dx.qpos[:3]) - ref).max()))
   return 1e3 * err
 
 
@@ -163,11 +178,13 @@ def main(argv=None):
   from cassie_mjx.envs import pd_stand
   pd_env = pd_stand.PDStand()
   print(f"device {jax.devices()[0]}  jax {jax.__version__}  mujoco {mujoco.__version__}", flush=True)
-  base_pos, _ = hop_rollout(SHIPPED, args.hop_envs)
+  reference = c_reference(pd_env)
+  hops = {SHIPPED: hop_rollout(SHIPPED, args.hop_envs)}  # every variant is compared with this one
+  base_pos = hops[SHIPPED][0]
   rows = []
   for v in variants:
-    pd = pd_error_mm(v, pd_env)
-    pos, fell = hop_rollout(v, args.hop_envs)
+    pd = pd_error_mm(v, pd_env, reference)
+    pos, fell = hops[v] if v in hops else hop_rollout(v, args.hop_envs)
     gap = 1e3 * np.linalg.norm(pos - base_pos, axis=-1).max(axis=1)  # per env, mm
     sps = physics_speed(v, args.envs)
     row = dict(iterations=v[0], ls_iterations=v[1], tolerance=v[2], pd_err_mm=pd,
