@@ -1,8 +1,9 @@
 """JAX's persistent compilation cache, for the command-line tools.
 
-Compiling the MJX programs is most of a short run: ``python train.py`` (the
-CPU quickstart) spends about 2 of its 3-5 minutes compiling, and a GPU
-training epoch about 45 s. The commands ``train.py``, ``eval.py`` and
+Compiling the MJX programs is a large part of a short run: the CPU
+quickstart (``python train.py``) took 3 min 1 s cold and 1 min 59 s with
+the cache warm on a 2-core AMD EPYC (session 21, docs/performance.md), and
+a GPU training epoch compiles in 43 s on an H200 (session 19). The commands ``train.py``, ``eval.py`` and
 ``python -m cassie_mjx.{eval_low_level, distill, sim2sim, divergence}`` call
 :func:`enable` first, so the second run of the same program on the same
 machine loads it from disk instead (JAX keys each entry on the program, the
