@@ -168,23 +168,15 @@ SCENE_ROWS = ("cassie", "low_level", "ppo_low_level")
 
 
 def scene_overrides(items) -> dict:
-  """``--scene KEY=VALUE`` items as SceneConfig fields, parsed and checked
-  as ``train.py --set`` values are (``cassie_mjx.config``: YAML scalars,
-  the field's type, the config's own range checks); raises
-  ``config.ConfigError`` naming the bad item."""
+  """``--scene KEY=VALUE`` items as SceneConfig fields
+  (:func:`cassie_mjx.scene.parse_overrides`), the ball's keys refused:
+  these rows park it. Raises ``config.ConfigError`` naming the bad item."""
   from cassie_mjx import config, scene  # pylint: disable=import-outside-toplevel
   for item in items:
-    if "=" not in item:
-      raise config.ConfigError(f"--scene {item!r}: expected KEY=VALUE")
     key = item.split("=", 1)[0].strip()
-    if key.split(".")[0] in ("ball", "ball_park"):
+    if "=" in item and key.split(".")[0] in ("ball", "ball_park"):
       raise config.ConfigError(f"--scene {key}: the ball is not a setting of these rows (they park it)")
-  data = config.apply_overrides({}, list(items))
-  try:
-    cfg = config.from_dict(scene.SceneConfig, data, "scene")
-  except config.ConfigError as e:
-    raise config.ConfigError(f"--scene: {e}") from None
-  return {k: getattr(cfg, k) for k in data}
+  return scene.parse_overrides(items)
 
 
 TASKS = {"cassie": cassie_env, "low_level": low_level_env, "dodge": dodge_env}

@@ -116,7 +116,10 @@ def from_dict(cls, data: Mapping[str, Any], path: str = ""):
   except ConfigError:
     raise
   except (ValueError, TypeError) as e:
-    raise ConfigError(f"{path}: {e}" if path else str(e)) from None
+    # A top-level section whose own message already names the key
+    # ("scene.cone must ...") gets no second "scene: " in front of it.
+    named_here = "." not in path and str(e).startswith(path + ".")
+    raise ConfigError(f"{path}: {e}" if path and not named_here else str(e)) from None
 
 
 def to_dict(obj) -> Any:

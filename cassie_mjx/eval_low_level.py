@@ -26,6 +26,9 @@ The env is the default low-level task with what the policy's actions mean
 (action scale, command range, physics, the hop reference) taken from the
 folder's ``task.yaml`` (:func:`env_config_for`), so that a π_L trained
 with, e.g., ``env.jump.foot_placement`` is measured on its own reference.
+``--scene KEY=VALUE`` measures it on other physics instead (a
+``cassie_mjx.scene.SceneConfig`` field, e.g. ``--scene cone=elliptic``):
+a robustness check, recorded as ``scene_overrides`` in ``metrics.json``.
 """
 
 from __future__ import annotations
@@ -161,17 +164,28 @@ def env_config_for(policy_dir) -> low_level.LowLevelConfig:
   return dataclasses.replace(cfg, **{k: getattr(trained, k) for k in low_level.MEANING_KEYS})
 
 
+def with_scene(cfg: low_level.LowLevelConfig, overrides: dict) -> low_level.LowLevelConfig:
+  """``cfg`` with ``overrides`` ({SceneConfig field: value}) on its physics."""
+  if not overrides:
+    return cfg
+  scene_cfg = dataclasses.replace(cfg.core.scene, **overrides)
+  return dataclasses.replace(cfg, core=dataclasses.replace(cfg.core, scene=scene_cfg))
+
+
 def evaluate(policy_dir, episodes: int = 100, seed: int = 0, out=None, env_config=None,
-             video: bool = False, stand_time: float = 10.0, n_hops: int = 5) -> dict:
+             video: bool = False, stand_time: float = 10.0, n_hops: int = 5,
+             scene_overrides: dict | None = None) -> dict:
   """Runs the three protocols (``stand_time`` and ``n_hops`` are 10 s and 5
-  in the reported figures; smaller values only for quick checks)."""
-  env = low_level.LowLevel(env_config or env_config_for(policy_dir))
+  in the reported figures; smaller values only for quick checks).
+  ``scene_overrides`` ({SceneConfig field: value}) changes the physics the
+  policy is measured on (:func:`with_scene`)."""
+  env = low_level.LowLevel(with_scene(env_config or env_config_for(policy_dir), scene_overrides or {}))
   act = policy_io.load_frozen(policy_dir, observation_size=env.observation_size)
   sps = 1.0 / env.dt
   rng = np.random.default_rng(seed)
   results = {"policy": str(policy_dir), "episodes": episodes, "seed": seed,
              "device": str(jax.devices()[0]), "targets": TARGETS, "stand_time_s": stand_time,
-             "hops_in_sequence": n_hops}
+             "hops_in_sequence": n_hops, "scene_overrides": dict(scene_overrides or {})}
   s_stand = _script("stand", episodes, rng, sps, env.n_jump, stand_time=stand_time)
   s_hop = _script("hop", episodes, rng, sps, env.n_jump)
   s_five = _script("five", episodes, rng, sps, env.n_jump, n_hops=n_hops)
@@ -234,11 +248,19 @@ def main(argv=None):
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--out", default=None)
   ap.add_argument("--video", action="store_true", help="also write hop.gif and hop_strip.png (needs MUJOCO_GL)")
+  ap.add_argument("--scene", action="append", default=[], metavar="KEY=VALUE",
+                  help="measure on other physics than the policy's own (cassie_mjx.scene.SceneConfig), "
+                       "e.g. --scene cone=elliptic (repeatable)")
   args = ap.parse_args(argv)
   if args.episodes < 1:
     ap.error(f"--episodes must be >= 1, got {args.episodes}")
+  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
   try:
-    res = evaluate(args.policy, args.episodes, args.seed, args.out, video=args.video)
+    overrides = scene.parse_overrides(args.scene)
+  except ValueError as e:
+    ap.error(str(e))
+  try:
+    res = evaluate(args.policy, args.episodes, args.seed, args.out, video=args.video, scene_overrides=overrides)
   except (FileNotFoundError, ValueError, RuntimeError) as e:
     ap.exit(2, f"eval_low_level: error: {e}\n")
   print(json.dumps(res, indent=2))

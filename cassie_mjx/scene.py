@@ -14,7 +14,8 @@ conaffinity = 0), so MJX evaluates exactly these pairs and nothing else:
                                    friction, so the ball rolls and slows down)
 * ball  - every collision capsule of both legs and the pelvis sphere
                                    (condim 1: the episode ends at first touch,
-                                   only the detection matters)
+                                   only the detection matters; condim 3
+                                   with elliptic cones, which MJX needs)
 * left foot - right foot, left tarsus - right tarsus (condim 3; the legs
                                    cannot pass through each other at the feet)
 """
@@ -64,12 +65,23 @@ class BallConfig:
       raise ValueError(f"ball.friction must be 3 non-negative numbers, got {self.friction}")
 
 
+CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+
+
 @dataclasses.dataclass(frozen=True)
 class SceneConfig:
   """Physics options of the scene (defaults measured, see docs/model.md)."""
   timestep: float = 1.0 / 480.0
   iterations: int = 4
   ls_iterations: int = 6
+  # Friction cone of every contact. "pyramidal" is MuJoCo's default and what
+  # the shipped policies were trained with; there MuJoCo's regulariser of a
+  # contact grows with its friction coefficient, so that the foot-floor
+  # contact is about 45x softer at the randomised friction 3.0 than at 1.0
+  # (900x across [0.3, 3.0]). "elliptic" keeps the normal softness whatever
+  # the friction (docs/model.md, "Friction cones"). MJX has no elliptic
+  # condim-1 contact, so with "elliptic" the ball-Cassie pairs are condim 3.
+  cone: str = "pyramidal"
   floor_friction: float = 1.0
   # Joint PD gains per leg [hip roll, hip yaw, hip pitch, knee, foot],
   # output side; the right leg uses the same numbers.
@@ -85,6 +97,8 @@ class SceneConfig:
     if self.iterations < 1 or self.ls_iterations < 1:
       raise ValueError("scene.iterations and scene.ls_iterations must be >= 1, got "
                        f"{self.iterations}, {self.ls_iterations}")
+    if self.cone not in CONES:
+      raise ValueError(f"scene.cone must be one of {sorted(CONES)}, got {self.cone!r}")
     for name in ("kp", "kd"):
       v = getattr(self, name)
       if len(v) != 5 or min(v) < 0:
@@ -94,11 +108,29 @@ class SceneConfig:
       raise ValueError(f"scene.floor_friction must be > 0, got {self.floor_friction}")
 
 
+def parse_overrides(items, flag: str = "--scene") -> dict:
+  """Command-line ``KEY=VALUE`` items as SceneConfig fields, parsed and
+  checked as ``train.py --set`` values are (``cassie_mjx.config``: YAML
+  scalars, the field's type, SceneConfig's own range checks). Returns
+  {field: value}; raises ``config.ConfigError`` naming the bad item."""
+  from cassie_mjx import config  # pylint: disable=import-outside-toplevel
+  for item in items:
+    if "=" not in item:
+      raise config.ConfigError(f"{flag} {item!r}: expected KEY=VALUE")
+  data = config.apply_overrides({}, list(items))
+  try:
+    cfg = config.from_dict(SceneConfig, data, "scene")
+  except config.ConfigError as e:
+    raise config.ConfigError(f"{flag}: {e}") from None
+  return {k: getattr(cfg, k) for k in data}
+
+
 def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
   spec = mujoco.MjSpec.from_file(str(CASSIE_XML))
   spec.option.timestep = cfg.timestep
   spec.option.iterations = cfg.iterations
   spec.option.ls_iterations = cfg.ls_iterations
+  spec.option.cone = CONES[cfg.cone]
 
   tex = spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
                          builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
@@ -132,6 +164,7 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
       p.friction = list(friction)
     return p
 
+  touch_dim = 1 if cfg.cone == "pyramidal" else 3
   ff = cfg.floor_friction
   for side in ("left", "right"):
     pair("floor", f"{side}_foot", 3, (ff, ff, 0.005, 0.0001, 0.0001))
@@ -139,8 +172,8 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
   pair("floor", "ball", 6, (bf[0], bf[0], bf[1], bf[2], bf[2]))
   for side in ("left", "right"):
     for g in LEG_COLLISION_GEOMS:
-      pair("ball", f"{side}_{g}", 1)
-  pair("ball", "pelvis_collision", 1)
+      pair("ball", f"{side}_{g}", touch_dim)
+  pair("ball", "pelvis_collision", touch_dim)
   pair("floor", "pelvis_collision", 3, (ff, ff, 0.005, 0.0001, 0.0001))
   pair("left_foot", "right_foot", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
   pair("left_tarsus_lower", "right_tarsus_lower", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))

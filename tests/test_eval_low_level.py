@@ -25,13 +25,14 @@ def random_policy(tmp_path_factory):
 def test_protocols_report_all_figures(random_policy, tmp_path):
   cfg = low_level.LowLevelConfig(randomization=randomize.DomainRandomization(enabled=False))
   res = eval_low_level.evaluate(random_policy, episodes=2, seed=0, out=tmp_path, env_config=cfg,
-                                stand_time=2.0, n_hops=1)
+                                stand_time=2.0, n_hops=1, scene_overrides={"iterations": 4})
   for key in ("stand_success", "landing_success", "five_success", "velocity_error",
               "foot_clearance_m", "flight_time_s"):
     assert key in res
   # An untrained policy cannot stand for 2 s: the protocol must say so.
   assert res["stand_success"] == 0.0
-  assert json.loads((tmp_path / "metrics.json").read_text())["episodes"] == 2
+  written = json.loads((tmp_path / "metrics.json").read_text())
+  assert written["episodes"] == 2 and written["scene_overrides"] == {"iterations": 4}
   assert (tmp_path / "hop.png").stat().st_size > 10_000
 
 
@@ -57,6 +58,28 @@ def test_evaluation_takes_the_action_meaning_from_the_policy_folder(random_polic
   assert cfg.jump.foot_placement == 1.0
   assert cfg.push_force == low_level.LowLevelConfig().push_force
   assert eval_low_level.env_config_for(random_policy) == low_level.LowLevelConfig()
+
+
+def test_scene_option_changes_only_the_physics(random_policy):
+  """``--scene KEY=VALUE`` measures a policy on other physics: it replaces
+  that field of the scene and nothing of what the policy's actions mean."""
+  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
+  base = eval_low_level.env_config_for(random_policy)
+  cfg = eval_low_level.with_scene(base, scene.parse_overrides(["cone=elliptic", "ls_iterations=4"]))
+  assert cfg.core.scene == scene.SceneConfig(cone="elliptic", ls_iterations=4)
+  assert cfg.jump == base.jump and cfg.action_scale == base.action_scale
+  assert eval_low_level.with_scene(base, {}) is base
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--scene", "cone=round"], "--scene: scene.cone must be one of ['elliptic', 'pyramidal'], got 'round'"),
+    (["--scene", "cone"], "--scene 'cone': expected KEY=VALUE"),
+    (["--scene", "substeps=8"], "--scene: unknown key scene.substeps"),
+])
+def test_scene_option_refuses_bad_settings(random_policy, args, message, capsys):
+  with pytest.raises(SystemExit):
+    eval_low_level.main([str(random_policy)] + args)
+  assert message in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("follow", [1.0, 0.5, 0.0])

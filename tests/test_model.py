@@ -86,6 +86,7 @@ def test_contact_pairs_only(model):
     (lambda: scene.SceneConfig(kp=(1.0, 2.0)), "scene.kp"),
     (lambda: scene.BallConfig(radius=0.0), "ball.radius"),
     (lambda: scene.BallConfig(mass=-1.0), "ball.mass"),
+    (lambda: scene.SceneConfig(cone="round"), "scene.cone must be one of"),
 ])
 def test_scene_config_errors_name_the_key(make, message):
   with pytest.raises(ValueError, match=message):
@@ -97,3 +98,48 @@ def test_ball_size_changes_the_model():
   g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ball")
   b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ball")
   assert m.geom_size[g, 0] == pytest.approx(0.15) and m.body_mass[b] == pytest.approx(1.0)
+
+
+def _foot_contact_R(cone: str, mu: float) -> float:
+  """MuJoCo's regulariser R of the first constraint row of a foot-floor
+  contact (an edge of the pyramid, or the elliptic cone's normal row), at
+  the home pose with the foot-floor friction set to ``mu``."""
+  from cassie_mjx import randomize
+  m = scene.make_model(scene.SceneConfig(cone=cone))
+  foot_pairs = randomize._static_indices(m)[3]  # pylint: disable=protected-access
+  m.pair_friction[foot_pairs, 0:2] = mu
+  d = mujoco.MjData(m)
+  mujoco.mj_resetDataKeyframe(m, d, 0)
+  mujoco.mj_forward(m, d)
+  feet = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{s}_foot") for s in ("left", "right")}
+  contact_rows = [i for i in range(d.nefc) if d.efc_type[i] in (
+      int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL), int(mujoco.mjtConstraint.mjCNSTR_CONTACT_ELLIPTIC))]
+  rows = [i for i in contact_rows if {int(d.contact[d.efc_id[i]].geom1), int(d.contact[d.efc_id[i]].geom2)} & feet]
+  assert rows, "the feet touch the floor at the home pose"
+  return float(d.efc_R[rows[0]])
+
+
+def test_pyramidal_cones_soften_the_feet_with_friction_elliptic_ones_do_not():
+  """Why ``scene.cone`` exists (docs/model.md, "Friction cones"): with
+  MuJoCo's pyramidal cones a contact's regulariser grows with its friction
+  coefficient, so over the randomised foot friction [0.3, 3.0] the
+  foot-floor contact goes from stiff to soft (measured: R 0.033, 0.67 and
+  30 at 0.3, 1 and 3); with elliptic cones its normal row keeps one
+  softness whatever the friction."""
+  pyr = {mu: _foot_contact_R("pyramidal", mu) for mu in (0.3, 1.0, 3.0)}
+  assert pyr[3.0] / pyr[1.0] > 20 and pyr[1.0] / pyr[0.3] > 10, pyr
+  ell = {mu: _foot_contact_R("elliptic", mu) for mu in (0.3, 1.0, 3.0)}
+  assert ell[0.3] == pytest.approx(ell[1.0], rel=1e-9) and ell[3.0] == pytest.approx(ell[1.0], rel=1e-9), ell
+
+
+def test_elliptic_scene_gives_the_ball_touch_pairs_three_dimensions():
+  """MJX implements no condim-1 elliptic contact: the ball-Cassie pairs
+  (detection only) are condim 1 under pyramidal cones and 3 under elliptic
+  ones; every other pair keeps its dimension."""
+  pyr = scene.make_model(scene.SceneConfig())
+  ell = scene.make_model(scene.SceneConfig(cone="elliptic"))
+  assert pyr.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and ell.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+  touch = scene.ball_contact_pair_ids(pyr)
+  assert np.all(pyr.pair_dim[touch] == 1) and np.all(ell.pair_dim[touch] == 3)
+  others = np.setdiff1d(np.arange(pyr.npair), touch)
+  np.testing.assert_array_equal(pyr.pair_dim[others], ell.pair_dim[others])

@@ -203,3 +203,42 @@ def test_programs_share_one_traced_mjx_step(env, batched):
 
   assert "step" in nested(step_jaxpr.jaxpr)
   assert "_mjx_light_forward" in nested(reset_jaxpr.jaxpr)
+
+
+def _pd_hold(cone: str, foot_friction: float):
+  """C MuJoCo model and data at the home keyframe, joint PD holding the
+  home pose, with the foot-floor friction set."""
+  from cassie_mjx import randomize, scene
+  m = scene.make_model(scene.SceneConfig(cone=cone))
+  m.pair_friction[randomize._static_indices(m)[3], 0:2] = foot_friction  # pylint: disable=protected-access
+  d = mujoco.MjData(m)
+  mujoco.mj_resetDataKeyframe(m, d, 0)
+  d.ctrl[:] = d.qpos[robot.Layout.from_model(m).motor_qpos]
+  mujoco.mj_forward(m, d)
+  return m, d
+
+
+def test_mjx_elliptic_cones_match_c_mujoco_where_pyramidal_ones_sink():
+  """``scene.cone: elliptic`` runs in MJX (its Newton solver's elliptic
+  branch) as in C MuJoCo: 0.5 s of joint PD holding the home pose at the
+  top of the randomised foot friction (3.0), pelvis within 1 mm (measured
+  0.2 mm). Under pyramidal cones the same hold sinks: at friction 3 the
+  softened foot contact lets the pelvis down by more than 10 cm in 0.5 s
+  (measured: 0.70 m against 0.97 m; docs/model.md, "Friction cones")."""
+  from mujoco import mjx
+  m, d = _pd_hold("elliptic", 3.0)
+  mx = mjx.put_model(m)
+  dx = mjx.put_data(m, d)
+  step = jax.jit(mjx.step)
+  n = int(0.5 / m.opt.timestep)
+  errs = []
+  for _ in range(n):
+    dx = step(mx, dx)
+    mujoco.mj_step(m, d)
+    errs.append(np.abs(np.asarray(dx.qpos[:3]) - d.qpos[:3]).max())
+  assert int((np.asarray(dx.contact.dist) < 0).sum()) >= 4, "both feet on the floor"
+  assert max(errs) < 1e-3, f"MJX drifted {max(errs) * 1e3:.2f} mm from C MuJoCo"
+  mp, dp = _pd_hold("pyramidal", 3.0)
+  for _ in range(n):
+    mujoco.mj_step(mp, dp)
+  assert dp.qpos[2] < d.qpos[2] - 0.1, (dp.qpos[2], d.qpos[2])

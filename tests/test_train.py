@@ -263,8 +263,11 @@ def test_run_evals_logs_evaluations_whose_reward_is_the_weighted_terms(tiny_run,
       traced.append(fun_name)
   jax.monitoring.register_event_duration_secs_listener(count)
   run_dir = tmp_path / "evals"
-  training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
-                + ["--set", "ppo.run_evals=true", "--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2"])
+  try:
+    training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
+                  + ["--set", "ppo.run_evals=true", "--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2"])
+  finally:  # the listener would otherwise outlive the test in this worker
+    jax.monitoring.unregister_event_duration_listener(count)
   assert len(traced) == 1, "the evaluation rollout was traced (and compiled) again for the second evaluation"
   rows = {int(r["step"]): r for r in csv.DictReader(open(run_dir / "progress.csv"))}
   assert sorted(rows) == [0, 640]  # the evaluation before training, then one epoch

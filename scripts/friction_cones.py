@@ -1,0 +1,162 @@
+"""Friction cones: why the shipped π_L falls while standing on high-friction floors.
+
+    python scripts/friction_cones.py [--envs 16] [--dr-envs 256] [--json docs/friction_cones_cpu.json]
+
+Over 1000 GPU episodes the shipped π_L stands 10 s in 96.4 %, against the
+issue's 99 %. Its falls all come from the top of the randomised foot-floor
+friction, [0.3, 3.0] (CASSIE_FACTS), and they come from MuJoCo's pyramidal
+friction cones: there a contact's regulariser R grows with its friction
+coefficient, so the same floor is stiff at 0.3 and soft at 3.0. Elliptic
+cones keep the normal softness whatever the friction. Measured, for each
+cone (``scene.cone``):
+
+1. ``R``: MuJoCo's regulariser of a foot-floor contact row at the home pose,
+   per friction coefficient (C MuJoCo).
+2. ``pd_hold_z``: the pelvis height after 0.5 s of joint PD holding the home
+   pose (C MuJoCo), per friction coefficient.
+3. ``stand``: the shipped π_L standing 10 s in MJX, domain randomisation and
+   pushes off, ``--envs`` episodes per friction coefficient.
+4. ``stand_dr``: the evaluation's standing protocol (domain randomisation
+   and pushes on, as ``eval_low_level``), ``--dr-envs`` episodes, with the
+   randomised friction of every episode that fell.
+
+The shipped π_L was trained on pyramidal cones; ``eval_low_level --scene
+cone=elliptic`` measures all its figures on elliptic ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import pathlib
+import sys
+import time
+
+import cassie_mjx  # noqa: F401  (XLA flags)
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from cassie_mjx import eval_low_level, randomize, robot, scene
+from cassie_mjx import policy as policy_io
+from cassie_mjx.envs import low_level
+
+POLICY = "cassie_mjx/assets/policies/low_level"
+FRICTIONS = (0.3, 1.0, 2.0, 2.8, 3.0)
+
+
+def _c_model(cone: str, mu: float):
+  m = scene.make_model(scene.SceneConfig(cone=cone))
+  m.pair_friction[randomize._static_indices(m)[3], 0:2] = mu  # pylint: disable=protected-access
+  d = mujoco.MjData(m)
+  mujoco.mj_resetDataKeyframe(m, d, 0)
+  d.ctrl[:] = d.qpos[robot.Layout.from_model(m).motor_qpos]
+  mujoco.mj_forward(m, d)
+  return m, d
+
+
+def foot_contact_R(cone: str, mu: float) -> float:
+  m, d = _c_model(cone, mu)
+  feet = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{s}_foot") for s in ("left", "right")}
+  kinds = (int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL), int(mujoco.mjtConstraint.mjCNSTR_CONTACT_ELLIPTIC))
+  rows = [i for i in range(d.nefc) if d.efc_type[i] in kinds
+          and {int(d.contact[d.efc_id[i]].geom1), int(d.contact[d.efc_id[i]].geom2)} & feet]
+  return float(d.efc_R[rows[0]])
+
+
+def pd_hold_z(cone: str, mu: float, seconds: float = 0.5) -> float:
+  m, d = _c_model(cone, mu)
+  for _ in range(int(round(seconds / m.opt.timestep))):
+    mujoco.mj_step(m, d)
+  return float(d.qpos[2])
+
+
+def _env(cone: str, dr: bool) -> low_level.LowLevel:
+  cfg = eval_low_level.with_scene(eval_low_level.env_config_for(POLICY), {"cone": cone})
+  if not dr:
+    cfg = dataclasses.replace(cfg, randomization=randomize.DomainRandomization(enabled=False), push_prob=0.0)
+  return low_level.LowLevel(cfg)
+
+
+def stand_per_friction(cone: str, n: int, seconds: float = 10.0) -> dict:
+  """Standing with DR and pushes off, the foot friction fixed per group."""
+  env = _env(cone, dr=False)
+  act = policy_io.load_frozen(POLICY, observation_size=env.observation_size)
+  foot_pairs = randomize._static_indices(env.mj_model)[3]  # pylint: disable=protected-access
+  T = int(round(seconds / env.dt))
+  no_jump, zero_v = jnp.array(False), jnp.zeros(2)
+
+  def episode(sys_, key):
+    env.sys = sys_
+    s = env.reset_standing(key)
+
+    def body(s, _):
+      s2 = env.command_step(s, act(s.obs), no_jump, zero_v)
+      return s2, s2.done
+
+    return jax.lax.scan(body, s, None, length=T)[1]
+
+  base = env.sys
+  fr = jnp.stack([base.pair_friction.at[foot_pairs, 0:2].set(mu) for mu in FRICTIONS for _ in range(n)])
+  axes = jax.tree.map(lambda _: None, base).tree_replace({"pair_friction": 0})
+  keys = jax.random.split(jax.random.PRNGKey(0), n * len(FRICTIONS))
+  try:
+    done = np.asarray(jax.jit(jax.vmap(episode, in_axes=(axes, 0)))(base.tree_replace({"pair_friction": fr}), keys))
+  finally:
+    env.sys = base
+  out = {}
+  for i, mu in enumerate(FRICTIONS):
+    fell = done[i * n:(i + 1) * n].max(1) > 0
+    out[str(mu)] = float(1.0 - fell.mean())
+  return out
+
+
+def stand_dr(cone: str, n: int, seed: int = 0) -> dict:
+  """``eval_low_level``'s standing protocol (DR and pushes on)."""
+  env = _env(cone, dr=True)
+  act = policy_io.load_frozen(POLICY, observation_size=env.observation_size)
+  script = eval_low_level._script("stand", n, np.random.default_rng(seed), 1.0 / env.dt, env.n_jump)  # pylint: disable=protected-access
+  tr = eval_low_level.rollout(env, act, script, seed)
+  fell = tr["fall"].max(-1) > 0
+  # The same models as the rollout's (eval_low_level.rollout draws them from seed + 1).
+  fn = randomize.make_randomization_fn(env.config.randomization, env.mj_model)
+  sys_v, _ = fn(env.sys, jax.random.split(jax.random.PRNGKey(seed + 1), n))
+  foot_pairs = randomize._static_indices(env.mj_model)[3]  # pylint: disable=protected-access
+  mu = np.asarray(sys_v.pair_friction[:, foot_pairs[0], 0])
+  return {"episodes": n, "stand_success": float(1.0 - fell.mean()),
+          "friction_of_the_fallen": sorted(round(float(x), 3) for x in mu[fell]),
+          "episodes_above_2.8": int((mu > 2.8).sum())}
+
+
+def main(argv=None):
+  ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  ap.add_argument("--envs", type=int, default=16, help="episodes per friction coefficient (no DR)")
+  ap.add_argument("--dr-envs", type=int, default=256, help="episodes of the randomised standing protocol (0: skip)")
+  ap.add_argument("--cones", default="pyramidal,elliptic")
+  ap.add_argument("--json", default=None)
+  args = ap.parse_args(argv)
+  res = {"policy": POLICY, "device": str(jax.devices()[0]), "frictions": list(FRICTIONS), "cones": {}}
+  for cone in args.cones.split(","):
+    t = time.time()
+    r = {"R": {str(mu): foot_contact_R(cone, mu) for mu in FRICTIONS},
+         "pd_hold_z": {str(mu): pd_hold_z(cone, mu) for mu in FRICTIONS}}
+    print(cone, "R", {k: round(v, 4) for k, v in r["R"].items()}, flush=True)
+    print(cone, "PD hold z after 0.5 s", {k: round(v, 3) for k, v in r["pd_hold_z"].items()}, flush=True)
+    r["stand"] = stand_per_friction(cone, args.envs)
+    print(cone, f"stand 10 s, no DR, {args.envs} per friction", r["stand"], flush=True)
+    if args.dr_envs:
+      r["stand_dr"] = stand_dr(cone, args.dr_envs)
+      print(cone, "stand 10 s, DR and pushes", r["stand_dr"], flush=True)
+    r["wall_s"] = time.time() - t
+    res["cones"][cone] = r
+  if args.json:
+    pathlib.Path(args.json).write_text(json.dumps(res, indent=2))
+  return res
+
+
+if __name__ == "__main__":
+  from cassie_mjx import cache
+  cache.enable()
+  main(sys.argv[1:])
