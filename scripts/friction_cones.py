@@ -1,6 +1,6 @@
 """Friction cones: why the shipped π_L falls while standing on high-friction floors.
 
-    python scripts/friction_cones.py [--envs 16] [--dr-envs 256] [--json docs/friction_cones_cpu.json]
+    python scripts/friction_cones.py [--envs 16] [--dr-envs 256] [--c-episodes 4] [--json docs/friction_cones_cpu.json]
 
 Over 1000 GPU episodes the shipped π_L stands 10 s in 96.4 %, against the
 issue's 99 %. Its falls all come from the top of the randomised foot-floor
@@ -16,7 +16,10 @@ cone (``scene.cone``):
    pose (C MuJoCo), per friction coefficient.
 3. ``stand``: the shipped π_L standing 10 s in MJX, domain randomisation and
    pushes off, ``--envs`` episodes per friction coefficient.
-4. ``stand_dr``: the evaluation's standing protocol (domain randomisation
+4. ``stand_c``: the same in C MuJoCo (``sim2sim``'s task code around
+   ``mj_step``), ``--c-episodes`` per friction coefficient, the time of each
+   fall (None: stood), with 4 and with 100 solver iterations.
+5. ``stand_dr``: the evaluation's standing protocol (domain randomisation
    and pushes on, as ``eval_low_level``), ``--dr-envs`` episodes, with the
    randomised friction of every episode that fell.
 
@@ -113,6 +116,42 @@ def stand_per_friction(cone: str, n: int, seconds: float = 10.0) -> dict:
   return out
 
 
+def stand_c(cone: str, n: int, seconds: float = 10.0, iterations=(4, 100)) -> dict:
+  """C MuJoCo standing with DR and pushes off: {iterations: {mu: [fall time s or None]}}."""
+  from mujoco import mjx  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import sim2sim  # pylint: disable=import-outside-toplevel
+  env = _env(cone, dr=False)
+  act = policy_io.load_frozen(POLICY, observation_size=env.observation_size)
+  foot_pairs = randomize._static_indices(env.mj_model)[3]  # pylint: disable=protected-access
+  no_jump, zero_v = jnp.array(False), jnp.zeros(2)
+  reset = jax.jit(env.reset_standing)
+  plan = jax.jit(lambda s: env.plan_step(s, act(s.obs), no_jump, zero_v))
+  complete = jax.jit(env.complete_step)
+  keys = jax.random.split(jax.random.PRNGKey(0), n)
+  m = env.mj_model
+  out = {}
+  for it in iterations:
+    m.opt.iterations, m.opt.ls_iterations = it, max(6, it // 2)
+    out[str(it)] = {}
+    for mu in FRICTIONS:
+      m.pair_friction[foot_pairs, 0:2] = mu
+      falls = []
+      for e in range(n):
+        s = reset(keys[e])
+        d = sim2sim._c_data(m, s.pipeline_state)  # pylint: disable=protected-access
+        fall = None
+        for t in range(int(round(seconds / env.dt))):
+          p = plan(s)
+          sim2sim._c_period(env, d, p)  # pylint: disable=protected-access
+          s = complete(s, p, mjx.put_data(m, d))
+          if s.done:
+            fall = round((t + 1) * env.dt, 2)
+            break
+        falls.append(fall)
+      out[str(it)][str(mu)] = falls
+  return out
+
+
 def stand_dr(cone: str, n: int, seed: int = 0) -> dict:
   """``eval_low_level``'s standing protocol (DR and pushes on)."""
   env = _env(cone, dr=True)
@@ -134,6 +173,7 @@ def main(argv=None):
   ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   ap.add_argument("--envs", type=int, default=16, help="episodes per friction coefficient (no DR)")
   ap.add_argument("--dr-envs", type=int, default=256, help="episodes of the randomised standing protocol (0: skip)")
+  ap.add_argument("--c-episodes", type=int, default=4, help="C MuJoCo episodes per friction coefficient (0: skip)")
   ap.add_argument("--cones", default="pyramidal,elliptic")
   ap.add_argument("--json", default=None)
   args = ap.parse_args(argv)
@@ -144,8 +184,12 @@ def main(argv=None):
          "pd_hold_z": {str(mu): pd_hold_z(cone, mu) for mu in FRICTIONS}}
     print(cone, "R", {k: round(v, 4) for k, v in r["R"].items()}, flush=True)
     print(cone, "PD hold z after 0.5 s", {k: round(v, 3) for k, v in r["pd_hold_z"].items()}, flush=True)
-    r["stand"] = stand_per_friction(cone, args.envs)
-    print(cone, f"stand 10 s, no DR, {args.envs} per friction", r["stand"], flush=True)
+    if args.envs:
+      r["stand"] = stand_per_friction(cone, args.envs)
+      print(cone, f"stand 10 s, no DR, {args.envs} per friction", r["stand"], flush=True)
+    if args.c_episodes:
+      r["stand_c"] = stand_c(cone, args.c_episodes)
+      print(cone, f"stand 10 s in C MuJoCo, no DR, {args.c_episodes} per friction", r["stand_c"], flush=True)
     if args.dr_envs:
       r["stand_dr"] = stand_dr(cone, args.dr_envs)
       print(cone, "stand 10 s, DR and pushes", r["stand_dr"], flush=True)
