@@ -8,6 +8,12 @@ env:
   stand_gap: [1.0, 5.0]
   push_force: 20.0
   start_mid_hop: 0.3        # 30 % of training episodes start mid-hop on the reference
+  core:
+    scene:
+      cone: elliptic        # pyramidal cones soften the floor as the randomised
+                            # friction rises (docs/model.md, "Friction cones")
+      ls_iterations: 4      # the same steps as 6, bit for bit on the CPU, and
+                            # 5 % faster on an H200 (docs/performance.md)
 ppo:
   num_timesteps: 200_000_000
   num_envs: 8192
