@@ -28,6 +28,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from cassie_mjx import scene
+
 
 @dataclasses.dataclass(frozen=True)
 class DomainRandomization:
@@ -55,10 +57,7 @@ def _static_indices(m: mujoco.MjModel):
   ball_joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "ball")
   robot_dofs = np.array([i for i in range(6, m.nv) if m.dof_jntid[i] != ball_joint])
   springs = np.nonzero(m.jnt_stiffness > 0)[0]
-  floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-  feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{s}_foot") for s in ("left", "right")]
-  foot_pairs = np.array([i for i in range(m.npair)
-                         if {int(m.pair_geom1[i]), int(m.pair_geom2[i])} in ({floor, feet[0]}, {floor, feet[1]})])
+  foot_pairs = scene.foot_floor_pair_ids(m)
   return robot_bodies, robot_dofs, springs, foot_pairs
 
 

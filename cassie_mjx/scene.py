@@ -212,6 +212,20 @@ def set_pd_gains(model: mujoco.MjModel, kp, kd) -> None:
   model.actuator_biasprm[:, 2] = b2
 
 
+def foot_floor_pair_ids(model: mujoco.MjModel) -> np.ndarray:
+  """Indices (into model.pair_*) of the two foot-floor pairs."""
+  floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+  feet = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{s}_foot") for s in ("left", "right")]
+  pairs = [{int(a), int(b)} for a, b in zip(model.pair_geom1, model.pair_geom2)]
+  return np.array([i for i, p in enumerate(pairs) if p in ({floor, feet[0]}, {floor, feet[1]})])
+
+
+def set_foot_friction(model: mujoco.MjModel, mu: float) -> None:
+  """Sets the sliding friction of the foot-floor pairs of a C ``MjModel``
+  in place (what the domain randomisation's ``friction`` draws)."""
+  model.pair_friction[foot_floor_pair_ids(model), 0:2] = mu
+
+
 def ball_contact_pair_ids(model: mujoco.MjModel) -> np.ndarray:
   """Indices (into model.pair_*) of the ball-Cassie pairs."""
   ball = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ball")

@@ -12,14 +12,17 @@ cone (``scene.cone``):
 
 1. ``R``: MuJoCo's regulariser of a foot-floor contact row at the home pose,
    per friction coefficient (C MuJoCo).
-2. ``pd_hold_z``: the pelvis height after 0.5 s of joint PD holding the home
+2. ``drop``: a 15 kg capsule (0.2 m long, 2 cm radius) dropped 4 cm onto
+   the floor, C MuJoCo: its deepest penetration and its depth after 1 s
+   (mm), per friction coefficient; not Cassie, the floor alone.
+3. ``pd_hold_z``: the pelvis height after 0.5 s of joint PD holding the home
    pose (C MuJoCo), per friction coefficient.
-3. ``stand``: the shipped π_L standing 10 s in MJX, domain randomisation and
+4. ``stand``: the shipped π_L standing 10 s in MJX, domain randomisation and
    pushes off, ``--envs`` episodes per friction coefficient.
-4. ``stand_c``: the same in C MuJoCo (``sim2sim``'s task code around
+5. ``stand_c``: the same in C MuJoCo (``sim2sim``'s task code around
    ``mj_step``), ``--c-episodes`` per friction coefficient, the time of each
    fall (None: stood), with 4 and with 100 solver iterations.
-5. ``stand_dr``: the evaluation's standing protocol (domain randomisation
+6. ``stand_dr``: the evaluation's standing protocol (domain randomisation
    and pushes on, as ``eval_low_level``), ``--dr-envs`` episodes, with the
    randomised friction of every episode that fell.
 
@@ -52,12 +55,8 @@ FRICTIONS = (0.3, 1.0, 2.0, 2.8, 3.0)
 
 def _c_model(cone: str, mu: float):
   m = scene.make_model(scene.SceneConfig(cone=cone))
-  m.pair_friction[randomize._static_indices(m)[3], 0:2] = mu  # pylint: disable=protected-access
-  d = mujoco.MjData(m)
-  mujoco.mj_resetDataKeyframe(m, d, 0)
-  d.ctrl[:] = d.qpos[robot.Layout.from_model(m).motor_qpos]
-  mujoco.mj_forward(m, d)
-  return m, d
+  scene.set_foot_friction(m, mu)
+  return m, robot.home_hold(m)
 
 
 def foot_contact_R(cone: str, mu: float) -> float:
@@ -67,6 +66,24 @@ def foot_contact_R(cone: str, mu: float) -> float:
   rows = [i for i in range(d.nefc) if d.efc_type[i] in kinds
           and {int(d.contact[d.efc_id[i]].geom1), int(d.contact[d.efc_id[i]].geom2)} & feet]
   return float(d.efc_R[rows[0]])
+
+
+DROP_XML = """<mujoco><option timestep="{dt}" iterations="4" ls_iterations="6" cone="{cone}"/>
+<worldbody><geom name="floor" type="plane" size="0 0 1" contype="0" conaffinity="0"/>
+<body pos="0 0 0.06"><freejoint/><geom name="bar" type="capsule" fromto="-0.1 0 0 0.1 0 0" size="0.02"
+ mass="15" contype="0" conaffinity="0"/></body></worldbody>
+<contact><pair geom1="floor" geom2="bar" condim="3" friction="{mu} {mu} 0.005 0.0001 0.0001"/></contact></mujoco>"""
+
+
+def drop(cone: str, mu: float) -> dict:
+  """The floor alone: a capsule dropped 4 cm (contact solref/solimp at MuJoCo's defaults)."""
+  m = mujoco.MjModel.from_xml_string(DROP_XML.format(dt=scene.SceneConfig().timestep, cone=cone, mu=mu))
+  d = mujoco.MjData(m)
+  depth = []
+  for _ in range(int(round(1.0 / m.opt.timestep))):
+    mujoco.mj_step(m, d)
+    depth.append(0.02 - d.qpos[2])
+  return {"deepest_mm": round(1e3 * float(max(depth)), 2), "after_1s_mm": round(1e3 * float(depth[-1]), 2)}
 
 
 def pd_hold_z(cone: str, mu: float, seconds: float = 0.5) -> float:
@@ -87,7 +104,7 @@ def stand_per_friction(cone: str, n: int, seconds: float = 10.0) -> dict:
   """Standing with DR and pushes off, the foot friction fixed per group."""
   env = _env(cone, dr=False)
   act = policy_io.load_frozen(POLICY, observation_size=env.observation_size)
-  foot_pairs = randomize._static_indices(env.mj_model)[3]  # pylint: disable=protected-access
+  foot_pairs = scene.foot_floor_pair_ids(env.mj_model)
   T = int(round(seconds / env.dt))
   no_jump, zero_v = jnp.array(False), jnp.zeros(2)
 
@@ -122,7 +139,7 @@ def stand_c(cone: str, n: int, seconds: float = 10.0, iterations=(4, 100)) -> di
   from cassie_mjx import sim2sim  # pylint: disable=import-outside-toplevel
   env = _env(cone, dr=False)
   act = policy_io.load_frozen(POLICY, observation_size=env.observation_size)
-  foot_pairs = randomize._static_indices(env.mj_model)[3]  # pylint: disable=protected-access
+  foot_pairs = scene.foot_floor_pair_ids(env.mj_model)
   no_jump, zero_v = jnp.array(False), jnp.zeros(2)
   reset = jax.jit(env.reset_standing)
   plan = jax.jit(lambda s: env.plan_step(s, act(s.obs), no_jump, zero_v))
@@ -162,7 +179,7 @@ def stand_dr(cone: str, n: int, seed: int = 0) -> dict:
   # The same models as the rollout's (eval_low_level.rollout draws them from seed + 1).
   fn = randomize.make_randomization_fn(env.config.randomization, env.mj_model)
   sys_v, _ = fn(env.sys, jax.random.split(jax.random.PRNGKey(seed + 1), n))
-  foot_pairs = randomize._static_indices(env.mj_model)[3]  # pylint: disable=protected-access
+  foot_pairs = scene.foot_floor_pair_ids(env.mj_model)
   mu = np.asarray(sys_v.pair_friction[:, foot_pairs[0], 0])
   return {"episodes": n, "stand_success": float(1.0 - fell.mean()),
           "friction_of_the_fallen": sorted(round(float(x), 3) for x in mu[fell]),
@@ -181,8 +198,10 @@ def main(argv=None):
   for cone in args.cones.split(","):
     t = time.time()
     r = {"R": {str(mu): foot_contact_R(cone, mu) for mu in FRICTIONS},
+         "drop": {str(mu): drop(cone, mu) for mu in FRICTIONS},
          "pd_hold_z": {str(mu): pd_hold_z(cone, mu) for mu in FRICTIONS}}
     print(cone, "R", {k: round(v, 4) for k, v in r["R"].items()}, flush=True)
+    print(cone, "drop test (mm)", r["drop"], flush=True)
     print(cone, "PD hold z after 0.5 s", {k: round(v, 3) for k, v in r["pd_hold_z"].items()}, flush=True)
     if args.envs:
       r["stand"] = stand_per_friction(cone, args.envs)

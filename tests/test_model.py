@@ -58,10 +58,7 @@ def test_right_leg_mirrors_left(model):
 
 def test_pd_hold_falls_over_without_feedback(model):
   """Documented fact: joint PD on the home pose alone does not balance."""
-  d = mujoco.MjData(model)
-  mujoco.mj_resetDataKeyframe(model, d, 0)
-  lay = robot.Layout.from_model(model)
-  d.ctrl[:] = d.qpos[lay.motor_qpos]
+  d = robot.home_hold(model)
   heights = []
   for _ in range(int(3.0 / model.opt.timestep)):
     mujoco.mj_step(model, d)
@@ -104,13 +101,9 @@ def _foot_contact_R(cone: str, mu: float) -> float:
   """MuJoCo's regulariser R of the first constraint row of a foot-floor
   contact (an edge of the pyramid, or the elliptic cone's normal row), at
   the home pose with the foot-floor friction set to ``mu``."""
-  from cassie_mjx import randomize
   m = scene.make_model(scene.SceneConfig(cone=cone))
-  foot_pairs = randomize._static_indices(m)[3]  # pylint: disable=protected-access
-  m.pair_friction[foot_pairs, 0:2] = mu
-  d = mujoco.MjData(m)
-  mujoco.mj_resetDataKeyframe(m, d, 0)
-  mujoco.mj_forward(m, d)
+  scene.set_foot_friction(m, mu)
+  d = robot.home_hold(m)
   feet = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{s}_foot") for s in ("left", "right")}
   contact_rows = [i for i in range(d.nefc) if d.efc_type[i] in (
       int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL), int(mujoco.mjtConstraint.mjCNSTR_CONTACT_ELLIPTIC))]

@@ -208,14 +208,10 @@ def test_programs_share_one_traced_mjx_step(env, batched):
 def _pd_hold(cone: str, foot_friction: float):
   """C MuJoCo model and data at the home keyframe, joint PD holding the
   home pose, with the foot-floor friction set."""
-  from cassie_mjx import randomize, scene
+  from cassie_mjx import scene
   m = scene.make_model(scene.SceneConfig(cone=cone))
-  m.pair_friction[randomize._static_indices(m)[3], 0:2] = foot_friction  # pylint: disable=protected-access
-  d = mujoco.MjData(m)
-  mujoco.mj_resetDataKeyframe(m, d, 0)
-  d.ctrl[:] = d.qpos[robot.Layout.from_model(m).motor_qpos]
-  mujoco.mj_forward(m, d)
-  return m, d
+  scene.set_foot_friction(m, foot_friction)
+  return m, robot.home_hold(m)
 
 
 def test_mjx_elliptic_cones_match_c_mujoco_where_pyramidal_ones_sink():
