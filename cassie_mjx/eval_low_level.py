@@ -179,13 +179,14 @@ def evaluate(policy_dir, episodes: int = 100, seed: int = 0, out=None, env_confi
   in the reported figures; smaller values only for quick checks).
   ``scene_overrides`` ({SceneConfig field: value}) changes the physics the
   policy is measured on (:func:`with_scene`)."""
-  env = low_level.LowLevel(with_scene(env_config or env_config_for(policy_dir), scene_overrides or {}))
+  scene_overrides = dict(scene_overrides or {})
+  env = low_level.LowLevel(with_scene(env_config or env_config_for(policy_dir), scene_overrides))
   act = policy_io.load_frozen(policy_dir, observation_size=env.observation_size)
   sps = 1.0 / env.dt
   rng = np.random.default_rng(seed)
   results = {"policy": str(policy_dir), "episodes": episodes, "seed": seed,
              "device": str(jax.devices()[0]), "targets": TARGETS, "stand_time_s": stand_time,
-             "hops_in_sequence": n_hops, "scene_overrides": dict(scene_overrides or {})}
+             "hops_in_sequence": n_hops, "scene_overrides": scene_overrides}
   s_stand = _script("stand", episodes, rng, sps, env.n_jump, stand_time=stand_time)
   s_hop = _script("hop", episodes, rng, sps, env.n_jump)
   s_five = _script("five", episodes, rng, sps, env.n_jump, n_hops=n_hops)

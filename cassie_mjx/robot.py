@@ -84,19 +84,19 @@ class Layout:
     )
 
 
-# ---------------------------------------------------------------------------
-# Rotations (quaternions w, x, y, z).
-# ---------------------------------------------------------------------------
 def home_hold(model: mujoco.MjModel) -> mujoco.MjData:
-  """C MuJoCo data at the home keyframe, the PD servos' targets set to
+  """C MuJoCo data at the "home" keyframe, the PD servos' targets set to
   hold its motor angles, forward dynamics computed."""
   d = mujoco.MjData(model)
-  mujoco.mj_resetDataKeyframe(model, d, 0)
+  mujoco.mj_resetDataKeyframe(model, d, _ids(model, mujoco.mjtObj.mjOBJ_KEY, ["home"])[0])
   d.ctrl[:] = d.qpos[Layout.from_model(model).motor_qpos]
   mujoco.mj_forward(model, d)
   return d
 
 
+# ---------------------------------------------------------------------------
+# Rotations (quaternions w, x, y, z).
+# ---------------------------------------------------------------------------
 def quat_to_mat(q: jax.Array) -> jax.Array:
   w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
   return jnp.stack([

@@ -7,7 +7,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from cassie_mjx import robot, sim2sim
+from cassie_mjx import robot, scene, sim2sim
 
 # Every test here runs on this batch size, so the module compiles one reset
 # and one step (batch 1 is the dodging env's fuzz test, test_dodge.py).
@@ -208,7 +208,6 @@ def test_programs_share_one_traced_mjx_step(env, batched):
 def _pd_hold(cone: str, foot_friction: float):
   """C MuJoCo model and data at the home keyframe, joint PD holding the
   home pose, with the foot-floor friction set."""
-  from cassie_mjx import scene
   m = scene.make_model(scene.SceneConfig(cone=cone))
   scene.set_foot_friction(m, foot_friction)
   return m, robot.home_hold(m)
