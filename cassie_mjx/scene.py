@@ -226,6 +226,32 @@ def set_foot_friction(model: mujoco.MjModel, mu: float) -> None:
   model.pair_friction[foot_floor_pair_ids(model), 0:2] = mu
 
 
+def foot_contact_rows(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+  """Indices of the constraint rows (``data.efc_*``) of the feet's contacts
+  in C MuJoCo data after ``mj_forward``: the pyramid edges, or the elliptic
+  cone's rows, of every contact that involves a foot."""
+  feet = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{s}_foot") for s in ("left", "right")}
+  kinds = (int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL), int(mujoco.mjtConstraint.mjCNSTR_CONTACT_ELLIPTIC))
+  return np.array([i for i in range(data.nefc) if data.efc_type[i] in kinds
+                   and {int(data.contact[data.efc_id[i]].geom1), int(data.contact[data.efc_id[i]].geom2)} & feet],
+                  dtype=int)
+
+
+def foot_contact_R(cone: str, mu: float) -> float:
+  """MuJoCo's regulariser R of the first constraint row of a foot-floor
+  contact (a pyramid edge, or the elliptic cone's normal row) at the home
+  pose, the foot-floor friction set to ``mu``: how soft the floor is. With
+  pyramidal cones it grows with ``mu`` (docs/model.md, "Friction cones")."""
+  from cassie_mjx import robot  # pylint: disable=import-outside-toplevel
+  m = make_model(SceneConfig(cone=cone))
+  set_foot_friction(m, mu)
+  d = robot.home_hold(m)
+  rows = foot_contact_rows(m, d)
+  if not rows.size:
+    raise RuntimeError("no foot touches the floor at the home pose")
+  return float(d.efc_R[rows[0]])
+
+
 def ball_contact_pair_ids(model: mujoco.MjModel) -> np.ndarray:
   """Indices (into model.pair_*) of the ball-Cassie pairs."""
   ball = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ball")

@@ -59,15 +59,6 @@ def _c_model(cone: str, mu: float):
   return m, robot.home_hold(m)
 
 
-def foot_contact_R(cone: str, mu: float) -> float:
-  m, d = _c_model(cone, mu)
-  feet = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{s}_foot") for s in ("left", "right")}
-  kinds = (int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL), int(mujoco.mjtConstraint.mjCNSTR_CONTACT_ELLIPTIC))
-  rows = [i for i in range(d.nefc) if d.efc_type[i] in kinds
-          and {int(d.contact[d.efc_id[i]].geom1), int(d.contact[d.efc_id[i]].geom2)} & feet]
-  return float(d.efc_R[rows[0]])
-
-
 DROP_XML = """<mujoco><option timestep="{dt}" iterations="4" ls_iterations="6" cone="{cone}"/>
 <worldbody><geom name="floor" type="plane" size="0 0 1" contype="0" conaffinity="0"/>
 <body pos="0 0 0.06"><freejoint/><geom name="bar" type="capsule" fromto="-0.1 0 0 0.1 0 0" size="0.02"
@@ -197,7 +188,7 @@ def main(argv=None):
   res = {"policy": POLICY, "device": str(jax.devices()[0]), "frictions": list(FRICTIONS), "cones": {}}
   for cone in args.cones.split(","):
     t = time.time()
-    r = {"R": {str(mu): foot_contact_R(cone, mu) for mu in FRICTIONS},
+    r = {"R": {str(mu): scene.foot_contact_R(cone, mu) for mu in FRICTIONS},
          "drop": {str(mu): drop(cone, mu) for mu in FRICTIONS},
          "pd_hold_z": {str(mu): pd_hold_z(cone, mu) for mu in FRICTIONS}}
     print(cone, "R", {k: round(v, 4) for k, v in r["R"].items()}, flush=True)

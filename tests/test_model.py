@@ -97,21 +97,6 @@ def test_ball_size_changes_the_model():
   assert m.geom_size[g, 0] == pytest.approx(0.15) and m.body_mass[b] == pytest.approx(1.0)
 
 
-def _foot_contact_R(cone: str, mu: float) -> float:
-  """MuJoCo's regulariser R of the first constraint row of a foot-floor
-  contact (an edge of the pyramid, or the elliptic cone's normal row), at
-  the home pose with the foot-floor friction set to ``mu``."""
-  m = scene.make_model(scene.SceneConfig(cone=cone))
-  scene.set_foot_friction(m, mu)
-  d = robot.home_hold(m)
-  feet = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{s}_foot") for s in ("left", "right")}
-  contact_rows = [i for i in range(d.nefc) if d.efc_type[i] in (
-      int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL), int(mujoco.mjtConstraint.mjCNSTR_CONTACT_ELLIPTIC))]
-  rows = [i for i in contact_rows if {int(d.contact[d.efc_id[i]].geom1), int(d.contact[d.efc_id[i]].geom2)} & feet]
-  assert rows, "the feet touch the floor at the home pose"
-  return float(d.efc_R[rows[0]])
-
-
 def test_pyramidal_cones_soften_the_feet_with_friction_elliptic_ones_do_not():
   """Why ``scene.cone`` exists (docs/model.md, "Friction cones"): with
   MuJoCo's pyramidal cones a contact's regulariser grows with its friction
@@ -119,9 +104,9 @@ def test_pyramidal_cones_soften_the_feet_with_friction_elliptic_ones_do_not():
   foot-floor contact goes from stiff to soft (measured: R 0.033, 0.67 and
   30 at 0.3, 1 and 3); with elliptic cones its normal row keeps one
   softness whatever the friction."""
-  pyr = {mu: _foot_contact_R("pyramidal", mu) for mu in (0.3, 1.0, 3.0)}
+  pyr = {mu: scene.foot_contact_R("pyramidal", mu) for mu in (0.3, 1.0, 3.0)}
   assert pyr[3.0] / pyr[1.0] > 20 and pyr[1.0] / pyr[0.3] > 10, pyr
-  ell = {mu: _foot_contact_R("elliptic", mu) for mu in (0.3, 1.0, 3.0)}
+  ell = {mu: scene.foot_contact_R("elliptic", mu) for mu in (0.3, 1.0, 3.0)}
   assert ell[0.3] == pytest.approx(ell[1.0], rel=1e-9) and ell[3.0] == pytest.approx(ell[1.0], rel=1e-9), ell
 
 
