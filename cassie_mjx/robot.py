@@ -51,24 +51,30 @@ class Layout:
   motor_range: np.ndarray  # (10, 2) joint limits, rad
   foot_sites: np.ndarray
   imu_site: int
-  ball_qpos: int  # first of 7
-  ball_qvel: int  # first of 6
-  ball_geom: int
+  ball_qpos: int  # first of 7; -1 in a scene without the ball (scene.with_ball)
+  ball_qvel: int  # first of 6; -1 without the ball
+  ball_geom: int  # -1 without the ball
   ball_radius: float
   ball_touch_geoms: np.ndarray  # Cassie geoms whose contact with the ball counts
   home_qpos: np.ndarray
+
+  @property
+  def has_ball(self) -> bool:
+    return self.ball_qpos >= 0
 
   @classmethod
   def from_model(cls, model: mujoco.MjModel) -> "Layout":
     J = mujoco.mjtObj.mjOBJ_JOINT
     motors = _ids(model, J, MOTOR_NAMES)
     passive = _ids(model, J, PASSIVE_NAMES)
-    ball_j = _ids(model, J, ["ball"])[0]
-    ball_g = _ids(model, mujoco.mjtObj.mjOBJ_GEOM, ["ball"])[0]
+    ball_j = mujoco.mj_name2id(model, J, "ball")
+    ball_g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ball")
+    if (ball_j < 0) != (ball_g < 0):
+      raise ValueError("model has a ball joint or a ball geom but not both")
     floor = _ids(model, mujoco.mjtObj.mjOBJ_GEOM, ["floor"])[0]
     touch = set()
     for g1, g2 in zip(model.pair_geom1, model.pair_geom2):
-      if ball_g in (g1, g2) and floor not in (g1, g2):
+      if ball_g >= 0 and ball_g in (g1, g2) and floor not in (g1, g2):
         touch.add(int(g2 if g1 == ball_g else g1))
     key = _ids(model, mujoco.mjtObj.mjOBJ_KEY, ["home"])[0]
     return cls(
@@ -77,9 +83,10 @@ class Layout:
         motor_range=model.jnt_range[motors].copy(),
         foot_sites=_ids(model, mujoco.mjtObj.mjOBJ_SITE, ["left_foot", "right_foot"]),
         imu_site=int(_ids(model, mujoco.mjtObj.mjOBJ_SITE, ["imu"])[0]),
-        ball_qpos=int(model.jnt_qposadr[ball_j]), ball_qvel=int(model.jnt_dofadr[ball_j]),
-        ball_geom=int(ball_g), ball_radius=float(model.geom_size[ball_g, 0]),
-        ball_touch_geoms=np.asarray(sorted(touch)),
+        ball_qpos=int(model.jnt_qposadr[ball_j]) if ball_j >= 0 else -1,
+        ball_qvel=int(model.jnt_dofadr[ball_j]) if ball_j >= 0 else -1,
+        ball_geom=int(ball_g), ball_radius=float(model.geom_size[ball_g, 0]) if ball_g >= 0 else 0.0,
+        ball_touch_geoms=np.asarray(sorted(touch), dtype=int),
         home_qpos=model.key_qpos[key].copy(),
     )
 
@@ -173,11 +180,19 @@ def feet_pos(lay: Layout, d) -> jax.Array:
   return d.site_xpos[lay.foot_sites]
 
 
+def need_ball(lay: Layout) -> None:
+  """Raises a clear error on a layout whose scene has no ball."""
+  if not lay.has_ball:
+    raise ValueError("this scene has no ball (scene.with_ball: false); the task needs one")
+
+
 def ball_pos(lay: Layout, d) -> jax.Array:
+  need_ball(lay)
   return d.qpos[lay.ball_qpos:lay.ball_qpos + 3]
 
 
 def ball_vel(lay: Layout, d) -> jax.Array:
+  need_ball(lay)
   return d.qvel[lay.ball_qvel:lay.ball_qvel + 3]
 
 
@@ -205,7 +220,8 @@ def ball_contact(lay: Layout, d) -> jax.Array:
   """True when the ball touches any part of Cassie (the report's termination).
 
   Reads the contact list that the last physics step computed; only the
-  ball-Cassie pairs of the scene are considered.
+  ball-Cassie pairs of the scene are considered (none in a scene without
+  the ball, where this is always false).
   """
   mask, dist = _ball_cassie_contacts(lay, d)
   return jnp.any(mask & (dist < 0.0))

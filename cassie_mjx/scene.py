@@ -18,6 +18,9 @@ conaffinity = 0), so MJX evaluates exactly these pairs and nothing else:
                                    with elliptic cones, which MJX needs)
 * left foot - right foot, left tarsus - right tarsus (condim 3; the legs
                                    cannot pass through each other at the feet)
+
+``SceneConfig(with_ball=False)`` leaves the ball and its pairs out, for
+tasks that never use it.
 """
 
 from __future__ import annotations
@@ -90,6 +93,12 @@ class SceneConfig:
   ball: BallConfig = dataclasses.field(default_factory=BallConfig)
   # Where the ball rests when no task places it (x, y), metres.
   ball_park: tuple[float, float] = (20.0, 0.0)
+  # False: the model has no ball at all (no body, joint or contact pairs).
+  # For tasks that never use it, π_L's training: a parked ball still costs
+  # 6 degrees of freedom in every physics step (docs/performance.md, "A
+  # scene without the ball"). The ball is the model's last body, so the
+  # robot's qpos/qvel indices are the same either way.
+  with_ball: bool = True
 
   def __post_init__(self):
     if not 0 < self.timestep <= 0.01:
@@ -106,6 +115,8 @@ class SceneConfig:
                          f"hip pitch, knee, foot], got {v}")
     if not self.floor_friction > 0:
       raise ValueError(f"scene.floor_friction must be > 0, got {self.floor_friction}")
+    if not isinstance(self.with_ball, bool):
+      raise ValueError(f"scene.with_ball must be true or false, got {self.with_ball!r}")
 
 
 def parse_overrides(items, flag: str = "--scene") -> dict:
@@ -146,17 +157,8 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
   spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
                           material="grid", contype=0, conaffinity=0)
 
-  ball = spec.worldbody.add_body(name="ball", pos=[cfg.ball_park[0], cfg.ball_park[1], cfg.ball.radius])
-  ball.add_freejoint(name="ball")
-  r, m = cfg.ball.radius, cfg.ball.mass
-  # Hollow sphere (a football is a thin shell): I = 2/3 m r^2.
-  ball.add_geom(name="ball", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0],
-                rgba=list(cfg.ball.rgba), contype=0, conaffinity=0, group=1)
-  ball.mass = m
-  ball.ipos = [0.0, 0.0, 0.0]
-  ball.iquat = [1.0, 0.0, 0.0, 0.0]
-  ball.inertia = [2.0 / 3.0 * m * r * r] * 3
-  ball.explicitinertial = True
+  if cfg.with_ball:
+    _add_ball(spec, cfg)
 
   def pair(a, b, condim, friction=None):
     p = spec.add_pair(geomname1=a, geomname2=b, condim=condim)
@@ -168,19 +170,36 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
   ff = cfg.floor_friction
   for side in ("left", "right"):
     pair("floor", f"{side}_foot", 3, (ff, ff, 0.005, 0.0001, 0.0001))
-  bf = cfg.ball.friction
-  pair("floor", "ball", 6, (bf[0], bf[0], bf[1], bf[2], bf[2]))
-  for side in ("left", "right"):
-    for g in LEG_COLLISION_GEOMS:
-      pair("ball", f"{side}_{g}", touch_dim)
-  pair("ball", "pelvis_collision", touch_dim)
+  if cfg.with_ball:
+    bf = cfg.ball.friction
+    pair("floor", "ball", 6, (bf[0], bf[0], bf[1], bf[2], bf[2]))
+    for side in ("left", "right"):
+      for g in LEG_COLLISION_GEOMS:
+        pair("ball", f"{side}_{g}", touch_dim)
+    pair("ball", "pelvis_collision", touch_dim)
   pair("floor", "pelvis_collision", 3, (ff, ff, 0.005, 0.0001, 0.0001))
   pair("left_foot", "right_foot", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
   pair("left_tarsus_lower", "right_tarsus_lower", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
 
-  ball_q = [cfg.ball_park[0], cfg.ball_park[1], cfg.ball.radius, 1, 0, 0, 0]
+  ball_q = [cfg.ball_park[0], cfg.ball_park[1], cfg.ball.radius, 1, 0, 0, 0] if cfg.with_ball else []
   spec.add_key(name="home", qpos=list(build_cassie.home_qpos()) + ball_q)
   return spec
+
+
+def _add_ball(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
+  """The ball, a free body resting at ``ball_park``; added last, so that its
+  7 qpos and 6 qvel entries come after the robot's."""
+  ball = spec.worldbody.add_body(name="ball", pos=[cfg.ball_park[0], cfg.ball_park[1], cfg.ball.radius])
+  ball.add_freejoint(name="ball")
+  r, m = cfg.ball.radius, cfg.ball.mass
+  # Hollow sphere (a football is a thin shell): I = 2/3 m r^2.
+  ball.add_geom(name="ball", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0],
+                rgba=list(cfg.ball.rgba), contype=0, conaffinity=0, group=1)
+  ball.mass = m
+  ball.ipos = [0.0, 0.0, 0.0]
+  ball.iquat = [1.0, 0.0, 0.0, 0.0]
+  ball.inertia = [2.0 / 3.0 * m * r * r] * 3
+  ball.explicitinertial = True
 
 
 def make_model(cfg: SceneConfig = SceneConfig()) -> mujoco.MjModel:

@@ -14,6 +14,9 @@ env:
                             # friction rises (docs/model.md, "Friction cones")
       ls_iterations: 4      # the same steps as 6, bit for bit on the CPU, and
                             # 5 % faster on an H200 (docs/performance.md)
+      with_ball: false      # π_L never sees the ball; leaving it out of the model
+                            # saves 6 of 38 degrees of freedom in every step
+                            # (docs/performance.md, "A scene without the ball")
 ppo:
   num_timesteps: 200_000_000
   num_envs: 8192

@@ -6,6 +6,8 @@ task: low_level
 run_name: quickstart_low_level_cpu
 env:
   randomization: {enabled: false}
+  core:
+    scene: {with_ball: false}   # no ball in π_L's task: a faster physics step
 ppo:
   num_timesteps: 20_000
   num_envs: 32

@@ -251,6 +251,16 @@ def test_a_dodging_task_may_use_another_ball_than_pi_low_trained_beside(pi_low, 
   # Nothing set: π_L's physics, the default ball.
   cfg = dodge.DodgeConfig(low_level_policy=str(pol))
   assert cfg.low_level.core.scene.timestep == 0.002
+  # A π_L trained without the ball in its scene (scene.with_ball: false,
+  # configs/low_level.yaml) drives a dodging task that has one ...
+  (pol / "task.yaml").write_text(yaml.safe_dump(
+      {"task": "low_level", "env": {"core": {"scene": {"cone": "elliptic", "with_ball": False}}}}))
+  cfg = dodge.DodgeConfig(low_level_policy=str(pol))
+  assert cfg.low_level.core.scene.cone == "elliptic" and cfg.low_level.core.scene.with_ball
+  # ... and the dodging task refuses to lose its ball.
+  with pytest.raises(ValueError, match="low_level.core.scene.with_ball: the dodging task needs its ball"):
+    config.from_dict(dodge.DodgeConfig, {"low_level_policy": str(pol), "low_level": {
+        "core": {"scene": {"cone": "elliptic", "with_ball": False}}}})
 
 
 def test_setup_configs_validate(pi_low):

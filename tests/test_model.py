@@ -121,3 +121,23 @@ def test_elliptic_scene_gives_the_ball_touch_pairs_three_dimensions():
   assert np.all(pyr.pair_dim[touch] == 1) and np.all(ell.pair_dim[touch] == 3)
   others = np.setdiff1d(np.arange(pyr.npair), touch)
   np.testing.assert_array_equal(pyr.pair_dim[others], ell.pair_dim[others])
+
+
+def test_scene_without_the_ball_keeps_the_robot_indices():
+  """``scene.with_ball: false``: no ball body, joint, geom or pair (6 fewer
+  degrees of freedom, 7 fewer qpos); the robot's indices and its home pose
+  are those of the scene with the ball, whose ball comes last."""
+  full = scene.make_model(scene.SceneConfig())
+  bare = scene.make_model(scene.SceneConfig(with_ball=False))
+  assert (bare.nq, bare.nv, bare.nbody) == (full.nq - 7, full.nv - 6, full.nbody - 1)
+  assert scene.ball_contact_pair_ids(bare).size == 0 and bare.npair == full.npair - 10
+  np.testing.assert_array_equal(bare.key_qpos[0], full.key_qpos[0][:bare.nq])
+  lf, lb = robot.Layout.from_model(full), robot.Layout.from_model(bare)
+  np.testing.assert_array_equal(lf.motor_qpos, lb.motor_qpos)
+  np.testing.assert_array_equal(lf.passive_qvel, lb.passive_qvel)
+  assert lf.has_ball and not lb.has_ball and lb.ball_touch_geoms.size == 0
+  d = mujoco.MjData(bare)
+  with pytest.raises(ValueError, match="this scene has no ball"):
+    robot.ball_pos(lb, d)
+  with pytest.raises(ValueError, match="scene.with_ball must be true or false, got 'no'"):
+    scene.SceneConfig(with_ball="no")

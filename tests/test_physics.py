@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from mujoco import mjx
 
 from cassie_mjx import robot, scene, sim2sim
 
@@ -205,6 +206,11 @@ def test_programs_share_one_traced_mjx_step(env, batched):
   assert "_mjx_light_forward" in nested(reset_jaxpr.jaxpr)
 
 
+# One jitted mjx.step for the single-env C MuJoCo comparisons below: the
+# elliptic scene with the ball compiles once for both.
+_STEP = jax.jit(mjx.step)
+
+
 def _pd_hold(cone: str, foot_friction: float):
   """C MuJoCo model and data at the home keyframe, joint PD holding the
   home pose, with the foot-floor friction set."""
@@ -220,11 +226,10 @@ def test_mjx_elliptic_cones_match_c_mujoco_where_pyramidal_ones_sink():
   0.2 mm). Under pyramidal cones the same hold sinks: at friction 3 the
   softened foot contact lets the pelvis down by more than 10 cm in 0.5 s
   (measured: 0.70 m against 0.97 m; docs/model.md, "Friction cones")."""
-  from mujoco import mjx
   m, d = _pd_hold("elliptic", 3.0)
   mx = mjx.put_model(m)
   dx = mjx.put_data(m, d)
-  step = jax.jit(mjx.step)
+  step = _STEP
   n = int(0.5 / m.opt.timestep)
   errs = []
   for _ in range(n):
@@ -237,3 +242,35 @@ def test_mjx_elliptic_cones_match_c_mujoco_where_pyramidal_ones_sink():
   for _ in range(n):
     mujoco.mj_step(mp, dp)
   assert dp.qpos[2] < d.qpos[2] - 0.1, (dp.qpos[2], d.qpos[2])
+
+
+def test_scene_without_the_ball_moves_cassie_as_the_scene_with_it():
+  """``scene.with_ball: false`` (π_L's training scene) leaves the parked
+  ball out. C MuJoCo solves the ball as its own island, so there the
+  robot's motion is the same bit for bit. MJX solves one problem for the
+  whole model (one line search), so the two differ by rounding: over 0.5 s
+  of the PD motion on elliptic cones, both stay as close to C MuJoCo
+  (measured 2.0 and 2.1 mm) and within 1 mm of each other."""
+  step = _STEP
+  runs = {}
+  for with_ball in (True, False):
+    m = scene.make_model(scene.SceneConfig(cone="elliptic", with_ball=with_ball))
+    d = robot.home_hold(m)
+    mx, dx = mjx.put_model(m), mjx.put_data(m, d)
+    mj, cq = [], []
+    for k in range(15):
+      d.ctrl[:] = robot.NEUTRAL_MOTORS + _actions(k)
+      dx = dx.replace(ctrl=jnp.asarray(d.ctrl, jnp.float32))
+      for _ in range(16):
+        dx = step(mx, dx)
+        mujoco.mj_step(m, d)
+      mj.append(np.asarray(dx.qpos[:35]))
+      cq.append(d.qpos[:35].copy())
+    runs[with_ball] = np.array(mj), np.array(cq)
+    assert m.nv == (38 if with_ball else 32), m.nv
+  (mjx_b, c_b), (mjx_n, c_n) = runs[True], runs[False]
+  np.testing.assert_array_equal(c_b, c_n)
+  err_b = np.abs(mjx_b[:, :3] - c_b[:, :3]).max()
+  err_n = np.abs(mjx_n[:, :3] - c_n[:, :3]).max()
+  assert err_n < 3e-3 and abs(err_n - err_b) < 1e-3, (err_b, err_n)
+  assert np.abs(mjx_b - mjx_n).max() < 1e-2, np.abs(mjx_b - mjx_n).max()

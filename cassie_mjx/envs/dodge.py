@@ -127,6 +127,8 @@ class DodgeConfig:
     if adopted is not None:
       object.__setattr__(self, "low_level", adopted)
     check_low_level_match(self, trained)
+    if not self.low_level.core.scene.with_ball:
+      raise ValueError("low_level.core.scene.with_ball: the dodging task needs its ball (set it true)")
     if self.step_reward not in ("agreement", "alive"):
       raise ValueError(f"step_reward must be 'agreement' (the report's) or 'alive', got {self.step_reward!r}")
     if not -1.0 < self.jump_threshold < 1.0:
@@ -145,15 +147,16 @@ class DodgeConfig:
 
 
 def _with_ball_of(core: base.CoreConfig, other: scene.SceneConfig) -> base.CoreConfig:
-  """``core`` with the ball (size, mass, friction, resting place) of ``other``."""
+  """``core`` with the ball (whether there is one, its size, mass, friction
+  and resting place) of ``other``."""
   return dataclasses.replace(core, scene=dataclasses.replace(
-      core.scene, ball=other.ball, ball_park=other.ball_park))
+      core.scene, ball=other.ball, ball_park=other.ball_park, with_ball=other.with_ball))
 
 
 def _meaning(ll: "low_level.LowLevelConfig", key: str):
   """``ll.<key>`` as far as it matters to π_L: the ball is left out of
-  ``core``, because π_L trains with the ball parked out of reach, so a
-  dodging task may use any ball."""
+  ``core``, because π_L trains with the ball parked out of reach or with
+  no ball at all (``scene.with_ball``), so a dodging task may use any ball."""
   value = getattr(ll, key)
   return _with_ball_of(value, scene.SceneConfig()) if key == "core" else value
 

@@ -50,6 +50,7 @@ def spawn_ball(lay: robot.Layout, qpos, qvel, distance, speed, angle=0.0):
   """Places the ball on the floor at ``distance`` from the pelvis, in the
   direction ``angle`` (rad, 0 = +x), rolling at ``speed`` towards the pelvis.
   The spin matches rolling without slipping."""
+  robot.need_ball(lay)
   pel = qpos[0:2]
   direction = jnp.array([jnp.cos(angle), jnp.sin(angle)])
   pos = pel + distance * direction
