@@ -2,9 +2,10 @@
 
     python scripts/solver_variants.py [--variants 4:6,4:3,...] [--envs 32] [--json out.json]
 
-A variant is ``ITERATIONS:LS_ITERATIONS[:TOLERANCE]`` (``scene.iterations``,
+A variant is ``[cg]ITERATIONS:LS_ITERATIONS[:TOLERANCE]`` (``scene.iterations``,
 ``scene.ls_iterations``, MuJoCo's ``opt.tolerance``; the shipped scene is
-4:6:1e-8). For each one, on this machine:
+4:6:1e-8, Newton; a ``cg`` prefix selects MuJoCo's conjugate-gradient
+solver instead, e.g. ``cg16:6``). For each one, on this machine:
 
 * ``pd_err_mm``: the largest pelvis-position gap to a converged C MuJoCo
   reference (float64, 100 Newton and 50 line-search iterations, tolerance
@@ -45,22 +46,29 @@ from cassie_mjx import policy as policy_io
 from cassie_mjx import randomize, robot, scene
 from cassie_mjx.envs import base, low_level
 
-SHIPPED = (4, 6, 1e-8)
+SHIPPED = (4, 6, 1e-8, "newton")
+SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}
 
 
 def parse(text: str):
   out = []
   for item in text.split(","):
     parts = item.split(":")
-    if len(parts) not in (2, 3):
-      raise SystemExit(f"--variants: {item!r} is not ITERATIONS:LS_ITERATIONS[:TOLERANCE]")
-    out.append((int(parts[0]), int(parts[1]), float(parts[2]) if len(parts) == 3 else SHIPPED[2]))
+    solver = "cg" if parts[0].startswith("cg") else "newton"
+    try:
+      if len(parts) not in (2, 3):
+        raise ValueError
+      out.append((int(parts[0].removeprefix("cg")), int(parts[1]),
+                  float(parts[2]) if len(parts) == 3 else SHIPPED[2], solver))
+    except ValueError:
+      raise SystemExit(f"--variants: {item!r} is not [cg]ITERATIONS:LS_ITERATIONS[:TOLERANCE]") from None
   return out
 
 
-def _model(it, ls, tol):
+def _model(it, ls, tol, solver="newton"):
   m = scene.make_model(scene.SceneConfig(iterations=it, ls_iterations=ls))
   m.opt.tolerance = tol
+  m.opt.solver = SOLVERS[solver]
   return m
 
 
@@ -72,7 +80,7 @@ def c_reference(env):
   """The converged C MuJoCo side of the PD motion, run once for every
   variant: (initial MjData, its model, pelvis positions after each control
   period)."""
-  m_ref = _model(100, 50, 1e-12)
+  m_ref = _model(100, 50, 1e-12)  # Newton
   s = env.reset(jax.random.PRNGKey(0))
   d = mujoco.MjData(m_ref)
   d.qpos[:] = np.asarray(s.pipeline_state.qpos)
@@ -114,12 +122,13 @@ def pd_error_mm(variant, env, reference) -> float:
 def hop_rollout(variant, n_envs: int, seconds: float = 3.0):
   """Pelvis positions (envs, T, 3) and fall flags of the shipped π_L: stand
   0.5 s, one hop at a per-env command, stand; MJX with the variant."""
-  it, ls, tol = variant
+  it, ls, tol, solver = variant
   cfg = low_level.LowLevelConfig(core=base.CoreConfig(scene=scene.SceneConfig(iterations=it, ls_iterations=ls)),
                                  randomization=randomize.DomainRandomization(enabled=False), push_prob=0.0)
   env = low_level.LowLevel(cfg)
-  if tol != SHIPPED[2]:
+  if (tol, solver) != SHIPPED[2:]:
     env.mj_model.opt.tolerance = tol
+    env.mj_model.opt.solver = SOLVERS[solver]
     env.sys = mjx.put_model(env.mj_model)
   act = policy_io.load_frozen(policy_io.folder("shipped:low_level"), observation_size=env.observation_size)
   T, hop_at = int(round(seconds / env.dt)), int(round(0.5 / env.dt))
@@ -187,11 +196,11 @@ def main(argv=None):
     pos, fell = hops[v] if v in hops else hop_rollout(v, args.hop_envs)
     gap = 1e3 * np.linalg.norm(pos - base_pos, axis=-1).max(axis=1)  # per env, mm
     sps = physics_speed(v, args.envs)
-    row = dict(iterations=v[0], ls_iterations=v[1], tolerance=v[2], pd_err_mm=pd,
+    row = dict(solver=v[3], iterations=v[0], ls_iterations=v[1], tolerance=v[2], pd_err_mm=pd,
                hop_gap_max_mm=float(gap.max()), hop_gap_median_mm=float(np.median(gap)),
                hop_falls=int(fell.sum()), hop_envs=args.hop_envs, physics_steps_per_s=sps, envs=args.envs)
     rows.append(row)
-    print(f"{v[0]}:{v[1]}:{v[2]:g}  pd {pd:9.5f} mm  hop gap max {row['hop_gap_max_mm']:10.4g} mm "
+    print(f"{'cg' if v[3] == 'cg' else ''}{v[0]}:{v[1]}:{v[2]:g}  pd {pd:9.5f} mm  hop gap max {row['hop_gap_max_mm']:10.4g} mm "
           f"median {row['hop_gap_median_mm']:10.4g} mm  falls {row['hop_falls']}/{args.hop_envs}  "
           f"{sps:9,.0f} physics steps/s", flush=True)
   out = {"device": str(jax.devices()[0]), "jax": jax.__version__, "mujoco": mujoco.__version__, "rows": rows}
