@@ -41,7 +41,9 @@ running them, for batch sizes this machine could not run in time.
 ``low_level`` and ``ppo_low_level`` rows (``cassie_mjx.scene.SceneConfig``,
 e.g. ``--scene ls_iterations=3``; recorded under ``scene`` in the JSON), to
 time a solver variant whose fidelity ``scripts/solver_variants.py``
-measured; the dodge rows keep the shipped π_L's physics.
+measured, or π_L's scene without the ball (``--tasks low_level --scene
+with_ball=false``; the ``cassie`` row needs its ball); the dodge rows keep
+the shipped π_L's physics.
 """
 
 from __future__ import annotations
@@ -315,6 +317,9 @@ def main(argv=None) -> dict:
   if overrides and [t for t in tasks if t not in SCENE_ROWS]:
     p.error(f"--scene applies to the {', '.join(SCENE_ROWS)} rows only, not "
             f"{', '.join(t for t in tasks if t not in SCENE_ROWS)}")
+  if overrides.get("with_ball") is False and "cassie" in tasks:
+    p.error("--scene with_ball=false: the cassie row rolls the ball at Cassie; "
+            "time a ball-free scene with --tasks low_level or ppo_low_level")
   scene_cfg = None
   if overrides:
     from cassie_mjx import scene  # pylint: disable=import-outside-toplevel

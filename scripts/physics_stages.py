@@ -16,8 +16,9 @@ MJX 3.17's own functions in ``mjx.forward``'s order (private modules of
 What keeps the figures honest:
 
 * the states are real: a PD rollout of the ``cassie`` bench task (each env
-  with its own random targets: feet on the floor, the ball rolling) gives
-  the start batch, then ``--steps`` physics steps of ``mjx.step`` from it
+  with its own random targets: feet on the floor, the ball rolling; in a
+  scene without the ball, ``--scene with_ball=false``, π_L's env with the
+  same random actions) gives the start batch, then ``--steps`` physics steps of ``mjx.step`` from it
   are recorded (qpos, qvel, ctrl and the solver's warm start, the step's
   inputs). Every row runs its prefix at those recorded states in order, so
   the solver starts from the warm start a rollout gives it, and ``vmap``
@@ -123,8 +124,9 @@ def prefix_fn(m, n_stages: int):
 
 
 def start_states(env, n_envs: int, n_ctrl: int = 8, seed: int = 0):
-  """A batch of distinct physics states from ``n_ctrl`` PD control steps of
-  the bench's ``cassie`` task, each env with its own random targets."""
+  """A batch of distinct physics states from ``n_ctrl`` control steps of
+  ``env`` (the bench's ``cassie`` task, or π_L's env in a scene without the
+  ball), each env with its own random actions."""
   reset, step = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
   key = jax.random.PRNGKey(seed)
   state = reset(jax.random.split(key, n_envs))
@@ -169,7 +171,10 @@ def main(argv=None) -> dict:
   args = p.parse_args(argv)
   overrides = bench.scene_overrides(args.scene)
   scene_cfg = scene.SceneConfig(**overrides) if overrides else None
-  env, _, _ = bench.cassie_env(scene_cfg)
+  # The PD task rolls the ball at Cassie; a scene without the ball starts
+  # from π_L's env instead (standing, the same random actions).
+  with_ball = scene_cfg is None or scene_cfg.with_ball
+  env, _, _ = bench.cassie_env(scene_cfg) if with_ball else bench.low_level_env(scene_cfg)
   m = env.sys
   d = start_states(env, args.envs)
   gap = check_chain(m, d)

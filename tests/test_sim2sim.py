@@ -29,6 +29,7 @@ def test_c_mujoco_and_mjx_agree_under_the_same_policy(pi_low):
     (["--scene", "ls_iterations=three"], "--scene: scene.ls_iterations: expected an integer, got 'three'"),
     (["--scene", "ls_iterations=0"], "scene.iterations and scene.ls_iterations must be >= 1"),
     (["--scene", "ls_iterations=3", "--tasks", "low_level,dodge"], "--scene applies to the cassie, low_level"),
+    (["--scene", "with_ball=false"], "--scene with_ball=false: the cassie row rolls the ball"),
 ])
 def test_bench_refuses_bad_arguments(args, message, capsys):
   with pytest.raises(SystemExit):
