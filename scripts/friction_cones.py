@@ -45,18 +45,12 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from cassie_mjx import eval_low_level, randomize, robot, scene
+from cassie_mjx import eval_low_level, randomize, scene
 from cassie_mjx import policy as policy_io
 from cassie_mjx.envs import low_level
 
 POLICY = "cassie_mjx/assets/policies/low_level"
 FRICTIONS = (0.3, 1.0, 2.0, 2.8, 3.0)
-
-
-def _c_model(cone: str, mu: float):
-  m = scene.make_model(scene.SceneConfig(cone=cone))
-  scene.set_foot_friction(m, mu)
-  return m, robot.home_hold(m)
 
 
 DROP_XML = """<mujoco><option timestep="{dt}" iterations="4" ls_iterations="6" cone="{cone}"/>
@@ -78,7 +72,7 @@ def drop(cone: str, mu: float) -> dict:
 
 
 def pd_hold_z(cone: str, mu: float, seconds: float = 0.5) -> float:
-  m, d = _c_model(cone, mu)
+  m, d = scene.home_hold_on(cone, mu)
   for _ in range(int(round(seconds / m.opt.timestep))):
     mujoco.mj_step(m, d)
   return float(d.qpos[2])
@@ -130,7 +124,6 @@ def stand_c(cone: str, n: int, seconds: float = 10.0, iterations=(4, 100)) -> di
   from cassie_mjx import sim2sim  # pylint: disable=import-outside-toplevel
   env = _env(cone, dr=False)
   act = policy_io.load_frozen(POLICY, observation_size=env.observation_size)
-  foot_pairs = scene.foot_floor_pair_ids(env.mj_model)
   no_jump, zero_v = jnp.array(False), jnp.zeros(2)
   reset = jax.jit(env.reset_standing)
   plan = jax.jit(lambda s: env.plan_step(s, act(s.obs), no_jump, zero_v))
@@ -142,7 +135,7 @@ def stand_c(cone: str, n: int, seconds: float = 10.0, iterations=(4, 100)) -> di
     m.opt.iterations, m.opt.ls_iterations = it, max(6, it // 2)
     out[str(it)] = {}
     for mu in FRICTIONS:
-      m.pair_friction[foot_pairs, 0:2] = mu
+      scene.set_foot_friction(m, mu)
       falls = []
       for e in range(n):
         s = reset(keys[e])

@@ -95,14 +95,20 @@ def _reduce(d) -> jax.Array:
 INPUTS = ("qpos", "qvel", "ctrl", "qacc_warmstart")
 
 
-def record(m, d, n_steps: int) -> dict:
-  """``n_steps`` physics steps of a real rollout from the batch ``d``
-  (PD targets held): each step's inputs, stacked as [step, env, ...]."""
+def rollout_fn(m, n_steps: int, record: bool):
+  """Jitted: ``n_steps`` physics steps of a free ``mjx.step`` rollout from a
+  batch (PD targets held). ``record``: returns each step's inputs stacked
+  as [step, env, ...] (the states every prefix runs at); otherwise the last
+  qpos only (the timed rollout the chain is compared with)."""
 
   def body(d, _):
-    return jax.vmap(lambda x: mjx.step(m, x))(d), {k: getattr(d, k) for k in INPUTS}
+    return jax.vmap(lambda x: mjx.step(m, x))(d), ({k: getattr(d, k) for k in INPUTS} if record else None)
 
-  return jax.jit(lambda d: jax.lax.scan(body, d, None, length=n_steps)[1])(d)
+  def run(d):
+    d, xs = jax.lax.scan(body, d, None, length=n_steps)
+    return xs if record else d.qpos
+
+  return jax.jit(run)
 
 
 def prefix_fn(m, n_stages: int):
@@ -146,6 +152,7 @@ def check_chain(m, d) -> float:
 
 
 def _time(fn, args, repeats: int, label: str):
+  """(best wall time of ``repeats`` runs after a warm-up, compile time)."""
   t0 = time.perf_counter()
   compiled = fn.lower(*args).compile()
   compile_s = time.perf_counter() - t0
@@ -184,24 +191,20 @@ def main(argv=None) -> dict:
     raise SystemExit(f"the stages do not add up to mjx.step (largest gap {gap:g}): "
                      "this MJX version orders forward() differently; update STAGES")
   print(f"chain of all stages vs mjx.step: largest gap {gap:g}", file=sys.stderr)
-  xs = record(m, d, args.steps)
+  xs = rollout_fn(m, args.steps, record=True)(d)
   n = args.envs * args.steps
   rows, prev = [], None
-  # The reduction alone (an identity prefix): the floor under every row.
-  wall0, c0 = _time(prefix_fn(m, 0), (d, xs), args.repeats, "reduction only")
-  rows.append({"stage": "reduction only", "prefix_wall_s": wall0, "compile_s": round(c0, 2)})
-  prev = wall0
-  for k in range(1, len(STAGES) + 1):
-    name = STAGES[k - 1][0]
+  # Prefix 0 is the reduction alone (an identity prefix): the floor under every row.
+  for k in range(len(STAGES) + 1):
+    name = STAGES[k - 1][0] if k else "reduction only"
     wall, c = _time(prefix_fn(m, k), (d, xs), args.repeats, name)
-    rows.append({"stage": name, "prefix_wall_s": wall, "stage_s": wall - prev,
-                 "compile_s": round(c, 2)})
+    rows.append({"stage": name, "prefix_wall_s": wall, "compile_s": round(c, 2)})
+    if prev is not None:
+      rows[-1]["stage_s"] = wall - prev
     prev = wall
   full = rows[-1]["prefix_wall_s"]
   # The same steps as a free rollout, for comparison with the chain's last row.
-  roll = jax.jit(lambda d: jax.lax.scan(lambda c, _: (jax.vmap(lambda x: mjx.step(m, x))(c), None),
-                                        d, None, length=args.steps)[0].qpos)
-  rollout_s, _ = _time(roll, (d,), args.repeats, "mjx.step rollout")
+  rollout_s, _ = _time(rollout_fn(m, args.steps, record=False), (d,), args.repeats, "mjx.step rollout")
   stage_total = sum(r["stage_s"] for r in rows[1:])
   for r in rows[1:]:
     r["share"] = r["stage_s"] / stage_total if stage_total > 0 else float("nan")

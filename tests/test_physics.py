@@ -211,14 +211,6 @@ def test_programs_share_one_traced_mjx_step(env, batched):
 _STEP = jax.jit(mjx.step)
 
 
-def _pd_hold(cone: str, foot_friction: float):
-  """C MuJoCo model and data at the home keyframe, joint PD holding the
-  home pose, with the foot-floor friction set."""
-  m = scene.make_model(scene.SceneConfig(cone=cone))
-  scene.set_foot_friction(m, foot_friction)
-  return m, robot.home_hold(m)
-
-
 def test_mjx_elliptic_cones_match_c_mujoco_where_pyramidal_ones_sink():
   """``scene.cone: elliptic`` runs in MJX (its Newton solver's elliptic
   branch) as in C MuJoCo: 0.5 s of joint PD holding the home pose at the
@@ -226,19 +218,18 @@ def test_mjx_elliptic_cones_match_c_mujoco_where_pyramidal_ones_sink():
   0.2 mm). Under pyramidal cones the same hold sinks: at friction 3 the
   softened foot contact lets the pelvis down by more than 10 cm in 0.5 s
   (measured: 0.70 m against 0.97 m; docs/model.md, "Friction cones")."""
-  m, d = _pd_hold("elliptic", 3.0)
+  m, d = scene.home_hold_on("elliptic", 3.0)
   mx = mjx.put_model(m)
   dx = mjx.put_data(m, d)
-  step = _STEP
   n = int(0.5 / m.opt.timestep)
   errs = []
   for _ in range(n):
-    dx = step(mx, dx)
+    dx = _STEP(mx, dx)
     mujoco.mj_step(m, d)
     errs.append(np.abs(np.asarray(dx.qpos[:3]) - d.qpos[:3]).max())
   assert int((np.asarray(dx.contact.dist) < 0).sum()) >= 4, "both feet on the floor"
   assert max(errs) < 1e-3, f"MJX drifted {max(errs) * 1e3:.2f} mm from C MuJoCo"
-  mp, dp = _pd_hold("pyramidal", 3.0)
+  mp, dp = scene.home_hold_on("pyramidal", 3.0)
   for _ in range(n):
     mujoco.mj_step(mp, dp)
   assert dp.qpos[2] < d.qpos[2] - 0.1, (dp.qpos[2], d.qpos[2])
@@ -251,7 +242,6 @@ def test_scene_without_the_ball_moves_cassie_as_the_scene_with_it():
   whole model (one line search), so the two differ by rounding: over 0.5 s
   of the PD motion on elliptic cones, both stay as close to C MuJoCo
   (measured 2.0 and 2.1 mm) and within 1 mm of each other."""
-  step = _STEP
   runs = {}
   for with_ball in (True, False):
     m = scene.make_model(scene.SceneConfig(cone="elliptic", with_ball=with_ball))
@@ -262,7 +252,7 @@ def test_scene_without_the_ball_moves_cassie_as_the_scene_with_it():
       d.ctrl[:] = robot.NEUTRAL_MOTORS + _actions(k)
       dx = dx.replace(ctrl=jnp.asarray(d.ctrl, jnp.float32))
       for _ in range(16):
-        dx = step(mx, dx)
+        dx = _STEP(mx, dx)
         mujoco.mj_step(m, d)
       mj.append(np.asarray(dx.qpos[:35]))
       cq.append(d.qpos[:35].copy())
