@@ -43,12 +43,15 @@ e.g. ``--scene ls_iterations=3``; recorded under ``scene`` in the JSON), to
 time a solver variant whose fidelity ``scripts/solver_variants.py``
 measured, or π_L's scene without the ball (``--tasks low_level --scene
 with_ball=false``; the ``cassie`` row needs its ball); the dodge rows keep
-the shipped π_L's physics.
+the shipped π_L's physics. ``--ball kinematic`` gives the dodge rows the
+kinematic ball (``scene.BallConfig.kinematic``: a mocap body at constant
+velocity, no degrees of freedom) instead of the free, rolling one.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import platform
 import sys
@@ -156,12 +159,22 @@ def low_level_env(scene_cfg=None):
   return env, env.n_substeps, env.dt
 
 
-def dodge_env(scene_cfg=None):
+# The dodge rows' balls (``--ball``): the scene's free ball, or the
+# kinematic one (which keeps its speed, so no rolling friction).
+BALLS = ("physics", "kinematic")
+
+
+def dodge_env(scene_cfg=None, ball: str = "physics"):
   # The dodging env runs the shipped π_L, whose physics settings are part
   # of what its actions mean (dodge.check_low_level_match): no --scene.
   assert scene_cfg is None, "the dodge rows keep the shipped π_L's physics"
-  from cassie_mjx.envs import dodge
-  env = dodge.Dodge()
+  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.envs import base, dodge, low_level  # pylint: disable=import-outside-toplevel
+  cfg = dodge.DodgeConfig()
+  if ball == "kinematic":
+    kb = scene.BallConfig(friction=scene.BallConfig().friction[:2] + (0.0,), kinematic=True)
+    cfg = dodge.DodgeConfig(low_level=low_level.LowLevelConfig(core=base.CoreConfig(scene=scene.SceneConfig(ball=kb))))
+  env = dodge.Dodge(cfg)
   return env, env.n_substeps, env.dt
 
 
@@ -187,6 +200,12 @@ TASKS = {"cassie": cassie_env, "low_level": low_level_env, "dodge": dodge_env}
 PPO_TASKS = {"ppo_low_level": (low_level_env, (256, 256, 128), (256, 256, 256)),
              "ppo_dodge": (dodge_env, (128, 128), (256, 256))}
 PPO_ANCHOR_HIDDEN = ((128, 128), (256, 256))
+
+
+def task_tables(ball: str = "physics"):
+  """(TASKS, PPO_TASKS) with the dodge rows' ball set (``--ball``)."""
+  make = functools.partial(dodge_env, ball=ball)
+  return dict(TASKS, dodge=make), dict(PPO_TASKS, ppo_dodge=(make,) + PPO_TASKS["ppo_dodge"][1:])
 
 
 def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label=""):
@@ -261,11 +280,11 @@ def device_name() -> str:
 
 def _memory_only(args, sizes, tasks, overrides, scene_cfg) -> dict:
   """``--compile-only``: each env row's compile time and program memory."""
-  results = {"device": device_name(), "jax": jax.__version__, "scene": overrides,
+  results = {"device": device_name(), "jax": jax.__version__, "scene": overrides, "ball": args.ball,
              "compile_only": True, "rows": []}
   print(f"device {results['device']}  jax {jax.__version__}  (compile only: memory, no timing)", flush=True)
   print(f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'MiB':>8s} {'KiB/env':>8s}")
-  envs = {t: TASKS[t](scene_cfg) for t in tasks}
+  envs = {t: task_tables(args.ball)[0][t](scene_cfg) for t in tasks}
   for n in sizes:
     for name, (env, substeps, dt) in envs.items():
       r = _time_env(env, n, args.steps, 1, substeps, dt, compile_only=True, label=f"{name} {n}")
@@ -293,6 +312,8 @@ def main(argv=None) -> dict:
   p.add_argument("--scene", action="append", default=[], metavar="KEY=VALUE",
                  help="a physics setting of the " + ", ".join(SCENE_ROWS) + " rows (cassie_mjx.scene.SceneConfig), "
                       "e.g. --scene ls_iterations=3 (repeatable; the anchor is unchanged)")
+  p.add_argument("--ball", choices=BALLS, default="physics",
+                 help="the dodge rows' ball: the free one that rolls (the shipped π_H's) or the kinematic one")
   p.add_argument("--compile-only", action="store_true",
                  help="env rows: compile and report the program's memory, run nothing (sizes beyond this machine)")
   args = p.parse_args(argv)
@@ -320,6 +341,8 @@ def main(argv=None) -> dict:
   if overrides.get("with_ball") is False and "cassie" in tasks:
     p.error("--scene with_ball=false: the cassie row rolls the ball at Cassie; "
             "time a ball-free scene with --tasks low_level or ppo_low_level")
+  if args.ball != "physics" and not [t for t in tasks if "dodge" in t]:
+    p.error(f"--ball {args.ball} applies to the dodge and ppo_dodge rows; --tasks has neither")
   scene_cfg = None
   if overrides:
     from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
@@ -329,14 +352,15 @@ def main(argv=None) -> dict:
 
   device = device_name()
   print(f"device {device}  jax {jax.__version__}  python {platform.python_version()}", flush=True)
-  envs = {t: TASKS[t](scene_cfg) for t in tasks if t in TASKS}
-  trainers = {t: PPO_TASKS[t][0](scene_cfg) + PPO_TASKS[t][1:] for t in tasks if t in PPO_TASKS}
+  task_fns, ppo_fns = task_tables(args.ball)
+  envs = {t: task_fns[t](scene_cfg) for t in tasks if t in task_fns}
+  trainers = {t: ppo_fns[t][0](scene_cfg) + ppo_fns[t][1:] for t in tasks if t in ppo_fns}
   if not args.no_anchor:
     if envs:
       envs["humanoid"] = humanoid_env()
     if trainers:
       trainers["ppo_humanoid"] = humanoid_env() + PPO_ANCHOR_HIDDEN
-  results = {"device": device, "jax": jax.__version__, "scene": overrides, "rows": []}
+  results = {"device": device, "jax": jax.__version__, "scene": overrides, "ball": args.ball, "rows": []}
   header = (f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'physics st/s':>13s} {'sim s/wall s':>12s} "
             f"{'env st/s':>10s} {'ratio':>6s} {'MiB':>8s}")
   print(header)

@@ -38,7 +38,7 @@ import numpy as np
 
 from cassie_mjx import config as cfgmod
 from cassie_mjx import policy as policy_io
-from cassie_mjx import randomize
+from cassie_mjx import randomize, robot
 from cassie_mjx.envs import dodge
 
 CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "configs"
@@ -135,7 +135,8 @@ def rollout(env: dodge.Dodge, actors, controller, balls, T: int, seed: int = 0,
       live = alive > 0  # after the end: zeros (where, not a product: a fallen robot may go NaN)
       out = {"alive": alive, "reward": jnp.where(live, s2.reward, 0.0), "a_ref": a_ref, "a_dist": a_dist,
              "d": env._distance(s2.pipeline_state),  # pylint: disable=protected-access
-             "qpos": s2.pipeline_state.qpos,
+             "qpos": s2.pipeline_state.qpos, "ball": robot.ball_pos(env.layout, s2.pipeline_state),
+             "mocap_pos": s2.pipeline_state.mocap_pos,  # a kinematic ball's, for the renders
              **{k: jnp.where(live, v, 0.0) for k, v in s2.metrics.items()}}
       return (s2, alive * (1.0 - s2.done)), out
 
@@ -391,11 +392,14 @@ def _render(env, traj, groups, setup, out: pathlib.Path) -> list[str]:
     t0 = _first_hop(traj, i)
     T = traj["qpos"].shape[1]
     idx = [min(max(t0 + k, 0), T - 1) for k in (0, 8, 14, 20, 30)]
-    render.strip(env.mj_model, traj["qpos"][i], idx, out / "fig3_strip.png", height=240, width=240)
+    mocap = traj["mocap_pos"]
+    render.strip(env.mj_model, traj["qpos"][i], idx, out / "fig3_strip.png", height=240, width=240,
+                 mocap_pos=mocap[i])
     files.append("fig3_strip.png")
     alive = int(traj["alive"][i].sum())
     lo, hi = max(t0 - 30, 0), min(t0 + 60, max(alive, 1))
-    render.render_video(env.mj_model, traj["qpos"][i, lo:hi], out / "episode.gif", fps=30, height=240, width=320)
+    render.render_video(env.mj_model, traj["qpos"][i, lo:hi], out / "episode.gif", fps=30, height=240, width=320,
+                        mocap_pos=mocap[i, lo:hi])
     files.append("episode.gif")
     if setup == 3:
       frames_idx = [groups[k][0] for k in groups if k.startswith("theta_")]
@@ -403,7 +407,8 @@ def _render(env, traj, groups, setup, out: pathlib.Path) -> list[str]:
       imgs = []
       for j in frames_idx:
         t = min(_first_hop(traj, j) + 14, T - 1)
-        imgs += render.frames(env.mj_model, traj["qpos"][j, t:t + 1], height=240, width=240)
+        imgs += render.frames(env.mj_model, traj["qpos"][j, t:t + 1], height=240, width=240,
+                              mocap_pos=mocap[j, t:t + 1])
       imageio.imwrite(out / "fig4_directions.png", np.concatenate(imgs, axis=1))
       files.append("fig4_directions.png")
   except RuntimeError as e:  # no offscreen GL: say so, keep the rest

@@ -29,14 +29,19 @@ def _renderer(model, height, width):
 
 
 def frames(model: mujoco.MjModel, qpos: np.ndarray, camera: str = "track", height: int = 360,
-           width: int = 480, every: int = 1) -> list[np.ndarray]:
-  """RGB frames of a (T, nq) qpos trajectory."""
+           width: int = 480, every: int = 1, mocap_pos: np.ndarray | None = None) -> list[np.ndarray]:
+  """RGB frames of a (T, nq) qpos trajectory; ``mocap_pos`` (T, nmocap, 3):
+  where the mocap bodies are (a kinematic ball: ``scene.BallConfig.kinematic``)."""
   data = mujoco.MjData(model)
   r = _renderer(model, height, width)
   out = []
+  if mocap_pos is not None and len(mocap_pos) != len(qpos):
+    raise ValueError(f"mocap_pos has {len(mocap_pos)} entries, qpos {len(qpos)}")
   try:
-    for q in qpos[::every]:
-      data.qpos[:] = q
+    for t in range(0, len(qpos), every):
+      data.qpos[:] = qpos[t]
+      if mocap_pos is not None:
+        data.mocap_pos[:] = mocap_pos[t]
       mujoco.mj_forward(model, data)
       r.update_scene(data, camera=camera)
       out.append(r.render().copy())
@@ -57,9 +62,11 @@ def render_video(model, qpos, path, fps: float = 30.0, camera: str = "track", **
   return path
 
 
-def strip(model, qpos, indices, path, camera: str = "track", **kw) -> pathlib.Path:
+def strip(model, qpos, indices, path, camera: str = "track", mocap_pos=None, **kw) -> pathlib.Path:
   """A horizontal strip of frames at the given time indices (PNG)."""
   import imageio.v2 as imageio  # pylint: disable=import-outside-toplevel
-  imgs = frames(model, np.asarray(qpos)[list(indices)], camera=camera, **kw)
+  idx = list(indices)
+  imgs = frames(model, np.asarray(qpos)[idx], camera=camera,
+                mocap_pos=None if mocap_pos is None else np.asarray(mocap_pos)[idx], **kw)
   imageio.imwrite(path, np.concatenate(imgs, axis=1))
   return pathlib.Path(path)

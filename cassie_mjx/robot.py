@@ -51,8 +51,9 @@ class Layout:
   motor_range: np.ndarray  # (10, 2) joint limits, rad
   foot_sites: np.ndarray
   imu_site: int
-  ball_qpos: int  # first of 7; -1 in a scene without the ball (scene.with_ball)
-  ball_qvel: int  # first of 6; -1 without the ball
+  ball_qpos: int  # first of 7; -1 in a scene without the ball (scene.with_ball) or with a kinematic one
+  ball_qvel: int  # first of 6; -1 without the ball or with a kinematic one
+  ball_mocap: int  # the kinematic ball's index into mocap_pos (scene.BallConfig.kinematic); else -1
   ball_geom: int  # -1 without the ball
   ball_radius: float
   ball_touch_geoms: np.ndarray  # Cassie geoms whose contact with the ball counts
@@ -60,7 +61,11 @@ class Layout:
 
   @property
   def has_ball(self) -> bool:
-    return self.ball_qpos >= 0
+    return self.ball_geom >= 0
+
+  @property
+  def kinematic_ball(self) -> bool:
+    return self.ball_mocap >= 0
 
   @classmethod
   def from_model(cls, model: mujoco.MjModel) -> "Layout":
@@ -69,8 +74,12 @@ class Layout:
     passive = _ids(model, J, PASSIVE_NAMES)
     ball_j = mujoco.mj_name2id(model, J, "ball")
     ball_g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ball")
-    if (ball_j < 0) != (ball_g < 0):
-      raise ValueError("model has a ball joint or a ball geom but not both")
+    ball_b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "ball")
+    mocap = int(model.body_mocapid[ball_b]) if ball_b >= 0 else -1
+    if (ball_g >= 0) != (ball_j >= 0 or mocap >= 0):
+      raise ValueError("model needs a ball geom with either a ball joint or a mocap ball body, or neither")
+    if mocap >= 0 and model.nuserdata < 3:
+      raise ValueError(f"a kinematic ball keeps its velocity in userdata[0:3]; the model has nuserdata={model.nuserdata}")
     floor = _ids(model, mujoco.mjtObj.mjOBJ_GEOM, ["floor"])[0]
     touch = set()
     for g1, g2 in zip(model.pair_geom1, model.pair_geom2):
@@ -85,6 +94,7 @@ class Layout:
         imu_site=int(_ids(model, mujoco.mjtObj.mjOBJ_SITE, ["imu"])[0]),
         ball_qpos=int(model.jnt_qposadr[ball_j]) if ball_j >= 0 else -1,
         ball_qvel=int(model.jnt_dofadr[ball_j]) if ball_j >= 0 else -1,
+        ball_mocap=mocap,
         ball_geom=int(ball_g), ball_radius=float(model.geom_size[ball_g, 0]) if ball_g >= 0 else 0.0,
         ball_touch_geoms=np.asarray(sorted(touch), dtype=int),
         home_qpos=model.key_qpos[key].copy(),
@@ -188,12 +198,56 @@ def need_ball(lay: Layout) -> None:
 
 def ball_pos(lay: Layout, d) -> jax.Array:
   need_ball(lay)
+  if lay.kinematic_ball:
+    return d.mocap_pos[lay.ball_mocap]
   return d.qpos[lay.ball_qpos:lay.ball_qpos + 3]
 
 
 def ball_vel(lay: Layout, d) -> jax.Array:
   need_ball(lay)
+  if lay.kinematic_ball:
+    return d.userdata[0:3]
   return d.qvel[lay.ball_qvel:lay.ball_qvel + 3]
+
+
+def _updated(d, **fields):
+  """``d`` with ``fields`` replaced: a new ``mjx.Data``, or a C
+  ``mujoco.MjData`` written in place (numpy arrays)."""
+  if isinstance(d, mujoco.MjData):
+    for k, v in fields.items():
+      getattr(d, k)[:] = np.asarray(v)
+    return d
+  return d.replace(**fields)
+
+
+def set_ball(lay: Layout, d, pos, vel):
+  """``d`` with the ball's centre at ``pos`` moving at ``vel`` (world
+  frame, m and m/s). A free ball gets the spin of rolling without slipping
+  (omega = z x v / radius); a kinematic one keeps ``vel`` in userdata.
+  Works on ``mjx.Data`` (returns a new one) and on ``mujoco.MjData`` (in place)."""
+  need_ball(lay)
+  pos, vel = jnp.asarray(pos, jnp.float32), jnp.asarray(vel, jnp.float32)
+  if lay.kinematic_ball:
+    return _updated(d, mocap_pos=jnp.asarray(d.mocap_pos).at[lay.ball_mocap].set(pos),
+                    userdata=jnp.asarray(d.userdata).at[0:3].set(vel))
+  omega = jnp.array([-vel[1], vel[0], 0.0]) / lay.ball_radius
+  qpos = jnp.asarray(d.qpos).at[lay.ball_qpos:lay.ball_qpos + 7].set(
+      jnp.concatenate([pos, jnp.array([1.0, 0.0, 0.0, 0.0])]))
+  qvel = jnp.asarray(d.qvel).at[lay.ball_qvel:lay.ball_qvel + 6].set(jnp.concatenate([vel, omega]))
+  return _updated(d, qpos=qpos, qvel=qvel)
+
+
+def roll_ball(lay: Layout, d, dt: float):
+  """A kinematic ball moved on by one physics step of ``dt`` seconds (the
+  physics moves a free ball itself: ``d`` unchanged). Called after every
+  ``mjx.step`` / ``mujoco.mj_step``, so that the ball's position always
+  belongs to the same time as the robot's."""
+  if not lay.kinematic_ball:
+    return d
+  if isinstance(d, mujoco.MjData):
+    d.mocap_pos[lay.ball_mocap] += dt * d.userdata[0:3]
+    return d
+  return d.replace(mocap_pos=d.mocap_pos.at[lay.ball_mocap].add(dt * d.userdata[0:3]))
 
 
 def ball_pelvis_distance(lay: Layout, d, squared: bool = False) -> jax.Array:

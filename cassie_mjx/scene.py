@@ -11,7 +11,8 @@ conaffinity = 0), so MJX evaluates exactly these pairs and nothing else:
                                    touch the floor: a fall terminates an episode
                                    before a shin would)
 * floor - ball                    (condim 6: sliding, torsional and rolling
-                                   friction, so the ball rolls and slows down)
+                                   friction, so the ball rolls and slows down;
+                                   not with a kinematic ball, which needs no floor)
 * ball  - every collision capsule of both legs and the pelvis sphere
                                    (condim 1: the episode ends at first touch,
                                    only the detection matters; condim 3
@@ -20,7 +21,10 @@ conaffinity = 0), so MJX evaluates exactly these pairs and nothing else:
                                    cannot pass through each other at the feet)
 
 ``SceneConfig(with_ball=False)`` leaves the ball and its pairs out, for
-tasks that never use it.
+tasks that never use it. ``BallConfig(kinematic=True)`` makes the ball a
+mocap body that moves in a straight line at the velocity it was given
+(``cassie_mjx.robot.set_ball``, ``roll_ball``): no degrees of freedom and no
+floor contact, while MJX's collision still finds its touches of Cassie.
 """
 
 from __future__ import annotations
@@ -58,6 +62,15 @@ class BallConfig:
   # (0.084 m/s^2 at r = 0.14 m), a ball on a hard floor.
   friction: tuple[float, float, float] = (0.8, 0.005, 0.002)
   rgba: tuple[float, float, float, float] = (0.95, 0.95, 0.2, 1.0)
+  # True: the ball is a mocap body moved at constant velocity along the
+  # floor (the report's "constant speed"), not a free body rolling on it.
+  # Before it touches anything the two move alike when the rolling friction
+  # is 0 (the setup configs'), and the dodging episode ends at the first
+  # touch, which MJX's collision detects either way. The kinematic ball
+  # takes 6 degrees of freedom and the condim-6 floor contact out of every
+  # physics step (docs/model.md, "A kinematic ball"). Its velocity is kept
+  # in ``data.userdata[0:3]``.
+  kinematic: bool = False
 
   def __post_init__(self):
     if not self.radius > 0:
@@ -66,6 +79,12 @@ class BallConfig:
       raise ValueError(f"ball.mass must be > 0 kg, got {self.mass}")
     if len(self.friction) != 3 or min(self.friction) < 0:
       raise ValueError(f"ball.friction must be 3 non-negative numbers, got {self.friction}")
+    if not isinstance(self.kinematic, bool):
+      raise ValueError(f"ball.kinematic must be true or false, got {self.kinematic!r}")
+    if self.kinematic and self.friction[2] != 0:
+      raise ValueError(f"ball.kinematic: true keeps the ball's speed, which a rolling ball does only "
+                       f"without rolling friction; set ball.friction's third entry to 0 (got "
+                       f"{list(self.friction)})")
 
 
 CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
@@ -172,7 +191,8 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
     pair("floor", f"{side}_foot", 3, (ff, ff, 0.005, 0.0001, 0.0001))
   if cfg.with_ball:
     bf = cfg.ball.friction
-    pair("floor", "ball", 6, (bf[0], bf[0], bf[1], bf[2], bf[2]))
+    if not cfg.ball.kinematic:
+      pair("floor", "ball", 6, (bf[0], bf[0], bf[1], bf[2], bf[2]))
     for side in ("left", "right"):
       for g in LEG_COLLISION_GEOMS:
         pair("ball", f"{side}_{g}", touch_dim)
@@ -181,16 +201,24 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
   pair("left_foot", "right_foot", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
   pair("left_tarsus_lower", "right_tarsus_lower", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
 
-  ball_q = [cfg.ball_park[0], cfg.ball_park[1], cfg.ball.radius, 1, 0, 0, 0] if cfg.with_ball else []
-  spec.add_key(name="home", qpos=list(build_cassie.home_qpos()) + ball_q)
+  park = [cfg.ball_park[0], cfg.ball_park[1], cfg.ball.radius]
+  free_ball = cfg.with_ball and not cfg.ball.kinematic
+  key = spec.add_key(name="home", qpos=list(build_cassie.home_qpos()) + (park + [1, 0, 0, 0] if free_ball else []))
+  if cfg.with_ball and cfg.ball.kinematic:
+    key.mpos = park
   return spec
 
 
 def _add_ball(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
   """The ball, a free body resting at ``ball_park``; added last, so that its
-  7 qpos and 6 qvel entries come after the robot's."""
+  7 qpos and 6 qvel entries come after the robot's. A kinematic ball is a
+  mocap body instead (no qpos or qvel), its velocity in ``userdata[0:3]``."""
   ball = spec.worldbody.add_body(name="ball", pos=[cfg.ball_park[0], cfg.ball_park[1], cfg.ball.radius])
-  ball.add_freejoint(name="ball")
+  if cfg.ball.kinematic:
+    ball.mocap = True
+    spec.nuserdata = 3
+  else:
+    ball.add_freejoint(name="ball")
   r, m = cfg.ball.radius, cfg.ball.mass
   # Hollow sphere (a football is a thin shell): I = 2/3 m r^2.
   ball.add_geom(name="ball", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0],

@@ -36,7 +36,7 @@ def speed_sweep(per: int, seed: int, rollout_seed: int) -> dict:
   balls = np.array([[rng.uniform(3.5, 4.5), s, 0.0] for s in SPEEDS for _ in range(per)])
   traj = eval_dodge.rollout(env, [eval_dodge.scripted_policy(env)], np.zeros(len(balls), int), balls, 150,
                             seed=rollout_seed)
-  bx = traj["qpos"][:, :, env.layout.ball_qpos]
+  bx = traj["ball"][:, :, 0]
   out = {}
   for i, s in enumerate(SPEEDS):
     idx = np.arange(i * per, (i + 1) * per)

@@ -1,6 +1,8 @@
 """The dodging environment: π_L inside the step, the report's action
 decoding, reward table, latch, histories, termination on contact."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -171,6 +173,34 @@ def test_contact_is_watched_at_every_physics_step(env, fns):
     last.append(bool(robot.ball_contact(env.layout, s.pipeline_state)))
   assert all(w for w, l in zip(watched, last) if l)  # the last physics step is watched too
   assert any(w and not l for w, l in zip(watched, last)), (watched, last)
+
+
+def test_kinematic_ball_gives_the_free_balls_episode(env, fns, pi_low):
+  """The module's task with ``ball.kinematic: true``: the same first
+  observation, a ball moving at its constant velocity, and standing still
+  ends the episode with the collision at the same control step as the free
+  ball's (1.2 m away at 4 m/s, its rolling friction left: 2 mm slower by then)."""
+  kb = scene.BallConfig(friction=(0.8, 0.005, 0.0), kinematic=True)
+  kin = dodge.Dodge(dataclasses.replace(env.config, low_level=dataclasses.replace(
+      env.config.low_level, core=dataclasses.replace(env.config.low_level.core, scene=dataclasses.replace(
+          env.config.low_level.core.scene, ball=kb)))))
+  assert kin.layout.kinematic_ball and kin.mj_model.nv == env.mj_model.nv - 6
+  reset_k, step_k = jax.jit(kin.reset), jax.jit(kin.step)
+  reset, step = fns
+  sf, sk = reset(jax.random.PRNGKey(2)), reset_k(jax.random.PRNGKey(2))
+  np.testing.assert_allclose(np.asarray(sk.obs), np.asarray(sf.obs), atol=2e-3)
+  p0, v0 = np.asarray(robot.ball_pos(kin.layout, sk.pipeline_state)), np.asarray(sk.obs[3:6])
+  ends = {}
+  for name, s, f in (("free", sf, step), ("kinematic", sk, step_k)):
+    for k in range(1, 21):
+      s = f(s, jnp.array([-1.0, 0.0, 0.0, -1.0]))  # stand still: the ball rolls into the legs
+      if float(s.done):
+        ends[name] = (k, float(s.metrics["collision"]))
+        break
+    if name == "kinematic":
+      np.testing.assert_allclose(np.asarray(robot.ball_pos(kin.layout, s.pipeline_state)), p0 + v0 * k * kin.dt,
+                                 atol=1e-4)
+  assert ends["free"] == ends["kinematic"] and ends["free"][1] == 1.0, ends
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,

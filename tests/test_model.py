@@ -3,6 +3,7 @@
 import mujoco
 import numpy as np
 import pytest
+from mujoco import mjx
 
 from cassie_mjx import robot, scene
 from cassie_mjx.model import build_cassie
@@ -141,3 +142,38 @@ def test_scene_without_the_ball_keeps_the_robot_indices():
     robot.ball_pos(lb, d)
   with pytest.raises(ValueError, match="scene.with_ball must be true or false, got 'no'"):
     scene.SceneConfig(with_ball="no")
+
+
+def test_kinematic_ball_is_a_mocap_body_without_degrees_of_freedom():
+  """``ball.kinematic: true``: the ball is a mocap body (no joint, no floor
+  pair), its velocity in userdata; its pairs with Cassie stay, and the
+  robot's indices and home pose are those of the other scenes."""
+  ball = scene.BallConfig(friction=(0.8, 0.005, 0.0), kinematic=True)
+  full = scene.make_model(scene.SceneConfig())
+  kin = scene.make_model(scene.SceneConfig(ball=ball))
+  assert (kin.nq, kin.nv, kin.nbody, kin.nmocap, kin.nuserdata) == (full.nq - 7, full.nv - 6, full.nbody, 1, 3)
+  assert kin.npair == full.npair - 1  # the floor-ball pair
+  np.testing.assert_array_equal(scene.ball_contact_pair_ids(kin), scene.ball_contact_pair_ids(full) - 1)
+  np.testing.assert_array_equal(kin.key_qpos[0], full.key_qpos[0][:kin.nq])
+  np.testing.assert_allclose(kin.key_mpos[0], [20.0, 0.0, 0.14])  # parked at ball_park
+  lk, lf = robot.Layout.from_model(kin), robot.Layout.from_model(full)
+  assert lk.has_ball and lk.kinematic_ball and not lf.kinematic_ball and lk.ball_qpos == lk.ball_qvel == -1
+  np.testing.assert_array_equal(lk.ball_touch_geoms, lf.ball_touch_geoms)
+  np.testing.assert_array_equal(lk.motor_qpos, lf.motor_qpos)
+  # set_ball / ball_pos / ball_vel on C MuJoCo data (in place) and on mjx.Data.
+  d = mujoco.MjData(kin)
+  robot.set_ball(lk, d, [3.0, 1.0, 0.14], [-2.0, 0.5, 0.0])
+  np.testing.assert_allclose(np.asarray(robot.ball_pos(lk, d)), [3.0, 1.0, 0.14], rtol=1e-6)
+  np.testing.assert_allclose(np.asarray(robot.ball_vel(lk, d)), [-2.0, 0.5, 0.0], rtol=1e-6)
+  robot.roll_ball(lk, d, 0.5)
+  np.testing.assert_allclose(d.mocap_pos[0], [2.0, 1.25, 0.14], rtol=1e-6)
+  dx = robot.set_ball(lk, mjx.make_data(kin), [3.0, 1.0, 0.14], [-2.0, 0.5, 0.0])
+  np.testing.assert_allclose(np.asarray(robot.roll_ball(lk, dx, 0.5).mocap_pos[0]), [2.0, 1.25, 0.14], rtol=1e-6)
+  df = robot.set_ball(lf, mujoco.MjData(full), [3.0, 1.0, 0.14], [-2.0, 0.5, 0.0])
+  np.testing.assert_allclose(df.qvel[lf.ball_qvel + 3:lf.ball_qvel + 6], np.array([-0.5, -2.0, 0.0]) / 0.14,
+                             rtol=1e-6)  # a free ball rolls: omega = z x v / r
+  assert robot.roll_ball(lf, df, 0.5) is df and df.qpos[lf.ball_qpos] == pytest.approx(3.0)
+  with pytest.raises(ValueError, match="ball.kinematic: true keeps the ball's speed.*third entry to 0"):
+    scene.BallConfig(kinematic=True)
+  with pytest.raises(ValueError, match="ball.kinematic must be true or false, got 'yes'"):
+    scene.BallConfig(friction=(0.8, 0.005, 0.0), kinematic="yes")

@@ -59,14 +59,11 @@ def test_no_nan_256_envs_two_seconds_random_targets(env, batched):
     assert float(jnp.std(s.pipeline_state.qpos[:, 2])) > 1e-3
 
 
-def _set_ball(state, i, lay, pos, vel, radius):
-  qpos = state.pipeline_state.qpos
-  qvel = state.pipeline_state.qvel
-  omega = jnp.array([-vel[1], vel[0], 0.0]) / radius
-  qpos = qpos.at[i, lay.ball_qpos:lay.ball_qpos + 3].set(jnp.asarray(pos))
-  qvel = qvel.at[i, lay.ball_qvel:lay.ball_qvel + 3].set(jnp.asarray(vel))
-  qvel = qvel.at[i, lay.ball_qvel + 3:lay.ball_qvel + 6].set(omega)
-  return state.replace(pipeline_state=state.pipeline_state.replace(qpos=qpos, qvel=qvel))
+def _set_ball(state, i, lay, pos, vel):
+  """The batch's env ``i`` with the ball at ``pos`` rolling at ``vel``."""
+  ps = state.pipeline_state
+  one = robot.set_ball(lay, jax.tree.map(lambda x: x[i], ps), pos, vel)
+  return state.replace(pipeline_state=jax.tree.map(lambda a, b: a.at[i].set(b), ps, one))
 
 
 @pytest.fixture(scope="module")
@@ -75,9 +72,9 @@ def ball_rollout(env, batched):
   legs; env 1: ball rolling past 0.8 m to the side; env 2: ball far away."""
   lay, r = env.layout, env.layout.ball_radius
   s = batched.reset(batched.keys(N, seed=3))
-  s = _set_ball(s, 0, lay, [1.2, 0.0, r], [-3.0, 0.0, 0.0], r)
-  s = _set_ball(s, 1, lay, [1.2, 0.8, r], [-3.0, 0.0, 0.0], r)
-  s = _set_ball(s, 2, lay, [8.0, 4.0, r], [-2.0, 0.0, 0.0], r)
+  s = _set_ball(s, 0, lay, [1.2, 0.0, r], [-3.0, 0.0, 0.0])
+  s = _set_ball(s, 1, lay, [1.2, 0.8, r], [-3.0, 0.0, 0.0])
+  s = _set_ball(s, 2, lay, [8.0, 4.0, r], [-2.0, 0.0, 0.0])
   contact, dist, traj = [], [], []
   for _ in range(int(round(1.0 / env.dt))):
     s = batched.step(s, jnp.zeros((N, 10)))
@@ -264,3 +261,47 @@ def test_scene_without_the_ball_moves_cassie_as_the_scene_with_it():
   err_n = np.abs(mjx_n[:, :3] - c_n[:, :3]).max()
   assert err_n < 3e-3 and abs(err_n - err_b) < 1e-3, (err_b, err_n)
   assert np.abs(mjx_b - mjx_n).max() < 1e-2, np.abs(mjx_b - mjx_n).max()
+
+
+def test_kinematic_ball_moves_and_touches_like_a_free_one_without_rolling_friction():
+  """``ball.kinematic: true`` (a mocap body at constant velocity) against
+  the free ball without rolling friction, which keeps its speed too: a
+  ball rolled at 3 m/s into the PD-held legs. In C MuJoCo the two balls
+  stay within 1 mm of each other until the first touch, which both see
+  within one physics step of the other; MJX's kinematic ball is where C
+  MuJoCo's is, and sees the touch at the same step."""
+  ball = scene.BallConfig(friction=(0.8, 0.005, 0.0))
+  n = 240  # 0.5 s
+  runs = {}
+  for kinematic in (False, True):
+    m = scene.make_model(scene.SceneConfig(ball=scene.BallConfig(friction=ball.friction, kinematic=kinematic)))
+    lay = robot.Layout.from_model(m)
+    d = robot.home_hold(m)
+    robot.set_ball(lay, d, [1.2, 0.0, lay.ball_radius], [-3.0, 0.0, 0.0])
+    mujoco.mj_forward(m, d)
+    pos, touch = [], []
+    for _ in range(n):
+      mujoco.mj_step(m, d)
+      robot.roll_ball(lay, d, m.opt.timestep)
+      pos.append(np.asarray(robot.ball_pos(lay, d)).copy())
+      touch.append(bool(robot.ball_contact(lay, d)))
+    runs[kinematic] = np.array(pos), np.array(touch), m, lay
+  (pf, tf, _, _), (pk, tk, m, lay) = runs[False], runs[True]
+  assert tf.any() and tk.any(), "the ball should reach the legs within 0.5 s"
+  first_f, first_k = int(np.argmax(tf)), int(np.argmax(tk))
+  assert abs(first_f - first_k) <= 1, (first_f, first_k)
+  assert np.abs(pf[:first_f] - pk[:first_f]).max() < 1e-3
+  np.testing.assert_allclose(pk[:, 0], 1.2 - 3.0 * m.opt.timestep * np.arange(1, n + 1), atol=1e-6)
+
+  # MJX, the same kinematic scene and start.
+  d = robot.home_hold(m)
+  robot.set_ball(lay, d, [1.2, 0.0, lay.ball_radius], [-3.0, 0.0, 0.0])
+  mujoco.mj_forward(m, d)
+  mx, dx = mjx.put_model(m), mjx.put_data(m, d)
+  step = jax.jit(lambda dx: robot.roll_ball(lay, _STEP(mx, dx), float(m.opt.timestep)))
+  touch_x = []
+  for _ in range(first_k + 1):
+    dx = step(dx)
+    touch_x.append(bool(robot.ball_contact(lay, dx)))
+  assert int(np.argmax(touch_x)) == first_k and any(touch_x)
+  np.testing.assert_allclose(np.asarray(dx.mocap_pos[0]), pk[first_k], atol=1e-4)

@@ -30,6 +30,8 @@ def test_c_mujoco_and_mjx_agree_under_the_same_policy(pi_low):
     (["--scene", "ls_iterations=0"], "scene.iterations and scene.ls_iterations must be >= 1"),
     (["--scene", "ls_iterations=3", "--tasks", "low_level,dodge"], "--scene applies to the cassie, low_level"),
     (["--scene", "with_ball=false"], "--scene with_ball=false: the cassie row rolls the ball"),
+    (["--ball", "kinematic", "--tasks", "low_level"], "--ball kinematic applies to the dodge and ppo_dodge rows"),
+    (["--ball", "glass"], "argument --ball: invalid choice: 'glass'"),
 ])
 def test_bench_refuses_bad_arguments(args, message, capsys):
   with pytest.raises(SystemExit):
@@ -44,6 +46,17 @@ def test_bench_scene_settings_reach_the_rows_physics():
   env, substeps, _ = bench.cassie_env(scene.SceneConfig(ls_iterations=3))
   assert env.mj_model.opt.ls_iterations == 3 and env.sys.opt.ls_iterations == 3 and substeps == 16
   assert bench.cassie_env()[0].mj_model.opt.ls_iterations == scene.SceneConfig().ls_iterations == 6
+
+
+def test_bench_ball_option_reaches_the_dodge_rows():
+  """``--ball kinematic`` gives the dodge and ppo_dodge rows the kinematic
+  ball (6 fewer degrees of freedom), the default the shipped π_H's free one."""
+  tasks, ppo_tasks = bench.task_tables("kinematic")
+  assert ppo_tasks["ppo_dodge"][0] is tasks["dodge"] and ppo_tasks["ppo_dodge"][1:] == bench.PPO_TASKS["ppo_dodge"][1:]
+  kin = tasks["dodge"]()[0]
+  assert kin.layout.kinematic_ball and kin.mj_model.nv == 32
+  assert not bench.task_tables()[0]["dodge"]()[0].layout.kinematic_ball
+  assert bench.TASKS["dodge"] is bench.dodge_env  # the module's tables stay as they were
 
 
 def test_bench_program_bytes_counts_arguments_and_temporaries():

@@ -104,9 +104,10 @@ class CassieEnv(brax_base.Env):
     return jax.eval_shape(self.reset, rng).obs.shape[-1]
 
   # -- physics --------------------------------------------------------------
-  def init_data(self, qpos: jax.Array, qvel: jax.Array) -> mjx.Data:
+  def init_data(self, qpos: jax.Array, qvel: jax.Array, ball=None) -> mjx.Data:
     """mjx.Data at (qpos, qvel) with what a reset's observation reads: the
-    kinematics (body and site poses) and the contact list.
+    kinematics (body and site poses) and the contact list. ``ball``: an
+    optional (position, velocity) of the ball (``robot.set_ball``).
 
     The dynamics (mass matrix, constraints, the solve) are left out on
     purpose: ``mjx.step`` recomputes all of them from qpos, qvel and ctrl
@@ -119,6 +120,8 @@ class CassieEnv(brax_base.Env):
     (``ppo.fresh_resets``)."""
     data = mjx.make_data(self.sys)
     data = data.replace(qpos=qpos, qvel=qvel, ctrl=qpos[self.layout.motor_qpos])
+    if ball is not None:
+      data = robot.set_ball(self.layout, data, *ball)
     return _mjx_light_forward(self.sys, data)
 
   def physics_step(self, data: mjx.Data, motor_targets: jax.Array,
@@ -145,9 +148,11 @@ class CassieEnv(brax_base.Env):
       xfrc = jnp.zeros_like(data.xfrc_applied).at[self._pelvis_body].set(push)
       data = data.replace(xfrc_applied=xfrc)
 
+    lay, dt = self.layout, float(self.mj_model.opt.timestep)
+
     def body(_, carry):
       d, seen = carry
-      d = _mjx_step(self.sys, d)
+      d = robot.roll_ball(lay, _mjx_step(self.sys, d), dt)
       return d, (seen | watch(d)) if watch is not None else seen
 
     return jax.lax.fori_loop(0, self.n_substeps, body, (data, jnp.zeros((), bool)))

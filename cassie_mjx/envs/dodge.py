@@ -289,8 +289,7 @@ class Dodge(base.CassieEnv):
     ll_state = self.ll.reset_standing(k_ll)
     r0, speed, angle = (jnp.asarray(x, jnp.float32) for x in (r0, speed, angle))
     data = ll_state.pipeline_state
-    qpos, qvel = pd_stand.spawn_ball(lay, data.qpos, data.qvel, r0, speed, angle)
-    data = self.init_data(qpos, qvel)
+    data = self.init_data(data.qpos, data.qvel, ball=pd_stand.ball_start(lay, data.qpos[0:2], r0, speed, angle))
     ll_obs = ll_state.obs  # the ball is not part of π_L's observation
     rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
     info = {"rng": rng, "ll": ll_state.info, "ll_obs": ll_obs, "t": jnp.zeros((), jnp.int32),

@@ -46,23 +46,16 @@ class PDStandConfig:
       raise ValueError(f"action_scale must be > 0 rad, got {self.action_scale}")
 
 
-def spawn_ball(lay: robot.Layout, qpos, qvel, distance, speed, angle=0.0):
-  """Places the ball on the floor at ``distance`` from the pelvis, in the
-  direction ``angle`` (rad, 0 = +x), rolling at ``speed`` towards the pelvis.
-  The spin matches rolling without slipping."""
+def ball_start(lay: robot.Layout, pelvis_xy, distance, speed, angle=0.0):
+  """The ball's start (position, velocity; world frame): on the floor at
+  ``distance`` from the pelvis in the direction ``angle`` (rad, 0 = +x),
+  rolling at ``speed`` towards the pelvis. For ``base.CassieEnv.init_data``'s
+  ``ball`` (``robot.set_ball`` adds a free ball's spin)."""
   robot.need_ball(lay)
-  pel = qpos[0:2]
   direction = jnp.array([jnp.cos(angle), jnp.sin(angle)])
-  pos = pel + distance * direction
+  pos = pelvis_xy + distance * direction
   vel = -speed * direction
-  r = lay.ball_radius
-  # Rolling without slip: omega = z_hat x v / r.
-  omega = jnp.array([-vel[1], vel[0], 0.0]) / r
-  qpos = qpos.at[lay.ball_qpos:lay.ball_qpos + 3].set(jnp.array([pos[0], pos[1], r]))
-  qpos = qpos.at[lay.ball_qpos + 3:lay.ball_qpos + 7].set(jnp.array([1.0, 0.0, 0.0, 0.0]))
-  qvel = qvel.at[lay.ball_qvel:lay.ball_qvel + 3].set(jnp.array([vel[0], vel[1], 0.0]))
-  qvel = qvel.at[lay.ball_qvel + 3:lay.ball_qvel + 6].set(omega)
-  return qpos, qvel
+  return jnp.array([pos[0], pos[1], lay.ball_radius]), jnp.array([vel[0], vel[1], 0.0])
 
 
 class PDStand(base.CassieEnv):
@@ -81,8 +74,7 @@ class PDStand(base.CassieEnv):
     qvel = jnp.zeros(self.mj_model.nv)
     dist = jax.random.uniform(k_d, (), minval=cfg.ball_distance[0], maxval=cfg.ball_distance[1])
     speed = jax.random.uniform(k_s, (), minval=cfg.ball_speed[0], maxval=cfg.ball_speed[1])
-    qpos, qvel = spawn_ball(lay, qpos, qvel, dist, speed)
-    data = self.init_data(qpos, qvel)
+    data = self.init_data(qpos, qvel, ball=ball_start(lay, qpos[0:2], dist, speed))
     info = {"last_action": jnp.zeros(10), "rng": rng}
     metrics = {f"reward/{k}": jnp.zeros(()) for k in dataclasses.asdict(cfg.reward)}
     metrics["ball_contact"] = jnp.zeros(())
