@@ -11,8 +11,12 @@ env:
   # contact has no rolling resistance): the scene's ball minus its rolling
   # friction. With the scene's 0.002 m a ball from 10 m arrives at 1.3 m/s,
   # too slow for π_L's hop in place to clear (docs/high_level.md, session 10).
+  # kinematic: the ball is a mocap body moved at that constant speed, which
+  # takes its 6 degrees of freedom and its floor contact out of every
+  # physics step; MJX still detects its touches (docs/model.md, "A
+  # kinematic ball"; false: the free, rolling ball the shipped π_H trained on).
   low_level:
-    core: {scene: {ball: {friction: [0.8, 0.005, 0.0]}}}
+    core: {scene: {ball: {friction: [0.8, 0.005, 0.0], kinematic: true}}}
   # Beyond the report's reward (docs/high_level.md, sessions 9-10): the
   # recipe the shipped π_H policies were trained with. Set all four to 0
   # for the report's reward alone (0 % dodged after 24.6 M env steps on an

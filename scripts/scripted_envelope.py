@@ -26,7 +26,8 @@ ROLLING = (SCENE_ROLLING, 0.0005, 0.0)
 
 def _env(rolling: float):
   """Setup 1 with the scene's ball, its rolling friction set to ``rolling`` (m)."""
-  over = [f"env.low_level.core.scene.ball.friction=[{SLIDE}, {TORSION}, {rolling}]"]
+  over = [f"env.low_level.core.scene.ball.friction=[{SLIDE}, {TORSION}, {rolling}]",
+          "env.low_level.core.scene.ball.kinematic=false"]  # a free ball, which rolling friction slows
   return dodge.Dodge(eval_dodge.report_protocol(eval_dodge.setup_config(1, over)))
 
 

@@ -308,6 +308,7 @@ def test_setup_configs_validate(pi_low):
     assert ball.friction[2] == 0.0 and ball.friction[:2] == scene.BallConfig().friction[:2]
     assert (ball.radius, ball.mass) == (scene.BallConfig().radius, scene.BallConfig().mass)
     assert scene.BallConfig().friction[2] > 0
+    assert ball.kinematic and not scene.BallConfig().kinematic  # the setups' ball moves without DoFs
     # Setups 2 and 3 inherit setup 1's recipe (`base: dodge_setup1.yaml`) ...
     assert (env_cfg.hop_timing, env_cfg.hop_timing_width, env_cfg.dodge_bonus, env_cfg.end_after_pass) == \
         (10.0, 0.15, 33.0, 0.5)

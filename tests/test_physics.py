@@ -9,6 +9,7 @@ import pytest
 from mujoco import mjx
 
 from cassie_mjx import robot, scene, sim2sim
+from cassie_mjx.envs import base
 
 # Every test here runs on this batch size, so the module compiles one reset
 # and one step (batch 1 is the dodging env's fuzz test, test_dodge.py).
@@ -203,9 +204,9 @@ def test_programs_share_one_traced_mjx_step(env, batched):
   assert "_mjx_light_forward" in nested(reset_jaxpr.jaxpr)
 
 
-# One jitted mjx.step for the single-env C MuJoCo comparisons below: the
-# elliptic scene with the ball compiles once for both.
-_STEP = jax.jit(mjx.step)
+# The envs' own jitted mjx.step for the single-env C MuJoCo comparisons
+# below: the elliptic scene with the ball compiles once for both.
+_STEP = base._mjx_step  # pylint: disable=protected-access
 
 
 def test_mjx_elliptic_cones_match_c_mujoco_where_pyramidal_ones_sink():
@@ -240,6 +241,7 @@ def test_scene_without_the_ball_moves_cassie_as_the_scene_with_it():
   of the PD motion on elliptic cones, both stay as close to C MuJoCo
   (measured 2.0 and 2.1 mm) and within 1 mm of each other."""
   runs = {}
+  robot_nq = scene.make_model(scene.SceneConfig(with_ball=False)).nq  # the robot comes first in both
   for with_ball in (True, False):
     m = scene.make_model(scene.SceneConfig(cone="elliptic", with_ball=with_ball))
     d = robot.home_hold(m)
@@ -251,8 +253,8 @@ def test_scene_without_the_ball_moves_cassie_as_the_scene_with_it():
       for _ in range(16):
         dx = _STEP(mx, dx)
         mujoco.mj_step(m, d)
-      mj.append(np.asarray(dx.qpos[:35]))
-      cq.append(d.qpos[:35].copy())
+      mj.append(np.asarray(dx.qpos[:robot_nq]))
+      cq.append(d.qpos[:robot_nq].copy())
     runs[with_ball] = np.array(mj), np.array(cq)
     assert m.nv == (38 if with_ball else 32), m.nv
   (mjx_b, c_b), (mjx_n, c_n) = runs[True], runs[False]
