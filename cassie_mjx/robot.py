@@ -210,31 +210,31 @@ def ball_vel(lay: Layout, d) -> jax.Array:
   return d.qvel[lay.ball_qvel:lay.ball_qvel + 3]
 
 
-def _updated(d, **fields):
-  """``d`` with ``fields`` replaced: a new ``mjx.Data``, or a C
-  ``mujoco.MjData`` written in place (numpy arrays)."""
-  if isinstance(d, mujoco.MjData):
-    for k, v in fields.items():
-      getattr(d, k)[:] = np.asarray(v)
-    return d
-  return d.replace(**fields)
-
-
 def set_ball(lay: Layout, d, pos, vel):
   """``d`` with the ball's centre at ``pos`` moving at ``vel`` (world
   frame, m and m/s). A free ball gets the spin of rolling without slipping
   (omega = z x v / radius); a kinematic one keeps ``vel`` in userdata.
-  Works on ``mjx.Data`` (returns a new one) and on ``mujoco.MjData`` (in place)."""
+  Works on ``mjx.Data`` (returns a new one) and on ``mujoco.MjData``
+  (written in place, in its own float64)."""
   need_ball(lay)
-  pos, vel = jnp.asarray(pos, jnp.float32), jnp.asarray(vel, jnp.float32)
+  xp = np if isinstance(d, mujoco.MjData) else jnp
+  pos, vel = xp.asarray(pos, d.qpos.dtype), xp.asarray(vel, d.qpos.dtype)
+
+  def put(a, i, x):  # a with a[i:i + len(x)] = x
+    return xp.concatenate([a[:i], x, a[i + x.shape[0]:]])
+
   if lay.kinematic_ball:
-    return _updated(d, mocap_pos=jnp.asarray(d.mocap_pos).at[lay.ball_mocap].set(pos),
-                    userdata=jnp.asarray(d.userdata).at[0:3].set(vel))
-  omega = jnp.array([-vel[1], vel[0], 0.0]) / lay.ball_radius
-  qpos = jnp.asarray(d.qpos).at[lay.ball_qpos:lay.ball_qpos + 7].set(
-      jnp.concatenate([pos, jnp.array([1.0, 0.0, 0.0, 0.0])]))
-  qvel = jnp.asarray(d.qvel).at[lay.ball_qvel:lay.ball_qvel + 6].set(jnp.concatenate([vel, omega]))
-  return _updated(d, qpos=qpos, qvel=qvel)
+    fields = {"mocap_pos": put(d.mocap_pos.reshape(-1), 3 * lay.ball_mocap, pos).reshape(-1, 3),
+              "userdata": put(d.userdata, 0, vel)}
+  else:
+    omega = xp.stack([-vel[1], vel[0], xp.zeros_like(vel[2])]) / lay.ball_radius
+    fields = {"qpos": put(d.qpos, lay.ball_qpos, xp.concatenate([pos, xp.asarray([1.0, 0.0, 0.0, 0.0], pos.dtype)])),
+              "qvel": put(d.qvel, lay.ball_qvel, xp.concatenate([vel, omega]))}
+  if xp is np:
+    for k, v in fields.items():
+      getattr(d, k)[:] = v
+    return d
+  return d.replace(**fields)
 
 
 def roll_ball(lay: Layout, d, dt: float):

@@ -14,7 +14,7 @@ ball (the report's protocol: episodes run ``--steps`` control steps, no
 ending after the pass) and prints, per ball, the dodge, collision and fall
 rates; then the share of episodes whose outcome (dodged, hit, fell) is the
 same with both balls, and the largest difference of the ball's and the
-pelvis's positions over the steps where both episodes still ran (by
+pelvis's positions over the steps after which both episodes still ran (by
 second: MJX's rounding differs between the two models, and the hops
 amplify it). Speed is the bench's to measure (``python -m cassie_mjx.bench
 --tasks dodge,ppo_dodge --ball kinematic``): the wall times here include
@@ -68,17 +68,28 @@ def run(setup: int = 1, episodes: int = 64, steps: int = 200, seed: int = 0, pol
     return np.stack([t["dodged"].max(1) > 0, t["collision"].max(1) > 0, t["fall"].max(1) > 0], 1)
 
   same = np.all(outcome(f) == outcome(k), axis=1)
-  both = (f["alive"] > 0) & (k["alive"] > 0)
+  def still_running(t):  # the episode goes on after the step (alive[t] is before it)
+    a = t["alive"] > 0
+    return np.concatenate([a[:, 1:], a[:, -1:]], axis=1)
+
+  # Not the step that ends an episode: after a touch the kinematic ball is
+  # not pushed back but drives on into the legs for the rest of the period.
+  both = still_running(f) & still_running(k)
   ball_gap = np.where(both, np.abs(f["ball"] - k["ball"]).max(-1), 0.0).max()
-  pelvis_gap = np.where(both, np.abs(f["qpos"][..., :3] - k["qpos"][..., :3]).max(-1), 0.0).max()
+  pelvis_ep = np.where(both, np.abs(f["qpos"][..., :3] - k["qpos"][..., :3]).max(-1), 0.0).max(1)  # per episode
+  pelvis_gap = pelvis_ep.max()
   gap_t = np.where(both, np.abs(f["qpos"][..., :3] - k["qpos"][..., :3]).max(-1), 0.0).max(0)  # (steps,)
   per_s = int(round(1.0 / env.dt))
   out.update(same_outcome=float(same.mean()), differing_episodes=np.nonzero(~same)[0].tolist(),
              max_ball_gap_m=float(ball_gap), max_pelvis_gap_m=float(pelvis_gap),
+             median_episode_pelvis_gap_m=float(np.median(pelvis_ep)),
+             episodes_pelvis_gap_over_1cm=int((pelvis_ep > 0.01).sum()),
              # the largest pelvis gap over the episodes up to each whole second (chaos grows it)
              pelvis_gap_by_second_m={str(t // per_s): float(gap_t[:t].max()) for t in range(per_s, steps + 1, per_s)})
   print(f"same outcome in {same.mean():.1%} of episodes (differing: {out['differing_episodes']}); "
         f"largest gap while both ran: ball {ball_gap * 1e3:.2f} mm, pelvis {pelvis_gap * 1e3:.2f} mm")
+  print(f"per episode, the largest pelvis gap: median {np.median(pelvis_ep) * 1e3:.2f} mm, "
+        f"over 1 cm in {int((pelvis_ep > 0.01).sum())} of {episodes}")
   print("largest pelvis gap up to each second (mm): " + ", ".join(
       f"{t} s {g * 1e3:.2f}" for t, g in out["pelvis_gap_by_second_m"].items()))
   return out
