@@ -284,7 +284,8 @@ def _memory_only(args, sizes, tasks, overrides, scene_cfg) -> dict:
              "compile_only": True, "rows": []}
   print(f"device {results['device']}  jax {jax.__version__}  (compile only: memory, no timing)", flush=True)
   print(f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'MiB':>8s} {'KiB/env':>8s}")
-  envs = {t: task_tables(args.ball)[0][t](scene_cfg) for t in tasks}
+  task_fns = task_tables(args.ball)[0]
+  envs = {t: task_fns[t](scene_cfg) for t in tasks}
   for n in sizes:
     for name, (env, substeps, dt) in envs.items():
       r = _time_env(env, n, args.steps, 1, substeps, dt, compile_only=True, label=f"{name} {n}")

@@ -48,6 +48,7 @@ def run(setup: int = 1, episodes: int = 64, steps: int = 200, seed: int = 0, pol
   trajs, balls = {}, None
   for name, over in (("free", [KINEMATIC + "false"]), ("kinematic", [KINEMATIC + "true"])):
     env = dodge.Dodge(eval_dodge.report_protocol(eval_dodge.setup_config(setup, over)))
+    dt = env.dt  # the same control period for both
     if balls is None:  # the same balls for both
       keys = jax.random.split(jax.random.PRNGKey(seed + 1), episodes)
       balls = np.stack([np.asarray(x) for x in jax.jit(jax.vmap(env.sample_ball))(keys)], 1)
@@ -68,6 +69,7 @@ def run(setup: int = 1, episodes: int = 64, steps: int = 200, seed: int = 0, pol
     return np.stack([t["dodged"].max(1) > 0, t["collision"].max(1) > 0, t["fall"].max(1) > 0], 1)
 
   same = np.all(outcome(f) == outcome(k), axis=1)
+
   def still_running(t):  # the episode goes on after the step (alive[t] is before it)
     a = t["alive"] > 0
     return np.concatenate([a[:, 1:], a[:, -1:]], axis=1)
@@ -76,10 +78,10 @@ def run(setup: int = 1, episodes: int = 64, steps: int = 200, seed: int = 0, pol
   # not pushed back but drives on into the legs for the rest of the period.
   both = still_running(f) & still_running(k)
   ball_gap = np.where(both, np.abs(f["ball"] - k["ball"]).max(-1), 0.0).max()
-  pelvis_ep = np.where(both, np.abs(f["qpos"][..., :3] - k["qpos"][..., :3]).max(-1), 0.0).max(1)  # per episode
+  gap = np.where(both, np.abs(f["qpos"][..., :3] - k["qpos"][..., :3]).max(-1), 0.0)  # (episodes, steps)
+  pelvis_ep, gap_t = gap.max(1), gap.max(0)  # per episode, per step
   pelvis_gap = pelvis_ep.max()
-  gap_t = np.where(both, np.abs(f["qpos"][..., :3] - k["qpos"][..., :3]).max(-1), 0.0).max(0)  # (steps,)
-  per_s = int(round(1.0 / env.dt))
+  per_s = int(round(1.0 / dt))
   out.update(same_outcome=float(same.mean()), differing_episodes=np.nonzero(~same)[0].tolist(),
              max_ball_gap_m=float(ball_gap), max_pelvis_gap_m=float(pelvis_gap),
              median_episode_pelvis_gap_m=float(np.median(pelvis_ep)),
