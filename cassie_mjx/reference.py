@@ -331,11 +331,17 @@ def _foot_offset(travel, flight):
 
 
 @functools.lru_cache(maxsize=8)
+def reference_model() -> mujoco.MjModel:
+  """The model whose qpos/qvel layout the reference's poses use: the
+  default scene's (full linkage, free ball)."""
+  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
+  return scene.make_model()
+
+
 def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "default") -> JumpReference:
   """Builds the hop reference (cached per config)."""
   del model_key
-  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
-  ik = LegIK(scene.make_model())
+  ik = LegIK(reference_model())
   z, vz, s, travel, fz, stance, flight = _profiles(cfg)
   hw = cfg.stance_half_width
   poses, sols, x0 = [], [], None

@@ -111,6 +111,32 @@ def home_hold(model: mujoco.MjModel) -> mujoco.MjData:
   return d
 
 
+def state_index(src: mujoco.MjModel, dst: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+  """Index arrays ``(iq, iv)`` such that ``qpos[..., iq]`` and ``qvel[...,
+  iv]`` of model ``src`` are the same joints' coordinates in model ``dst``,
+  matched by joint name: e.g. the full model's states in a reduced one
+  (``scene.SceneConfig.plantar_linkage``, ``with_ball``), whose missing
+  joints are dropped. Raises if ``dst`` has a joint that ``src`` lacks."""
+  sizes = {int(mujoco.mjtJoint.mjJNT_FREE): (7, 6), int(mujoco.mjtJoint.mjJNT_BALL): (4, 3)}
+  J = mujoco.mjtObj.mjOBJ_JOINT
+  iq, iv = np.zeros(dst.nq, int), np.zeros(dst.nv, int)
+  for j in range(dst.njnt):
+    name = mujoco.mj_id2name(dst, J, j)
+    i = mujoco.mj_name2id(src, J, name)
+    if i < 0:
+      raise ValueError(f"joint {name!r} of the target model is not in the source model")
+    nq, nv = sizes.get(int(dst.jnt_type[j]), (1, 1))
+    iq[dst.jnt_qposadr[j]:dst.jnt_qposadr[j] + nq] = np.arange(src.jnt_qposadr[i], src.jnt_qposadr[i] + nq)
+    iv[dst.jnt_dofadr[j]:dst.jnt_dofadr[j] + nv] = np.arange(src.jnt_dofadr[i], src.jnt_dofadr[i] + nv)
+  return iq, iv
+
+
+def transfer_state(src: mujoco.MjModel, qpos, qvel, dst: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+  """``(qpos, qvel)`` of model ``src`` as model ``dst``'s (:func:`state_index`)."""
+  iq, iv = state_index(src, dst)
+  return np.asarray(qpos)[..., iq], np.asarray(qvel)[..., iv]
+
+
 # ---------------------------------------------------------------------------
 # Rotations (quaternions w, x, y, z).
 # ---------------------------------------------------------------------------

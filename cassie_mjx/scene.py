@@ -87,6 +87,8 @@ class BallConfig:
                        f"{list(self.friction)})")
 
 
+PLANTAR_LINKAGES = ("closed", "lumped")
+ACHILLES_RODS = ("body", "distance")
 CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
 
 
@@ -118,6 +120,23 @@ class SceneConfig:
   # scene without the ball"). The ball is the model's last body, so the
   # robot's qpos/qvel indices are the same either way.
   with_ball: bool = True
+  # The foot's parallelogram linkage (foot crank + plantar rod, closed by a
+  # `connect` equality). "closed": the full model. "lumped": the two small
+  # bodies (0.24 kg a leg) are welded to the tarsus at their home pose and
+  # their motion is folded into the foot joint: the crank's inertia about
+  # its axis plus the rod's translation (it moves on a 55 mm circle without
+  # turning) as armature, the crank's damping as damping. Takes 4 degrees
+  # of freedom and 6 equality rows out of every physics step
+  # (docs/model.md, "A lumped foot linkage").
+  plantar_linkage: str = "closed"
+  # The achilles rod (a 0.50 m rod on ball joints between the hip and the
+  # heel spring). "body": the full model, a body on a ball joint whose far
+  # end a `connect` equality holds to the heel spring. "distance": no body;
+  # a fixed-length spatial tendon between the rod's two ends keeps their
+  # distance (one equality row), and the rod's 0.16 kg sits half at each
+  # end. Takes 6 degrees of freedom and 4 equality rows out of every
+  # physics step (docs/model.md, "A reduced model").
+  achilles_rod: str = "body"
 
   def __post_init__(self):
     if not 0 < self.timestep <= 0.01:
@@ -136,6 +155,11 @@ class SceneConfig:
       raise ValueError(f"scene.floor_friction must be > 0, got {self.floor_friction}")
     if not isinstance(self.with_ball, bool):
       raise ValueError(f"scene.with_ball must be true or false, got {self.with_ball!r}")
+    if self.plantar_linkage not in PLANTAR_LINKAGES:
+      raise ValueError(f"scene.plantar_linkage must be one of {list(PLANTAR_LINKAGES)}, got "
+                       f"{self.plantar_linkage!r}")
+    if self.achilles_rod not in ACHILLES_RODS:
+      raise ValueError(f"scene.achilles_rod must be one of {list(ACHILLES_RODS)}, got {self.achilles_rod!r}")
 
 
 def parse_overrides(items, flag: str = "--scene") -> dict:
@@ -178,6 +202,11 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
 
   if cfg.with_ball:
     _add_ball(spec, cfg)
+  skip = ()
+  if cfg.plantar_linkage == "lumped":
+    skip += _lump_plantar_linkage(spec)
+  if cfg.achilles_rod == "distance":
+    skip += _achilles_rod_as_distance(spec)
 
   def pair(a, b, condim, friction=None):
     p = spec.add_pair(geomname1=a, geomname2=b, condim=condim)
@@ -203,10 +232,82 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
 
   park = [cfg.ball_park[0], cfg.ball_park[1], cfg.ball.radius]
   free_ball = cfg.with_ball and not cfg.ball.kinematic
-  key = spec.add_key(name="home", qpos=list(build_cassie.home_qpos()) + (park + [1, 0, 0, 0] if free_ball else []))
+  key = spec.add_key(name="home", qpos=list(build_cassie.home_qpos(skip)) + (park + [1, 0, 0, 0] if free_ball else []))
   if cfg.with_ball and cfg.ball.kinematic:
     key.mpos = park
   return spec
+
+
+def _lump_plantar_linkage(spec: mujoco.MjSpec) -> tuple[str, ...]:
+  """Folds each leg's foot crank and plantar rod into its foot joint
+  (``SceneConfig.plantar_linkage = "lumped"``). The linkage is a
+  parallelogram: measured at the home pose, the crank turns 1.005 times as
+  fast as the foot and the rod keeps its direction, so its points all move
+  on circles of the crank's radius. The two bodies stay, without their
+  joints (so welded to the tarsus, turned to their home angles, their mass
+  carried by the tarsus); the foot joint gets the crank's moment of inertia
+  about its axis plus rod mass x crank radius^2 as armature and the crank's
+  damping. Returns the removed joints' names (one leg's, without side)."""
+  home = build_cassie.HOME_LEFT
+  for side in ("left", "right"):
+    crank, rod = spec.body(f"{side}_foot_crank"), spec.body(f"{side}_plantar_rod")
+    jc, jr, jf = (spec.joint(f"{side}_{n}") for n in ("foot_crank", "plantar_rod", "foot"))
+    a = np.asarray(jc.axis, float) / np.linalg.norm(jc.axis)
+    ixx, iyy, izz, ixy, ixz, iyz = crank.fullinertia
+    inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    c = np.asarray(crank.ipos, float)
+    arm = np.asarray(rod.pos, float)
+    about_axis = a @ inertia @ a + crank.mass * (c @ c - (a @ c) ** 2)
+    about_axis += rod.mass * (arm @ arm - (a @ arm) ** 2)
+    jf.armature = jf.armature + about_axis
+    jf.damping = np.asarray(jf.damping) + np.asarray(jc.damping)
+    for body, joint, name in ((crank, jc, "foot_crank"), (rod, jr, "plantar_rod")):
+      angle = build_cassie.mirror_home(name, home[name])[0] if side == "right" else home[name][0]
+      turn = np.zeros(4)
+      mujoco.mju_axisAngle2Quat(turn, np.asarray(joint.axis, float), angle)
+      quat = np.zeros(4)
+      mujoco.mju_mulQuat(quat, np.asarray(body.quat, float), turn)
+      body.quat = quat
+      spec.delete(joint)
+    spec.delete(spec.equality(f"{side}_plantar_rod_loop"))
+  return ("foot_crank", "plantar_rod")
+
+
+def _achilles_rod_as_distance(spec: mujoco.MjSpec) -> tuple[str, ...]:
+  """Replaces each leg's achilles rod body by a fixed-length spatial tendon
+  between its two ends (``SceneConfig.achilles_rod = "distance"``): the
+  rod's ball joint at the hip and the point of the heel spring that the
+  full model's `connect` holds it to. A rod on ball joints at both ends
+  only keeps that distance; what is lost is its own motion's inertia
+  (0.16 kg, half now at each end) and its spin about its axis. Returns the
+  removed joint's name (without side)."""
+  full = spec.copy().compile()  # where the connect holds the rod's far end, in the heel spring's frame
+  eq = {mujoco.mj_id2name(full, mujoco.mjtObj.mjOBJ_EQUALITY, i): full.eq_data[i] for i in range(full.neq)}
+  lengths = {}
+  for side in ("left", "right"):
+    rod, hip, heel = (spec.body(f"{side}_{n}") for n in ("achilles_rod", "hip_pitch", "heel_spring"))
+    data = eq[f"{side}_achilles_rod_loop"]
+    lengths[side] = float(np.linalg.norm(data[0:3]))  # the anchor in the rod's frame, whose origin is the hip end
+    ends = ((hip, np.asarray(rod.pos, float)), (heel, np.asarray(data[3:6], float)))
+    for k, (parent, pos) in enumerate(ends):
+      end = parent.add_body(name=f"{side}_achilles_end{k}", pos=list(pos))
+      end.mass, end.inertia, end.explicitinertial = rod.mass / 2, [1e-7] * 3, True
+      end.add_site(name=f"{side}_achilles_end{k}", pos=[0, 0, 0])
+    solref = list(spec.equality(f"{side}_achilles_rod_loop").solref)
+    spec.delete(spec.equality(f"{side}_achilles_rod_loop"))
+    spec.delete(rod)
+    t = spec.add_tendon(name=f"{side}_achilles_rod", width=0.007, rgba=[0.75, 0.75, 0.78, 1])
+    t.wrap_site(f"{side}_achilles_end0")
+    t.wrap_site(f"{side}_achilles_end1")
+    spec.add_equality(name=f"{side}_achilles_rod_length", type=mujoco.mjtEq.mjEQ_TENDON,
+                      objtype=mujoco.mjtObj.mjOBJ_TENDON, name1=f"{side}_achilles_rod", solref=solref)
+  # A tendon equality holds length - length at qpos0 at data[0]: set it to the rod's length.
+  m = spec.copy().compile()
+  for side in ("left", "right"):
+    t = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, f"{side}_achilles_rod")
+    e = spec.equality(f"{side}_achilles_rod_length")
+    e.data = [lengths[side] - m.tendon_length0[t]] + [0.0] * (len(e.data) - 1)
+  return ("achilles_rod",)
 
 
 def _add_ball(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:

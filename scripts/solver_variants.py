@@ -1,6 +1,7 @@
 """Constraint-solver variants: what each costs in fidelity and buys in speed.
 
     python scripts/solver_variants.py [--variants 4:6,4:3,...] [--envs 32] [--json out.json]
+                                      [--scene KEY=VALUE ...]
 
 A variant is ``[cg]ITERATIONS:LS_ITERATIONS[:TOLERANCE]`` (``scene.iterations``,
 ``scene.ls_iterations``, MuJoCo's ``opt.tolerance``; the shipped scene is
@@ -20,6 +21,12 @@ solver instead, e.g. ``cg16:6``). For each one, on this machine:
 * ``physics_steps_per_s``: ``mjx.step`` of the variant, vmapped over
   ``--envs`` envs with a different random PD target per env and step
   (so ``vmap`` shares no work), after a compile and one warm-up.
+
+``--scene KEY=VALUE`` (``scene.SceneConfig`` fields, e.g.
+``plantar_linkage=lumped``) changes the model of every listed variant, so
+a model reduction is measured the same way: against the converged full
+model (PD motion, the start state carried over joint by joint) and against
+the shipped π_L's hops on the shipped scene.
 
 The line search is a fixed-length scan with a ``cond`` per iteration
 (MJX's ``_while_loop_scan``): under ``vmap`` the ``cond`` becomes a select,
@@ -42,6 +49,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from cassie_mjx import config
 from cassie_mjx import policy as policy_io
 from cassie_mjx import randomize, robot, scene
 from cassie_mjx.envs import base, low_level
@@ -65,8 +73,8 @@ def parse(text: str):
   return out
 
 
-def _model(it, ls, tol, solver="newton"):
-  m = scene.make_model(scene.SceneConfig(iterations=it, ls_iterations=ls))
+def _model(it, ls, tol, solver="newton", scene_kw=None):
+  m = scene.make_model(scene.SceneConfig(iterations=it, ls_iterations=ls, **(scene_kw or {})))
   m.opt.tolerance = tol
   m.opt.solver = SOLVERS[solver]
   return m
@@ -77,9 +85,9 @@ def _actions(k, n=10, amp=0.2):
 
 
 def c_reference(env):
-  """The converged C MuJoCo side of the PD motion, run once for every
-  variant: (initial MjData, its model, pelvis positions after each control
-  period)."""
+  """The converged C MuJoCo side of the PD motion on the shipped scene, run
+  once for every variant: (its model, the initial MjData, pelvis positions
+  after each control period)."""
   m_ref = _model(100, 50, 1e-12)  # Newton
   s = env.reset(jax.random.PRNGKey(0))
   d = mujoco.MjData(m_ref)
@@ -94,16 +102,19 @@ def c_reference(env):
     for _ in range(env.n_substeps):
       mujoco.mj_step(m_ref, d)
     pelvis.append(d.qpos[:3].copy())
-  return start, np.array(pelvis)
+  return m_ref, start, np.array(pelvis)
 
 
-def pd_error_mm(variant, env, reference) -> float:
-  """MJX (variant) vs the converged C MuJoCo ``reference`` (:func:`c_reference`)
-  over 1 s of the PD motion: the largest pelvis gap."""
-  start, pelvis = reference
-  m_v = _model(*variant)
+def pd_error_mm(variant, env, reference, scene_kw=None) -> float:
+  """MJX (variant, scene changes ``scene_kw``) vs the converged C MuJoCo
+  ``reference`` (:func:`c_reference`) over 1 s of the PD motion: the
+  largest pelvis gap."""
+  m_ref, start, pelvis = reference
+  m_v = _model(*variant, scene_kw=scene_kw)
   sys_v = mjx.put_model(m_v)
-  dx = mjx.put_data(m_v, start)
+  d_v = mujoco.MjData(m_v)
+  d_v.qpos[:], d_v.qvel[:] = robot.transfer_state(m_ref, start.qpos, start.qvel, m_v)
+  dx = mjx.put_data(m_v, d_v)
   lo, hi = m_v.actuator_ctrlrange[:, 0], m_v.actuator_ctrlrange[:, 1]
 
   @jax.jit
@@ -119,11 +130,12 @@ def pd_error_mm(variant, env, reference) -> float:
   return 1e3 * err
 
 
-def hop_rollout(variant, n_envs: int, seconds: float = 3.0):
+def hop_rollout(variant, n_envs: int, seconds: float = 3.0, scene_kw=None):
   """Pelvis positions (envs, T, 3) and fall flags of the shipped π_L: stand
   0.5 s, one hop at a per-env command, stand; MJX with the variant."""
   it, ls, tol, solver = variant
-  cfg = low_level.LowLevelConfig(core=base.CoreConfig(scene=scene.SceneConfig(iterations=it, ls_iterations=ls)),
+  sc = scene.SceneConfig(iterations=it, ls_iterations=ls, **(scene_kw or {}))
+  cfg = low_level.LowLevelConfig(core=base.CoreConfig(scene=sc),
                                  randomization=randomize.DomainRandomization(enabled=False), push_prob=0.0)
   env = low_level.LowLevel(cfg)
   if (tol, solver) != SHIPPED[2:]:
@@ -148,8 +160,8 @@ def hop_rollout(variant, n_envs: int, seconds: float = 3.0):
   return np.asarray(pos), np.asarray(fell) > 0
 
 
-def physics_speed(variant, n_envs: int, steps: int = 160, repeats: int = 2) -> float:
-  m = _model(*variant)
+def physics_speed(variant, n_envs: int, steps: int = 160, repeats: int = 2, scene_kw=None) -> float:
+  m = _model(*variant, scene_kw=scene_kw)
   sys_v = mjx.put_model(m)
   d0 = mjx.put_data(m, mujoco.MjData(m))
   lay = robot.Layout.from_model(m)
@@ -180,8 +192,14 @@ def main(argv=None):
   ap.add_argument("--envs", type=int, default=32, help="batch of the speed and hop runs")
   ap.add_argument("--hop-envs", type=int, default=16)
   ap.add_argument("--json", default=None)
+  ap.add_argument("--scene", action="append", default=[], metavar="KEY=VALUE",
+                  help="a scene.SceneConfig field for every variant's model (e.g. plantar_linkage=lumped)")
   args = ap.parse_args(argv)
   variants = parse(args.variants)
+  try:
+    scene_kw = scene.parse_overrides(args.scene)
+  except config.ConfigError as e:
+    ap.error(str(e))
   if SHIPPED not in variants:
     variants.insert(0, SHIPPED)
   from cassie_mjx.envs import pd_stand
@@ -192,18 +210,19 @@ def main(argv=None):
   base_pos = hops[SHIPPED][0]
   rows = []
   for v in variants:
-    pd = pd_error_mm(v, pd_env, reference)
-    pos, fell = hops[v] if v in hops else hop_rollout(v, args.hop_envs)
+    pd = pd_error_mm(v, pd_env, reference, scene_kw)
+    pos, fell = hops[v] if v in hops and not scene_kw else hop_rollout(v, args.hop_envs, scene_kw=scene_kw)
     gap = 1e3 * np.linalg.norm(pos - base_pos, axis=-1).max(axis=1)  # per env, mm
-    sps = physics_speed(v, args.envs)
-    row = dict(solver=v[3], iterations=v[0], ls_iterations=v[1], tolerance=v[2], pd_err_mm=pd,
+    sps = physics_speed(v, args.envs, scene_kw=scene_kw)
+    row = dict(scene=scene_kw, solver=v[3], iterations=v[0], ls_iterations=v[1], tolerance=v[2], pd_err_mm=pd,
                hop_gap_max_mm=float(gap.max()), hop_gap_median_mm=float(np.median(gap)),
                hop_falls=int(fell.sum()), hop_envs=args.hop_envs, physics_steps_per_s=sps, envs=args.envs)
     rows.append(row)
     print(f"{'cg' if v[3] == 'cg' else ''}{v[0]}:{v[1]}:{v[2]:g}  pd {pd:9.5f} mm  hop gap max {row['hop_gap_max_mm']:10.4g} mm "
           f"median {row['hop_gap_median_mm']:10.4g} mm  falls {row['hop_falls']}/{args.hop_envs}  "
           f"{sps:9,.0f} physics steps/s", flush=True)
-  out = {"device": str(jax.devices()[0]), "jax": jax.__version__, "mujoco": mujoco.__version__, "rows": rows}
+  out = {"device": str(jax.devices()[0]), "jax": jax.__version__, "mujoco": mujoco.__version__,
+         "scene": scene_kw, "rows": rows}
   if args.json:
     with open(args.json, "w", encoding="utf-8") as f:
       json.dump(out, f, indent=1)

@@ -298,21 +298,28 @@ def test_clearance_term_pays_for_foot_height_in_flight_only():
 
 
 def test_low_level_env_without_the_ball_resets_to_the_same_robot_state(placed_ref):
-  """π_L's training scene has no ball (``scene.with_ball: false``): the
-  reference's whole-model poses, built on the scene with the ball, lose the
-  ball's entries, and mid-hop resets of a leaning hop give the same robot
-  state and observation as in the scene with the ball."""
+  """π_L's training scene has no ball (``scene.with_ball: false``), and a
+  reduced model lacks some of the linkage's joints (``scene.plantar_linkage``,
+  ``scene.achilles_rod``): the reference's whole-model poses, built on the
+  full scene with the ball, are taken joint by joint, and mid-hop resets of
+  a leaning hop give the same robot state and observation in every scene."""
   from cassie_mjx.envs import base
   del placed_ref  # built once for the module: the leaning reference both envs use
   jump = reference.JumpConfig(foot_placement=1.0)
-  envs = [low_level.LowLevel(low_level.LowLevelConfig(
-      start_mid_hop=1.0, jump=jump, core=base.CoreConfig(scene=scene.SceneConfig(with_ball=wb))))
-      for wb in (True, False)]
+  scenes = (scene.SceneConfig(), scene.SceneConfig(with_ball=False),
+            scene.SceneConfig(with_ball=False, plantar_linkage="lumped", achilles_rod="distance"))
+  envs = [low_level.LowLevel(low_level.LowLevelConfig(start_mid_hop=1.0, jump=jump, core=base.CoreConfig(scene=sc)))
+          for sc in scenes]
   keys = jax.random.split(jax.random.PRNGKey(3), 4)
-  full, bare = (jax.jit(jax.vmap(e.reset))(keys) for e in envs)
+  full, bare, reduced = (jax.jit(jax.vmap(e.reset))(keys) for e in envs)
   nq, nv = envs[1].mj_model.nq, envs[1].mj_model.nv
   assert bare.pipeline_state.qpos.shape[-1] == nq == envs[0].mj_model.nq - 7
   np.testing.assert_array_equal(bare.pipeline_state.qpos, full.pipeline_state.qpos[:, :nq])
   np.testing.assert_array_equal(bare.pipeline_state.qvel, full.pipeline_state.qvel[:, :nv])
   assert np.any(np.asarray(bare.info["cmd_v"]) != 0)  # leaning hops, so the lean's entries are sliced too
   np.testing.assert_allclose(bare.obs, full.obs, atol=1e-6)
+  iq, iv = robot.state_index(envs[0].mj_model, envs[2].mj_model)
+  assert reduced.pipeline_state.qpos.shape[-1] == envs[2].mj_model.nq == nq - 12
+  np.testing.assert_array_equal(reduced.pipeline_state.qpos, full.pipeline_state.qpos[:, iq])
+  np.testing.assert_array_equal(reduced.pipeline_state.qvel, full.pipeline_state.qvel[:, iv])
+  np.testing.assert_allclose(reduced.obs, full.obs, atol=1e-6)

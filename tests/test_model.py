@@ -85,6 +85,8 @@ def test_contact_pairs_only(model):
     (lambda: scene.BallConfig(radius=0.0), "ball.radius"),
     (lambda: scene.BallConfig(mass=-1.0), "ball.mass"),
     (lambda: scene.SceneConfig(cone="round"), "scene.cone must be one of"),
+    (lambda: scene.SceneConfig(plantar_linkage="open"), "scene.plantar_linkage must be one of"),
+    (lambda: scene.SceneConfig(achilles_rod="spring"), "scene.achilles_rod must be one of"),
 ])
 def test_scene_config_errors_name_the_key(make, message):
   with pytest.raises(ValueError, match=message):
@@ -177,3 +179,75 @@ def test_kinematic_ball_is_a_mocap_body_without_degrees_of_freedom():
     scene.BallConfig(kinematic=True)
   with pytest.raises(ValueError, match="ball.kinematic must be true or false, got 'yes'"):
     scene.BallConfig(friction=(0.8, 0.005, 0.0), kinematic="yes")
+
+
+REDUCED = dict(plantar_linkage="lumped", achilles_rod="distance")
+
+
+@pytest.mark.parametrize("kw, removed_dofs, neq, ntendon", [
+    (dict(plantar_linkage="lumped"), 4, 2, 0),
+    (dict(achilles_rod="distance"), 6, 4, 2),
+    (REDUCED, 10, 2, 2),
+])
+def test_reduced_models_keep_the_home_pose_and_the_mass(kw, removed_dofs, neq, ntendon):
+  """The model reductions (docs/model.md, "A reduced model") take degrees
+  of freedom and equality rows out, keep every remaining body where the
+  full model has it at the home pose, and keep the robot's mass; the home
+  pose is the full model's, joint by joint (``robot.state_index``)."""
+  full = scene.make_model(scene.SceneConfig(with_ball=False))
+  red = scene.make_model(scene.SceneConfig(with_ball=False, **kw))
+  assert (red.nv, red.neq, red.ntendon) == (full.nv - removed_dofs, neq, ntendon)
+  assert red.body_mass.sum() == pytest.approx(full.body_mass.sum(), abs=1e-9)
+  iq, iv = robot.state_index(full, red)
+  np.testing.assert_array_equal(red.key_qpos[0], full.key_qpos[0][iq])
+  assert iv.shape == (red.nv,)
+  df, dr = robot.home_hold(full), robot.home_hold(red)
+  B = mujoco.mjtObj.mjOBJ_BODY
+  for b in range(red.nbody):
+    name = mujoco.mj_id2name(red, B, b)
+    i = mujoco.mj_name2id(full, B, name)
+    if i >= 0:
+      np.testing.assert_allclose(dr.xpos[b], df.xpos[i], atol=1e-12, err_msg=name)
+  lf, lr = robot.Layout.from_model(full), robot.Layout.from_model(red)
+  np.testing.assert_array_equal(robot.motor_pos(lr, dr), robot.motor_pos(lf, df))
+  np.testing.assert_array_equal(robot.passive_pos(lr, dr), robot.passive_pos(lf, df))
+
+
+def test_lumped_foot_linkage_moves_its_inertia_into_the_foot_joint():
+  """The crank turns with the foot (a parallelogram): its moment about its
+  axis plus the rod's mass on the crank's 55 mm radius become the foot
+  joint's extra armature, the crank's damping its extra damping."""
+  full = scene.make_model(scene.SceneConfig(with_ball=False))
+  red = scene.make_model(scene.SceneConfig(with_ball=False, plantar_linkage="lumped"))
+  J = mujoco.mjtObj.mjOBJ_JOINT
+  for side in ("left", "right"):
+    assert mujoco.mj_name2id(red, J, f"{side}_foot_crank") == mujoco.mj_name2id(red, J, f"{side}_plantar_rod") == -1
+    f0 = full.jnt_dofadr[mujoco.mj_name2id(full, J, f"{side}_foot")]
+    f1 = red.jnt_dofadr[mujoco.mj_name2id(red, J, f"{side}_foot")]
+    crank = full.jnt_dofadr[mujoco.mj_name2id(full, J, f"{side}_foot_crank")]
+    rod = mujoco.mj_name2id(full, mujoco.mjtObj.mjOBJ_BODY, f"{side}_plantar_rod")
+    extra = red.dof_armature[f1] - full.dof_armature[f0]
+    # crank: I_zz + m (x^2 + y^2) of its COM; rod: m r^2, r = 55 mm.
+    assert extra == pytest.approx(6.3362e-05 + 0.1261 * (0.00493**2 + 2e-05**2) + full.body_mass[rod] * 0.055**2, rel=1e-6)
+    assert red.dof_damping[f1] == pytest.approx(full.dof_damping[f0] + full.dof_damping[crank])
+
+
+def test_achilles_rod_as_a_distance_keeps_the_rod_length_at_home():
+  """``achilles_rod: distance``: a spatial tendon from the rod's hip end to
+  its heel end, held at the rod's 0.5012 m; at the home pose it is within
+  the full model's loop-closure tolerance (2 mm)."""
+  red = scene.make_model(scene.SceneConfig(with_ball=False, achilles_rod="distance"))
+  d = robot.home_hold(red)
+  np.testing.assert_allclose(d.ten_length, 0.5012, atol=2e-3)
+  assert (red.eq_type == mujoco.mjtEq.mjEQ_TENDON).sum() == 2
+  # length - length at qpos0 is held at data[0]: length0 + data[0] is the rod's length.
+  t = red.eq_obj1id[red.eq_type == mujoco.mjtEq.mjEQ_TENDON]
+  np.testing.assert_allclose(red.tendon_length0[t] + red.eq_data[red.eq_type == mujoco.mjtEq.mjEQ_TENDON, 0], 0.5012,
+                             atol=1e-9)
+
+
+def test_state_index_names_a_missing_joint():
+  red = scene.make_model(scene.SceneConfig(with_ball=False, **REDUCED))
+  full = scene.make_model(scene.SceneConfig())
+  with pytest.raises(ValueError, match="joint 'left_achilles_rod' of the target model is not in the source model"):
+    robot.state_index(red, full)

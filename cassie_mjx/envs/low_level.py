@@ -145,13 +145,13 @@ class LowLevel(base.CassieEnv):
     # Velocity-dependent motor change (+x, -x, +y, -y), zero on the standing row.
     self._placement = config.jump.foot_placement > 0
     self._r_dmotors = jnp.asarray(np.concatenate([ref.motor_delta, np.zeros((4, 1, 10))], axis=1))
-    # The reference holds whole-model poses of the default scene, whose ball
-    # is the last body: a scene without it (scene.with_ball) keeps the
-    # robot's entries, which come first.
-    nq, nv = self.mj_model.nq, self.mj_model.nv
-    self._r_dqpos = jnp.asarray(np.concatenate([ref.qpos_delta, np.zeros((4, 1, ref.qpos.shape[1]))], axis=1)[..., :nq])
-    self._r_qpos = jnp.asarray(np.vstack([ref.qpos, ref.stand_qpos])[:, :nq])
-    self._r_qvel = jnp.asarray(np.vstack([ref.qvel, np.zeros(ref.qvel.shape[1])])[:, :nv])
+    # The reference holds whole-model poses of the default scene; this
+    # env's scene may lack some of its joints (scene.with_ball,
+    # scene.plantar_linkage), so they are taken joint by joint.
+    iq, iv = robot.state_index(reference.reference_model(), self.mj_model)
+    self._r_dqpos = jnp.asarray(np.concatenate([ref.qpos_delta, np.zeros((4, 1, ref.qpos.shape[1]))], axis=1)[..., iq])
+    self._r_qpos = jnp.asarray(np.vstack([ref.qpos, ref.stand_qpos])[:, iq])
+    self._r_qvel = jnp.asarray(np.vstack([ref.qvel, np.zeros(ref.qvel.shape[1])])[:, iv])
     self.n_jump = n
     self._peak_rise = float(config.jump.foot_peak - reference.FOOT_SITE_REST)
     self._force_limit = jnp.asarray(self.mj_model.actuator_forcerange[:, 1])

@@ -402,12 +402,14 @@ def build_xml() -> str:
   return "\n".join(out)
 
 
-def home_qpos() -> np.ndarray:
-  """Home keyframe of the robot alone (35 values)."""
+def home_qpos(skip: tuple[str, ...] = ()) -> np.ndarray:
+  """Home keyframe of the robot alone (35 values), without the joints named
+  in ``skip`` (one leg's names, e.g. ``("foot_crank", "plantar_rod")``)."""
   q = [0.0, 0.0, HOME_PELVIS_Z, 1.0, 0.0, 0.0, 0.0]
   for side in ("left", "right"):
     for name, vals in HOME_LEFT.items():
-      q += list(vals if side == "left" else mirror_home(name, vals))
+      if name not in skip:
+        q += list(vals if side == "left" else mirror_home(name, vals))
   return np.asarray(q)
 
 
