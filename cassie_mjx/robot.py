@@ -137,6 +137,24 @@ def transfer_state(src: mujoco.MjModel, qpos, qvel, dst: mujoco.MjModel) -> tupl
   return np.asarray(qpos)[..., iq], np.asarray(qvel)[..., iv]
 
 
+def pd_motion(model: mujoco.MjModel, seconds: float = 1.0, substeps: int = 16, action_scale: float = 0.3,
+              amp: float = 0.2) -> np.ndarray:
+  """C MuJoCo pelvis positions (periods, 3) over ``seconds`` of the physics
+  tests' PD motion from the held home pose: at 30 Hz, motor targets
+  ``NEUTRAL_MOTORS + action_scale * amp * sin(0.7 i + 0.3 k)`` (motor i,
+  period k), ``substeps`` physics steps a period. The fidelity yardstick of
+  docs/model.md (solver choices, model reductions)."""
+  d = home_hold(model)
+  lo, hi = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
+  out = []
+  for k in range(int(round(seconds * 30))):
+    d.ctrl[:] = np.clip(NEUTRAL_MOTORS + action_scale * amp * np.sin(np.arange(10) * 0.7 + k * 0.3), lo, hi)
+    for _ in range(substeps):
+      mujoco.mj_step(model, d)
+    out.append(d.qpos[:3].copy())
+  return np.array(out)
+
+
 # ---------------------------------------------------------------------------
 # Rotations (quaternions w, x, y, z).
 # ---------------------------------------------------------------------------

@@ -340,6 +340,23 @@ def make_model(cfg: SceneConfig = SceneConfig()) -> mujoco.MjModel:
   return model
 
 
+STIFF_LOOP_SUBSTEPS = 4  # the stiff-loop truth's physics steps per scene timestep
+STIFF_LOOP_SOLREF = 0.002  # its equality time constant (s)
+
+
+def stiff_loop_model(cfg: SceneConfig = SceneConfig()) -> mujoco.MjModel:
+  """The scene ``cfg`` as a stiff-loop truth for C MuJoCo: a quarter of the
+  timestep (0.52 ms), equality time constant 0.002 s instead of 0.005 (too
+  stiff for the 2.08-ms step) and 50 Newton iterations. The measure of
+  how much the loops' softness, or a model reduction, moves the robot
+  (docs/model.md, "A reduced model"); step it ``STIFF_LOOP_SUBSTEPS`` times
+  per scene timestep."""
+  m = make_model(dataclasses.replace(cfg, timestep=cfg.timestep / STIFF_LOOP_SUBSTEPS))
+  m.eq_solref[:, 0] = STIFF_LOOP_SOLREF
+  m.opt.iterations = 50
+  return m
+
+
 def pd_params(gear, kp, kd):
   """Actuator (gainprm[0], biasprm[1], biasprm[2]) of joint PD servos.
 

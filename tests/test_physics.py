@@ -1,6 +1,8 @@
 """MJX physics of Cassie + ball: agreement with C MuJoCo, stability, the ball,
 the contact flag and batching. Small batches, shared compiled functions."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -263,6 +265,48 @@ def test_scene_without_the_ball_moves_cassie_as_the_scene_with_it():
   err_n = np.abs(mjx_n[:, :3] - c_n[:, :3]).max()
   assert err_n < 3e-3 and abs(err_n - err_b) < 1e-3, (err_b, err_n)
   assert np.abs(mjx_b - mjx_n).max() < 1e-2, np.abs(mjx_b - mjx_n).max()
+
+
+REDUCED = dict(plantar_linkage="lumped", achilles_rod="distance")
+
+
+def test_achilles_rod_as_a_distance_is_nearer_a_stiff_rod_than_the_soft_loop():
+  """The model reductions against a stiff-loop truth (``scene.stiff_loop_model``:
+  a quarter of the timestep, equality time constant 0.002 s), C MuJoCo
+  over 1 s of the PD motion (docs/model.md, "A reduced model"). The full
+  model's soft achilles `connect` stretches about 2 mm under the standing
+  load and the pelvis ends 34 mm off the truth (measured); the rod as a
+  fixed-length tendon, one row whose softness the 2.08-ms step allows,
+  stays within 5 mm of it. The lumped foot linkage moves the full model by
+  1.5 mm."""
+  sc = scene.SceneConfig(with_ball=False)
+  truth = robot.pd_motion(scene.stiff_loop_model(sc), substeps=16 * scene.STIFF_LOOP_SUBSTEPS)
+  gap = {}
+  for name, kw in (("full", {}), ("lumped", dict(plantar_linkage="lumped")), ("reduced", REDUCED)):
+    gap[name] = robot.pd_motion(scene.make_model(dataclasses.replace(sc, **kw)))
+  off = {name: 1e3 * np.abs(p - truth).max() for name, p in gap.items()}
+  assert off["full"] > 20 and off["reduced"] < 8, off
+  assert 1e3 * np.abs(gap["lumped"] - gap["full"]).max() < 3, off
+  assert truth[-1, 2] > 0.9  # standing all along
+
+
+def test_reduced_model_runs_in_mjx_as_in_c_mujoco():
+  """MJX's tendon equality and site tendon (the distance achilles rod) and
+  the lumped foot: over 0.5 s of the PD motion on π_L's training physics
+  (elliptic cones, no ball), MJX stays within 3 mm of C MuJoCo."""
+  m = scene.make_model(scene.SceneConfig(cone="elliptic", with_ball=False, **REDUCED))
+  d = robot.home_hold(m)
+  mx, dx = mjx.put_model(m), mjx.put_data(m, d)
+  err = 0.0
+  for k in range(15):
+    d.ctrl[:] = robot.NEUTRAL_MOTORS + _actions(k)
+    dx = dx.replace(ctrl=jnp.asarray(d.ctrl, jnp.float32))
+    for _ in range(16):
+      dx = _STEP(mx, dx)
+      mujoco.mj_step(m, d)
+    err = max(err, float(np.abs(np.asarray(dx.qpos[:3]) - d.qpos[:3]).max()))
+  assert m.nv == 22 and d.qpos[2] > 0.9
+  assert err < 3e-3, f"MJX drifted {err * 1e3:.2f} mm from C MuJoCo"
 
 
 def test_kinematic_ball_moves_and_touches_like_a_free_one_without_rolling_friction():
