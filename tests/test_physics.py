@@ -211,6 +211,23 @@ def test_programs_share_one_traced_mjx_step(env, batched):
 _STEP = base._mjx_step  # pylint: disable=protected-access
 
 
+def _pd_motion_mjx_and_c(m: mujoco.MjModel, periods: int = 15):
+  """0.5 s of the PD motion from the held home pose in MJX and in C MuJoCo
+  side by side: qpos after each control period, (periods, nq) each."""
+  d = robot.home_hold(m)
+  mx, dx = mjx.put_model(m), mjx.put_data(m, d)
+  mj, cq = [], []
+  for k in range(periods):
+    d.ctrl[:] = robot.NEUTRAL_MOTORS + _actions(k)
+    dx = dx.replace(ctrl=jnp.asarray(d.ctrl, jnp.float32))
+    for _ in range(16):
+      dx = _STEP(mx, dx)
+      mujoco.mj_step(m, d)
+    mj.append(np.asarray(dx.qpos))
+    cq.append(d.qpos.copy())
+  return np.array(mj), np.array(cq)
+
+
 def test_mjx_elliptic_cones_match_c_mujoco_where_pyramidal_ones_sink():
   """``scene.cone: elliptic`` runs in MJX (its Newton solver's elliptic
   branch) as in C MuJoCo: 0.5 s of joint PD holding the home pose at the
@@ -246,18 +263,8 @@ def test_scene_without_the_ball_moves_cassie_as_the_scene_with_it():
   robot_nq = scene.make_model(scene.SceneConfig(with_ball=False)).nq  # the robot comes first in both
   for with_ball in (True, False):
     m = scene.make_model(scene.SceneConfig(cone="elliptic", with_ball=with_ball))
-    d = robot.home_hold(m)
-    mx, dx = mjx.put_model(m), mjx.put_data(m, d)
-    mj, cq = [], []
-    for k in range(15):
-      d.ctrl[:] = robot.NEUTRAL_MOTORS + _actions(k)
-      dx = dx.replace(ctrl=jnp.asarray(d.ctrl, jnp.float32))
-      for _ in range(16):
-        dx = _STEP(mx, dx)
-        mujoco.mj_step(m, d)
-      mj.append(np.asarray(dx.qpos[:robot_nq]))
-      cq.append(d.qpos[:robot_nq].copy())
-    runs[with_ball] = np.array(mj), np.array(cq)
+    mj, cq = _pd_motion_mjx_and_c(m)
+    runs[with_ball] = mj[:, :robot_nq], cq[:, :robot_nq]
     assert m.nv == (38 if with_ball else 32), m.nv
   (mjx_b, c_b), (mjx_n, c_n) = runs[True], runs[False]
   np.testing.assert_array_equal(c_b, c_n)
@@ -295,17 +302,9 @@ def test_reduced_model_runs_in_mjx_as_in_c_mujoco():
   the lumped foot: over 0.5 s of the PD motion on π_L's training physics
   (elliptic cones, no ball), MJX stays within 3 mm of C MuJoCo."""
   m = scene.make_model(scene.SceneConfig(cone="elliptic", with_ball=False, **REDUCED))
-  d = robot.home_hold(m)
-  mx, dx = mjx.put_model(m), mjx.put_data(m, d)
-  err = 0.0
-  for k in range(15):
-    d.ctrl[:] = robot.NEUTRAL_MOTORS + _actions(k)
-    dx = dx.replace(ctrl=jnp.asarray(d.ctrl, jnp.float32))
-    for _ in range(16):
-      dx = _STEP(mx, dx)
-      mujoco.mj_step(m, d)
-    err = max(err, float(np.abs(np.asarray(dx.qpos[:3]) - d.qpos[:3]).max()))
-  assert m.nv == 22 and d.qpos[2] > 0.9
+  mj, cq = _pd_motion_mjx_and_c(m)
+  err = float(np.abs(mj[:, :3] - cq[:, :3]).max())
+  assert m.nv == 22 and cq[-1, 2] > 0.9
   assert err < 3e-3, f"MJX drifted {err * 1e3:.2f} mm from C MuJoCo"
 
 
