@@ -137,6 +137,11 @@ class SceneConfig:
   # end. Takes 6 degrees of freedom and 4 equality rows out of every
   # physics step (docs/model.md, "A reduced model").
   achilles_rod: str = "body"
+  # Time constant (s) of the loop-closure equalities' softness (MuJoCo's
+  # solref[0]). Below 2 x timestep the integrator cannot resolve it, so a
+  # larger timestep needs a larger one: 0.005 is 2.4 x the default step
+  # (docs/model.md, "Solver choices"; "A larger timestep").
+  loop_timeconst: float = 0.005
 
   def __post_init__(self):
     if not 0 < self.timestep <= 0.01:
@@ -158,6 +163,9 @@ class SceneConfig:
     if self.plantar_linkage not in PLANTAR_LINKAGES:
       raise ValueError(f"scene.plantar_linkage must be one of {list(PLANTAR_LINKAGES)}, got "
                        f"{self.plantar_linkage!r}")
+    if not self.loop_timeconst >= 2 * self.timestep:
+      raise ValueError(f"scene.loop_timeconst ({self.loop_timeconst} s) must be >= 2 x scene.timestep "
+                       f"({2 * self.timestep:.6g} s): a stiffer loop than the step can resolve blows up")
     if self.achilles_rod not in ACHILLES_RODS:
       raise ValueError(f"scene.achilles_rod must be one of {list(ACHILLES_RODS)}, got {self.achilles_rod!r}")
 
@@ -207,6 +215,8 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
     skip += _lump_plantar_linkage(spec)
   if cfg.achilles_rod == "distance":
     skip += _achilles_rod_as_distance(spec)
+  for e in spec.equalities:
+    e.solref = [cfg.loop_timeconst, e.solref[1]]
 
   def pair(a, b, condim, friction=None):
     p = spec.add_pair(geomname1=a, geomname2=b, condim=condim)

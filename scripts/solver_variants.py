@@ -20,7 +20,10 @@ solver instead, e.g. ``cg16:6``). For each one, on this machine:
   gap over the run, its median over the envs, and the envs that fell.
 * ``physics_steps_per_s``: ``mjx.step`` of the variant, vmapped over
   ``--envs`` envs with a different random PD target per env and step
-  (so ``vmap`` shares no work), after a compile and one warm-up.
+  (so ``vmap`` shares no work), after a compile and one warm-up;
+  ``control_steps_per_s`` divides it by the physics steps of a 30 Hz
+  control period (16 at the shipped timestep, 8 at ``--scene
+  timestep=0.0041666666666666667``).
 
 ``--scene KEY=VALUE`` (``scene.SceneConfig`` fields, e.g.
 ``plantar_linkage=lumped``) changes the model of every listed variant, so
@@ -116,11 +119,12 @@ def pd_error_mm(variant, env, reference, scene_kw=None) -> float:
   d_v.qpos[:], d_v.qvel[:] = robot.transfer_state(m_ref, start.qpos, start.qvel, m_v)
   dx = mjx.put_data(m_v, d_v)
   lo, hi = m_v.actuator_ctrlrange[:, 0], m_v.actuator_ctrlrange[:, 1]
+  substeps = int(round(env.dt / m_v.opt.timestep))  # a --scene timestep changes it
 
   @jax.jit
   def period(dx, ctrl):
     dx = dx.replace(ctrl=ctrl)
-    return jax.lax.fori_loop(0, env.n_substeps, lambda _, d: mjx.step(sys_v, d), dx)
+    return jax.lax.fori_loop(0, substeps, lambda _, d: mjx.step(sys_v, d), dx)
 
   err = 0.0
   for k, ref in enumerate(pelvis):
@@ -216,7 +220,8 @@ def main(argv=None):
     sps = physics_speed(v, args.envs, scene_kw=scene_kw)
     row = dict(scene=scene_kw, solver=v[3], iterations=v[0], ls_iterations=v[1], tolerance=v[2], pd_err_mm=pd,
                hop_gap_max_mm=float(gap.max()), hop_gap_median_mm=float(np.median(gap)),
-               hop_falls=int(fell.sum()), hop_envs=args.hop_envs, physics_steps_per_s=sps, envs=args.envs)
+               hop_falls=int(fell.sum()), hop_envs=args.hop_envs, physics_steps_per_s=sps, envs=args.envs,
+               control_steps_per_s=sps / int(round(pd_env.dt / _model(*v, scene_kw=scene_kw).opt.timestep)))
     rows.append(row)
     print(f"{'cg' if v[3] == 'cg' else ''}{v[0]}:{v[1]}:{v[2]:g}  pd {pd:9.5f} mm  hop gap max {row['hop_gap_max_mm']:10.4g} mm "
           f"median {row['hop_gap_median_mm']:10.4g} mm  falls {row['hop_falls']}/{args.hop_envs}  "

@@ -211,7 +211,7 @@ def test_programs_share_one_traced_mjx_step(env, batched):
 _STEP = base._mjx_step  # pylint: disable=protected-access
 
 
-def _pd_motion_mjx_and_c(m: mujoco.MjModel, periods: int = 15):
+def _pd_motion_mjx_and_c(m: mujoco.MjModel, periods: int = 15, substeps: int = 16):
   """0.5 s of the PD motion from the held home pose in MJX and in C MuJoCo
   side by side: qpos after each control period, (periods, nq) each."""
   d = robot.home_hold(m)
@@ -220,7 +220,7 @@ def _pd_motion_mjx_and_c(m: mujoco.MjModel, periods: int = 15):
   for k in range(periods):
     d.ctrl[:] = robot.NEUTRAL_MOTORS + _actions(k)
     dx = dx.replace(ctrl=jnp.asarray(d.ctrl, jnp.float32))
-    for _ in range(16):
+    for _ in range(substeps):
       dx = _STEP(mx, dx)
       mujoco.mj_step(m, d)
     mj.append(np.asarray(dx.qpos))
@@ -297,12 +297,16 @@ def test_achilles_rod_as_a_distance_is_nearer_a_stiff_rod_than_the_soft_loop():
   assert truth[-1, 2] > 0.9  # standing all along
 
 
-def test_reduced_model_runs_in_mjx_as_in_c_mujoco():
+@pytest.mark.parametrize("step", [{}, dict(timestep=1 / 240, loop_timeconst=0.0084)], ids=["dt480", "dt240"])
+def test_reduced_model_runs_in_mjx_as_in_c_mujoco(step):
   """MJX's tendon equality and site tendon (the distance achilles rod) and
   the lumped foot: over 0.5 s of the PD motion on π_L's training physics
-  (elliptic cones, no ball), MJX stays within 3 mm of C MuJoCo."""
-  m = scene.make_model(scene.SceneConfig(cone="elliptic", with_ball=False, **REDUCED))
-  mj, cq = _pd_motion_mjx_and_c(m)
+  (elliptic cones, no ball), MJX stays within 3 mm of C MuJoCo, at the
+  shipped timestep and at twice it (8 physics steps a control period,
+  the loop's time constant at 2 x the step; docs/model.md, "A larger
+  timestep"). Measured: 1.6 mm and 0.015 mm."""
+  m = scene.make_model(scene.SceneConfig(cone="elliptic", with_ball=False, **REDUCED, **step))
+  mj, cq = _pd_motion_mjx_and_c(m, substeps=int(round(1 / 30 / m.opt.timestep)))
   err = float(np.abs(mj[:, :3] - cq[:, :3]).max())
   assert m.nv == 22 and cq[-1, 2] > 0.9
   assert err < 3e-3, f"MJX drifted {err * 1e3:.2f} mm from C MuJoCo"
