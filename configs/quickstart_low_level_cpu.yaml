@@ -7,7 +7,12 @@ run_name: quickstart_low_level_cpu
 env:
   randomization: {enabled: false}
   core:
-    scene: {with_ball: false}   # no ball in π_L's task: a faster physics step
+    scene:                      # π_L's training physics (configs/low_level.yaml):
+      with_ball: false          # no ball in π_L's task, the reduced model, and
+      plantar_linkage: lumped   # 8 physics steps a control period
+      achilles_rod: distance
+      timestep: 0.004166666666666667
+      loop_timeconst: 0.0084
 ppo:
   num_timesteps: 20_000
   num_envs: 32
