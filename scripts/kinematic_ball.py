@@ -1,6 +1,7 @@
 """The kinematic ball against the free one: same episodes, same outcomes?
 
     python scripts/kinematic_ball.py [--setup 1] [--episodes 64] [--steps 200] [--json FILE]
+                                     [--compare ball|reduced]
 
 ``scene.BallConfig.kinematic`` replaces the free, rolling ball (6 degrees of
 freedom and a condim-6 floor contact in every physics step) by a mocap body
@@ -19,6 +20,12 @@ second: MJX's rounding differs between the two models, and the hops
 amplify it). Speed is the bench's to measure (``python -m cassie_mjx.bench
 --tasks dodge,ppo_dodge --ball kinematic``): the wall times here include
 the rollout's compilation.
+
+``--compare reduced`` asks the same of the physics instead of the ball:
+the kinematic ball on the full model (the shipped π_L's physics) against
+the reduced model at timestep 1/240 s (π_L's training physics since
+session 25, docs/model.md), which the shipped π_L was not trained on
+(``env.low_level_physics=own``).
 """
 
 from __future__ import annotations
@@ -37,16 +44,26 @@ from cassie_mjx import policy as policy_io
 from cassie_mjx.envs import dodge
 
 KINEMATIC = "env.low_level.core.scene.ball.kinematic="
+SCENE = "env.low_level.core.scene."
+# Each comparison: two (name, config overrides) runs on the same balls and seeds.
+COMPARE = {
+    "ball": (("free", [KINEMATIC + "false"]), ("kinematic", [KINEMATIC + "true"])),
+    "reduced": (("full", [KINEMATIC + "true"]),
+                ("reduced", [KINEMATIC + "true", "env.low_level_physics=own", SCENE + "plantar_linkage=lumped",
+                             SCENE + "achilles_rod=distance", SCENE + "timestep=0.004166666666666667",
+                             SCENE + "loop_timeconst=0.0084"])),
+}
 # The shipped π_H of each setup (setup 3's is the distilled clone).
 SHIPPED = {1: "dodge_setup1", 2: "dodge_setup2", 3: "dodge_setup3_clone"}
 
 
-def run(setup: int = 1, episodes: int = 64, steps: int = 200, seed: int = 0, policy=None) -> dict:
+def run(setup: int = 1, episodes: int = 64, steps: int = 200, seed: int = 0, policy=None,
+        compare: str = "ball") -> dict:
   policy = policy or str(policy_io.ASSETS / SHIPPED[setup])
-  out = {"setup": setup, "episodes": episodes, "steps": steps, "seed": seed,
+  out = {"setup": setup, "episodes": episodes, "steps": steps, "seed": seed, "compare": compare,
          "policy": policy_io.portable_name(policy), "device": str(jax.devices()[0])}
   trajs, balls = {}, None
-  for name, over in (("free", [KINEMATIC + "false"]), ("kinematic", [KINEMATIC + "true"])):
+  for name, over in COMPARE[compare]:
     env = dodge.Dodge(eval_dodge.report_protocol(eval_dodge.setup_config(setup, over)))
     dt = env.dt  # the same control period for both
     if balls is None:  # the same balls for both
@@ -63,7 +80,7 @@ def run(setup: int = 1, episodes: int = 64, steps: int = 200, seed: int = 0, pol
                  "wall_s_with_compilation": round(wall, 2)}
     print(f"{name:9s} nv {env.mj_model.nv}  dodged {stats['dodge_rate']:.1%}  hit {stats['collision_rate']:.1%}  "
           f"fell {stats['fall_rate']:.1%}  ({episodes} x {steps} steps, {wall:.0f} s with compilation)", flush=True)
-  f, k = trajs["free"], trajs["kinematic"]
+  f, k = (trajs[name] for name, _ in COMPARE[compare])
 
   def outcome(t):
     return np.stack([t["dodged"].max(1) > 0, t["collision"].max(1) > 0, t["fall"].max(1) > 0], 1)
@@ -104,11 +121,13 @@ def main(argv=None) -> dict:
   ap.add_argument("--steps", type=int, default=200, help="control steps per episode (30 Hz)")
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--policy", default=None, help="a π_H policy folder (default: the setup's shipped one)")
+  ap.add_argument("--compare", default="ball", choices=sorted(COMPARE),
+                  help="ball: free vs kinematic; reduced: the full model vs the reduced one at 1/240 s")
   ap.add_argument("--json", default=None)
   args = ap.parse_args(argv)
   if args.episodes < 2 or args.steps < 1:
     ap.error("--episodes must be >= 2 and --steps >= 1")
-  res = run(args.setup, args.episodes, args.steps, args.seed, args.policy)
+  res = run(args.setup, args.episodes, args.steps, args.seed, args.policy, args.compare)
   if args.json:
     with open(args.json, "w", encoding="utf-8") as fh:
       json.dump(res, fh, indent=2)

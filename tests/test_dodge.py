@@ -293,6 +293,35 @@ def test_a_dodging_task_may_use_another_ball_than_pi_low_trained_beside(pi_low, 
         "core": {"scene": {"cone": "elliptic", "with_ball": False}}}})
 
 
+def test_low_level_physics_own_runs_pi_low_on_the_dodging_scene(pi_low, tmp_path):
+  """``low_level_physics: own``: the dodging env keeps the scene its config
+  sets (here the reduced model at twice the timestep, which π_L was not
+  trained on) and takes only π_L's PD gains; by default such a scene is
+  refused, and the error names the option. Other PD gains are refused
+  either way."""
+  import shutil
+  import yaml
+  pol = tmp_path / "pi_low"
+  shutil.copytree(pi_low, pol)
+  (pol / "task.yaml").write_text(yaml.safe_dump(
+      {"task": "low_level", "env": {"core": {"scene": {"cone": "elliptic", "kp": [300.0, 200, 200, 500, 20]}}}}))
+  reduced = {"plantar_linkage": "lumped", "achilles_rod": "distance", "timestep": 1 / 240, "loop_timeconst": 0.0084}
+  with pytest.raises(ValueError, match="low_level.core: .* or env.low_level_physics=own"):
+    config.from_dict(dodge.DodgeConfig, {"low_level_policy": str(pol), "low_level": {"core": {"scene": reduced}}})
+  cfg = config.from_dict(dodge.DodgeConfig, {"low_level_policy": str(pol), "low_level_physics": "own",
+                                             "low_level": {"core": {"scene": reduced}}})
+  sc = cfg.low_level.core.scene
+  assert (sc.achilles_rod, sc.timestep, sc.cone) == ("distance", 1 / 240, "pyramidal")  # its own physics ...
+  assert sc.kp == (300.0, 200, 200, 500, 20)  # ... with π_L's PD gains
+  env = dodge.Dodge(cfg)
+  assert env.n_substeps == 8 and env.mj_model.nv == 22 + 6  # the reduced robot and the free ball
+  with pytest.raises(ValueError, match="low_level.core: .* trained with"):
+    config.from_dict(dodge.DodgeConfig, {"low_level_policy": str(pol), "low_level_physics": "own",
+                                         "low_level": {"core": {"scene": dict(reduced, kp=[450.0, 200, 200, 500, 20])}}})
+  with pytest.raises(ValueError, match="low_level_physics must be one of"):
+    dodge.DodgeConfig(low_level_policy=str(pol), low_level_physics="mine")
+
+
 def test_setup_configs_validate(pi_low):
   from cassie_mjx import training
   import pathlib

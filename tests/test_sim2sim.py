@@ -23,7 +23,7 @@ def test_c_mujoco_and_mjx_agree_under_the_same_policy(pi_low):
     (["--envs", "0"], "--envs needs batch sizes >= 1"),
     (["--envs", "a,b"], "--envs must be comma-separated integers"),
     (["--tasks", "ppo_dodge", "--compile-only"], "--compile-only covers the env rows only"),
-    (["--scene", "substeps=8"], "--scene: unknown key scene.substeps; allowed keys: ball, ball_park, cone, floor_friction"),
+    (["--scene", "substeps=8"], "--scene: unknown key scene.substeps; allowed keys: achilles_rod, ball, ball_park, cone, floor_friction"),
     (["--scene", "ball.radius=0.2"], "--scene ball.radius: the ball is not a setting of these rows"),
     (["--scene", "ls_iterations"], "expected KEY=VALUE"),
     (["--scene", "ls_iterations=three"], "--scene: scene.ls_iterations: expected an integer, got 'three'"),

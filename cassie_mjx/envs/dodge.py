@@ -76,6 +76,14 @@ class BallSetup:
 class DodgeConfig:
   low_level: low_level.LowLevelConfig = dataclasses.field(default_factory=low_level.LowLevelConfig)
   low_level_policy: str = policy_io.SHIPPED + DEFAULT_LOW_LEVEL.name  # a folder, or "shipped:<name>"
+  # Whose physics the scene is. "trained": π_L's own, from its folder's
+  # task.yaml (cone, solver, timestep, model reduction; the ball is this
+  # task's); a different setting in low_level.core.scene is refused.
+  # "own": low_level.core.scene as this config sets it, so π_L runs on
+  # physics it was not trained on (sim-to-sim; measure it first:
+  # docs/low_level.md, session 25). Only the PD gains (scene.kp, kd), which
+  # change what π_L's actions do, must still match.
+  low_level_physics: str = "trained"
   ball_setup: BallSetup = dataclasses.field(default_factory=BallSetup)
   fix_vy: bool = True
   a_dist_scale: float = 10.0
@@ -122,6 +130,8 @@ class DodgeConfig:
       raise ValueError(f"low_level_policy: no policy folder (network.json) at {self.low_level_policy}; "
                        "the package ships one in cassie_mjx/assets/policies/low_level, or train one "
                        "with configs/low_level.yaml (docs/low_level.md)")
+    if self.low_level_physics not in LOW_LEVEL_PHYSICS:
+      raise ValueError(f"low_level_physics must be one of {list(LOW_LEVEL_PHYSICS)}, got {self.low_level_physics!r}")
     trained = low_level.trained_config(self.low_level_policy)  # read once
     adopted = adopt_low_level_meaning(self, trained)
     if adopted is not None:
@@ -153,12 +163,24 @@ def _with_ball_of(core: base.CoreConfig, other: scene.SceneConfig) -> base.CoreC
       core.scene, ball=other.ball, ball_park=other.ball_park, with_ball=other.with_ball))
 
 
-def _meaning(ll: "low_level.LowLevelConfig", key: str):
+LOW_LEVEL_PHYSICS = ("trained", "own")
+# The scene fields that change what π_L's actions do (its PD servos); the
+# others are physics (DodgeConfig.low_level_physics).
+SCENE_MEANING = ("kp", "kd")
+
+
+def _meaning(ll: "low_level.LowLevelConfig", key: str, physics: str = "trained"):
   """``ll.<key>`` as far as it matters to π_L: the ball is left out of
   ``core``, because π_L trains with the ball parked out of reach or with
-  no ball at all (``scene.with_ball``), so a dodging task may use any ball."""
+  no ball at all (``scene.with_ball``), so a dodging task may use any ball;
+  with ``physics="own"`` (``DodgeConfig.low_level_physics``) the whole scene
+  but its PD gains is left out."""
   value = getattr(ll, key)
-  return _with_ball_of(value, scene.SceneConfig()) if key == "core" else value
+  if key != "core":
+    return value
+  if physics == "own":
+    return dataclasses.replace(value, scene=scene.SceneConfig(**{k: getattr(value.scene, k) for k in SCENE_MEANING}))
+  return _with_ball_of(value, scene.SceneConfig())
 
 
 def adopt_low_level_meaning(config: "DodgeConfig", trained=None) -> "low_level.LowLevelConfig | None":
@@ -172,9 +194,14 @@ def adopt_low_level_meaning(config: "DodgeConfig", trained=None) -> "low_level.L
   if trained is None:
     return None
   default = low_level.LowLevelConfig()
+  ph = config.low_level_physics
   take = {k: getattr(trained, k) for k in low_level.MEANING_KEYS
-          if _meaning(config.low_level, k) == _meaning(default, k) != _meaning(trained, k)}
-  if "core" in take:  # π_L's physics settings, this task's ball
+          if _meaning(config.low_level, k, ph) == _meaning(default, k, ph) != _meaning(trained, k, ph)}
+  if "core" in take and ph == "own":  # π_L's PD gains and control period, this task's physics
+    own = config.low_level.core.scene
+    take["core"] = dataclasses.replace(take["core"], scene=dataclasses.replace(
+        own, **{k: getattr(take["core"].scene, k) for k in SCENE_MEANING}))
+  elif "core" in take:  # π_L's physics settings, this task's ball
     take["core"] = _with_ball_of(take["core"], config.low_level.core.scene)
   return dataclasses.replace(config.low_level, **take) if take else None
 
@@ -185,11 +212,14 @@ def check_low_level_match(config: "DodgeConfig", trained=None) -> None:
   trained = trained or low_level.trained_config(config.low_level_policy)
   if trained is None:
     return
-  bad = [k for k in low_level.MEANING_KEYS if _meaning(trained, k) != _meaning(config.low_level, k)]
+  ph = config.low_level_physics
+  bad = [k for k in low_level.MEANING_KEYS if _meaning(trained, k, ph) != _meaning(config.low_level, k, ph)]
   if bad:
+    hint = "" if bad[0] != "core" or ph == "own" else \
+        ", or env.low_level_physics=own to run π_L on this scene's physics"
     raise ValueError(f"low_level.{bad[0]}: π_L at {config.low_level_policy} was trained with "
                      f"{getattr(trained, bad[0])!r}, the dodging env has {getattr(config.low_level, bad[0])!r} "
-                     f"(set env.low_level.{bad[0]} to match)")
+                     f"(set env.low_level.{bad[0]} to match{hint})")
 
 
 def reward_terms(a_ref, d, a_dist, passed, hit, timing=0.0) -> dict:
