@@ -42,8 +42,10 @@ running them, for batch sizes this machine could not run in time.
 e.g. ``--scene ls_iterations=3``; recorded under ``scene`` in the JSON), to
 time a solver variant whose fidelity ``scripts/solver_variants.py``
 measured, or π_L's scene without the ball (``--tasks low_level --scene
-with_ball=false``; the ``cassie`` row needs its ball); the dodge rows keep
-the shipped π_L's physics. ``--ball kinematic`` gives the dodge rows the
+with_ball=false``; the ``cassie`` and dodge rows need their ball). Without
+``--scene`` the dodge rows run the shipped π_L's physics; with it, that
+scene, on which the shipped π_L then runs (``DodgeConfig.low_level_physics:
+own``, e.g. the reduced model of π_L's training configs). ``--ball kinematic`` gives the dodge rows the
 kinematic ball (``scene.BallConfig.kinematic``: a mocap body at constant
 velocity, no degrees of freedom) instead of the free, rolling one.
 """
@@ -51,6 +53,7 @@ velocity, no degrees of freedom) instead of the free, rolling one.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
 import platform
@@ -165,21 +168,18 @@ BALLS = ("physics", "kinematic")
 
 
 def dodge_env(scene_cfg=None, ball: str = "physics"):
-  # The dodging env runs the shipped π_L, whose physics settings are part
-  # of what its actions mean (dodge.check_low_level_match): no --scene.
-  assert scene_cfg is None, "the dodge rows keep the shipped π_L's physics"
+  # The shipped π_L's physics, or with --scene that scene's
+  # (DodgeConfig.low_level_physics: own; the PD gains stay π_L's).
   from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
   from cassie_mjx.envs import base, dodge, low_level  # pylint: disable=import-outside-toplevel
-  cfg = dodge.DodgeConfig()
+  kb = scene.BallConfig()
   if ball == "kinematic":
     kb = scene.BallConfig(friction=scene.BallConfig().friction[:2] + (0.0,), kinematic=True)
-    cfg = dodge.DodgeConfig(low_level=low_level.LowLevelConfig(core=base.CoreConfig(scene=scene.SceneConfig(ball=kb))))
+  sc = dataclasses.replace(scene_cfg or scene.SceneConfig(), ball=kb)
+  cfg = dodge.DodgeConfig(low_level=low_level.LowLevelConfig(core=base.CoreConfig(scene=sc)),
+                          low_level_physics="own" if scene_cfg is not None else "trained")
   env = dodge.Dodge(cfg)
   return env, env.n_substeps, env.dt
-
-
-# Rows whose physics settings ``--scene`` may change.
-SCENE_ROWS = ("cassie", "low_level", "ppo_low_level")
 
 
 def scene_overrides(items) -> dict:
@@ -311,8 +311,9 @@ def main(argv=None) -> dict:
   p.add_argument("--json", default=None, help="write the results here")
   p.add_argument("--plot", default=None, help="draw env steps/s against the batch size into this PNG")
   p.add_argument("--scene", action="append", default=[], metavar="KEY=VALUE",
-                 help="a physics setting of the " + ", ".join(SCENE_ROWS) + " rows (cassie_mjx.scene.SceneConfig), "
-                      "e.g. --scene ls_iterations=3 (repeatable; the anchor is unchanged)")
+                 help="a physics setting of the Cassie rows (cassie_mjx.scene.SceneConfig), e.g. --scene "
+                      "ls_iterations=3 (repeatable; the anchor is unchanged; the dodge rows then run the "
+                      "shipped π_L on that physics)")
   p.add_argument("--ball", choices=BALLS, default="physics",
                  help="the dodge rows' ball: the free one that rolls (the shipped π_H's) or the kinematic one")
   p.add_argument("--compile-only", action="store_true",
@@ -336,11 +337,8 @@ def main(argv=None) -> dict:
     overrides = scene_overrides(args.scene)
   except ValueError as e:
     p.error(str(e))
-  if overrides and [t for t in tasks if t not in SCENE_ROWS]:
-    p.error(f"--scene applies to the {', '.join(SCENE_ROWS)} rows only, not "
-            f"{', '.join(t for t in tasks if t not in SCENE_ROWS)}")
-  if overrides.get("with_ball") is False and "cassie" in tasks:
-    p.error("--scene with_ball=false: the cassie row rolls the ball at Cassie; "
+  if overrides.get("with_ball") is False and [t for t in tasks if t in ("cassie", "dodge", "ppo_dodge")]:
+    p.error("--scene with_ball=false: the cassie and dodge rows roll the ball at Cassie; "
             "time a ball-free scene with --tasks low_level or ppo_low_level")
   if args.ball != "physics" and not [t for t in tasks if "dodge" in t]:
     p.error(f"--ball {args.ball} applies to the dodge and ppo_dodge rows; --tasks has neither")

@@ -28,8 +28,8 @@ def test_c_mujoco_and_mjx_agree_under_the_same_policy(pi_low):
     (["--scene", "ls_iterations"], "expected KEY=VALUE"),
     (["--scene", "ls_iterations=three"], "--scene: scene.ls_iterations: expected an integer, got 'three'"),
     (["--scene", "ls_iterations=0"], "scene.iterations and scene.ls_iterations must be >= 1"),
-    (["--scene", "ls_iterations=3", "--tasks", "low_level,dodge"], "--scene applies to the cassie, low_level"),
-    (["--scene", "with_ball=false"], "--scene with_ball=false: the cassie row rolls the ball"),
+    (["--scene", "with_ball=false", "--tasks", "low_level,dodge"], "the cassie and dodge rows roll the ball"),
+    (["--scene", "with_ball=false"], "--scene with_ball=false: the cassie and dodge rows roll the ball"),
     (["--ball", "kinematic", "--tasks", "low_level"], "--ball kinematic applies to the dodge and ppo_dodge rows"),
     (["--ball", "glass"], "argument --ball: invalid choice: 'glass'"),
 ])
@@ -57,6 +57,19 @@ def test_bench_ball_option_reaches_the_dodge_rows():
   assert kin.layout.kinematic_ball and kin.mj_model.nv == 32
   assert not bench.task_tables()[0]["dodge"]()[0].layout.kinematic_ball
   assert bench.TASKS["dodge"] is bench.dodge_env  # the module's tables stay as they were
+
+
+def test_bench_scene_reaches_the_dodge_rows():
+  """``--scene`` gives the dodge rows that physics, on which the shipped π_L
+  runs (``low_level_physics: own``): here π_L's training physics since
+  session 25, the reduced model at 8 physics steps a control period, with
+  the kinematic ball of ``--ball``; the shipped π_L's PD gains stay."""
+  from cassie_mjx import scene
+  sc = scene.SceneConfig(plantar_linkage="lumped", achilles_rod="distance", timestep=1 / 240, loop_timeconst=0.0084)
+  env, substeps, dt = bench.task_tables("kinematic")[0]["dodge"](sc)
+  assert env.config.low_level_physics == "own" and (substeps, env.mj_model.nv) == (8, 22)
+  assert env.layout.kinematic_ball and dt == pytest.approx(1 / 30)
+  assert env.config.low_level.core.scene.kp == scene.SceneConfig().kp
 
 
 def test_bench_program_bytes_counts_arguments_and_temporaries():
