@@ -330,14 +330,16 @@ def _foot_offset(travel, flight):
   return off
 
 
-@functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=1)
 def reference_model() -> mujoco.MjModel:
   """The model whose qpos/qvel layout the reference's poses use: the
-  default scene's (full linkage, free ball)."""
+  default scene's (full linkage, free ball). Compiled once and shared:
+  read it, do not change it."""
   from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
   return scene.make_model()
 
 
+@functools.lru_cache(maxsize=8)
 def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "default") -> JumpReference:
   """Builds the hop reference (cached per config)."""
   del model_key

@@ -26,6 +26,13 @@ def test_hop_reference_clears_the_ball(ref):
   assert ref.pelvis_z[-1] == pytest.approx(ref.stand_height)
 
 
+def test_hop_reference_is_built_once_per_config(ref):
+  """Every LowLevel env asks for its reference; the IK runs once per
+  JumpConfig (and the reference's model compiles once)."""
+  assert reference.make_jump_reference() is ref
+  assert reference.reference_model() is reference.reference_model()
+
+
 def test_ik_reference_puts_feet_where_asked(ref):
   """Forward kinematics of the reference motor angles (tarsus from the loop)
   reproduces the planned leg length at every step."""
