@@ -127,7 +127,7 @@ class SceneConfig:
   # its axis plus the rod's translation (it moves on a 55 mm circle without
   # turning) as armature, the crank's damping as damping. Takes 4 degrees
   # of freedom and 6 equality rows out of every physics step
-  # (docs/model.md, "A lumped foot linkage").
+  # (docs/model.md, "A reduced model").
   plantar_linkage: str = "closed"
   # The achilles rod (a 0.50 m rod on ball joints between the hip and the
   # heel spring). "body": the full model, a body on a ball joint whose far
@@ -303,14 +303,13 @@ def _achilles_rod_as_distance(spec: mujoco.MjSpec) -> tuple[str, ...]:
       end = parent.add_body(name=f"{side}_achilles_end{k}", pos=list(pos))
       end.mass, end.inertia, end.explicitinertial = rod.mass / 2, [1e-7] * 3, True
       end.add_site(name=f"{side}_achilles_end{k}", pos=[0, 0, 0])
-    solref = list(spec.equality(f"{side}_achilles_rod_loop").solref)
     spec.delete(spec.equality(f"{side}_achilles_rod_loop"))
     spec.delete(rod)
     t = spec.add_tendon(name=f"{side}_achilles_rod", width=0.007, rgba=[0.75, 0.75, 0.78, 1])
     t.wrap_site(f"{side}_achilles_end0")
     t.wrap_site(f"{side}_achilles_end1")
     spec.add_equality(name=f"{side}_achilles_rod_length", type=mujoco.mjtEq.mjEQ_TENDON,
-                      objtype=mujoco.mjtObj.mjOBJ_TENDON, name1=f"{side}_achilles_rod", solref=solref)
+                      objtype=mujoco.mjtObj.mjOBJ_TENDON, name1=f"{side}_achilles_rod")  # solref: make_spec's loop_timeconst
   # A tendon equality holds length - length at qpos0 at data[0]: set it to the rod's length.
   m = spec.copy().compile()
   for side in ("left", "right"):

@@ -221,7 +221,7 @@ def main(argv=None):
     row = dict(scene=scene_kw, solver=v[3], iterations=v[0], ls_iterations=v[1], tolerance=v[2], pd_err_mm=pd,
                hop_gap_max_mm=float(gap.max()), hop_gap_median_mm=float(np.median(gap)),
                hop_falls=int(fell.sum()), hop_envs=args.hop_envs, physics_steps_per_s=sps, envs=args.envs,
-               control_steps_per_s=sps / int(round(pd_env.dt / _model(*v, scene_kw=scene_kw).opt.timestep)))
+               control_steps_per_s=sps / int(round(pd_env.dt / scene.SceneConfig(**scene_kw).timestep)))
     rows.append(row)
     print(f"{'cg' if v[3] == 'cg' else ''}{v[0]}:{v[1]}:{v[2]:g}  pd {pd:9.5f} mm  hop gap max {row['hop_gap_max_mm']:10.4g} mm "
           f"median {row['hop_gap_median_mm']:10.4g} mm  falls {row['hop_falls']}/{args.hop_envs}  "
