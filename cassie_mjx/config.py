@@ -5,6 +5,12 @@ stops with a ``ConfigError`` that names the offending key (``scene.ball.mass``)
 and what is allowed, before anything is compiled. Dataclasses validate their
 value ranges in ``__post_init__`` (raising ``ValueError``), which is reported
 with the key path too.
+
+A dataclass with a ``PRESETS`` class attribute ({name: {field: value}})
+also takes a ``preset: NAME`` key: the preset's values fill in the fields,
+and the keys stated beside it win (``scene: {preset: reduced, timestep:
+0.002}``). The built dataclass holds the values, not the name, so a
+resolved config written back (``to_dict``) states every field.
 """
 
 from __future__ import annotations
@@ -91,18 +97,37 @@ def _convert(tp, value, path: str):
   return value
 
 
+PRESET_KEY = "preset"
+
+
+def expand_preset(cls, data: Mapping[str, Any], path: str = "") -> dict:
+  """``data`` with its ``preset: NAME`` key (if any) replaced by the
+  values of ``cls.PRESETS[NAME]``; the keys stated in ``data`` win."""
+  data = dict(data)
+  presets = getattr(cls, "PRESETS", None)
+  if PRESET_KEY not in data or presets is None:
+    return data
+  where = f"{path}." if path else ""
+  name = data.pop(PRESET_KEY)
+  if not isinstance(name, str) or name not in presets:
+    raise ConfigError(f"{where}{PRESET_KEY}: expected one of {sorted(presets)}, got {name!r}")
+  return {**presets[name], **data}
+
+
 def from_dict(cls, data: Mapping[str, Any], path: str = ""):
   """Builds dataclass ``cls`` from ``data``; unknown keys are errors."""
   if data is None:
     data = {}
   if not isinstance(data, Mapping):
     raise ConfigError(f"{path or 'config'}: expected a mapping, got {data!r}")
+  data = expand_preset(cls, data, path)
   hints = typing.get_type_hints(cls)
   fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
   unknown = sorted(set(data) - set(fields))
   if unknown:
     where = f"{path}." if path else ""
-    raise ConfigError(f"unknown key {where}{unknown[0]!s}; allowed keys: {', '.join(sorted(fields))}")
+    allowed = sorted(fields) + ([PRESET_KEY] if getattr(cls, "PRESETS", None) else [])
+    raise ConfigError(f"unknown key {where}{unknown[0]!s}; allowed keys: {', '.join(allowed)}")
   kwargs = {}
   for name, value in data.items():
     kwargs[name] = _convert(hints[name], value, f"{path}.{name}" if path else name)

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+import typing
 
 import mujoco
 import numpy as np
@@ -92,9 +93,26 @@ ACHILLES_RODS = ("body", "distance")
 CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
 
 
+# The reduced model at twice the timestep (docs/model.md, "A reduced model",
+# "A larger timestep"): π_L's training physics since session 25, with
+# ``cone: elliptic``, ``ls_iterations: 4`` and ``with_ball: false`` beside it
+# in configs/low_level.yaml. 22 instead of 32 degrees of freedom and 8
+# physics steps a 30 Hz control period instead of 16.
+REDUCED = {"plantar_linkage": "lumped", "achilles_rod": "distance",
+           "timestep": 1.0 / 240.0, "loop_timeconst": 0.0084}
+
+
 @dataclasses.dataclass(frozen=True)
 class SceneConfig:
-  """Physics options of the scene (defaults measured, see docs/model.md)."""
+  """Physics options of the scene (defaults measured, see docs/model.md).
+
+  ``preset: NAME`` in a config (or ``--scene preset=NAME``) fills in the
+  fields of ``PRESETS[NAME]``; keys stated beside it win
+  (``cassie_mjx.config``). ``full`` is the defaults, the full model the
+  shipped policies run on; ``reduced`` is :data:`REDUCED`.
+  """
+  PRESETS: typing.ClassVar[dict[str, dict]] = {"full": {}, "reduced": REDUCED}
+
   timestep: float = 1.0 / 480.0
   iterations: int = 4
   ls_iterations: int = 6
@@ -174,7 +192,8 @@ def parse_overrides(items, flag: str = "--scene") -> dict:
   """Command-line ``KEY=VALUE`` items as SceneConfig fields, parsed and
   checked as ``train.py --set`` values are (``cassie_mjx.config``: YAML
   scalars, the field's type, SceneConfig's own range checks). Returns
-  {field: value}; raises ``config.ConfigError`` naming the bad item."""
+  {field: value}, a ``preset=NAME`` item expanded into its fields (the
+  other items win); raises ``config.ConfigError`` naming the bad item."""
   from cassie_mjx import config  # pylint: disable=import-outside-toplevel
   for item in items:
     if "=" not in item:
@@ -182,9 +201,10 @@ def parse_overrides(items, flag: str = "--scene") -> dict:
   data = config.apply_overrides({}, list(items))
   try:
     cfg = config.from_dict(SceneConfig, data, "scene")
+    keys = config.expand_preset(SceneConfig, data, "scene")
   except config.ConfigError as e:
     raise config.ConfigError(f"{flag}: {e}") from None
-  return {k: getattr(cfg, k) for k in data}
+  return {k: getattr(cfg, k) for k in keys}
 
 
 def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:

@@ -17,11 +17,11 @@ env:
       with_ball: false      # π_L never sees the ball; leaving it out of the model
                             # saves 6 of 38 degrees of freedom in every step
                             # (docs/performance.md, "A scene without the ball")
-      plantar_linkage: lumped   # the reduced model: 22 instead of 32 degrees of
-      achilles_rod: distance    # freedom, nearer a stiff-rod Cassie than the full
-      timestep: 0.004166666666666667  # model, and 8 physics steps a control
-      loop_timeconst: 0.0084          # period instead of 16 (docs/model.md, "A
-                                      # reduced model", "A larger timestep")
+      preset: reduced       # the reduced model at timestep 1/240 s (scene.REDUCED):
+                            # 22 instead of 32 degrees of freedom, nearer a
+                            # stiff-rod Cassie than the full model, and 8 physics
+                            # steps a control period instead of 16 (docs/model.md,
+                            # "A reduced model", "A larger timestep")
 ppo:
   num_timesteps: 200_000_000
   num_envs: 8192

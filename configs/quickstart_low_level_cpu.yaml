@@ -7,12 +7,9 @@ run_name: quickstart_low_level_cpu
 env:
   randomization: {enabled: false}
   core:
-    scene:                      # π_L's training physics (configs/low_level.yaml):
-      with_ball: false          # no ball in π_L's task, the reduced model, and
-      plantar_linkage: lumped   # 8 physics steps a control period
-      achilles_rod: distance
-      timestep: 0.004166666666666667
-      loop_timeconst: 0.0084
+    scene:                # as configs/low_level.yaml, but pyramidal cones (faster on a CPU):
+      with_ball: false    # no ball in π_L's task, and the reduced model at
+      preset: reduced     # 1/240 s: 8 physics steps a control period
 ppo:
   num_timesteps: 20_000
   num_envs: 32

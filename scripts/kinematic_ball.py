@@ -49,9 +49,7 @@ SCENE = "env.low_level.core.scene."
 COMPARE = {
     "ball": (("free", [KINEMATIC + "false"]), ("kinematic", [KINEMATIC + "true"])),
     "reduced": (("full", [KINEMATIC + "true"]),
-                ("reduced", [KINEMATIC + "true", "env.low_level_physics=own", SCENE + "plantar_linkage=lumped",
-                             SCENE + "achilles_rod=distance", SCENE + "timestep=0.004166666666666667",
-                             SCENE + "loop_timeconst=0.0084"])),
+                ("reduced", [KINEMATIC + "true", "env.low_level_physics=own", SCENE + "preset=reduced"])),
 }
 # The shipped π_H of each setup (setup 3's is the distilled clone).
 SHIPPED = {1: "dodge_setup1", 2: "dodge_setup2", 3: "dodge_setup3_clone"}

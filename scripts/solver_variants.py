@@ -23,7 +23,7 @@ solver instead, e.g. ``cg16:6``). For each one, on this machine:
   (so ``vmap`` shares no work), after a compile and one warm-up;
   ``control_steps_per_s`` divides it by the physics steps of a 30 Hz
   control period (16 at the shipped timestep, 8 at ``--scene
-  timestep=0.0041666666666666667``).
+  preset=reduced``'s 1/240 s).
 
 ``--scene KEY=VALUE`` (``scene.SceneConfig`` fields, e.g.
 ``plantar_linkage=lumped``) changes the model of every listed variant, so

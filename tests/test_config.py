@@ -100,6 +100,32 @@ def test_set_overrides():
     config.apply_overrides({}, ["novalue"])
 
 
+def test_scene_preset_fills_fields_and_stated_keys_win(tmp_path):
+  reduced = config.from_dict(scene.SceneConfig, {"preset": "reduced"})
+  assert reduced == scene.SceneConfig(**scene.REDUCED)
+  assert reduced.plantar_linkage == "lumped" and reduced.timestep == 1 / 240
+  assert config.from_dict(scene.SceneConfig, {"preset": "full"}) == scene.SceneConfig()
+  # A key beside the preset wins, in a file and on the command line alike.
+  own = config.from_dict(scene.SceneConfig, {"preset": "reduced", "timestep": 0.002, "loop_timeconst": 0.005})
+  assert own.timestep == 0.002 and own.achilles_rod == "distance"
+  assert scene.parse_overrides(["preset=reduced", "cone=elliptic"]) == {**scene.REDUCED, "cone": "elliptic"}
+  # The resolved config states the values, not the preset's name.
+  written = config.to_dict(reduced)
+  assert "preset" not in written and config.from_dict(scene.SceneConfig, written) == reduced
+  # Nested, as in configs/low_level.yaml, with a base file under it.
+  (tmp_path / "a.yaml").write_text("core: {scene: {preset: reduced}}\n")
+  (tmp_path / "b.yaml").write_text("base: a.yaml\ncore: {scene: {timestep: 0.003}}\n")
+  cfg = config.from_dict(pd_stand.PDStandConfig, config.load_yaml(tmp_path / "b.yaml"))
+  assert cfg.core.scene.timestep == 0.003 and cfg.core.scene.plantar_linkage == "lumped"
+  with pytest.raises(config.ConfigError, match=r"core.scene.preset: expected one of \['full', 'reduced'\], got 'fast'"):
+    config.from_dict(pd_stand.PDStandConfig, {"core": {"scene": {"preset": "fast"}}})
+  with pytest.raises(config.ConfigError, match=r"--scene: scene.preset: expected one of"):
+    scene.parse_overrides(["preset=[1]"])
+  # Dataclasses without presets refuse the key like any unknown one.
+  with pytest.raises(config.ConfigError, match=r"unknown key core.preset"):
+    config.from_dict(pd_stand.PDStandConfig, {"core": {"preset": "reduced"}})
+
+
 def test_scene_is_frozen_data():
   with pytest.raises(dataclasses.FrozenInstanceError):
     scene.SceneConfig().timestep = 0.1  # type: ignore[misc]
@@ -116,7 +142,7 @@ _values = st.recursive(_scalars, lambda inner: st.one_of(st.lists(inner, max_siz
                                                          st.dictionaries(st.text(max_size=6), inner, max_size=4)),
                        max_leaves=12)
 _keys = st.sampled_from(["task", "run_name", "env", "ppo", "stop", "env.action_scale", "env.stand_gap",
-                         "env.core.scene.timestep", "env.core.scene.ball.radius", "env.randomization.enabled",
+                         "env.core.scene.timestep", "env.core.scene.preset", "env.core.scene.ball.radius", "env.randomization.enabled",
                          "env.reward.torque", "ppo.num_envs", "ppo.batch_size", "ppo.learning_rate",
                          "ppo.policy_hidden", "ppo.discounting", "stop.metric", "stop.at_least", "bogus.key"])
 

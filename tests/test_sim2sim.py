@@ -65,7 +65,7 @@ def test_bench_scene_reaches_the_dodge_rows():
   session 25, the reduced model at 8 physics steps a control period, with
   the kinematic ball of ``--ball``; the shipped π_L's PD gains stay."""
   from cassie_mjx import scene
-  sc = scene.SceneConfig(plantar_linkage="lumped", achilles_rod="distance", timestep=1 / 240, loop_timeconst=0.0084)
+  sc = scene.SceneConfig(**scene.parse_overrides(["preset=reduced"]))
   env, substeps, dt = bench.task_tables("kinematic")[0]["dodge"](sc)
   assert env.config.low_level_physics == "own" and (substeps, env.mj_model.nv) == (8, 22)
   assert env.layout.kinematic_ball and dt == pytest.approx(1 / 30)
