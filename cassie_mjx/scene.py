@@ -91,6 +91,7 @@ class BallConfig:
 PLANTAR_LINKAGES = ("closed", "lumped")
 ACHILLES_RODS = ("body", "distance")
 CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
 
 
 # The reduced model at twice the timestep (docs/model.md, "A reduced model",
@@ -160,6 +161,13 @@ class SceneConfig:
   # larger timestep needs a larger one: 0.005 is 2.4 x the default step
   # (docs/model.md, "Solver choices"; "A larger timestep").
   loop_timeconst: float = 0.005
+  # "euler": semi-implicit Euler with implicit joint damping (MuJoCo's
+  # default, eulerdamp on). "implicitfast": also implicit in the PD servos'
+  # velocity term and the tendon damping, which keeps a larger timestep
+  # stable, but MJX 3.17 and C MuJoCo part once a motor saturates, so no
+  # config uses it (docs/model.md, "Beyond 1/240 s, and the implicitfast
+  # integrator").
+  integrator: str = "euler"
 
   def __post_init__(self):
     if not 0 < self.timestep <= 0.01:
@@ -184,6 +192,8 @@ class SceneConfig:
     if not self.loop_timeconst >= 2 * self.timestep:
       raise ValueError(f"scene.loop_timeconst ({self.loop_timeconst} s) must be >= 2 x scene.timestep "
                        f"({2 * self.timestep:.6g} s): a stiffer loop than the step can resolve blows up")
+    if self.integrator not in INTEGRATORS:
+      raise ValueError(f"scene.integrator must be one of {list(INTEGRATORS)}, got {self.integrator!r}")
     if self.achilles_rod not in ACHILLES_RODS:
       raise ValueError(f"scene.achilles_rod must be one of {list(ACHILLES_RODS)}, got {self.achilles_rod!r}")
 
@@ -213,6 +223,7 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
   spec.option.iterations = cfg.iterations
   spec.option.ls_iterations = cfg.ls_iterations
   spec.option.cone = CONES[cfg.cone]
+  spec.option.integrator = INTEGRATORS[cfg.integrator]
 
   tex = spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
                          builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,

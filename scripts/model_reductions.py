@@ -5,7 +5,8 @@
 C MuJoCo (float64) over 1 s of the physics tests' PD motion
 (``robot.pd_motion``) from the held home pose, robot without the ball. For
 each timestep and loop time constant (``scene.timestep``,
-``scene.loop_timeconst``), the full model and the reduced one
+``scene.loop_timeconst``) and integrator (``scene.integrator``), the
+full model and the reduced one
 (``plantar_linkage: lumped``, ``achilles_rod: distance``) are compared
 with the stiff-loop truth (``scene.stiff_loop_model``: a quarter of the
 shipped timestep, time constant 0.002 s) and with the shipped full model:
@@ -24,7 +25,12 @@ import numpy as np
 from cassie_mjx import robot, scene
 
 REDUCED = dict(plantar_linkage="lumped", achilles_rod="distance")
-STEPS = ((1 / 480, 0.005), (1 / 480, 0.0084), (1 / 360, 0.0084), (1 / 240, 0.0084), (1 / 240, 0.012))
+# (timestep, loop time constant, integrator); the last rows since session 26
+STEPS = ((1 / 480, 0.005, "euler"), (1 / 480, 0.0084, "euler"), (1 / 360, 0.0084, "euler"),
+         (1 / 240, 0.0084, "euler"), (1 / 240, 0.012, "euler"), (1 / 240, 0.0084, "implicitfast"),
+         (1 / 180, 0.0112, "euler"), (1 / 180, 0.0112, "implicitfast"), (1 / 150, 0.0134, "euler"),
+         (1 / 150, 0.0134, "implicitfast"), (1 / 120, 0.0168, "euler"), (1 / 120, 0.0168, "implicitfast"))
+UNSTABLE_M = 1.0  # a pelvis gap beyond this is a blown-up simulation, not an error
 
 
 def main(argv=None):
@@ -35,16 +41,23 @@ def main(argv=None):
   truth = robot.pd_motion(scene.stiff_loop_model(base), substeps=16 * scene.STIFF_LOOP_SUBSTEPS)
   shipped = robot.pd_motion(scene.make_model(base))
   rows = []
-  print(f"{'timestep':>9} {'loop tc':>8} {'model':>8} {'to truth mm':>12} {'to shipped mm':>14} {'pelvis z end':>13}")
-  for dt, tc in STEPS:
+  print(f"{'timestep':>9} {'loop tc':>8} {'integrator':>12} {'model':>8} {'to truth mm':>12} {'to shipped mm':>14} "
+        f"{'pelvis z end':>13}")
+  for dt, tc, integrator in STEPS:
     for name, kw in (("full", {}), ("reduced", REDUCED)):
-      m = scene.make_model(scene.SceneConfig(with_ball=False, timestep=dt, loop_timeconst=tc, **kw))
+      m = scene.make_model(scene.SceneConfig(with_ball=False, timestep=dt, loop_timeconst=tc, integrator=integrator,
+                                             **kw))
       p = robot.pd_motion(m, substeps=int(round(1 / 30 / dt)))
-      row = dict(timestep=dt, loop_timeconst=tc, model=name, to_truth_mm=1e3 * float(np.abs(p - truth).max()),
+      gap = float(np.abs(p - truth).max())
+      row = dict(timestep=dt, loop_timeconst=tc, integrator=integrator, model=name,
+                 stable=bool(np.isfinite(p).all() and gap < UNSTABLE_M), to_truth_mm=1e3 * gap,
                  to_shipped_mm=1e3 * float(np.abs(p - shipped).max()), pelvis_z_end=float(p[-1, 2]))
       rows.append(row)
-      print(f"  1/{round(1 / dt):<5} {tc:8.4f} {name:>8} {row['to_truth_mm']:12.2f} {row['to_shipped_mm']:14.2f} "
-            f"{row['pelvis_z_end']:13.4f}", flush=True)
+      if not row["stable"]:
+        print(f"  1/{round(1 / dt):<5} {tc:8.4f} {integrator:>12} {name:>8}  unstable (blew up)", flush=True)
+        continue
+      print(f"  1/{round(1 / dt):<5} {tc:8.4f} {integrator:>12} {name:>8} {row['to_truth_mm']:12.2f} "
+            f"{row['to_shipped_mm']:14.2f} {row['pelvis_z_end']:13.4f}", flush=True)
   print(f"stiff-loop truth: pelvis z at the end {truth[-1, 2]:.4f} m")
   if args.json:
     with open(args.json, "w", encoding="utf-8") as f:

@@ -87,6 +87,7 @@ def test_contact_pairs_only(model):
     (lambda: scene.SceneConfig(cone="round"), "scene.cone must be one of"),
     (lambda: scene.SceneConfig(plantar_linkage="open"), "scene.plantar_linkage must be one of"),
     (lambda: scene.SceneConfig(achilles_rod="spring"), "scene.achilles_rod must be one of"),
+    (lambda: scene.SceneConfig(integrator="rk4"), r"scene.integrator must be one of \['euler', 'implicitfast'\], got 'rk4'"),
 ])
 def test_scene_config_errors_name_the_key(make, message):
   with pytest.raises(ValueError, match=message):

@@ -211,14 +211,15 @@ def test_programs_share_one_traced_mjx_step(env, batched):
 _STEP = base._mjx_step  # pylint: disable=protected-access
 
 
-def _pd_motion_mjx_and_c(m: mujoco.MjModel, periods: int = 15, substeps: int = 16):
+def _pd_motion_mjx_and_c(m: mujoco.MjModel, periods: int = 15, substeps: int = 16, amp: float = 0.2):
   """0.5 s of the PD motion from the held home pose in MJX and in C MuJoCo
   side by side: qpos after each control period, (periods, nq) each."""
   d = robot.home_hold(m)
   mx, dx = mjx.put_model(m), mjx.put_data(m, d)
   mj, cq = [], []
+  lo, hi = m.actuator_ctrlrange.T
   for k in range(periods):
-    d.ctrl[:] = robot.NEUTRAL_MOTORS + _actions(k)
+    d.ctrl[:] = np.clip(robot.NEUTRAL_MOTORS + _actions(k, amp=amp), lo, hi)
     dx = dx.replace(ctrl=jnp.asarray(d.ctrl, jnp.float32))
     for _ in range(substeps):
       dx = _STEP(mx, dx)
@@ -311,6 +312,26 @@ def test_reduced_model_runs_in_mjx_as_in_c_mujoco(step):
   err = float(np.abs(mj[:, :3] - cq[:, :3]).max())
   assert m.nv == 22 and cq[-1, 2] > 0.9
   assert err < 3e-3, f"MJX drifted {err * 1e3:.2f} mm from C MuJoCo"
+
+
+def test_implicitfast_matches_c_mujoco_only_while_no_motor_saturates():
+  """``scene.integrator: implicitfast`` (not used by any config;
+  docs/model.md, "Beyond 1/240 s, and the implicitfast integrator"). C MuJoCo leaves a motor
+  whose force is clamped at its limit out of the implicit velocity
+  derivative; MJX 3.17 keeps every servo's damping in it. So the two agree
+  while no motor saturates (the PD motion of the other tests, reduced model
+  at 1/240 s: within 1 mm over 0.5 s, measured 0.020 mm) and part once
+  motors saturate (targets 3x as far, the robot sinks to 0.48 m: more than
+  1 mm, measured 14.6 mm, where Euler stays within 0.038 mm).
+  If the second assertion fails, MJX has caught up: update the docs."""
+  m = scene.make_model(scene.SceneConfig(cone="elliptic", with_ball=False, integrator="implicitfast",
+                                         **scene.REDUCED))
+  assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+  gaps = {}
+  for amp in (0.2, 0.6):
+    mj, cq = _pd_motion_mjx_and_c(m, substeps=8, amp=amp)
+    gaps[amp] = 1e3 * float(np.abs(mj[:, :3] - cq[:, :3]).max())
+  assert gaps[0.2] < 1.0 and gaps[0.6] > 1.0, gaps
 
 
 def test_kinematic_ball_moves_and_touches_like_a_free_one_without_rolling_friction():
