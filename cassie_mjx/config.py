@@ -7,10 +7,14 @@ value ranges in ``__post_init__`` (raising ``ValueError``), which is reported
 with the key path too.
 
 A dataclass with a ``PRESETS`` class attribute ({name: {field: value}})
-also takes a ``preset: NAME`` key: the preset's values fill in the fields,
-and the keys stated beside it win (``scene: {preset: reduced, timestep:
-0.002}``). The built dataclass holds the values, not the name, so a
-resolved config written back (``to_dict``) states every field.
+also takes a ``preset: NAME`` key. In a YAML mapping the preset's values
+fill in the fields and the keys stated beside it win (``scene: {preset:
+reduced, timestep: 0.002}``). On the command line (:func:`apply_overrides`)
+``--set env.core.scene.preset=reduced`` writes the preset's fields at that
+point of the ``--set`` list, over what the file states, so it also changes
+a resumed run, whose recorded config states every field; later ``--set``s
+win. The built dataclass holds the values, not the name, so a resolved
+config written back (``to_dict``) states every field.
 """
 
 from __future__ import annotations
@@ -98,6 +102,20 @@ def _convert(tp, value, path: str):
 
 
 PRESET_KEY = "preset"
+# {the key a preset-taking dataclass sits under in a config: its PRESETS};
+# filled by the modules that define them (scene.py: "scene").
+_PRESETS_BY_KEY: dict[str, Mapping[str, Mapping[str, Any]]] = {}
+
+
+def register_presets(key: str, presets: Mapping[str, Mapping[str, Any]]) -> None:
+  """Lets ``--set ....KEY.preset=NAME`` expand ``presets[NAME]`` (:func:`apply_overrides`)."""
+  _PRESETS_BY_KEY[key] = presets
+
+
+def _presets_under(key: str):
+  if not _PRESETS_BY_KEY:
+    import cassie_mjx.scene  # noqa: F401  pylint: disable=import-outside-toplevel  (registers "scene")
+  return _PRESETS_BY_KEY.get(key)
 
 
 def expand_preset(cls, data: Mapping[str, Any], path: str = "") -> dict:
@@ -202,7 +220,9 @@ def load_yaml(path: str | pathlib.Path, _seen: tuple = ()) -> dict:
 
 
 def apply_overrides(data: dict, overrides: list[str]) -> dict:
-  """Applies ``key.sub=value`` overrides (values parsed as YAML scalars)."""
+  """Applies ``key.sub=value`` overrides (values parsed as YAML scalars).
+  ``....scene.preset=NAME`` writes that preset's fields into the mapping,
+  replacing the values there (see the module doc)."""
   data = dict(data)
   for item in overrides:
     if "=" not in item:
@@ -216,5 +236,12 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
       child = dict(child) if isinstance(child, dict) else {}
       node[p] = child
       node = child
-    node[parts[-1]] = value
+    presets = _presets_under(parts[-2]) if parts[-1] == PRESET_KEY and len(parts) > 1 else None
+    if presets is None:
+      node[parts[-1]] = value
+      continue
+    if not isinstance(value, str) or value not in presets:
+      raise ConfigError(f"--set {key.strip()}: expected one of {sorted(presets)}, got {value!r}")
+    node.pop(PRESET_KEY, None)
+    node.update(presets[value])
   return data

@@ -36,6 +36,7 @@ import typing
 import mujoco
 import numpy as np
 
+from cassie_mjx import config
 from cassie_mjx.model import build_cassie
 
 CASSIE_XML = pathlib.Path(__file__).resolve().parent / "assets" / "cassie.xml"
@@ -107,12 +108,14 @@ REDUCED = {"plantar_linkage": "lumped", "achilles_rod": "distance",
 class SceneConfig:
   """Physics options of the scene (defaults measured, see docs/model.md).
 
-  ``preset: NAME`` in a config (or ``--scene preset=NAME``) fills in the
-  fields of ``PRESETS[NAME]``; keys stated beside it win
-  (``cassie_mjx.config``). ``full`` is the defaults, the full model the
-  shipped policies run on; ``reduced`` is :data:`REDUCED`.
+  ``preset: NAME`` in a config fills in the fields of ``PRESETS[NAME]``,
+  and keys stated beside it win; ``--set ....scene.preset=NAME`` (and
+  ``--scene preset=NAME``) writes them over what a file states, later
+  items winning (``cassie_mjx.config``). ``reduced`` is :data:`REDUCED`;
+  ``full`` sets the same fields back to their defaults, the full model at
+  1/480 s that the shipped policies run on.
   """
-  PRESETS: typing.ClassVar[dict[str, dict]] = {"full": {}, "reduced": REDUCED}
+  PRESETS: typing.ClassVar[dict[str, dict]] = {}  # filled below the class
 
   timestep: float = 1.0 / 480.0
   iterations: int = 4
@@ -198,23 +201,27 @@ class SceneConfig:
       raise ValueError(f"scene.achilles_rod must be one of {list(ACHILLES_RODS)}, got {self.achilles_rod!r}")
 
 
+SceneConfig.PRESETS.update(
+    full={k: SceneConfig.__dataclass_fields__[k].default for k in REDUCED}, reduced=REDUCED)
+config.register_presets("scene", SceneConfig.PRESETS)
+
+
 def parse_overrides(items, flag: str = "--scene") -> dict:
   """Command-line ``KEY=VALUE`` items as SceneConfig fields, parsed and
   checked as ``train.py --set`` values are (``cassie_mjx.config``: YAML
   scalars, the field's type, SceneConfig's own range checks). Returns
-  {field: value}, a ``preset=NAME`` item expanded into its fields (the
-  other items win); raises ``config.ConfigError`` naming the bad item."""
-  from cassie_mjx import config  # pylint: disable=import-outside-toplevel
+  {field: value}, a ``preset=NAME`` item expanded into its fields where it
+  stands (later items win); raises ``config.ConfigError`` naming the bad
+  item."""
   for item in items:
     if "=" not in item:
       raise config.ConfigError(f"{flag} {item!r}: expected KEY=VALUE")
-  data = config.apply_overrides({}, list(items))
   try:
+    data = config.apply_overrides({}, ["scene." + item for item in items]).get("scene", {})
     cfg = config.from_dict(SceneConfig, data, "scene")
-    keys = config.expand_preset(SceneConfig, data, "scene")
   except config.ConfigError as e:
-    raise config.ConfigError(f"{flag}: {e}") from None
-  return {k: getattr(cfg, k) for k in keys}
+    raise config.ConfigError(f"{flag}: {e}".replace("--set scene.", "scene.")) from None
+  return {k: getattr(cfg, k) for k in data}
 
 
 def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:

@@ -121,6 +121,20 @@ def test_scene_preset_fills_fields_and_stated_keys_win(tmp_path):
     config.from_dict(pd_stand.PDStandConfig, {"core": {"scene": {"preset": "fast"}}})
   with pytest.raises(config.ConfigError, match=r"--scene: scene.preset: expected one of"):
     scene.parse_overrides(["preset=[1]"])
+  # On the command line a preset writes its fields where it stands, over
+  # what the file states: a resumed run's recorded config states every field.
+  recorded = {"core": {"scene": config.to_dict(scene.SceneConfig())}}
+  resumed = config.apply_overrides(recorded, ["core.scene.preset=reduced"])
+  assert config.from_dict(pd_stand.PDStandConfig, resumed).core.scene == reduced
+  back = config.apply_overrides(resumed, ["core.scene.preset=full"])
+  assert config.from_dict(pd_stand.PDStandConfig, back).core.scene == scene.SceneConfig()
+  later = config.apply_overrides(recorded, ["core.scene.timestep=0.002", "core.scene.preset=reduced",
+                                            "core.scene.loop_timeconst=0.01"])
+  assert (later["core"]["scene"]["timestep"], later["core"]["scene"]["loop_timeconst"]) == (1 / 240, 0.01)
+  assert scene.parse_overrides(["timestep=0.002", "preset=reduced"])["timestep"] == 1 / 240
+  assert recorded["core"]["scene"]["timestep"] == 1 / 480  # the caller's mapping is not changed
+  with pytest.raises(config.ConfigError, match=r"--set core.scene.preset: expected one of \['full', 'reduced'\], got 'x'"):
+    config.apply_overrides(recorded, ["core.scene.preset=x"])
   # Dataclasses without presets refuse the key like any unknown one.
   with pytest.raises(config.ConfigError, match=r"unknown key core.preset"):
     config.from_dict(pd_stand.PDStandConfig, {"core": {"preset": "reduced"}})
