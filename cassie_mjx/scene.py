@@ -95,13 +95,14 @@ CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCon
 INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
 
 
-# The reduced model at twice the timestep (docs/model.md, "A reduced model",
-# "A larger timestep"): π_L's training physics since session 25, with
-# ``cone: elliptic``, ``ls_iterations: 4`` and ``with_ball: false`` beside it
-# in configs/low_level.yaml. 22 instead of 32 degrees of freedom and 8
-# physics steps a 30 Hz control period instead of 16.
-REDUCED = {"plantar_linkage": "lumped", "achilles_rod": "distance",
-           "timestep": 1.0 / 240.0, "loop_timeconst": 0.0084}
+# The reduced model: both loops' passive bodies folded away, 22 instead of
+# 32 degrees of freedom (docs/model.md, "A reduced model").
+REDUCTIONS = {"plantar_linkage": "lumped", "achilles_rod": "distance"}
+# The reduced model at twice the timestep (docs/model.md, "A larger
+# timestep"): π_L's training physics since session 25, with ``cone:
+# elliptic``, ``ls_iterations: 4`` and ``with_ball: false`` beside it in
+# configs/low_level.yaml; 8 physics steps a 30 Hz control period instead of 16.
+REDUCED = {**REDUCTIONS, "timestep": 1.0 / 240.0, "loop_timeconst": 0.0084}
 
 
 @dataclasses.dataclass(frozen=True)

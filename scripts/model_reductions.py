@@ -24,7 +24,6 @@ import numpy as np
 
 from cassie_mjx import robot, scene
 
-REDUCED = dict(plantar_linkage="lumped", achilles_rod="distance")
 # (timestep, loop time constant, integrator); the last rows since session 26
 STEPS = ((1 / 480, 0.005, "euler"), (1 / 480, 0.0084, "euler"), (1 / 360, 0.0084, "euler"),
          (1 / 240, 0.0084, "euler"), (1 / 240, 0.012, "euler"), (1 / 240, 0.0084, "implicitfast"),
@@ -44,7 +43,7 @@ def main(argv=None):
   print(f"{'timestep':>9} {'loop tc':>8} {'integrator':>12} {'model':>8} {'to truth mm':>12} {'to shipped mm':>14} "
         f"{'pelvis z end':>13}")
   for dt, tc, integrator in STEPS:
-    for name, kw in (("full", {}), ("reduced", REDUCED)):
+    for name, kw in (("full", {}), ("reduced", scene.REDUCTIONS)):
       m = scene.make_model(scene.SceneConfig(with_ball=False, timestep=dt, loop_timeconst=tc, integrator=integrator,
                                              **kw))
       p = robot.pd_motion(m, substeps=int(round(1 / 30 / dt)))

@@ -305,7 +305,7 @@ def test_low_level_physics_own_runs_pi_low_on_the_dodging_scene(pi_low, tmp_path
   shutil.copytree(pi_low, pol)
   (pol / "task.yaml").write_text(yaml.safe_dump(
       {"task": "low_level", "env": {"core": {"scene": {"cone": "elliptic", "kp": [300.0, 200, 200, 500, 20]}}}}))
-  reduced = {"plantar_linkage": "lumped", "achilles_rod": "distance", "timestep": 1 / 240, "loop_timeconst": 0.0084}
+  reduced = dict(scene.REDUCED)
   with pytest.raises(ValueError, match="low_level.core: .* or env.low_level_physics=own"):
     config.from_dict(dodge.DodgeConfig, {"low_level_policy": str(pol), "low_level": {"core": {"scene": reduced}}})
   cfg = config.from_dict(dodge.DodgeConfig, {"low_level_policy": str(pol), "low_level_physics": "own",

@@ -314,7 +314,7 @@ def test_low_level_env_without_the_ball_resets_to_the_same_robot_state(placed_re
   del placed_ref  # built once for the module: the leaning reference both envs use
   jump = reference.JumpConfig(foot_placement=1.0)
   scenes = (scene.SceneConfig(), scene.SceneConfig(with_ball=False),
-            scene.SceneConfig(with_ball=False, plantar_linkage="lumped", achilles_rod="distance"))
+            scene.SceneConfig(with_ball=False, **scene.REDUCTIONS))
   envs = [low_level.LowLevel(low_level.LowLevelConfig(start_mid_hop=1.0, jump=jump, core=base.CoreConfig(scene=sc)))
           for sc in scenes]
   keys = jax.random.split(jax.random.PRNGKey(3), 4)

@@ -182,13 +182,12 @@ def test_kinematic_ball_is_a_mocap_body_without_degrees_of_freedom():
     scene.BallConfig(friction=(0.8, 0.005, 0.0), kinematic="yes")
 
 
-REDUCTIONS = dict(plantar_linkage="lumped", achilles_rod="distance")
 
 
 @pytest.mark.parametrize("kw, removed_dofs, neq, ntendon", [
     (dict(plantar_linkage="lumped"), 4, 2, 0),
     (dict(achilles_rod="distance"), 6, 4, 2),
-    (REDUCTIONS, 10, 2, 2),
+    (scene.REDUCTIONS, 10, 2, 2),
 ])
 def test_reduced_models_keep_the_home_pose_and_the_mass(kw, removed_dofs, neq, ntendon):
   """The model reductions (docs/model.md, "A reduced model") take degrees
@@ -248,7 +247,7 @@ def test_achilles_rod_as_a_distance_keeps_the_rod_length_at_home():
 
 
 def test_state_index_names_a_missing_joint():
-  red = scene.make_model(scene.SceneConfig(with_ball=False, **REDUCTIONS))
+  red = scene.make_model(scene.SceneConfig(with_ball=False, **scene.REDUCTIONS))
   full = scene.make_model(scene.SceneConfig())
   with pytest.raises(ValueError, match="joint 'left_achilles_rod' of the target model is not in the source model"):
     robot.state_index(red, full)

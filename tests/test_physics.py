@@ -275,7 +275,6 @@ def test_scene_without_the_ball_moves_cassie_as_the_scene_with_it():
   assert np.abs(mjx_b - mjx_n).max() < 1e-2, np.abs(mjx_b - mjx_n).max()
 
 
-REDUCTIONS = dict(plantar_linkage="lumped", achilles_rod="distance")
 
 
 def test_achilles_rod_as_a_distance_is_nearer_a_stiff_rod_than_the_soft_loop():
@@ -290,7 +289,7 @@ def test_achilles_rod_as_a_distance_is_nearer_a_stiff_rod_than_the_soft_loop():
   sc = scene.SceneConfig(with_ball=False)
   truth = robot.pd_motion(scene.stiff_loop_model(sc), substeps=16 * scene.STIFF_LOOP_SUBSTEPS)
   gap = {}
-  for name, kw in (("full", {}), ("lumped", dict(plantar_linkage="lumped")), ("reduced", REDUCTIONS)):
+  for name, kw in (("full", {}), ("lumped", dict(plantar_linkage="lumped")), ("reduced", scene.REDUCTIONS)):
     gap[name] = robot.pd_motion(scene.make_model(dataclasses.replace(sc, **kw)))
   off = {name: 1e3 * np.abs(p - truth).max() for name, p in gap.items()}
   assert off["full"] > 20 and off["reduced"] < 8, off
@@ -307,7 +306,7 @@ def test_reduced_model_runs_in_mjx_as_in_c_mujoco(step):
   shipped timestep and at twice it (8 physics steps a control period,
   the loop's time constant at 2 x the step; docs/model.md, "A larger
   timestep"). Measured: 1.6 mm and 0.015 mm."""
-  m = scene.make_model(scene.SceneConfig(cone="elliptic", with_ball=False, **REDUCTIONS, **step))
+  m = scene.make_model(scene.SceneConfig(cone="elliptic", with_ball=False, **scene.REDUCTIONS, **step))
   mj, cq = _pd_motion_mjx_and_c(m, substeps=int(round(1 / 30 / m.opt.timestep)))
   err = float(np.abs(mj[:, :3] - cq[:, :3]).max())
   assert m.nv == 22 and cq[-1, 2] > 0.9
