@@ -27,6 +27,25 @@ inverse kinematics of Cassie's leg with MuJoCo for the motor angles.
   between the two in flight; the offsets per m/s are scaled by g. The IK is
   solved at +-1 m/s along x and along y, and the env interpolates the motor
   angles piecewise linearly in (vx, vy) (``JumpReference.motor_delta``).
+* How ``s(t)`` rises and falls (``jump.launch``). ``ramp`` (the default, the
+  shipped π_L's): 0 through the crouch, a cosine from 0 to 1 during
+  push-off, a cosine down to ``landing_speed_fraction`` during absorption and
+  to 0 during recovery. That is kinematics only: an upright Cassie whose
+  feet stay planted can only accelerate its pelvis sideways by putting its
+  centre of pressure behind it, and at 1 m/s the ramp needs the centre of
+  pressure 0.31 m behind the foot, where the foot reaches 0.08 m
+  (``launch_cop``, docs/low_level.md, session 27). ``pendulum``: the pelvis
+  moves as a point mass on massless legs over planted feet (the linear
+  inverted pendulum with the height profile above, ``x'' = (x - p)(z'' + g)
+  / (z - h)``). At launch the centre of pressure ``p`` sits a fixed
+  distance behind the foot site from the start of the crouch on, chosen so
+  that the pelvis leaves the floor at the commanded velocity; at landing the
+  feet touch down ahead of the pelvis, the centre of pressure stays ahead
+  of the foot site through absorption and moves back under it during
+  recovery, both chosen so that the pelvis comes to rest over the feet
+  when recovery ends. The
+  centres of pressure per m/s are ``JumpReference.launch_cop`` and
+  ``landing_cop``.
 
 Everything is computed once, in numpy, into fixed-size arrays that the
 jitted env indexes by phase (``JumpReference``).
@@ -43,6 +62,8 @@ import numpy as np
 from cassie_mjx import robot
 
 G = 9.81
+LAUNCHES = ("ramp", "pendulum")  # JumpConfig.launch
+FOOT_HALF_LENGTH = 0.08  # m: the sole capsule reaches this far either side of the foot site (cassie.xml)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,11 +86,17 @@ class JumpConfig:
   # Gain on the planted-foot offsets of a moving hop (module docstring):
   # 0 = feet under the hips whatever the command, 1 = feet planted in stance.
   foot_placement: float = 0.0
+  # How the reference pelvis speeds up and slows down (module docstring):
+  # "ramp" (kinematic cosines) or "pendulum" (a linear inverted pendulum over
+  # the planted feet, with the centre of pressure inside the foot).
+  launch: str = "ramp"
 
   def __post_init__(self):
     for f in dataclasses.fields(self):
-      if f.name != "foot_placement" and getattr(self, f.name) <= 0:
+      if f.name not in ("foot_placement", "launch") and getattr(self, f.name) <= 0:
         raise ValueError(f"jump.{f.name} must be > 0, got {getattr(self, f.name)}")
+    if self.launch not in LAUNCHES:
+      raise ValueError(f"jump.launch must be one of {list(LAUNCHES)}, got {self.launch!r}")
     if not 0 <= self.foot_placement <= 1.5:
       raise ValueError(f"jump.foot_placement must be in [0, 1.5], got {self.foot_placement}")
     if not self.crouch_height < self.stand_height:
@@ -98,6 +125,13 @@ class JumpReference:
   stand_qpos: np.ndarray  # (nq,) standing pose
   stand_height: float
   flight: tuple[int, int]  # [first, last] flight step
+  # Centre of pressure per m/s of command, ahead of the foot site (m), that
+  # the pelvis motion needs with the feet planted and the pelvis upright:
+  # (n_launch,) over the crouch and push-off (from standing to take-off),
+  # (n_landing,) from touchdown to the end of recovery. Computed for either
+  # ``launch``; the foot reaches ``FOOT_HALF_LENGTH``.
+  launch_cop: np.ndarray
+  landing_cop: np.ndarray
   motor_qpos: np.ndarray  # (10,) qpos addresses of the motor joints (robot.Layout.motor_qpos)
 
   # The motor references are the motor joints of the poses: one source.
@@ -269,45 +303,130 @@ class LegIK:
     return q
 
 
-def _profiles(cfg: JumpConfig):
+def _segments(cfg: JumpConfig):
+  """The pelvis height profile as (steps, height(tau)) segments, tau in [0, 1]
+  over each: crouch, push-off, flight, absorption, recovery."""
   dt = cfg.ctrl_dt
   steps = lambda T: max(1, int(round(T / dt)))
-  nc, npush, nf, na, nr = (steps(cfg.crouch_time), steps(cfg.push_time), steps(cfg.flight_time),
-                           steps(cfg.absorb_time), steps(cfg.recover_time))
+  nf = steps(cfg.flight_time)
   Tf = nf * dt
   vz0 = G * Tf / 2.0
-  z, vz, s, fz, stance = [], [], [], [], []
-  for i in range(nc):
-    tau = (i + 1) / nc
-    z.append(cfg.stand_height - (cfg.stand_height - cfg.crouch_height) * _smooth(tau))
-    s.append(0.0); fz.append(0.0); stance.append(1.0)
-  Tp = npush * dt
-  for i in range(npush):
-    tau = (i + 1) / npush
-    z.append(_hermite(cfg.crouch_height, 0.0, cfg.takeoff_height, vz0, Tp, tau))
-    s.append(_smooth(tau)); fz.append(0.0); stance.append(1.0)
-  first_flight = len(z)
-  for i in range(nf):
-    t = (i + 1) * dt
-    z.append(cfg.takeoff_height + vz0 * t - 0.5 * G * t * t)
-    s.append(1.0)
-    fz.append(cfg.foot_peak * np.sin(np.pi * (i + 1) / (nf + 1)))
-    stance.append(0.0)
-  last_flight = len(z) - 1
-  Ta = na * dt
-  for i in range(na):
-    tau = (i + 1) / na
-    z.append(_hermite(cfg.takeoff_height, -vz0, cfg.crouch_height, 0.0, Ta, tau))
-    s.append(1.0 - (1.0 - cfg.landing_speed_fraction) * _smooth(tau)); fz.append(0.0); stance.append(1.0)
-  for i in range(nr):
-    tau = (i + 1) / nr
-    z.append(cfg.crouch_height + (cfg.stand_height - cfg.crouch_height) * _smooth(tau))
-    s.append(cfg.landing_speed_fraction * (1.0 - _smooth(tau))); fz.append(0.0); stance.append(1.0)
+  np_, na = steps(cfg.push_time), steps(cfg.absorb_time)
+  drop = cfg.stand_height - cfg.crouch_height
+  return [
+      (steps(cfg.crouch_time), lambda tau: cfg.stand_height - drop * _smooth(tau)),
+      (np_, lambda tau: _hermite(cfg.crouch_height, 0.0, cfg.takeoff_height, vz0, np_ * dt, tau)),
+      (nf, lambda tau: cfg.takeoff_height + vz0 * tau * Tf - 0.5 * G * (tau * Tf) ** 2),
+      (na, lambda tau: _hermite(cfg.takeoff_height, -vz0, cfg.crouch_height, 0.0, na * dt, tau)),
+      (steps(cfg.recover_time), lambda tau: cfg.crouch_height + drop * _smooth(tau)),
+  ]
+
+
+def _pendulum(segs, dt, x0, v0, cop, substeps: int = 64):
+  """Linear inverted pendulum over the floor, ``x'' = (x - cop(t)) (z'' + g) / z``,
+  with the height ``z(t)`` of ``segs`` (consecutive segments); RK4.
+  Returns (x, v) at the end of every control step."""
+  def z_and_zdd(t):
+    # Height and its second difference inside the segment that holds t.
+    for n, f in segs:
+      T = n * dt
+      if t <= T:
+        break
+      t -= T
+    t = min(t, T)
+    eps = 1e-4 * T
+    a, b = max(t - eps, 0.0), min(t + eps, T)
+    m = 0.5 * (a + b)
+    return f(t / T), (f(a / T) - 2 * f(m / T) + f(b / T)) / (0.5 * (b - a)) ** 2
+
+  def acc(t, x):
+    z, zdd = z_and_zdd(t)
+    return (x - cop(t)) * (zdd + G) / z
+
+  n_steps = sum(n for n, _ in segs)
+  h = dt / substeps
+  x, v, t = float(x0), float(v0), 0.0
+  xs, vs = [], []
+  for _ in range(n_steps):
+    for _ in range(substeps):
+      k1x, k1v = v, acc(t, x)
+      k2x, k2v = v + 0.5 * h * k1v, acc(t + 0.5 * h, x + 0.5 * h * k1x)
+      k3x, k3v = v + 0.5 * h * k2v, acc(t + 0.5 * h, x + 0.5 * h * k2x)
+      k4x, k4v = v + h * k3v, acc(t + h, x + h * k3x)
+      x += h / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
+      v += h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+      t += h
+    xs.append(x); vs.append(v)
+  return np.array(xs), np.array(vs)
+
+
+def _pendulum_speed(cfg: JumpConfig, segs):
+  """``s(t)`` and ``travel`` (per m/s) of ``launch: pendulum`` for the crouch +
+  push-off and for absorption + recovery, and the two centres of pressure
+  (per m/s, ahead of the foot site): ``-delta`` from the start of the crouch
+  to take-off, ``p0`` through absorption and back to 0 during recovery."""
+  dt = cfg.ctrl_dt
+  launch, landing = segs[:2], segs[3:]
+  # Launch from rest over the foot site: linear in delta, so solve at delta = 1.
+  x1, v1 = _pendulum(launch, dt, 0.0, 0.0, lambda t: -1.0)
+  delta = 1.0 / v1[-1]
+  # Landing at 1 m/s with the feet d ahead, the centre of pressure p0 ahead
+  # of the foot site through absorption, then linearly back under it by the
+  # end of recovery: x(T) = v(T) = 0 (at rest over the feet) fixes (d, p0).
+  Ta, T = landing[0][0] * dt, sum(n for n, _ in landing) * dt
+  shape = lambda t: 1.0 if t < Ta else (T - t) / (T - Ta)
+  basis = [_pendulum(landing, dt, x0, v0, (lambda t, c=c: c * shape(t)))
+           for x0, v0, c in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))]
+  end = np.array([[b[0][-1], b[1][-1]] for b in basis])  # rows: x0, v0, cop
+  d, p0 = np.linalg.solve(np.stack([-end[0], end[2]], axis=1), -end[1])
+  xl = -d * basis[0][0] + basis[1][0] + p0 * basis[2][0]
+  vl = -d * basis[0][1] + basis[1][1] + p0 * basis[2][1]
+  return (v1 * delta, x1 * delta), (vl, xl + d), (-delta, p0)
+
+
+def _cop_needed(x, z, dt):
+  """Centre of pressure (ahead of the planted foot at x = 0) that moves an
+  upright point-mass pelvis along the sampled ``x(t), z(t)``."""
+  xdd = np.gradient(np.gradient(x, dt), dt)
+  zdd = np.gradient(np.gradient(z, dt), dt)
+  return x - xdd * z / (zdd + G)
+
+
+def _profiles(cfg: JumpConfig):
+  dt = cfg.ctrl_dt
+  segs = _segments(cfg)
+  (nc, _), (npush, _), (nf, _), (na, _), (nr, _) = segs
+  z, s, fz, stance = [], [], [], []
+  for k, (n, f) in enumerate(segs):
+    for i in range(n):
+      z.append(f((i + 1) / n))
+      stance.append(0.0 if k == 2 else 1.0)
+      fz.append(cfg.foot_peak * np.sin(np.pi * (i + 1) / (n + 1)) if k == 2 else 0.0)
+  first_flight, last_flight = nc + npush, nc + npush + nf - 1
+  if cfg.launch == "ramp":
+    s = ([0.0] * nc + [_smooth((i + 1) / npush) for i in range(npush)] + [1.0] * nf
+         + [1.0 - (1.0 - cfg.landing_speed_fraction) * _smooth((i + 1) / na) for i in range(na)]
+         + [cfg.landing_speed_fraction * (1.0 - _smooth((i + 1) / nr)) for i in range(nr)])
+    s = np.array(s)
+    travel = np.cumsum(s) * dt
+  else:
+    (s_up, x_up), (s_down, x_down), _ = _pendulum_speed(cfg, segs)
+    take = x_up[-1]
+    x_fl = take + dt * np.arange(1, nf + 1)
+    s = np.concatenate([s_up, np.ones(nf), s_down])
+    travel = np.concatenate([x_up, x_fl, x_fl[-1] + x_down])
   z = np.array(z)
   vz = np.gradient(z, dt)
-  s = np.array(s)
-  travel = np.cumsum(s) * dt
-  return z, vz, s, travel, np.array(fz), np.array(stance), (first_flight, last_flight)
+  # The centre of pressure each motion needs (feet planted at the origin
+  # until take-off, at the hop's end point from touchdown on).
+  up = slice(0, first_flight)
+  launch_cop = _cop_needed(np.concatenate([[0.0], travel[up]]),
+                           np.concatenate([[cfg.stand_height], z[up]]), dt)[1:]
+  down = slice(last_flight, len(z))
+  landing_cop = _cop_needed(np.concatenate([travel[down], [travel[-1]]]) - travel[-1],
+                            np.concatenate([z[down], [cfg.stand_height]]), dt)[1:-1]
+  return (z, vz, s, travel, np.array(fz), np.array(stance), (first_flight, last_flight),
+          (launch_cop, landing_cop))
 
 
 FOOT_SITE_REST = 0.02  # foot-site height above the floor with the sole on it
@@ -344,7 +463,7 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
   """Builds the hop reference (cached per config)."""
   del model_key
   ik = LegIK(reference_model())
-  z, vz, s, travel, fz, stance, flight = _profiles(cfg)
+  z, vz, s, travel, fz, stance, flight, (launch_cop, landing_cop) = _profiles(cfg)
   hw = cfg.stance_half_width
   poses, sols, x0 = [], [], None
   for zi, fi in zip(z, fz):
@@ -370,5 +489,6 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
     mujoco.mj_differentiatePos(model, vel[i], (b - a) * cfg.ctrl_dt, poses[a], poses[b])
   return JumpReference(pelvis_z=z, pelvis_vz=vz, speed=s, travel=travel, foot_z=FOOT_SITE_REST + fz,
                        stance=stance, foot_offset=offset, qpos_delta=qdelta,
+                       launch_cop=launch_cop, landing_cop=landing_cop,
                        qpos=poses, qvel=vel, stand_qpos=ik.qpos_for(sol, cfg.stand_height),
                        stand_height=cfg.stand_height, flight=flight, motor_qpos=np.asarray(ik.lay.motor_qpos))

@@ -53,6 +53,8 @@ def test_jump_config_validation():
     reference.JumpConfig(flight_time=0.0)
   with pytest.raises(ValueError, match=r"jump.foot_placement must be in \[0, 1.5\], got -0.1"):
     reference.JumpConfig(foot_placement=-0.1)
+  with pytest.raises(ValueError, match=r"jump.launch must be one of \['ramp', 'pendulum'\], got 'lip'"):
+    reference.JumpConfig(launch="lip")
 
 
 def test_default_reference_has_no_velocity_lean(ref):
@@ -87,6 +89,67 @@ def test_foot_placement_keeps_the_feet_planted_in_stance(placed_ref):
         want = np.array([0.0, y0, -(ref.pelvis_z[t] - ref.foot_z[t])])
         want[ax] += sign * ref.foot_offset[t]
         np.testing.assert_allclose(foot, want, atol=2e-3, err_msg=f"{side} foot, row {t}, command {d}")
+
+
+def test_ramp_launch_needs_a_centre_of_pressure_beyond_the_foot(placed_ref):
+  """The kinematic ramp (the shipped π_L's reference) starts the pelvis
+  moving only at push-off: at 1 m/s an upright pelvis over planted feet
+  would need its centre of pressure about 0.3 m behind the foot site, four
+  times as far as the sole reaches (docs/low_level.md, session 27)."""
+  assert placed_ref.launch_cop.min() < -3 * reference.FOOT_HALF_LENGTH
+  assert placed_ref.landing_cop.max() > 2 * reference.FOOT_HALF_LENGTH
+  assert not placed_ref.launch_cop[:6].any()  # no motion, no shift, in the first crouch steps
+
+
+@pytest.fixture(scope="module")
+def pendulum_ref():
+  return reference.make_jump_reference(reference.JumpConfig(foot_placement=1.0, launch="pendulum"))
+
+
+def test_pendulum_launch_is_a_pendulum_over_planted_feet(pendulum_ref, placed_ref):
+  """launch: pendulum. The pelvis starts moving with the crouch and leaves
+  the floor at the commanded speed, and lands and comes to rest over its
+  planted feet. Inverse dynamics of the sampled motion (``launch_cop``,
+  ``landing_cop``) recovers the centre of pressure the forward pendulum was
+  solved with: constant through the launch, inside the sole; ahead of the
+  foot through absorption and back under it by the end."""
+  ref = pendulum_ref
+  first, last = ref.flight
+  assert ref.n == placed_ref.n and ref.flight == placed_ref.flight
+  np.testing.assert_allclose(ref.pelvis_z, placed_ref.pelvis_z)  # same heights
+  s = ref.speed
+  assert 0 < s[0] < 0.05 and np.all(np.diff(s[:first]) > 0) and s[first - 1] == pytest.approx(1.0)
+  np.testing.assert_allclose(s[first:last + 1], 1.0)
+  assert np.all(np.diff(s[last:]) < 1e-9) and abs(s[-1]) < 0.01
+  np.testing.assert_allclose(np.diff(ref.travel[first - 1:last + 1]), 1 / 30)  # flight at 1 m/s
+  _, _, (delta, p0) = reference._pendulum_speed(reference.JumpConfig(), reference._segments(reference.JumpConfig()))  # pylint: disable=protected-access
+  assert -reference.FOOT_HALF_LENGTH < delta < -0.06
+  np.testing.assert_allclose(ref.launch_cop[1:-2], delta, atol=3e-3)
+  assert np.all(np.abs(ref.launch_cop) < reference.FOOT_HALF_LENGTH)
+  np.testing.assert_allclose(ref.landing_cop[1:5], p0, atol=3e-3)
+  assert abs(ref.landing_cop[-1]) < 5e-3
+  # Planted feet: behind the hip at take-off, ahead of it at touchdown.
+  np.testing.assert_allclose((ref.travel + ref.foot_offset)[:first], 0.0, atol=1e-9)
+  np.testing.assert_allclose((ref.travel + ref.foot_offset)[last + 1:], ref.travel[-1], atol=1e-9)
+  # A longer recovery brakes with less: inside the sole from 0.45 s on.
+  cfg = reference.JumpConfig(recover_time=0.45)
+  _, _, (_, p_slow) = reference._pendulum_speed(cfg, reference._segments(cfg))  # pylint: disable=protected-access
+  assert p_slow < reference.FOOT_HALF_LENGTH < p0
+
+
+def test_pendulum_config_resolves_to_the_pendulum_reference():
+  """configs/low_level_pendulum.yaml is configs/low_level.yaml with the
+  pendulum reference, planted feet and the slower recovery."""
+  import pathlib  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import config, training  # pylint: disable=import-outside-toplevel
+  root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
+  cfg, env_cfg = training.resolve(config.load_yaml(root / "low_level_pendulum.yaml"))
+  base_cfg, base_env = training.resolve(config.load_yaml(root / "low_level.yaml"))
+  assert cfg.task == "low_level" and cfg.run_name == "low_level_pendulum" and cfg.ppo == base_cfg.ppo
+  assert (env_cfg.jump.launch, env_cfg.jump.foot_placement, env_cfg.jump.recover_time) == ("pendulum", 1.0, 0.45)
+  assert env_cfg.core == base_env.core and env_cfg.reward.pelvis_vel == 0.6
+  _, _, (_, p0) = reference._pendulum_speed(env_cfg.jump, reference._segments(env_cfg.jump))  # pylint: disable=protected-access
+  assert 0 < p0 < reference.FOOT_HALF_LENGTH
 
 
 def test_env_reference_motors_follow_the_command(placed_ref):

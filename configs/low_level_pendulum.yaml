@@ -1,0 +1,15 @@
+# π_L on the pendulum reference (session 27): the hop's horizontal motion is
+# a linear inverted pendulum over planted feet, with the centre of pressure
+# inside the sole up to 1 m/s (docs/low_level.md, "Dynamics of the
+# horizontal motion"); everything else as configs/low_level.yaml.
+#   python train.py configs/low_level_pendulum.yaml
+#   (from the shipped π_L's run: --init-from runs/<low_level run>)
+base: low_level.yaml
+run_name: low_level_pendulum
+env:
+  jump:
+    launch: pendulum
+    foot_placement: 1.0     # the legs lean so that the stance feet stay planted
+    recover_time: 0.45      # brakes with the centre of pressure inside the sole at 1 m/s
+  reward:
+    pelvis_vel: 0.6         # as session 15's leaning run, so the two differ in the launch only
