@@ -90,11 +90,18 @@ class JumpConfig:
   # "ramp" (kinematic cosines) or "pendulum" (a linear inverted pendulum over
   # the planted feet, with the centre of pressure inside the foot).
   launch: str = "ramp"
+  # Gain on a toe-motor feed-forward that holds the centre of pressure where
+  # the launch and landing need it (``JumpReference.toe_torque``): added to
+  # the PD targets of the foot motors only, as torque / Kp, in proportion to
+  # the commanded vx. 0 = off (the residual alone has to supply it).
+  toe_feedforward: float = 0.0
 
   def __post_init__(self):
     for f in dataclasses.fields(self):
-      if f.name not in ("foot_placement", "launch") and getattr(self, f.name) <= 0:
+      if f.name not in ("foot_placement", "launch", "toe_feedforward") and getattr(self, f.name) <= 0:
         raise ValueError(f"jump.{f.name} must be > 0, got {getattr(self, f.name)}")
+    if not 0 <= self.toe_feedforward <= 1.5:
+      raise ValueError(f"jump.toe_feedforward must be in [0, 1.5], got {self.toe_feedforward}")
     if self.launch not in LAUNCHES:
       raise ValueError(f"jump.launch must be one of {list(LAUNCHES)}, got {self.launch!r}")
     if not 0 <= self.foot_placement <= 1.5:
@@ -132,6 +139,11 @@ class JumpReference:
   # ``launch``; the foot reaches ``FOOT_HALF_LENGTH``.
   launch_cop: np.ndarray
   landing_cop: np.ndarray
+  # (n,) toe-motor torque per foot per m/s of vx (N m) that puts the centre
+  # of pressure at ``launch_cop`` / ``landing_cop`` under the reference's
+  # vertical load (the pelvis height profile's m (z'' + g) / 2 per foot; 0 in
+  # flight). Positive turns the toe up and moves the centre of pressure back.
+  toe_torque: np.ndarray
   motor_qpos: np.ndarray  # (10,) qpos addresses of the motor joints (robot.Layout.motor_qpos)
 
   # The motor references are the motor joints of the poses: one source.
@@ -479,6 +491,13 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
         xy[ax] = sign * offset[i]
         _, sol_d = ik.motors_for_leg_length(zi - (FOOT_SITE_REST + fi), hw, sols[i], offset=xy)
         qdelta[d, i] = ik.qpos_for(sol_d, zi) - poses[i]
+  first, last = flight
+  zz = np.concatenate([[cfg.stand_height], z, [cfg.stand_height]])
+  load = float(ik.m.body_subtreemass[ik.m.body("pelvis").id]) * (
+      np.gradient(np.gradient(zz, cfg.ctrl_dt), cfg.ctrl_dt)[1:-1] + G) / 2.0
+  cop = np.zeros(len(z))
+  cop[:first], cop[last + 1:] = launch_cop, landing_cop  # rows up to take-off, after touchdown
+  toe_torque = -cop * load * stance
   _, sol = ik.motors_for_leg_length(cfg.stand_height - FOOT_SITE_REST, hw)
   poses = np.array(poses)
   # Central differences of the poses (one-sided at the ends) = joint velocities.
@@ -489,6 +508,6 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
     mujoco.mj_differentiatePos(model, vel[i], (b - a) * cfg.ctrl_dt, poses[a], poses[b])
   return JumpReference(pelvis_z=z, pelvis_vz=vz, speed=s, travel=travel, foot_z=FOOT_SITE_REST + fz,
                        stance=stance, foot_offset=offset, qpos_delta=qdelta,
-                       launch_cop=launch_cop, landing_cop=landing_cop,
+                       launch_cop=launch_cop, landing_cop=landing_cop, toe_torque=toe_torque,
                        qpos=poses, qvel=vel, stand_qpos=ik.qpos_for(sol, cfg.stand_height),
                        stand_height=cfg.stand_height, flight=flight, motor_qpos=np.asarray(ik.lay.motor_qpos))

@@ -11,5 +11,7 @@ env:
     launch: pendulum
     foot_placement: 1.0     # the legs lean so that the stance feet stay planted
     recover_time: 0.45      # brakes with the centre of pressure inside the sole at 1 m/s
+    toe_feedforward: 1.0    # the toe torque that holds the centre of pressure there (up to
+                            # 28 N m a foot at 1 m/s; the residual alone reaches 6 N m)
   reward:
     pelvis_vel: 0.6         # as session 15's leaning run, so the two differ in the launch only

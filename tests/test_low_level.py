@@ -139,17 +139,93 @@ def test_pendulum_launch_is_a_pendulum_over_planted_feet(pendulum_ref, placed_re
 
 def test_pendulum_config_resolves_to_the_pendulum_reference():
   """configs/low_level_pendulum.yaml is configs/low_level.yaml with the
-  pendulum reference, planted feet and the slower recovery."""
+  pendulum reference, planted feet, the slower recovery and the toe
+  feed-forward."""
   import pathlib  # pylint: disable=import-outside-toplevel
   from cassie_mjx import config, training  # pylint: disable=import-outside-toplevel
   root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
   cfg, env_cfg = training.resolve(config.load_yaml(root / "low_level_pendulum.yaml"))
   base_cfg, base_env = training.resolve(config.load_yaml(root / "low_level.yaml"))
   assert cfg.task == "low_level" and cfg.run_name == "low_level_pendulum" and cfg.ppo == base_cfg.ppo
-  assert (env_cfg.jump.launch, env_cfg.jump.foot_placement, env_cfg.jump.recover_time) == ("pendulum", 1.0, 0.45)
+  assert (env_cfg.jump.launch, env_cfg.jump.foot_placement, env_cfg.jump.recover_time,
+          env_cfg.jump.toe_feedforward) == ("pendulum", 1.0, 0.45, 1.0)
   assert env_cfg.core == base_env.core and env_cfg.reward.pelvis_vel == 0.6
   _, _, (_, p0) = reference._pendulum_speed(env_cfg.jump, reference._segments(env_cfg.jump))  # pylint: disable=protected-access
   assert 0 < p0 < reference.FOOT_HALF_LENGTH
+
+
+def _foot_cop(m, d, lay):
+  """Centre of pressure of each foot along x, from its foot site (m), and its normal load (N)."""
+  import mujoco  # pylint: disable=import-outside-toplevel
+  out = []
+  for side, site in zip(("left", "right"), lay.foot_sites):
+    g = m.geom(f"{side}_foot").id
+    fz = mx = 0.0
+    for i in range(d.ncon):
+      c = d.contact[i]
+      if g in (c.geom1, c.geom2):
+        f = np.zeros(6)
+        mujoco.mj_contactForce(m, d, i, f)
+        fz += f[0]
+        mx += f[0] * c.pos[0]
+    out.append((mx / fz - d.site_xpos[site][0], fz))
+  return np.array(out)
+
+
+def test_toe_feedforward_moves_the_centre_of_pressure_by_torque_over_load():
+  """What jump.toe_feedforward relies on, in C MuJoCo: on the reference's
+  standing pose (0.15 s after release, the load settled at about 210 N a
+  foot), offsetting both foot motors' PD targets by +-0.15 rad changes the
+  toe torque by about Kp x 0.15 = 3 N m (within 30 %: the foot yields a
+  little) and moves each foot's centre of pressure by that change over the
+  load (back for +, forward for -), within 15 %."""
+  import mujoco  # pylint: disable=import-outside-toplevel
+  m = scene.make_model(scene.SceneConfig(with_ball=False))
+  lay = robot.Layout.from_model(m)
+  ref = reference.make_jump_reference()
+  iq, _ = robot.state_index(reference.reference_model(), m)
+  feet = [i for i in range(m.nu) if m.actuator(i).name.endswith("_foot")]
+  kp = m.actuator_gainprm[feet[0], 0] * m.actuator_gear[feet[0], 0]
+  dofs = [m.jnt_dofadr[m.joint(f"{side}_foot").id] for side in ("left", "right")]
+
+  def settle(offset):
+    d = mujoco.MjData(m)
+    d.qpos[:] = ref.stand_qpos[iq]
+    mujoco.mj_forward(m, d)
+    ctrl = d.qpos[lay.motor_qpos].copy()
+    ctrl[feet] += offset
+    for _ in range(int(0.15 / m.opt.timestep)):
+      d.ctrl[:] = ctrl
+      mujoco.mj_step(m, d)
+    return _foot_cop(m, d, lay), d.qfrc_actuator[dofs].copy()
+
+  (base, tq0) = settle(0.0)
+  for off in (0.15, -0.15):
+    got, tq = settle(off)
+    np.testing.assert_allclose(tq - tq0, kp * off, rtol=0.3, err_msg=f"toe torque, offset {off}")
+    np.testing.assert_allclose(got[:, 0] - base[:, 0], -(tq - tq0) / got[:, 1], rtol=0.15,
+                               err_msg=f"centre of pressure, offset {off}")
+
+
+def test_toe_feedforward_offsets_only_the_foot_targets(ll_fns):
+  """jump.toe_feedforward adds vx x toe_torque / Kp to the two foot motors'
+  PD targets and to nothing else; the tracked reference is unchanged."""
+  cfg = lambda g: low_level.LowLevelConfig(jump=reference.JumpConfig(launch="pendulum", toe_feedforward=g))
+  on, off = low_level.LowLevel(cfg(1.0)), low_level.LowLevel(cfg(0.0))
+  s = ll_fns[0](jax.random.PRNGKey(0))
+  row = on.ref.flight[0] - 3  # push-off: the centre of pressure behind the foot
+  s = s.replace(info=dict(s.info, mode=jnp.asarray(1, jnp.int32), phase=jnp.asarray(row - 1, jnp.int32),
+                          cmd_v=jnp.array([0.8, -0.5])))
+  a = jnp.zeros(on.action_size)
+  t_on = np.asarray(on.plan_step(s, a, jnp.asarray(False), jnp.zeros(2))["targets"])
+  t_off = np.asarray(off.plan_step(s, a, jnp.asarray(False), jnp.zeros(2))["targets"])
+  want = np.zeros(10)
+  want[[4, 9]] = 0.8 * on.ref.toe_torque[row] / 20.0
+  assert on.ref.toe_torque[row] > 10.0  # N m per m/s: well beyond the residual's 6 N m
+  np.testing.assert_allclose(t_on - t_off, want, atol=1e-6)
+  np.testing.assert_allclose(on.ref_motors(row, jnp.array([0.8, -0.5])), off.ref_motors(row, jnp.array([0.8, -0.5])))
+  with pytest.raises(ValueError, match=r"jump.toe_feedforward must be in \[0, 1.5\], got 2"):
+    reference.JumpConfig(toe_feedforward=2)
 
 
 def test_env_reference_motors_follow_the_command(placed_ref):

@@ -19,7 +19,11 @@ reference states 1, 3 and 7 control steps ahead (20 numbers each: see
 :meth:`LowLevel.reference_state`). No global position is observed.
 
 Action: 10 residuals in [-1, 1] added, times ``action_scale`` (0.3) rad, to the
-reference motor angles of the next step; PD servos track the result.
+reference motor angles of the next step; PD servos track the result. With
+``jump.toe_feedforward`` > 0 the foot motors' targets also get the offset that
+puts the reference's toe torque on them (``JumpReference.toe_torque`` / Kp,
+times vx); the tracked reference (``motor_pos``, the observed reference
+states) does not include it.
 """
 
 from __future__ import annotations
@@ -155,6 +159,15 @@ class LowLevel(base.CassieEnv):
     self.n_jump = n
     self._peak_rise = float(config.jump.foot_peak - reference.FOOT_SITE_REST)
     self._force_limit = jnp.asarray(self.mj_model.actuator_forcerange[:, 1])
+    # Toe feed-forward (jump.toe_feedforward): PD-target offset of the foot
+    # motors per m/s of vx, torque / nominal Kp; zero on the standing row.
+    m = self.mj_model
+    kp = m.actuator_gainprm[:, 0] * m.actuator_gear[:, 0]
+    feet = np.array([m.actuator(i).name.endswith("_foot") for i in range(m.nu)], np.float32)
+    self._toe_ff = None
+    if config.jump.toe_feedforward > 0:
+      per_row = config.jump.toe_feedforward * np.append(ref.toe_torque, 0.0)
+      self._toe_ff = jnp.asarray(per_row[:, None] * feet[None, :] / kp[None, :], jnp.float32)
     self._gap = (int(round(config.stand_gap[0] / self.dt)), int(round(config.stand_gap[1] / self.dt)))
 
   # -- reference ------------------------------------------------------------
@@ -288,6 +301,8 @@ class LowLevel(base.CassieEnv):
     action = jnp.clip(action, -1.0, 1.0)
     row = self._row(mode, phase, 1)
     targets = self.ref_motors(row, cmd_v) + cfg.action_scale * action
+    if self._toe_ff is not None:  # on the targets only: not a motor angle to track
+      targets = targets + cmd_v[0] * self._toe_ff[row]
     rng, k_push, k_pf, k_noise = jax.random.split(info["rng"], 4)
     push_on = jax.random.uniform(k_push) < cfg.push_prob
     pf = jax.random.uniform(k_pf, (2,), minval=-cfg.push_force, maxval=cfg.push_force)
