@@ -54,14 +54,16 @@ def static(launch: str, foot_placement: float = 1.0) -> dict:
   }
 
 
-def replay(policy_dir, launch: str, alphas, episodes: int = 16, seed: int = 0) -> list[dict]:
+def replay(policy_dir, launch: str, alphas, episodes: int = 16, seed: int = 0,
+           toe_feedforward: float = 0.0) -> list[dict]:
   import jax  # pylint: disable=import-outside-toplevel
   import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
   from cassie_mjx import eval_low_level as ev  # pylint: disable=import-outside-toplevel
   from cassie_mjx import policy as policy_io, robot  # pylint: disable=import-outside-toplevel
   cfg = ev.with_scene(ev.env_config_for(policy_dir),
                       scene.parse_overrides(["cone=elliptic", "with_ball=false", "preset=reduced"]))
-  cfg = dataclasses.replace(cfg, jump=dataclasses.replace(cfg.jump, foot_placement=1.0, launch=launch))
+  cfg = dataclasses.replace(cfg, jump=dataclasses.replace(cfg.jump, foot_placement=1.0, launch=launch,
+                                                          toe_feedforward=toe_feedforward))
   env = low_level.LowLevel(cfg)
   act = policy_io.load_frozen(policy_dir, observation_size=env.observation_size)
   sps = 1.0 / env.dt
@@ -88,7 +90,7 @@ def replay(policy_dir, launch: str, alphas, episodes: int = 16, seed: int = 0) -
     for name, (a, b) in {"push": (0, first), "flight": (first, last + 1), "landing": (last + 1, env.n_jump)}.items():
       d = traj["xy"][:, start - 1 + b] - traj["xy"][:, start - 1 + a]
       slopes[name] = [float(np.polyfit(v_cmd[:, i], d[:, i], 1)[0]) for i in range(2)]
-    r = {"launch": launch, "alpha": float(alpha), "episodes": episodes,
+    r = {"launch": launch, "toe_feedforward": toe_feedforward, "alpha": float(alpha), "episodes": episodes,
          **{k: hop[k] for k in ("landing_success", "velocity_error", "velocity_gain", "foot_clearance_m")},
          "slopes_m_per_mps": slopes,
          "reference_push_travel_m_per_mps": float(env.ref.travel[first - 1])}
@@ -103,6 +105,8 @@ def main(argv=None):
   p.add_argument("--replay", default=None, metavar="POLICY_DIR")
   p.add_argument("--alphas", type=float, nargs="+", default=[1.0, 0.0])
   p.add_argument("--episodes", type=int, default=16)
+  p.add_argument("--toe-feedforward", type=float, nargs="+", default=[0.0],
+                 help="jump.toe_feedforward values to replay the pendulum reference with")
   a = p.parse_args(argv)
   res = {"static": [static(launch) for launch in reference.LAUNCHES]}
   for r in res["static"]:
@@ -112,7 +116,8 @@ def main(argv=None):
           f"{r['residual_toe_torque_Nm']:.1f} N m: within the sole up to {r['speed_within_sole_mps']:.2f} m/s, "
           f"within the residual up to {r['speed_within_residual_mps']:.2f} m/s")
   if a.replay:
-    res["replay"] = [r for launch in reference.LAUNCHES for r in replay(a.replay, launch, a.alphas, a.episodes)]
+    runs = [("ramp", 0.0)] + [("pendulum", g) for g in a.toe_feedforward]
+    res["replay"] = [r for launch, g in runs for r in replay(a.replay, launch, a.alphas, a.episodes, toe_feedforward=g)]
   if a.out:
     with open(a.out, "w") as f:
       json.dump(res, f, indent=1)
