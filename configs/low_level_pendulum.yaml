@@ -14,4 +14,4 @@ env:
     toe_feedforward: 1.0    # the toe torque that holds the centre of pressure there (up to
                             # 28 N m a foot at 1 m/s; the residual alone reaches 6 N m)
   reward:
-    pelvis_vel: 0.6         # as session 15's leaning run, so the two differ in the launch only
+    pelvis_vel: 0.6         # as session 15's leaning run (ramp reference, planted feet)
