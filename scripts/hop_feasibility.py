@@ -6,8 +6,8 @@ Static part (numpy, seconds): for each ``jump.launch`` (``ramp``, ``pendulum``)
 the centre of pressure that the reference's pelvis motion needs over planted
 feet (``JumpReference.launch_cop`` / ``landing_cop``, per m/s of command),
 against the reach of the sole (``reference.FOOT_HALF_LENGTH``); and the
-toe-motor torque per foot that puts the centre of pressure there (the
-launch's vertical load times the shift), against what π_L's residual can
+toe-motor torque per foot that puts the centre of pressure there
+(``JumpReference.toe_torque``: the launch's vertical load times the shift), against what π_L's residual can
 add to the reference through the foot's PD servo (Kp x ``action_scale``).
 
 ``--replay``: runs ``eval_low_level``'s single-hop protocol (16 hops at random
@@ -31,12 +31,7 @@ def static(launch: str, foot_placement: float = 1.0) -> dict:
   ref = reference.make_jump_reference(cfg)
   env_cfg = low_level.LowLevelConfig()
   m = scene.make_model()
-  mass = float(m.body_subtreemass[1])
-  first, _ = ref.flight
-  z = np.concatenate([[cfg.stand_height], ref.pelvis_z[:first]])
-  zdd = np.gradient(np.gradient(z, cfg.ctrl_dt), cfg.ctrl_dt)[1:]
-  load = mass * (zdd + reference.G) / 2  # N per foot
-  torque = np.abs(ref.launch_cop) * load  # N m per foot per m/s
+  torque = np.abs(ref.toe_torque[:ref.flight[0]])  # N m per foot per m/s, up to take-off
   foot = [i for i in range(m.nu) if m.actuator(i).name.endswith("foot")][0]
   kp = float(m.actuator_gainprm[foot, 0] * m.actuator_gear[foot, 0])
   reach = kp * env_cfg.action_scale

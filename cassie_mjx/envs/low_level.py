@@ -161,11 +161,11 @@ class LowLevel(base.CassieEnv):
     self._force_limit = jnp.asarray(self.mj_model.actuator_forcerange[:, 1])
     # Toe feed-forward (jump.toe_feedforward): PD-target offset of the foot
     # motors per m/s of vx, torque / nominal Kp; zero on the standing row.
-    m = self.mj_model
-    kp = m.actuator_gainprm[:, 0] * m.actuator_gear[:, 0]
-    feet = np.array([m.actuator(i).name.endswith("_foot") for i in range(m.nu)], np.float32)
     self._toe_ff = None
     if config.jump.toe_feedforward > 0:
+      m = self.mj_model
+      kp = m.actuator_gainprm[:, 0] * m.actuator_gear[:, 0]
+      feet = np.array([m.actuator(i).name.endswith("_foot") for i in range(m.nu)], np.float32)
       per_row = config.jump.toe_feedforward * np.append(ref.toe_torque, 0.0)
       self._toe_ff = jnp.asarray(per_row[:, None] * feet[None, :] / kp[None, :], jnp.float32)
     self._gap = (int(round(config.stand_gap[0] / self.dt)), int(round(config.stand_gap[1] / self.dt)))
