@@ -95,13 +95,19 @@ class JumpConfig:
   # the PD targets of the foot motors only, as torque / Kp, in proportion to
   # the commanded vx. 0 = off (the residual alone has to supply it).
   toe_feedforward: float = 0.0
+  # Gain on a leg-thrust feed-forward that moves the vertical load from one
+  # foot to the other where a sideways launch and landing need it
+  # (``JumpReference.leg_torque``): added to the hip roll, hip pitch and knee
+  # PD targets as torque / Kp, in proportion to the commanded vy. 0 = off.
+  load_shift: float = 0.0
 
   def __post_init__(self):
     for f in dataclasses.fields(self):
-      if f.name not in ("foot_placement", "launch", "toe_feedforward") and getattr(self, f.name) <= 0:
+      if f.name not in ("foot_placement", "launch", "toe_feedforward", "load_shift") and getattr(self, f.name) <= 0:
         raise ValueError(f"jump.{f.name} must be > 0, got {getattr(self, f.name)}")
-    if not 0 <= self.toe_feedforward <= 1.5:
-      raise ValueError(f"jump.toe_feedforward must be in [0, 1.5], got {self.toe_feedforward}")
+    for name, hi in (("toe_feedforward", 1.5), ("load_shift", 3.0)):
+      if not 0 <= getattr(self, name) <= hi:
+        raise ValueError(f"jump.{name} must be in [0, {hi}], got {getattr(self, name)}")
     if self.launch not in LAUNCHES:
       raise ValueError(f"jump.launch must be one of {list(LAUNCHES)}, got {self.launch!r}")
     if not 0 <= self.foot_placement <= 1.5:
@@ -144,6 +150,12 @@ class JumpReference:
   # vertical load (the pelvis height profile's m (z'' + g) / 2 per foot; 0 in
   # flight). Positive turns the toe up and moves the centre of pressure back.
   toe_torque: np.ndarray
+  # (n, 10) motor torques per m/s of vy (N m; hip roll, hip pitch and knee)
+  # that move the vertical load from one foot to the other so that the
+  # centre of pressure sits ``launch_cop`` / ``landing_cop`` to the side of
+  # the feet's midpoint: each foot's vertical force changes by
+  # +-load x cop / stance_half_width (``LegIK.thrust_torque``; 0 in flight).
+  leg_torque: np.ndarray
   motor_qpos: np.ndarray  # (10,) qpos addresses of the motor joints (robot.Layout.motor_qpos)
 
   # The motor references are the motor joints of the poses: one source.
@@ -303,6 +315,27 @@ class LegIK:
       roll, pitch, knee, foot = sol[side]
       out += [roll, 0.0, pitch, knee, foot]
     return np.array(out), sol
+
+  def thrust_torque(self, side, qpos, dfz):
+    """Motor torques [roll, pitch, knee, foot] (N m) that add ``dfz`` (N) of
+    vertical floor force under this foot, directed along the leg (foot site
+    to pelvis, so that the whole body's force still points at the pelvis),
+    with the sole flat on the floor and no foot-motor torque: the statics of
+    the leg on pose ``qpos`` (pelvis upright), ``tau = -J^T f - M P`` where
+    J is the foot site's Jacobian in the motor angles (loop closed), P the
+    sole pitch's, and the floor's moment M takes what the foot would carry."""
+    idx = self.q[side]
+    x = np.array([qpos[idx[j]] for j in ("hip_roll", "hip_pitch", "knee", "foot")])
+    r0, _ = self._residual(side, qpos, x, np.zeros(3))
+    jac = np.zeros((4, 4))
+    for k in range(4):
+      dx = np.zeros(4)
+      dx[k] = 1e-6
+      jac[:, k] = (self._residual(side, qpos, x + dx, np.zeros(3))[0] - r0) / 1e-6
+    p, J, P = r0[:3], jac[:3], jac[3] / 0.3  # foot site from the pelvis; undo the residual's weight
+    f = dfz / p[2] * p  # along the leg, pointing from the foot at the pelvis; vertical part dfz
+    tau = -J.T @ f
+    return tau - tau[3] / P[3] * P
 
   def qpos_for(self, sol, pelvis_z):
     """The whole-model pose (loops closed, springs at rest) of an IK
@@ -498,6 +531,13 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
   cop = np.zeros(len(z))
   cop[:first], cop[last + 1:] = launch_cop, landing_cop  # rows up to take-off, after touchdown
   toe_torque = -cop * load * stance
+  # The sideways centre of pressure from the load split between the feet
+  # (+-hw): the left foot's vertical force changes by load * cop / hw per m/s.
+  leg_torque = np.zeros((len(z), 10))
+  for i in np.flatnonzero(stance):
+    dfz = load[i] * cop[i] / hw
+    for k, (side, sign) in enumerate((("left", 1.0), ("right", -1.0))):
+      leg_torque[i, 5 * k + np.array([0, 2, 3, 4])] = ik.thrust_torque(side, poses[i], sign * dfz)
   _, sol = ik.motors_for_leg_length(cfg.stand_height - FOOT_SITE_REST, hw)
   poses = np.array(poses)
   # Central differences of the poses (one-sided at the ends) = joint velocities.
@@ -508,6 +548,6 @@ def make_jump_reference(cfg: JumpConfig = JumpConfig(), model_key: str = "defaul
     mujoco.mj_differentiatePos(model, vel[i], (b - a) * cfg.ctrl_dt, poses[a], poses[b])
   return JumpReference(pelvis_z=z, pelvis_vz=vz, speed=s, travel=travel, foot_z=FOOT_SITE_REST + fz,
                        stance=stance, foot_offset=offset, qpos_delta=qdelta,
-                       launch_cop=launch_cop, landing_cop=landing_cop, toe_torque=toe_torque,
+                       launch_cop=launch_cop, landing_cop=landing_cop, toe_torque=toe_torque, leg_torque=leg_torque,
                        qpos=poses, qvel=vel, stand_qpos=ik.qpos_for(sol, cfg.stand_height),
                        stand_height=cfg.stand_height, flight=flight, motor_qpos=np.asarray(ik.lay.motor_qpos))

@@ -1,6 +1,7 @@
 """Can an upright Cassie follow the hop reference's horizontal motion?
 
-    python scripts/hop_feasibility.py [--out FILE.json] [--replay POLICY_DIR --episodes 16]
+    python scripts/hop_feasibility.py [--out FILE.json] [--replay POLICY_DIR --episodes 16
+                                       --runs LAUNCH:TOE_FEEDFORWARD:LOAD_SHIFT ...]
 
 Static part (numpy, seconds): for each ``jump.launch`` (``ramp``, ``pendulum``)
 the centre of pressure that the reference's pelvis motion needs over planted
@@ -14,7 +15,9 @@ add to the reference through the foot's PD servo (Kp x ``action_scale``).
 (vx, vy), the nominal model with pushes on, π_L's training physics) with a π_L standing
 and its residual scaled by ``alpha`` during the hop (1 = the policy, 0 = the
 bare reference under PD), and prints the displacement slopes per phase as
-``scripts/hop_velocity.py`` does. docs/low_level.md (session 27) quotes both.
+``scripts/hop_velocity.py`` does, for each ``--runs`` entry (``jump.launch``,
+``jump.toe_feedforward``, ``jump.load_shift``). docs/low_level.md (sessions
+27 and 28) quotes both.
 """
 import argparse
 import dataclasses
@@ -50,7 +53,7 @@ def static(launch: str, foot_placement: float = 1.0) -> dict:
 
 
 def replay(policy_dir, launch: str, alphas, episodes: int = 16, seed: int = 0,
-           toe_feedforward: float = 0.0) -> list[dict]:
+           toe_feedforward: float = 0.0, load_shift: float = 0.0) -> list[dict]:
   import jax  # pylint: disable=import-outside-toplevel
   import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
   from cassie_mjx import eval_low_level as ev  # pylint: disable=import-outside-toplevel
@@ -58,7 +61,7 @@ def replay(policy_dir, launch: str, alphas, episodes: int = 16, seed: int = 0,
   cfg = ev.with_scene(ev.env_config_for(policy_dir),
                       scene.parse_overrides(["cone=elliptic", "with_ball=false", "preset=reduced"]))
   cfg = dataclasses.replace(cfg, jump=dataclasses.replace(cfg.jump, foot_placement=1.0, launch=launch,
-                                                          toe_feedforward=toe_feedforward))
+                                                          toe_feedforward=toe_feedforward, load_shift=load_shift))
   env = low_level.LowLevel(cfg)
   act = policy_io.load_frozen(policy_dir, observation_size=env.observation_size)
   sps = 1.0 / env.dt
@@ -85,7 +88,8 @@ def replay(policy_dir, launch: str, alphas, episodes: int = 16, seed: int = 0,
     for name, (a, b) in {"push": (0, first), "flight": (first, last + 1), "landing": (last + 1, env.n_jump)}.items():
       d = traj["xy"][:, start - 1 + b] - traj["xy"][:, start - 1 + a]
       slopes[name] = [float(np.polyfit(v_cmd[:, i], d[:, i], 1)[0]) for i in range(2)]
-    r = {"launch": launch, "toe_feedforward": toe_feedforward, "alpha": float(alpha), "episodes": episodes,
+    r = {"launch": launch, "toe_feedforward": toe_feedforward, "load_shift": load_shift,
+         "alpha": float(alpha), "episodes": episodes,
          **{k: hop[k] for k in ("landing_success", "velocity_error", "velocity_gain", "foot_clearance_m")},
          "slopes_m_per_mps": slopes,
          "reference_push_travel_m_per_mps": float(env.ref.travel[first - 1])}
@@ -100,8 +104,9 @@ def main(argv=None):
   p.add_argument("--replay", default=None, metavar="POLICY_DIR")
   p.add_argument("--alphas", type=float, nargs="+", default=[1.0, 0.0])
   p.add_argument("--episodes", type=int, default=16)
-  p.add_argument("--toe-feedforward", type=float, nargs="+", default=[0.0],
-                 help="jump.toe_feedforward values to replay the pendulum reference with")
+  p.add_argument("--runs", nargs="+", default=["ramp:0:0", "pendulum:0:0", "pendulum:1:0"],
+                 metavar="LAUNCH:TOE:SHIFT",
+                 help="references to replay: jump.launch, jump.toe_feedforward, jump.load_shift")
   a = p.parse_args(argv)
   res = {"static": [static(launch) for launch in reference.LAUNCHES]}
   for r in res["static"]:
@@ -111,8 +116,14 @@ def main(argv=None):
           f"{r['residual_toe_torque_Nm']:.1f} N m: within the sole up to {r['speed_within_sole_mps']:.2f} m/s, "
           f"within the residual up to {r['speed_within_residual_mps']:.2f} m/s")
   if a.replay:
-    runs = [("ramp", 0.0)] + [("pendulum", g) for g in a.toe_feedforward]
-    res["replay"] = [r for launch, g in runs for r in replay(a.replay, launch, a.alphas, a.episodes, toe_feedforward=g)]
+    res["replay"] = []
+    for spec in a.runs:
+      try:
+        launch, toe, shift = spec.split(":")
+        toe, shift = float(toe), float(shift)
+      except ValueError:
+        p.error(f"--runs entry {spec!r} is not LAUNCH:TOE_FEEDFORWARD:LOAD_SHIFT (e.g. pendulum:1:0)")
+      res["replay"] += replay(a.replay, launch, a.alphas, a.episodes, toe_feedforward=toe, load_shift=shift)
   if a.out:
     with open(a.out, "w") as f:
       json.dump(res, f, indent=1)

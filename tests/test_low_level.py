@@ -139,8 +139,8 @@ def test_pendulum_launch_is_a_pendulum_over_planted_feet(pendulum_ref, placed_re
 
 def test_pendulum_config_resolves_to_the_pendulum_reference():
   """configs/low_level_pendulum.yaml is configs/low_level.yaml with the
-  pendulum reference, planted feet, the slower recovery and the toe
-  feed-forward."""
+  pendulum reference, planted feet, the slower recovery, the toe
+  feed-forward and the load shift."""
   import pathlib  # pylint: disable=import-outside-toplevel
   from cassie_mjx import config, training  # pylint: disable=import-outside-toplevel
   root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
@@ -148,7 +148,7 @@ def test_pendulum_config_resolves_to_the_pendulum_reference():
   base_cfg, base_env = training.resolve(config.load_yaml(root / "low_level.yaml"))
   assert cfg.task == "low_level" and cfg.run_name == "low_level_pendulum" and cfg.ppo == base_cfg.ppo
   assert (env_cfg.jump.launch, env_cfg.jump.foot_placement, env_cfg.jump.recover_time,
-          env_cfg.jump.toe_feedforward) == ("pendulum", 1.0, 0.45, 1.0)
+          env_cfg.jump.toe_feedforward, env_cfg.jump.load_shift) == ("pendulum", 1.0, 0.45, 1.0, 1.0)
   assert env_cfg.core == base_env.core and env_cfg.reward.pelvis_vel == 0.6
   _, _, (_, p0) = reference._pendulum_speed(env_cfg.jump, reference._segments(env_cfg.jump))  # pylint: disable=protected-access
   assert 0 < p0 < reference.FOOT_HALF_LENGTH
@@ -207,6 +207,62 @@ def test_toe_feedforward_moves_the_centre_of_pressure_by_torque_over_load():
                                err_msg=f"centre of pressure, offset {off}")
 
 
+def _foot_loads(m, d):
+  """Normal floor force under each foot (N), left then right."""
+  import mujoco  # pylint: disable=import-outside-toplevel
+  out = []
+  for side in ("left", "right"):
+    g = m.geom(f"{side}_foot").id
+    f, fz = np.zeros(6), 0.0
+    for i in range(d.ncon):
+      if g in (d.contact[i].geom1, d.contact[i].geom2):
+        mujoco.mj_contactForce(m, d, i, f)
+        fz += f[0]
+    out.append(fz)
+  return np.array(out)
+
+
+def test_leg_thrust_moves_the_load_between_the_feet():
+  """What jump.load_shift relies on, in C MuJoCo: on the reference's
+  standing pose (0.15 s after release, about 210 N a foot), PD-target
+  offsets of LegIK.thrust_torque / Kp asking for +dF more vertical force
+  under the left foot and -dF under the right move the load towards the
+  left foot for dF > 0 and towards the right for dF < 0, by 30-100 % of dF
+  (measured 45 %: the legs yield, so the targets' torque is not all
+  realised), and roll the pelvis by less than 0.5 degrees. The torque has no
+  foot-motor part and no hip yaw."""
+  import mujoco  # pylint: disable=import-outside-toplevel
+  m = scene.make_model(scene.SceneConfig(with_ball=False))
+  lay = robot.Layout.from_model(m)
+  ref = reference.make_jump_reference()
+  ik = reference.LegIK(reference.reference_model())
+  iq, _ = robot.state_index(reference.reference_model(), m)
+  kp = m.actuator_gainprm[:, 0] * m.actuator_gear[:, 0]
+
+  def settle(dfz):
+    tau = np.zeros(10)
+    for k, (side, sign) in enumerate((("left", 1.0), ("right", -1.0))):
+      tau[5 * k + np.array([0, 2, 3, 4])] = ik.thrust_torque(side, ref.stand_qpos, sign * dfz)
+    d = mujoco.MjData(m)
+    d.qpos[:] = ref.stand_qpos[iq]
+    mujoco.mj_forward(m, d)
+    ctrl = d.qpos[lay.motor_qpos] + tau / kp
+    for _ in range(int(0.15 / m.opt.timestep)):
+      d.ctrl[:] = ctrl
+      mujoco.mj_step(m, d)
+    w, x, y, z = d.qpos[3:7]
+    return tau, _foot_loads(m, d), np.degrees(np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
+
+  _, base, _ = settle(0.0)
+  assert abs(base[0] - base[1]) < 5.0 and 150 < base.mean() < 260
+  for dfz in (60.0, -60.0):
+    tau, loads, roll = settle(dfz)
+    assert np.all(tau[[1, 4, 6, 9]] == 0.0) and abs(tau[3]) > 5.0  # the knee does most of it
+    moved = (loads[0] - base[0] - (loads[1] - base[1])) / 2.0
+    assert 0.3 * abs(dfz) < moved * np.sign(dfz) < abs(dfz), (dfz, loads, base)
+    assert abs(roll) < 0.5, roll
+
+
 def test_toe_feedforward_offsets_only_the_foot_targets(ll_fns):
   """jump.toe_feedforward adds vx x toe_torque / Kp to the two foot motors'
   PD targets and to nothing else; the tracked reference is unchanged."""
@@ -226,6 +282,19 @@ def test_toe_feedforward_offsets_only_the_foot_targets(ll_fns):
   np.testing.assert_allclose(on.ref_motors(row, jnp.array([0.8, -0.5])), off.ref_motors(row, jnp.array([0.8, -0.5])))
   with pytest.raises(ValueError, match=r"jump.toe_feedforward must be in \[0, 1.5\], got 2"):
     reference.JumpConfig(toe_feedforward=2)
+  # jump.load_shift: vy x leg_torque / Kp on the hip roll, hip pitch and knee
+  # targets, opposite on the two legs, added to the toe's.
+  both = low_level.LowLevel(low_level.LowLevelConfig(jump=reference.JumpConfig(
+      launch="pendulum", toe_feedforward=1.0, load_shift=2.0)))
+  t_both = np.asarray(both.plan_step(s, a, jnp.asarray(False), jnp.zeros(2))["targets"])
+  kp = np.array([400.0, 200.0, 200.0, 500.0, 20.0] * 2)
+  lt = both.ref.leg_torque[row]
+  np.testing.assert_allclose(t_both - t_on, 2.0 * -0.5 * lt / kp, atol=1e-6)
+  assert lt[3] * lt[8] < 0 and abs(lt[3]) > 20.0 and np.all(lt[[1, 4, 6, 9]] == 0.0)
+  # vy > 0 needs the centre of pressure on the right (-y): the right leg pushes more.
+  assert on.ref.launch_cop[row] < 0 and lt[3] < 0 < lt[8]
+  with pytest.raises(ValueError, match=r"jump.load_shift must be in \[0, 3.0\], got -1"):
+    reference.JumpConfig(load_shift=-1)
 
 
 def test_env_reference_motors_follow_the_command(placed_ref):

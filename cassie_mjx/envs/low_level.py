@@ -22,8 +22,10 @@ Action: 10 residuals in [-1, 1] added, times ``action_scale`` (0.3) rad, to the
 reference motor angles of the next step; PD servos track the result. With
 ``jump.toe_feedforward`` > 0 the foot motors' targets also get the offset that
 puts the reference's toe torque on them (``JumpReference.toe_torque`` / Kp,
-times vx); the tracked reference (``motor_pos``, the observed reference
-states) does not include it.
+times vx), and with ``jump.load_shift`` > 0 the hip and knee motors' targets
+the offset that moves the load between the feet (``JumpReference.leg_torque``
+/ Kp, times vy); the tracked reference (``motor_pos``, the observed reference
+states) includes neither.
 """
 
 from __future__ import annotations
@@ -159,15 +161,19 @@ class LowLevel(base.CassieEnv):
     self.n_jump = n
     self._peak_rise = float(config.jump.foot_peak - reference.FOOT_SITE_REST)
     self._force_limit = jnp.asarray(self.mj_model.actuator_forcerange[:, 1])
-    # Toe feed-forward (jump.toe_feedforward): PD-target offset of the foot
-    # motors per m/s of vx, torque / nominal Kp; zero on the standing row.
-    self._toe_ff = None
-    if config.jump.toe_feedforward > 0:
+    # Feed-forwards (jump.toe_feedforward along vx, jump.load_shift along
+    # vy): PD-target offsets per m/s of command, torque / nominal Kp, as a
+    # (n + 1, 2, 10) table; zero on the standing row.
+    self._ff = None
+    jc = config.jump
+    if jc.toe_feedforward > 0 or jc.load_shift > 0:
       m = self.mj_model
       kp = m.actuator_gainprm[:, 0] * m.actuator_gear[:, 0]
-      feet = np.array([m.actuator(i).name.endswith("_foot") for i in range(m.nu)], np.float32)
-      per_row = config.jump.toe_feedforward * np.append(ref.toe_torque, 0.0)
-      self._toe_ff = jnp.asarray(per_row[:, None] * feet[None, :] / kp[None, :], jnp.float32)
+      feet = np.array([m.actuator(i).name.endswith("_foot") for i in range(m.nu)], float)
+      per_vx = jc.toe_feedforward * ref.toe_torque[:, None] * feet[None, :]
+      per_vy = jc.load_shift * ref.leg_torque
+      table = np.concatenate([np.stack([per_vx, per_vy], axis=1), np.zeros((1, 2, m.nu))]) / kp
+      self._ff = jnp.asarray(table, jnp.float32)
     self._gap = (int(round(config.stand_gap[0] / self.dt)), int(round(config.stand_gap[1] / self.dt)))
 
   # -- reference ------------------------------------------------------------
@@ -301,8 +307,8 @@ class LowLevel(base.CassieEnv):
     action = jnp.clip(action, -1.0, 1.0)
     row = self._row(mode, phase, 1)
     targets = self.ref_motors(row, cmd_v) + cfg.action_scale * action
-    if self._toe_ff is not None:  # on the targets only: not a motor angle to track
-      targets = targets + cmd_v[0] * self._toe_ff[row]
+    if self._ff is not None:  # on the targets only: not a motor angle to track
+      targets = targets + cmd_v @ self._ff[row]
     rng, k_push, k_pf, k_noise = jax.random.split(info["rng"], 4)
     push_on = jax.random.uniform(k_push) < cfg.push_prob
     pf = jax.random.uniform(k_pf, (2,), minval=-cfg.push_force, maxval=cfg.push_force)
