@@ -282,20 +282,25 @@ class LegIK:
     pitch = self._foot_pitch(side, q)
     return np.concatenate([pos - target, [0.3 * (pitch - self.home_pitch[side])]]), q
 
+  def _jacobian(self, side, qpos, x, target, eps):
+    """The residual at motor angles ``x`` and its forward-difference Jacobian."""
+    r = self._residual(side, qpos, x, target)[0]
+    jac = np.zeros((4, 4))
+    for k in range(4):
+      dx = np.zeros(4)
+      dx[k] = eps
+      jac[:, k] = (self._residual(side, qpos, x + dx, target)[0] - r) / eps
+    return r, jac
+
   def solve(self, side, target, x0=None, iters=30):
     """Motor angles [roll, pitch, knee, foot] putting the foot site at
     ``target`` (pelvis frame, pelvis upright at the origin), sole level."""
     idx = self.q[side]
     x = np.array([self.home[idx[j]] for j in ("hip_roll", "hip_pitch", "knee", "foot")]) if x0 is None else x0.copy()
     for _ in range(iters):
-      r, _ = self._residual(side, self.home, x, target)
+      r, jac = self._jacobian(side, self.home, x, target, 1e-5)
       if np.linalg.norm(r) < 1e-6:
         break
-      jac = np.zeros((4, 4))
-      for k in range(4):
-        dx = np.zeros(4)
-        dx[k] = 1e-5
-        jac[:, k] = (self._residual(side, self.home, x + dx, target)[0] - r) / 1e-5
       x = x - np.linalg.solve(jac.T @ jac + 1e-6 * np.eye(4), jac.T @ r)
     r, _ = self._residual(side, self.home, x, target)
     if np.linalg.norm(r[:3]) > 2e-3:
@@ -326,12 +331,7 @@ class LegIK:
     sole pitch's, and the floor's moment M takes what the foot would carry."""
     idx = self.q[side]
     x = np.array([qpos[idx[j]] for j in ("hip_roll", "hip_pitch", "knee", "foot")])
-    r0, _ = self._residual(side, qpos, x, np.zeros(3))
-    jac = np.zeros((4, 4))
-    for k in range(4):
-      dx = np.zeros(4)
-      dx[k] = 1e-6
-      jac[:, k] = (self._residual(side, qpos, x + dx, np.zeros(3))[0] - r0) / 1e-6
+    r0, jac = self._jacobian(side, qpos, x, np.zeros(3), 1e-6)
     p, J, P = r0[:3], jac[:3], jac[3] / 0.3  # foot site from the pelvis; undo the residual's weight
     f = dfz / p[2] * p  # along the leg, pointing from the foot at the pelvis; vertical part dfz
     tau = -J.T @ f

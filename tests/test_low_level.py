@@ -207,21 +207,6 @@ def test_toe_feedforward_moves_the_centre_of_pressure_by_torque_over_load():
                                err_msg=f"centre of pressure, offset {off}")
 
 
-def _foot_loads(m, d):
-  """Normal floor force under each foot (N), left then right."""
-  import mujoco  # pylint: disable=import-outside-toplevel
-  out = []
-  for side in ("left", "right"):
-    g = m.geom(f"{side}_foot").id
-    f, fz = np.zeros(6), 0.0
-    for i in range(d.ncon):
-      if g in (d.contact[i].geom1, d.contact[i].geom2):
-        mujoco.mj_contactForce(m, d, i, f)
-        fz += f[0]
-    out.append(fz)
-  return np.array(out)
-
-
 def test_leg_thrust_moves_the_load_between_the_feet():
   """What jump.load_shift relies on, in C MuJoCo: on the reference's
   standing pose (0.15 s after release, about 210 N a foot), PD-target
@@ -251,7 +236,7 @@ def test_leg_thrust_moves_the_load_between_the_feet():
       d.ctrl[:] = ctrl
       mujoco.mj_step(m, d)
     w, x, y, z = d.qpos[3:7]
-    return tau, _foot_loads(m, d), np.degrees(np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
+    return tau, _foot_cop(m, d, lay)[:, 1], np.degrees(np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
 
   _, base, _ = settle(0.0)
   assert abs(base[0] - base[1]) < 5.0 and 150 < base.mean() < 260
