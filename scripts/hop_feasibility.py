@@ -9,7 +9,9 @@ feet (``JumpReference.launch_cop`` / ``landing_cop``, per m/s of command),
 against the reach of the sole (``reference.FOOT_HALF_LENGTH``); and the
 toe-motor torque per foot that puts the centre of pressure there
 (``JumpReference.toe_torque``: the launch's vertical load times the shift), against what π_L's residual can
-add to the reference through the foot's PD servo (Kp x ``action_scale``).
+add to the reference through the foot's PD servo (Kp x ``action_scale``); and
+the largest hip and knee torques of the sideways load shift
+(``JumpReference.leg_torque``).
 
 ``--replay``: runs ``eval_low_level``'s single-hop protocol (16 hops at random
 (vx, vy), the nominal model with pushes on, π_L's training physics) with a π_L standing
@@ -45,6 +47,9 @@ def static(launch: str, foot_placement: float = 1.0) -> dict:
       "launch_cop_max_m_per_mps": float(np.abs(ref.launch_cop).max()),
       "landing_cop_max_m_per_mps": float(np.abs(ref.landing_cop).max()),
       "toe_torque_max_Nm_per_mps": float(torque.max()),
+      # jump.load_shift's torques (hip roll, hip pitch, knee; the largest of the two legs)
+      "leg_torque_max_Nm_per_mps": dict(zip(("hip_roll", "hip_pitch", "knee"),
+                                            np.abs(ref.leg_torque[:, [0, 2, 3]]).max(axis=0).round(2).tolist())),
       "foot_kp_Nm_per_rad": kp, "residual_toe_torque_Nm": reach,
       # The speed at which the launch's torque need meets the residual's reach.
       "speed_within_residual_mps": float(reach / torque.max()),
