@@ -100,12 +100,16 @@ class JumpConfig:
   # (``JumpReference.leg_torque``): added to the hip roll, hip pitch and knee
   # PD targets as torque / Kp, in proportion to the commanded vy. 0 = off.
   load_shift: float = 0.0
+  # Gain on both feed-forwards from touchdown on (1 = as at launch, 0 = the
+  # launch only: the residual brakes the landing on its own).
+  landing_feedforward: float = 1.0
 
   def __post_init__(self):
     for f in dataclasses.fields(self):
-      if f.name not in ("foot_placement", "launch", "toe_feedforward", "load_shift") and getattr(self, f.name) <= 0:
+      if f.name not in ("foot_placement", "launch", "toe_feedforward", "load_shift",
+                        "landing_feedforward") and getattr(self, f.name) <= 0:
         raise ValueError(f"jump.{f.name} must be > 0, got {getattr(self, f.name)}")
-    for name, hi in (("toe_feedforward", 1.5), ("load_shift", 3.0)):
+    for name, hi in (("toe_feedforward", 1.5), ("load_shift", 3.0), ("landing_feedforward", 1.5)):
       if not 0 <= getattr(self, name) <= hi:
         raise ValueError(f"jump.{name} must be in [0, {hi}], got {getattr(self, name)}")
     if self.launch not in LAUNCHES:

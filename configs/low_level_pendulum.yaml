@@ -15,5 +15,7 @@ env:
                             # 28 N m a foot at 1 m/s; the residual alone reaches 6 N m)
     load_shift: 1.0         # the legs' thrust that moves the load to the trailing foot
                             # sideways (session 28; up to 97 N m a knee at 1 m/s)
+    landing_feedforward: 0.0  # both at launch only: the shipped π_L lands 85 % of 48
+                            # moving hops so, 73 % with them at landing too (session 28)
   reward:
     pelvis_vel: 0.6         # as session 15's leaning run (ramp reference, planted feet)

@@ -1,7 +1,7 @@
 """Can an upright Cassie follow the hop reference's horizontal motion?
 
     python scripts/hop_feasibility.py [--out FILE.json] [--replay POLICY_DIR --episodes 16
-                                       --runs LAUNCH:TOE_FEEDFORWARD:LOAD_SHIFT ...]
+                                       --runs LAUNCH:TOE_FEEDFORWARD:LOAD_SHIFT[:LANDING] ...]
 
 Static part (numpy, seconds): for each ``jump.launch`` (``ramp``, ``pendulum``)
 the centre of pressure that the reference's pelvis motion needs over planted
@@ -18,7 +18,9 @@ the largest hip and knee torques of the sideways load shift
 and its residual scaled by ``alpha`` during the hop (1 = the policy, 0 = the
 bare reference under PD), and prints the displacement slopes per phase as
 ``scripts/hop_velocity.py`` does, for each ``--runs`` entry (``jump.launch``,
-``jump.toe_feedforward``, ``jump.load_shift``). docs/low_level.md (sessions
+``jump.toe_feedforward``, ``jump.load_shift`` and optionally
+``jump.landing_feedforward``, 1 when left out), with the fall rate of the
+hops whose |vx| or |vy| exceeds 0.5 m/s. docs/low_level.md (sessions
 27 and 28) quotes both.
 """
 import argparse
@@ -58,7 +60,7 @@ def static(launch: str, foot_placement: float = 1.0) -> dict:
 
 
 def replay(policy_dir, launch: str, alphas, episodes: int = 16, seed: int = 0,
-           toe_feedforward: float = 0.0, load_shift: float = 0.0) -> list[dict]:
+           toe_feedforward: float = 0.0, load_shift: float = 0.0, landing_feedforward: float = 1.0) -> list[dict]:
   import jax  # pylint: disable=import-outside-toplevel
   import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
   from cassie_mjx import eval_low_level as ev  # pylint: disable=import-outside-toplevel
@@ -66,7 +68,8 @@ def replay(policy_dir, launch: str, alphas, episodes: int = 16, seed: int = 0,
   cfg = ev.with_scene(ev.env_config_for(policy_dir),
                       scene.parse_overrides(["cone=elliptic", "with_ball=false", "preset=reduced"]))
   cfg = dataclasses.replace(cfg, jump=dataclasses.replace(cfg.jump, foot_placement=1.0, launch=launch,
-                                                          toe_feedforward=toe_feedforward, load_shift=load_shift))
+                                                          toe_feedforward=toe_feedforward, load_shift=load_shift,
+                                                          landing_feedforward=landing_feedforward))
   env = low_level.LowLevel(cfg)
   act = policy_io.load_frozen(policy_dir, observation_size=env.observation_size)
   sps = 1.0 / env.dt
@@ -93,8 +96,11 @@ def replay(policy_dir, launch: str, alphas, episodes: int = 16, seed: int = 0,
     for name, (a, b) in {"push": (0, first), "flight": (first, last + 1), "landing": (last + 1, env.n_jump)}.items():
       d = traj["xy"][:, start - 1 + b] - traj["xy"][:, start - 1 + a]
       slopes[name] = [float(np.polyfit(v_cmd[:, i], d[:, i], 1)[0]) for i in range(2)]
+    fell = traj["fall"].max(axis=1) > 0
+    fast = {f"fall_rate_abs_v{ax}_above_0.5": [float(fell[b].mean()) if b.any() else float("nan"), int(b.sum())]
+            for ax, b in (("x", np.abs(v_cmd[:, 0]) > 0.5), ("y", np.abs(v_cmd[:, 1]) > 0.5))}
     r = {"launch": launch, "toe_feedforward": toe_feedforward, "load_shift": load_shift,
-         "alpha": float(alpha), "episodes": episodes,
+         "landing_feedforward": landing_feedforward, "alpha": float(alpha), "episodes": episodes, **fast,
          **{k: hop[k] for k in ("landing_success", "velocity_error", "velocity_gain", "foot_clearance_m")},
          "slopes_m_per_mps": slopes,
          "reference_push_travel_m_per_mps": float(env.ref.travel[first - 1])}
@@ -110,8 +116,9 @@ def main(argv=None):
   p.add_argument("--alphas", type=float, nargs="+", default=[1.0, 0.0])
   p.add_argument("--episodes", type=int, default=16)
   p.add_argument("--runs", nargs="+", default=["ramp:0:0", "pendulum:0:0", "pendulum:1:0"],
-                 metavar="LAUNCH:TOE:SHIFT",
-                 help="references to replay: jump.launch, jump.toe_feedforward, jump.load_shift")
+                 metavar="LAUNCH:TOE:SHIFT[:LANDING]",
+                 help="references to replay: jump.launch, jump.toe_feedforward, jump.load_shift "
+                      "[, jump.landing_feedforward (default 1)]")
   a = p.parse_args(argv)
   res = {"static": [static(launch) for launch in reference.LAUNCHES]}
   for r in res["static"]:
@@ -124,11 +131,14 @@ def main(argv=None):
     res["replay"] = []
     for spec in a.runs:
       try:
-        launch, toe, shift = spec.split(":")
-        toe, shift = float(toe), float(shift)
+        launch, toe, shift, *landing = spec.split(":")
+        toe, shift, landing = float(toe), float(shift), float(landing[0]) if landing else 1.0
+        if len(spec.split(":")) > 4:
+          raise ValueError
       except ValueError:
-        p.error(f"--runs entry {spec!r} is not LAUNCH:TOE_FEEDFORWARD:LOAD_SHIFT (e.g. pendulum:1:0)")
-      res["replay"] += replay(a.replay, launch, a.alphas, a.episodes, toe_feedforward=toe, load_shift=shift)
+        p.error(f"--runs entry {spec!r} is not LAUNCH:TOE_FEEDFORWARD:LOAD_SHIFT[:LANDING] (e.g. pendulum:1:0)")
+      res["replay"] += replay(a.replay, launch, a.alphas, a.episodes, toe_feedforward=toe, load_shift=shift,
+                              landing_feedforward=landing)
   if a.out:
     with open(a.out, "w") as f:
       json.dump(res, f, indent=1)

@@ -139,8 +139,8 @@ def test_pendulum_launch_is_a_pendulum_over_planted_feet(pendulum_ref, placed_re
 
 def test_pendulum_config_resolves_to_the_pendulum_reference():
   """configs/low_level_pendulum.yaml is configs/low_level.yaml with the
-  pendulum reference, planted feet, the slower recovery, the toe
-  feed-forward and the load shift."""
+  pendulum reference, planted feet, the slower recovery, and the toe
+  feed-forward and the load shift at launch only."""
   import pathlib  # pylint: disable=import-outside-toplevel
   from cassie_mjx import config, training  # pylint: disable=import-outside-toplevel
   root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
@@ -148,7 +148,8 @@ def test_pendulum_config_resolves_to_the_pendulum_reference():
   base_cfg, base_env = training.resolve(config.load_yaml(root / "low_level.yaml"))
   assert cfg.task == "low_level" and cfg.run_name == "low_level_pendulum" and cfg.ppo == base_cfg.ppo
   assert (env_cfg.jump.launch, env_cfg.jump.foot_placement, env_cfg.jump.recover_time,
-          env_cfg.jump.toe_feedforward, env_cfg.jump.load_shift) == ("pendulum", 1.0, 0.45, 1.0, 1.0)
+          env_cfg.jump.toe_feedforward, env_cfg.jump.load_shift,
+          env_cfg.jump.landing_feedforward) == ("pendulum", 1.0, 0.45, 1.0, 1.0, 0.0)
   assert env_cfg.core == base_env.core and env_cfg.reward.pelvis_vel == 0.6
   _, _, (_, p0) = reference._pendulum_speed(env_cfg.jump, reference._segments(env_cfg.jump))  # pylint: disable=protected-access
   assert 0 < p0 < reference.FOOT_HALF_LENGTH
@@ -280,6 +281,13 @@ def test_toe_feedforward_offsets_only_the_foot_targets(ll_fns):
   assert on.ref.launch_cop[row] < 0 and lt[3] < 0 < lt[8]
   with pytest.raises(ValueError, match=r"jump.load_shift must be in \[0, 3.0\], got -1"):
     reference.JumpConfig(load_shift=-1)
+  # jump.landing_feedforward scales both from touchdown on and leaves the launch alone.
+  half = low_level.LowLevel(low_level.LowLevelConfig(jump=reference.JumpConfig(
+      launch="pendulum", toe_feedforward=1.0, load_shift=2.0, landing_feedforward=0.5)))
+  land = both.ref.flight[1] + 2
+  assert np.abs(np.asarray(both._ff[land])).max() > 0.05  # pylint: disable=protected-access
+  np.testing.assert_allclose(half._ff[land], 0.5 * both._ff[land], atol=1e-7)  # pylint: disable=protected-access
+  np.testing.assert_allclose(half._ff[row], both._ff[row], atol=1e-7)  # pylint: disable=protected-access
 
 
 def test_env_reference_motors_follow_the_command(placed_ref):

@@ -163,7 +163,8 @@ class LowLevel(base.CassieEnv):
     self._force_limit = jnp.asarray(self.mj_model.actuator_forcerange[:, 1])
     # Feed-forwards (jump.toe_feedforward along vx, jump.load_shift along
     # vy): PD-target offsets per m/s of command, torque / nominal Kp, as a
-    # (n + 1, 2, 10) table; zero on the standing row.
+    # (n + 1, 2, 10) table, times jump.landing_feedforward from touchdown on;
+    # zero on the standing row.
     self._ff = None
     jc = config.jump
     if jc.toe_feedforward > 0 or jc.load_shift > 0:
@@ -173,6 +174,7 @@ class LowLevel(base.CassieEnv):
       per_vx = jc.toe_feedforward * ref.toe_torque[:, None] * feet[None, :]
       per_vy = jc.load_shift * ref.leg_torque
       table = np.concatenate([np.stack([per_vx, per_vy], axis=1), np.zeros((1, 2, m.nu))]) / kp
+      table[ref.flight[1] + 1:] *= jc.landing_feedforward
       self._ff = jnp.asarray(table, jnp.float32)
     self._gap = (int(round(config.stand_gap[0] / self.dt)), int(round(config.stand_gap[1] / self.dt)))
 
