@@ -60,7 +60,8 @@ def static(launch: str, foot_placement: float = 1.0) -> dict:
 
 
 def replay(policy_dir, launch: str, alphas, episodes: int = 16, seed: int = 0,
-           toe_feedforward: float = 0.0, load_shift: float = 0.0, landing_feedforward: float = 1.0) -> list[dict]:
+           toe_feedforward: float = 0.0, load_shift: float = 0.0, landing_feedforward: float = 1.0,
+           recover_time: float | None = None) -> list[dict]:
   import jax  # pylint: disable=import-outside-toplevel
   import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
   from cassie_mjx import eval_low_level as ev  # pylint: disable=import-outside-toplevel
@@ -70,6 +71,8 @@ def replay(policy_dir, launch: str, alphas, episodes: int = 16, seed: int = 0,
   cfg = dataclasses.replace(cfg, jump=dataclasses.replace(cfg.jump, foot_placement=1.0, launch=launch,
                                                           toe_feedforward=toe_feedforward, load_shift=load_shift,
                                                           landing_feedforward=landing_feedforward))
+  if recover_time is not None:
+    cfg = dataclasses.replace(cfg, jump=dataclasses.replace(cfg.jump, recover_time=recover_time))
   env = low_level.LowLevel(cfg)
   act = policy_io.load_frozen(policy_dir, observation_size=env.observation_size)
   sps = 1.0 / env.dt
@@ -100,6 +103,7 @@ def replay(policy_dir, launch: str, alphas, episodes: int = 16, seed: int = 0,
     fast = {f"fall_rate_abs_v{ax}_above_0.5": [float(fell[b].mean()) if b.any() else float("nan"), int(b.sum())]
             for ax, b in (("x", np.abs(v_cmd[:, 0]) > 0.5), ("y", np.abs(v_cmd[:, 1]) > 0.5))}
     r = {"launch": launch, "toe_feedforward": toe_feedforward, "load_shift": load_shift,
+         "recover_time": env.config.jump.recover_time,
          "landing_feedforward": landing_feedforward, "alpha": float(alpha), "episodes": episodes, **fast,
          **{k: hop[k] for k in ("landing_success", "velocity_error", "velocity_gain", "foot_clearance_m")},
          "slopes_m_per_mps": slopes,
@@ -115,6 +119,8 @@ def main(argv=None):
   p.add_argument("--replay", default=None, metavar="POLICY_DIR")
   p.add_argument("--alphas", type=float, nargs="+", default=[1.0, 0.0])
   p.add_argument("--episodes", type=int, default=16)
+  p.add_argument("--recover-time", type=float, default=None,
+                 help="jump.recover_time of the replays (default: the policy's own, 0.3 s for the shipped π_L)")
   p.add_argument("--runs", nargs="+", default=["ramp:0:0", "pendulum:0:0", "pendulum:1:0"],
                  metavar="LAUNCH:TOE:SHIFT[:LANDING]",
                  help="references to replay: jump.launch, jump.toe_feedforward, jump.load_shift "
@@ -138,7 +144,7 @@ def main(argv=None):
       except ValueError:
         p.error(f"--runs entry {spec!r} is not LAUNCH:TOE_FEEDFORWARD:LOAD_SHIFT[:LANDING] (e.g. pendulum:1:0)")
       res["replay"] += replay(a.replay, launch, a.alphas, a.episodes, toe_feedforward=toe, load_shift=shift,
-                              landing_feedforward=landing)
+                              landing_feedforward=landing, recover_time=a.recover_time)
   if a.out:
     with open(a.out, "w") as f:
       json.dump(res, f, indent=1)
