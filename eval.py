@@ -6,6 +6,9 @@
   report's Table 1, figures, success maps, strips, GIF and ``index.md``
   (:mod:`cassie_mjx.eval_dodge`);
 * a curriculum run directory: its last stage that has exported a policy;
+* one checkpoint of a run (``RUN/checkpoints/STEP``): its policy is exported
+  to ``OUT/policy`` first (default ``OUT``: ``RUN/eval_STEP``) and evaluated
+  as the run's own;
 * a low-level policy (π_L): the stand / single-hop / five-hop protocols
   (:mod:`cassie_mjx.eval_low_level`).
 
@@ -39,21 +42,36 @@ def _kind(target: pathlib.Path, pol: pathlib.Path):
   return ("low_level" if spec.get("observation_size") == n_low else "dodge"), None
 
 
+def _out_dir(given, target: pathlib.Path, checkpoint) -> pathlib.Path:
+  """--out, else RUN/eval_STEP for a checkpoint, RUN/eval for a run, ./eval."""
+  if given:
+    return pathlib.Path(given)
+  if checkpoint is not None:
+    return target / f"eval_{pathlib.Path(checkpoint).name}"
+  return target / "eval" if (target / "config.yaml").exists() else pathlib.Path("eval")
+
+
 def main(argv=None):
   ap = argparse.ArgumentParser(prog="eval.py", description=__doc__.split("\n\n")[0])
-  ap.add_argument("target", help="a run directory (uses RUN/policy) or a policy folder")
+  ap.add_argument("target", help="a run directory (uses RUN/policy), a policy folder or one checkpoint "
+                                 "of a run (RUN/checkpoints/STEP)")
   ap.add_argument("--setup", type=int, default=None, help="ball setup 1, 2 or 3 (dodging policies)")
   ap.add_argument("--episodes", type=int, default=None,
                   help="episodes per controller (default 1000 on a GPU, 100 on a CPU)")
   ap.add_argument("--episode-length", type=int, default=None, help="steps per dodging episode (default 1000)")
   ap.add_argument("--seed", type=int, default=0)
-  ap.add_argument("--out", default=None, help="output folder (default: RUN/eval or ./eval)")
+  ap.add_argument("--out", default=None,
+                  help="output folder (default: RUN/eval, RUN/eval_STEP for a checkpoint, or ./eval)")
   ap.add_argument("--video", action="store_true", help="low-level policies: also render a GIF")
   ap.add_argument("--no-render", action="store_true", help="dodging policies: skip strips and GIFs")
   ap.add_argument("--randomize", action="store_true",
                   help="dodging policies: every episode on its own domain-randomised model, drawn as "
                        "in training (default: the nominal model)")
   args = ap.parse_args(argv)
+  if args.episodes is not None and args.episodes < 1:
+    ap.exit(2, f"eval.py: error: --episodes must be >= 1, got {args.episodes}\n")
+  if args.setup is not None and args.setup not in (1, 2, 3):
+    ap.exit(2, f"eval.py: error: --setup must be 1, 2 or 3, got {args.setup}\n")
   target = pathlib.Path(args.target)
   from cassie_mjx import curriculum  # pylint: disable=import-outside-toplevel
   if (target / curriculum.CURRICULUM_FILE).is_file():  # a curriculum: its last stage with a policy
@@ -62,25 +80,30 @@ def main(argv=None):
       ap.exit(2, f"eval.py: error: curriculum {target} has no stage with an exported policy yet\n")
     target = done[-1]
     print(f"evaluating the curriculum's last trained stage: {target}")
-  pol = target / "policy" if (target / "policy" / "network.json").exists() else target
+  from cassie_mjx import training  # pylint: disable=import-outside-toplevel
+  checkpoint = None
+  if training.is_checkpoint(target):  # one checkpoint: exported, then evaluated as its run's policy
+    checkpoint, target = target, target.parent.parent
+    try:
+      pol = training.export_checkpoint(checkpoint, _out_dir(args.out, target, checkpoint))
+    except (FileNotFoundError, ValueError) as e:
+      ap.exit(2, f"eval.py: error: {e}\n")
+    print(f"checkpoint {checkpoint}: policy exported to {pol}")
+  else:
+    pol = target / "policy" if (target / "policy" / "network.json").exists() else target
   if not (pol / "network.json").exists():
     ap.exit(2, f"eval.py: error: {target} is neither a run directory with policy/ nor a policy folder "
                "(expected network.json and params.msgpack)\n")
-  if args.episodes is not None and args.episodes < 1:
-    ap.exit(2, f"eval.py: error: --episodes must be >= 1, got {args.episodes}\n")
-  if args.setup is not None and args.setup not in (1, 2, 3):
-    ap.exit(2, f"eval.py: error: --setup must be 1, 2 or 3, got {args.setup}\n")
   import jax  # pylint: disable=import-outside-toplevel
   episodes = args.episodes or (1000 if jax.default_backend() == "gpu" else 100)
   task, run_cfg = _kind(target, pol)
-  out = pathlib.Path(args.out) if args.out else (target / "eval" if (target / "config.yaml").exists()
-                                                  else pathlib.Path("eval"))
+  out = _out_dir(args.out, target, checkpoint)
   try:
     if task == "low_level":
       from cassie_mjx import eval_low_level  # pylint: disable=import-outside-toplevel
-      res = eval_low_level.evaluate(pol, episodes, args.seed, out, video=args.video)
+      res = eval_low_level.evaluate(pol, episodes, args.seed, out, video=args.video, checkpoint=checkpoint)
     elif task == "dodge":
-      from cassie_mjx import eval_dodge, training  # pylint: disable=import-outside-toplevel
+      from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
       env_cfg = None
       setup = args.setup
       if run_cfg is not None and setup is None:

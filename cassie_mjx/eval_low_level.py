@@ -1,6 +1,7 @@
 """Evaluate a low-level policy π_L: standing, single hops, hop sequences.
 
     python -m cassie_mjx.eval_low_level POLICY_DIR [--episodes 100] [--out DIR] [--seed 0]
+    python -m cassie_mjx.eval_low_level RUN/checkpoints/STEP --out DIR   # one checkpoint of a run
 
 Three scripted protocols, each run as one batched, jitted rollout (domain
 randomisation and pushes as configured in the low-level task):
@@ -29,6 +30,11 @@ with, e.g., ``env.jump.foot_placement`` is measured on its own reference.
 ``--scene KEY=VALUE`` measures it on other physics instead (a
 ``cassie_mjx.scene.SceneConfig`` field, e.g. ``--scene cone=elliptic``):
 a robustness check, recorded as ``scene_overrides`` in ``metrics.json``.
+
+A checkpoint folder instead of a policy folder is exported first
+(``cassie_mjx.training.export_checkpoint``: ``DIR/policy``, with the run's
+``task.yaml``, as train.py exports a run's last one) and recorded as
+``checkpoint`` in ``metrics.json``.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ import dataclasses
 import json
 import pathlib
 import sys
+import tempfile
 
 import cassie_mjx  # noqa: F401
 import jax
@@ -174,11 +181,12 @@ def with_scene(cfg: low_level.LowLevelConfig, overrides: dict) -> low_level.LowL
 
 def evaluate(policy_dir, episodes: int = 100, seed: int = 0, out=None, env_config=None,
              video: bool = False, stand_time: float = 10.0, n_hops: int = 5,
-             scene_overrides: dict | None = None) -> dict:
+             scene_overrides: dict | None = None, checkpoint=None) -> dict:
   """Runs the three protocols (``stand_time`` and ``n_hops`` are 10 s and 5
   in the reported figures; smaller values only for quick checks).
   ``scene_overrides`` ({SceneConfig field: value}) changes the physics the
-  policy is measured on (:func:`with_scene`)."""
+  policy is measured on (:func:`with_scene`). ``checkpoint``: the run's
+  checkpoint the policy folder was exported from, recorded in the results."""
   scene_overrides = dict(scene_overrides or {})
   env = low_level.LowLevel(with_scene(env_config or env_config_for(policy_dir), scene_overrides))
   act = policy_io.load_frozen(policy_dir, observation_size=env.observation_size)
@@ -187,6 +195,8 @@ def evaluate(policy_dir, episodes: int = 100, seed: int = 0, out=None, env_confi
   results = {"policy": str(policy_dir), "episodes": episodes, "seed": seed,
              "device": str(jax.devices()[0]), "targets": TARGETS, "stand_time_s": stand_time,
              "hops_in_sequence": n_hops, "scene_overrides": scene_overrides}
+  if checkpoint is not None:
+    results["checkpoint"] = str(checkpoint)
   s_stand = _script("stand", episodes, rng, sps, env.n_jump, stand_time=stand_time)
   s_hop = _script("hop", episodes, rng, sps, env.n_jump)
   s_five = _script("five", episodes, rng, sps, env.n_jump, n_hops=n_hops)
@@ -244,7 +254,8 @@ def _plot(env, traj, v_cmd, v_ach, path, sps):
 
 def main(argv=None):
   ap = argparse.ArgumentParser(prog="python -m cassie_mjx.eval_low_level", description=__doc__.split("\n\n")[0])
-  ap.add_argument("policy", help="policy folder (network.json + params.msgpack)")
+  ap.add_argument("policy", help="policy folder (network.json + params.msgpack), or one checkpoint of a "
+                                 "run (RUN/checkpoints/STEP: its policy is exported to OUT/policy first)")
   ap.add_argument("--episodes", type=int, default=100)
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--out", default=None)
@@ -261,7 +272,15 @@ def main(argv=None):
   except ValueError as e:
     ap.error(str(e))
   try:
-    res = evaluate(args.policy, args.episodes, args.seed, args.out, video=args.video, scene_overrides=overrides)
+    policy_dir, checkpoint = args.policy, None
+    from cassie_mjx import training  # pylint: disable=import-outside-toplevel
+    if training.is_checkpoint(args.policy):
+      checkpoint = args.policy
+      root = pathlib.Path(args.out) if args.out else pathlib.Path(tempfile.mkdtemp(prefix="eval_low_level_"))
+      policy_dir = training.export_checkpoint(checkpoint, root)
+      print(f"checkpoint {checkpoint}: policy exported to {policy_dir}", file=sys.stderr)
+    res = evaluate(policy_dir, args.episodes, args.seed, args.out, video=args.video, scene_overrides=overrides,
+                   checkpoint=checkpoint)
   except (FileNotFoundError, ValueError, RuntimeError) as e:
     ap.exit(2, f"eval_low_level: error: {e}\n")
   print(json.dumps(res, indent=2))

@@ -190,8 +190,7 @@ def latest_checkpoint(run_dir: pathlib.Path) -> pathlib.Path | None:
   root = pathlib.Path(run_dir) / "checkpoints"
   if not root.is_dir():
     return None
-  done = [p for p in root.iterdir() if p.is_dir() and p.name.isdigit()
-          and (p / "ppo_network_config.json").exists()
+  done = [p for p in root.iterdir() if p.is_dir() and p.name.isdigit() and is_checkpoint(p)
           and ((p / "commit_success.txt").exists() or (p / "_CHECKPOINT_METADATA").exists())]
   whole = [p for p in done if (p / ppo.TRAIN_STATE).is_file()]
   done = whole or done
@@ -202,7 +201,7 @@ def init_checkpoint(path: pathlib.Path) -> pathlib.Path:
   """The checkpoint folder ``--init-from`` names: the folder itself, or a run
   directory's newest complete checkpoint."""
   path = pathlib.Path(path)
-  if (path / "ppo_network_config.json").is_file():
+  if is_checkpoint(path):
     return path
   found = latest_checkpoint(path) if path.is_dir() else None
   if found is None:
@@ -376,6 +375,29 @@ def export_policy(run_dir: pathlib.Path, params, env, cfg: TrainConfig) -> pathl
   out = policy_io.save(run_dir / "policy", spec, bundle)
   (out / TASK_FILE).write_text(yaml.safe_dump({"task": cfg.task, "env": cfg.env}, sort_keys=False))
   return out
+
+
+def is_checkpoint(path) -> bool:
+  """Whether ``path`` is one checkpoint folder of a run (RUN/checkpoints/STEP)."""
+  return (pathlib.Path(path) / "ppo_network_config.json").is_file()
+
+
+def export_checkpoint(checkpoint, out_dir) -> pathlib.Path:
+  """The policy of one checkpoint of a run (``RUN/checkpoints/STEP``, not
+  only the run's last one) as a policy folder ``out_dir/policy``, exactly as
+  :func:`export_policy` writes it at the end of a run, with the run's task
+  and env config from ``RUN/config.yaml``: ``eval.py`` and
+  ``cassie_mjx.eval_low_level`` evaluate checkpoints through it."""
+  checkpoint = pathlib.Path(checkpoint)
+  if not is_checkpoint(checkpoint):
+    raise FileNotFoundError(f"{checkpoint} is not a checkpoint folder (no ppo_network_config.json)")
+  cfg_file = checkpoint.parent.parent / "config.yaml"
+  if not cfg_file.is_file():
+    raise FileNotFoundError(f"checkpoint {checkpoint}: its run's {cfg_file} is missing "
+                            "(a checkpoint is read with the config of the run it belongs to)")
+  cfg, env_cfg = resolve(yaml.safe_load(cfg_file.read_text()) or {})
+  env = envs.get(cfg.task)[0](env_cfg)
+  return export_policy(pathlib.Path(out_dir), compat.load_ppo_params(checkpoint), env, cfg)
 
 
 FINISHED = "finished.json"

@@ -5,6 +5,8 @@ import csv
 import pathlib
 import time
 
+import jax
+import numpy as np
 import pytest
 import yaml
 
@@ -177,14 +179,80 @@ def test_resolve_rejects_bad_env_key():
 
 
 def test_eval_cli_refuses_a_non_policy_folder(tmp_path, capsys):
+  with pytest.raises(SystemExit) as e:
+    _eval_cli().main([str(tmp_path)])
+  assert e.value.code == 2
+  assert "neither a run directory" in capsys.readouterr().err
+
+
+def _eval_cli():
   import importlib.util
   spec = importlib.util.spec_from_file_location("eval_cli", training.DEFAULT_CONFIG.parent.parent / "eval.py")
   mod = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(mod)
+  return mod
+
+
+def _actions(folder, obs):
+  return np.asarray(jax.vmap(policy.load_frozen(folder, observation_size=obs.shape[-1]))(obs))
+
+
+def test_any_checkpoint_exports_as_a_policy_folder(run, tmp_path):
+  """The run's last checkpoint exports to the policy train.py wrote at its
+  end (same actions, same task.yaml); an earlier one to another policy."""
+  steps = sorted(d for d in (run / "checkpoints").iterdir() if d.name.isdigit())
+  assert [int(d.name) for d in steps][-2:] == [640, 1280]
+  obs = np.random.default_rng(0).normal(size=(5, 139)).astype(np.float32)
+  last = training.export_checkpoint(steps[-1], tmp_path / "last")
+  assert last == tmp_path / "last" / "policy"
+  np.testing.assert_allclose(_actions(last, obs), _actions(run / "policy", obs), atol=1e-6)
+  assert (last / training.TASK_FILE).read_text() == (run / "policy" / training.TASK_FILE).read_text()
+  first = training.export_checkpoint(steps[-2], tmp_path / "first")
+  assert not np.allclose(_actions(first, obs), _actions(last, obs), atol=1e-6)
+  with pytest.raises(FileNotFoundError, match="not a checkpoint folder"):
+    training.export_checkpoint(run, tmp_path / "x")
+  import shutil  # pylint: disable=import-outside-toplevel
+  alone = tmp_path / "copied" / "checkpoints" / steps[-1].name
+  shutil.copytree(steps[-1], alone)
+  with pytest.raises(FileNotFoundError, match="config.yaml is missing"):
+    training.export_checkpoint(alone, tmp_path / "y")
+
+
+@pytest.mark.parametrize("cli", ["eval.py", "eval_low_level"])
+def test_eval_clis_take_a_checkpoint(cli, run, tmp_path, monkeypatch, capsys):
+  """Both evaluation commands export a checkpoint's policy into --out (or,
+  for eval.py, RUN/eval_STEP) and evaluate that folder, recording the
+  checkpoint. The evaluation itself is replaced here (it is tested in
+  test_eval_low_level.py); the export is real."""
+  from cassie_mjx import eval_low_level  # pylint: disable=import-outside-toplevel
+  seen = {}
+
+  def fake_evaluate(policy_dir, *args, checkpoint=None, **kwargs):
+    seen.update(policy=pathlib.Path(policy_dir), checkpoint=checkpoint, out=args[2] if len(args) > 2 else None)
+    return {"policy": str(policy_dir)}
+
+  monkeypatch.setattr(eval_low_level, "evaluate", fake_evaluate)
+  ckpt = training.latest_checkpoint(run)
+  out = tmp_path / "ev"
+  if cli == "eval.py":
+    _eval_cli().main([str(ckpt), "--episodes", "1", "--out", str(out)])
+  else:
+    eval_low_level.main([str(ckpt), "--episodes", "1", "--out", str(out)])
+  assert seen["policy"] == out / "policy" and str(seen["checkpoint"]) == str(ckpt) and str(seen["out"]) == str(out)
+  obs = np.zeros((1, 139), np.float32)
+  np.testing.assert_allclose(_actions(seen["policy"], obs), _actions(run / "policy", obs), atol=1e-6)
+  assert "policy exported to" in "".join(capsys.readouterr())
+
+
+def test_eval_cli_names_the_missing_run_config_of_a_lone_checkpoint(run, tmp_path, capsys):
+  import shutil  # pylint: disable=import-outside-toplevel
+  ckpt = training.latest_checkpoint(run)
+  alone = tmp_path / "checkpoints" / ckpt.name
+  shutil.copytree(ckpt, alone)
   with pytest.raises(SystemExit) as e:
-    mod.main([str(tmp_path)])
+    _eval_cli().main([str(alone)])
   assert e.value.code == 2
-  assert "neither a run directory" in capsys.readouterr().err
+  assert "config.yaml is missing" in capsys.readouterr().err
 
 
 def test_logger_stops_at_target_and_budget(tmp_path):
