@@ -4,7 +4,8 @@
 * a dodging policy (π_H; a run of task ``dodge`` or a policy folder with
   ``--setup``): metrics against the scripted and never-jump baselines, the
   report's Table 1, figures, success maps, strips, GIF and ``index.md``
-  (:mod:`cassie_mjx.eval_dodge`);
+  (:mod:`cassie_mjx.eval_dodge`); ``--low-level PI_L`` runs it over another
+  π_L than the one it was trained with (e.g. ``shipped:low_level_pendulum``);
 * a curriculum run directory: its last stage that has exported a policy;
 * one checkpoint of a run (``RUN/checkpoints/STEP``): its policy is exported
   to ``OUT/policy`` first (default ``OUT``: ``RUN/eval_STEP``) and evaluated
@@ -64,6 +65,9 @@ def main(argv=None):
                   help="output folder (default: RUN/eval, RUN/eval_STEP for a checkpoint, or ./eval)")
   ap.add_argument("--video", action="store_true", help="low-level policies: also render a GIF")
   ap.add_argument("--no-render", action="store_true", help="dodging policies: skip strips and GIFs")
+  ap.add_argument("--low-level", default=None, metavar="PI_L",
+                  help="dodging policies: the π_L under π_H instead of the one its config names (a policy "
+                       "folder or shipped:<name>, e.g. shipped:low_level_pendulum)")
   ap.add_argument("--randomize", action="store_true",
                   help="dodging policies: every episode on its own domain-randomised model, drawn as "
                        "in training (default: the nominal model)")
@@ -100,17 +104,23 @@ def main(argv=None):
   out = _out_dir(args.out, target, checkpoint)
   try:
     if task == "low_level":
+      if args.low_level:
+        ap.exit(2, "eval.py: error: --low-level is for dodging policies (it sets the π_L under π_H)\n")
       from cassie_mjx import eval_low_level  # pylint: disable=import-outside-toplevel
       res = eval_low_level.evaluate(pol, episodes, args.seed, out, video=args.video, checkpoint=checkpoint)
     elif task == "dodge":
       from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
+      from cassie_mjx import config as cfgmod  # pylint: disable=import-outside-toplevel
       env_cfg = None
       setup = args.setup
+      low = [f"env.low_level_policy={args.low_level}"] if args.low_level else []
       if run_cfg is not None and setup is None:
-        _, env_cfg = training.resolve(run_cfg)
+        _, env_cfg = training.resolve(cfgmod.apply_overrides(run_cfg, low))
         setup = eval_dodge.setup_of(env_cfg)
       if setup is None:
         ap.exit(2, "eval.py: error: a bare dodging policy needs --setup 1, 2 or 3\n")
+      if env_cfg is None and low:
+        env_cfg = eval_dodge.setup_config(setup, low)
       res = eval_dodge.evaluate(pol, setup, episodes, args.seed, out, env_config=env_cfg,
                                 episode_length=args.episode_length, render=not args.no_render,
                                 randomization=args.randomize)

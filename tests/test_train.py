@@ -244,6 +244,26 @@ def test_eval_clis_take_a_checkpoint(cli, run, tmp_path, monkeypatch, capsys):
   assert "policy exported to" in "".join(capsys.readouterr())
 
 
+def test_eval_cli_puts_another_pi_low_under_a_dodging_policy(run, monkeypatch, capsys):
+  """--low-level sets the π_L of the dodging evaluation (its reference
+  adopted from the folder); a π_L policy itself refuses the option. The
+  evaluation is replaced (test_eval_dodge.py runs it); the config is real."""
+  from cassie_mjx import eval_dodge, policy as policy_io  # pylint: disable=import-outside-toplevel
+  seen = {}
+  monkeypatch.setattr(eval_dodge, "evaluate",
+                      lambda pol, setup, *a, env_config=None, **k: seen.update(setup=setup, cfg=env_config) or {})
+  clone = str(policy_io.ASSETS / "dodge_setup3_clone")
+  _eval_cli().main([clone, "--setup", "3", "--episodes", "1", "--low-level", "shipped:low_level_pendulum"])
+  assert seen["setup"] == 3 and seen["cfg"].low_level_policy == "shipped:low_level_pendulum"
+  assert seen["cfg"].low_level.jump.launch == "pendulum" and eval_dodge.setup_of(seen["cfg"]) == 3
+  with pytest.raises(SystemExit) as e:
+    _eval_cli().main([str(run), "--low-level", "shipped:low_level_pendulum"])
+  assert e.value.code == 2 and "--low-level is for dodging policies" in capsys.readouterr().err
+  with pytest.raises(SystemExit) as e:
+    _eval_cli().main([clone, "--setup", "3", "--low-level", "/no/such/pi_low"])
+  assert e.value.code == 2 and "no policy folder" in capsys.readouterr().err
+
+
 def test_eval_cli_names_the_missing_run_config_of_a_lone_checkpoint(run, tmp_path, capsys):
   import shutil  # pylint: disable=import-outside-toplevel
   ckpt = training.latest_checkpoint(run)
