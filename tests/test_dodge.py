@@ -241,6 +241,28 @@ def test_shipped_low_level_policy_is_named_portably(pi_low):
     dodge.DodgeConfig(low_level_policy="shipped:nothing")
 
 
+def test_every_shipped_pi_low_loads_and_the_dodging_env_adopts_its_reference():
+  """Each shipped π_L folder (low_level*) is a frozen MLP of its own
+  low-level env's observation size, and a dodging config that names it
+  takes over what its actions mean from its task.yaml: the pendulum π_L
+  brings its pendulum launch and feed-forwards with it."""
+  folders = sorted(policy.ASSETS.glob("low_level*"))
+  assert {f.name for f in folders} >= {"low_level", "low_level_pendulum"}
+  for folder in folders:
+    name = policy.SHIPPED + folder.name
+    trained = low_level.trained_config(name)
+    n_obs = low_level.LowLevel(trained).observation_size
+    a = policy.load_frozen(folder, observation_size=n_obs)(jnp.zeros(n_obs))
+    assert a.shape == (10,) and np.all(np.isfinite(np.asarray(a))), folder.name
+    cfg = dodge.DodgeConfig(low_level_policy=name)
+    for key in low_level.MEANING_KEYS:
+      if key != "core":  # the physics: π_L's own, with this task's ball (low_level_physics)
+        assert getattr(cfg.low_level, key) == getattr(trained, key), (folder.name, key)
+  pendulum = dodge.DodgeConfig(low_level_policy="shipped:low_level_pendulum").low_level.jump
+  assert pendulum.launch == "pendulum" and pendulum.toe_feedforward == 1.0 and pendulum.load_shift == 1.0
+  assert dodge.DodgeConfig().low_level.jump.launch != "pendulum"
+
+
 def test_low_level_trained_with_other_action_scale_is_refused(pi_low, tmp_path):
   import shutil
   import yaml
