@@ -88,8 +88,10 @@ def main(argv=None):
   checkpoint = None
   if training.is_checkpoint(target):  # one checkpoint: exported, then evaluated as its run's policy
     checkpoint, target = target, target.parent.parent
+  out = _out_dir(args.out, target, checkpoint)
+  if checkpoint is not None:
     try:
-      pol = training.export_checkpoint(checkpoint, _out_dir(args.out, target, checkpoint))
+      pol = training.export_checkpoint(checkpoint, out)
     except (FileNotFoundError, ValueError) as e:
       ap.exit(2, f"eval.py: error: {e}\n")
     print(f"checkpoint {checkpoint}: policy exported to {pol}")
@@ -101,7 +103,6 @@ def main(argv=None):
   import jax  # pylint: disable=import-outside-toplevel
   episodes = args.episodes or (1000 if jax.default_backend() == "gpu" else 100)
   task, run_cfg = _kind(target, pol)
-  out = _out_dir(args.out, target, checkpoint)
   try:
     if task == "low_level":
       if args.low_level:

@@ -255,7 +255,8 @@ def _plot(env, traj, v_cmd, v_ach, path, sps):
 def main(argv=None):
   ap = argparse.ArgumentParser(prog="python -m cassie_mjx.eval_low_level", description=__doc__.split("\n\n")[0])
   ap.add_argument("policy", help="policy folder (network.json + params.msgpack), or one checkpoint of a "
-                                 "run (RUN/checkpoints/STEP: its policy is exported to OUT/policy first)")
+                                 "run (RUN/checkpoints/STEP: its policy is exported to OUT/policy first, "
+                                 "or to a printed temporary folder without --out)")
   ap.add_argument("--episodes", type=int, default=100)
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--out", default=None)

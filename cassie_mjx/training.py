@@ -395,7 +395,7 @@ def export_checkpoint(checkpoint, out_dir) -> pathlib.Path:
   if not cfg_file.is_file():
     raise FileNotFoundError(f"checkpoint {checkpoint}: its run's {cfg_file} is missing "
                             "(a checkpoint is read with the config of the run it belongs to)")
-  cfg, env_cfg = resolve(yaml.safe_load(cfg_file.read_text()) or {})
+  cfg, env_cfg = resolve(cfgmod.load_yaml(cfg_file))
   env = envs.get(cfg.task)[0](env_cfg)
   return export_policy(pathlib.Path(out_dir), compat.load_ppo_params(checkpoint), env, cfg)
 
