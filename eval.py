@@ -4,8 +4,11 @@
 * a dodging policy (π_H; a run of task ``dodge`` or a policy folder with
   ``--setup``): metrics against the scripted and never-jump baselines, the
   report's Table 1, figures, success maps, strips, GIF and ``index.md``
-  (:mod:`cassie_mjx.eval_dodge`); ``--low-level PI_L`` runs it over another
-  π_L than the one it was trained with (e.g. ``shipped:low_level_pendulum``);
+  (:mod:`cassie_mjx.eval_dodge`). A policy folder runs on the setup's
+  config with the π_L and observation its ``task.yaml`` records
+  (``eval_dodge.trained_with_overrides``); ``--low-level PI_L`` runs it over
+  another π_L than the one it was trained with (e.g.
+  ``shipped:low_level_pendulum``);
 * a curriculum run directory: its last stage that has exported a policy;
 * one checkpoint of a run (``RUN/checkpoints/STEP``): its policy is exported
   to ``OUT/policy`` first (default ``OUT``: ``RUN/eval_STEP``) and evaluated
@@ -120,8 +123,8 @@ def main(argv=None):
         setup = eval_dodge.setup_of(env_cfg)
       if setup is None:
         ap.exit(2, "eval.py: error: a bare dodging policy needs --setup 1, 2 or 3\n")
-      if env_cfg is None and low:
-        env_cfg = eval_dodge.setup_config(setup, low)
+      if env_cfg is None and low:  # (without --low-level, evaluate adopts the folder's π_L and observation)
+        env_cfg = eval_dodge.setup_config(setup, eval_dodge.trained_with_overrides(pol) + low)
       res = eval_dodge.evaluate(pol, setup, episodes, args.seed, out, env_config=env_cfg,
                                 episode_length=args.episode_length, render=not args.no_render,
                                 randomization=args.randomize)

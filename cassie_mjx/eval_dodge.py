@@ -13,7 +13,10 @@ jitted, vmapped rollout (one compilation):
   10 m, with the learned π_H's a_dist at the first crossing of d and a_dist;
 * for setup 3, the five directions of Figure 4.
 
-and writes ``metrics.json``, ``table1.md``/``.csv``, plots (``fig2.png``,
+A bare policy folder is evaluated on the setup's config with the π_L and
+the observation settings its ``task.yaml`` records (:data:`TRAINED_WITH`).
+
+It writes ``metrics.json``, ``table1.md``/``.csv``, plots (``fig2.png``,
 ``fig4_tests.png``, success maps), snapshot strips and GIFs (when offscreen
 rendering works; see :mod:`cassie_mjx.render`) and an ``index.md`` that shows
 everything on one page.
@@ -60,6 +63,28 @@ def setup_config(setup: int, overrides=()) -> dodge.DodgeConfig:
   return env_cfg
 
 
+# The DodgeConfig fields a π_H depends on beyond the ball: the π_L under it
+# and its observation. A policy folder's task.yaml (train.py and distill
+# write one) records them.
+TRAINED_WITH = ("low_level_policy", "ball_path_obs")
+
+
+def trained_with_overrides(policy_dir) -> list[str]:
+  """``env.FIELD=VALUE`` for each of TRAINED_WITH, as the policy folder's
+  ``task.yaml`` records it, so that a bare folder evaluated on a setup's
+  config runs over the π_L and sees the observation it was trained with
+  (``--low-level``, given after these, still replaces the π_L). A field
+  missing there is the default (the file was written before the field
+  existed); [] without a task.yaml."""
+  from cassie_mjx import training  # pylint: disable=import-outside-toplevel
+  task = pathlib.Path(policy_dir) / training.TASK_FILE
+  if not task.is_file():
+    return []
+  env = (cfgmod.load_yaml(task) or {}).get("env") or {}
+  default = dodge.DodgeConfig.__dataclass_fields__
+  return [f"env.{k}={json.dumps(env.get(k, default[k].default))}" for k in TRAINED_WITH]
+
+
 def setup_of(cfg: dodge.DodgeConfig) -> int:
   """Which of the report's setups a config's ball is (closest match: 3 if
   the direction varies, else 2 if the speed varies, else 1)."""
@@ -76,7 +101,10 @@ def setup_of(cfg: dodge.DodgeConfig) -> int:
 SCRIPTED_LEAD = dodge.HOP_LEAD
 
 
-def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD):
+SIDES = ("away", "left", "right")
+
+
+def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "away", ramp: float = 0.0):
   """Hops so that the ball reaches Cassie at the middle of the hop's flight.
 
   From the observed relative ball position p and velocity v: closing speed
@@ -84,9 +112,20 @@ def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD):
   t = (|p| - lead) / c. The hop starts when t <= t_mid (hop start to
   mid-flight, from the reference). Its a_dist is set to the trigger
   distance, so that its reward agrees with the table. Without ``fix_vy`` it
-  hops at full speed perpendicular to the ball's path, away from the side
-  the ball is offset to.
+  hops at full speed perpendicular to the ball's path: ``side`` "away" from
+  the side the ball is offset to, or always to the "left" or the "right"
+  of the ball's heading (continuous functions of the observation, which a
+  clone can fit; the sign of a small offset is not).
+
+  ``ramp`` (m): 0 gives a_ref = ±1; > 0 grades it by the distance to the
+  trigger, a_ref = clip((trigger - |p|) / ramp, -1, 1). The sign, hence
+  every hop, is the same; a clone fitted to the graded labels learns where
+  the trigger is from every state, not only from the few at the switch.
   """
+  if side not in SIDES:
+    raise ValueError(f"side must be one of {SIDES}, got {side!r}")
+  if ramp < 0:
+    raise ValueError(f"ramp must be >= 0 (metres; 0 = a_ref of ±1), got {ramp}")
   t_mid = env.t_mid
   reach = float(lead)
   cfg = env.config
@@ -96,11 +135,17 @@ def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD):
     dist = jnp.linalg.norm(p) + 1e-6
     closing = jnp.maximum(-jnp.dot(v, p) / dist, 0.0)
     trigger = reach + closing * t_mid
-    a_ref = jnp.where(dist <= trigger, 1.0, -1.0)
+    if ramp > 0:
+      a_ref = jnp.clip((trigger - dist) / ramp, -1.0, 1.0)
+    else:
+      a_ref = jnp.where(dist <= trigger, 1.0, -1.0)
     a_dist = jnp.clip(trigger / cfg.a_dist_scale, 0.0, 1.0)
-    side = jnp.array([-v[1], v[0]]) / (jnp.linalg.norm(v) + 1e-6)  # perpendicular to the path
-    side = jnp.where(jnp.dot(side, -p) < 0, -side, side)  # away from the ball's lateral offset
-    vel = jnp.zeros(2) if cfg.fix_vy else side
+    left = jnp.array([-v[1], v[0]]) / (jnp.linalg.norm(v) + 1e-6)  # perpendicular to the path
+    if side == "away":  # away from the ball's lateral offset
+      left = jnp.where(jnp.dot(left, -p) < 0, -left, left)
+    elif side == "right":
+      left = -left
+    vel = jnp.zeros(2) if cfg.fix_vy else left
     return jnp.concatenate([a_ref[None], vel, a_dist[None]])
 
   return act
@@ -186,7 +231,7 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   report's); smaller values only for quick checks. ``randomization``: every
   episode on its own domain-randomised model, drawn as in training (the
   same models for the three controllers); off (default): the nominal model."""
-  cfg = env_config or setup_config(setup)
+  cfg = env_config or setup_config(setup, trained_with_overrides(policy_dir))
   # The report's protocol whatever the run trained with: its 0/1 reward (the
   # mean return compares with its 1000) and episodes that run to their length.
   cfg = report_protocol(cfg)

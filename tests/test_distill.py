@@ -2,6 +2,7 @@
 rollouts of the dodging env (2 episodes of 6 steps), a real fit, a real
 Brax checkpoint that a PPO warm start and eval.py read."""
 
+import dataclasses
 import json
 import pathlib
 
@@ -15,19 +16,20 @@ from cassie_mjx import config, distill, policy, training
 ROOT = pathlib.Path(training.__file__).resolve().parent.parent
 
 
-def _cfg(pi_low):
+def _cfg(pi_low, extra=()):
   data = config.apply_overrides(config.load_yaml(ROOT / "configs" / "dodge_setup1.yaml"), [
       f"env.low_level_policy={pi_low}", "env.ball_setup.distance=[5.0,5.3]", "env.ball_setup.speed=[6,6]",
-      "ppo.policy_hidden=[32]", "ppo.value_hidden=[16]"])
+      "ppo.policy_hidden=[32]", "ppo.value_hidden=[16]", *extra])
   return training.resolve(data)
 
 
 @pytest.fixture(scope="module")
 def distilled(pi_low, tmp_path_factory):
-  cfg, env_cfg = _cfg(pi_low)
+  # With the ball-path observation and graded hop labels (setup 3's recipe).
+  cfg, env_cfg = _cfg(pi_low, ["env.ball_path_obs=true"])
   out = tmp_path_factory.mktemp("distill") / "run"
   summary = distill.distill(cfg, env_cfg, out, envs=2, steps=6, iterations=2, fit_steps=300, minibatch=64,
-                            std=0.3, seed=0, log=lambda *_: None)
+                            std=0.3, seed=0, side="left", ramp=1.0, log=lambda *_: None)
   return cfg, env_cfg, out, summary
 
 
@@ -50,12 +52,20 @@ def test_distill_writes_a_run_that_warm_starts_ppo_and_evaluates(distilled):
   # The exported policy folder loads as eval.py loads it.
   act = policy.load_frozen(out / "policy", observation_size=n_obs)
   assert act(jnp.zeros(n_obs)).shape == (n_act,) == (4,)
+  # Its observation has the three ball-path inputs, and the folder says so
+  # (eval.py evaluates a bare folder on it).
+  from cassie_mjx import eval_dodge
+  from cassie_mjx.envs import dodge
+  assert n_obs == dodge.Dodge(dataclasses.replace(env_cfg, ball_path_obs=False)).observation_size + 3
+  assert "env.ball_path_obs=true" in eval_dodge.trained_with_overrides(out / "policy")
+  assert summary["expert"] == {"side": "left", "ramp_m": 1.0}
 
 
 def test_clone_imitates_the_scripted_controller(distilled):
   """On the states it was fitted to, the clone's hop decision (the sign of
-  a_ref) and a_dist follow the scripted controller's; its std is the one
-  asked for (PPO's exploration at the warm start)."""
+  a_ref, whose label is graded here) and a_dist follow the scripted
+  controller's; its std is the one asked for (PPO's exploration at the
+  warm start)."""
   fit = distilled[3]["fit"]
   assert fit["hop_agreement"] >= 0.9 and fit["a_dist_error"] < 0.1
   assert abs(fit["std_mean"] - 0.3) < 0.1
@@ -76,6 +86,8 @@ def test_discounted_returns_stop_at_the_episode_end():
     ({"envs": 0}, "--envs must be >= 1"),
     ({"beta": 1.5}, r"--beta must be in \[0, 1\]"),
     ({"std": 0.0}, "--std must be > 0"),
+    ({"side": "up"}, "--side must be one of away, left, right"),
+    ({"ramp": -0.5}, "--ramp must be >= 0"),
 ])
 def test_distill_refuses_bad_arguments(pi_low, tmp_path, kw, message):
   cfg, env_cfg = _cfg(pi_low)

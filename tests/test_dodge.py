@@ -146,6 +146,32 @@ def test_histories_update_every_third_step(env, fns):
   assert s.obs.shape == (env.observation_size,) == (dodge.Dodge.obs_layout(env)["h_dist"][1],)
 
 
+def test_ball_path_features_in_the_balls_own_frame():
+  # Ball 3 m ahead, 0.5 m to +y, rolling at 2 m/s along -x: it closes at
+  # 2 m/s x cos, and the pelvis is 0.5 m to the left of its heading (-y).
+  d, c, lat = np.asarray(dodge.ball_path_features(jnp.array([3.0, 0.5]), jnp.array([-2.0, 0.0])))
+  assert d == pytest.approx(np.hypot(3.0, 0.5)) and c == pytest.approx(2.0 * 3.0 / np.hypot(3.0, 0.5))
+  assert lat == pytest.approx(0.5, abs=1e-5)
+  # Mirrored across the path: the offset changes sign; rolling away: no closing speed.
+  assert float(dodge.ball_path_features(jnp.array([3.0, -0.5]), jnp.array([-2.0, 0.0]))[2]) == pytest.approx(-0.5)
+  assert float(dodge.ball_path_features(jnp.array([3.0, 0.0]), jnp.array([2.0, 0.0]))[1]) == 0.0
+  # A ball at rest: no heading, no offset, finite.
+  np.testing.assert_allclose(np.asarray(dodge.ball_path_features(jnp.array([3.0, 4.0]), jnp.zeros(2))),
+                             [5.0, 0.0, 0.0], atol=1e-5)
+
+
+def test_ball_path_obs_appends_the_features(env, fns):
+  path_env = dodge.Dodge(dataclasses.replace(env.config, ball_path_obs=True))
+  lay = path_env.obs_layout()
+  assert lay["ball_path"] == (env.observation_size, env.observation_size + 3) == (
+      lay["ball_path"][0], path_env.observation_size)
+  key = jax.random.PRNGKey(3)
+  plain, s = fns[0](key), jax.jit(path_env.reset)(key)
+  np.testing.assert_array_equal(np.asarray(s.obs[:env.observation_size]), np.asarray(plain.obs))
+  np.testing.assert_allclose(np.asarray(s.obs[env.observation_size:]),
+                             np.asarray(dodge.ball_path_features(plain.obs[0:2], plain.obs[3:5])), rtol=1e-5)
+
+
 def test_contact_with_the_ball_terminates(env, fns):
   reset, step = fns
   s = reset(jax.random.PRNGKey(2))

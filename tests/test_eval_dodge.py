@@ -82,6 +82,56 @@ def test_scripted_baseline_jumps_at_the_kinematic_moment(cfg):
   assert float(dodge.hop_timing_score(-(trigger - 0.6), 2.0, env.t_mid, 0.3)) < 0.4  # 0.3 s late
 
 
+def test_scripted_side_and_graded_hop_label(cfg):
+  """Setup 3's sideways hop: "away" from the ball's offset flips with the
+  offset's sign, "left" or "right" of the ball's heading does not; a ramp
+  grades a_ref by the distance to the trigger without changing a single
+  hop."""
+  import dataclasses
+  env = dodge.Dodge(dataclasses.replace(cfg, fix_vy=False))
+  obs = np.zeros(env.observation_size, np.float32)
+
+  def at(dist, y):
+    o = obs.copy()
+    o[0:3], o[3:6] = [dist, y, 0.0], [-2.0, 0.0, 0.0]
+    return o
+
+  away, left = eval_dodge.scripted_policy(env), eval_dodge.scripted_policy(env, side="left")
+  right = eval_dodge.scripted_policy(env, side="right")
+  for y in (0.05, -0.05):  # ball heading -x, so its left is -y
+    np.testing.assert_allclose(np.asarray(left(at(3.0, y)))[1:3], [0.0, -1.0], atol=1e-4)
+    np.testing.assert_allclose(np.asarray(right(at(3.0, y)))[1:3], [0.0, 1.0], atol=1e-4)
+    np.testing.assert_allclose(np.asarray(away(at(3.0, y)))[1:3], [0.0, -np.sign(y)], atol=1e-4)
+  ramped = eval_dodge.scripted_policy(env, ramp=1.0)
+  trigger = eval_dodge.SCRIPTED_LEAD + 2.0 * env.t_mid
+  assert trigger > 1.3
+  for dist in (trigger - 1.2, trigger - 0.3, trigger - 0.01, trigger + 0.01, trigger + 0.4, trigger + 3.0):
+    a, g = np.asarray(away(at(dist, 0.0))), np.asarray(ramped(at(dist, 0.0)))
+    assert (a[0] >= 0) == (g[0] >= 0), dist  # the same hop decision
+    assert g[0] == pytest.approx(np.clip(trigger - dist, -1, 1), abs=1e-3)
+    np.testing.assert_allclose(a[1:], g[1:])
+  with pytest.raises(ValueError, match="side must be one of"):
+    eval_dodge.scripted_policy(env, side="up")
+  with pytest.raises(ValueError, match="ramp must be >= 0"):
+    eval_dodge.scripted_policy(env, ramp=-1.0)
+
+
+def test_a_bare_policy_folder_says_what_it_was_trained_with(tmp_path):
+  assert eval_dodge.trained_with_overrides(tmp_path) == []  # no task.yaml: nothing known
+  (tmp_path / "task.yaml").write_text(
+      "task: dodge\nenv: {ball_path_obs: true, fix_vy: false, low_level_policy: shipped:low_level_pendulum}\n")
+  over = eval_dodge.trained_with_overrides(tmp_path)
+  assert over == ['env.low_level_policy="shipped:low_level_pendulum"', "env.ball_path_obs=true"]
+  cfg = eval_dodge.setup_config(3, over)
+  assert cfg.ball_path_obs and cfg.low_level_policy == "shipped:low_level_pendulum"
+  # --low-level comes after these and wins.
+  assert eval_dodge.setup_config(3, over + ["env.low_level_policy=shipped:low_level"]).low_level_policy == \
+      "shipped:low_level"
+  (tmp_path / "task.yaml").write_text("task: dodge\nenv: {fix_vy: false}\n")  # written before the fields
+  assert eval_dodge.trained_with_overrides(tmp_path) == ['env.low_level_policy="shipped:low_level"',
+                                                         "env.ball_path_obs=false"]
+
+
 def test_bad_setup_is_refused():
   with pytest.raises(ValueError, match="--setup must be 1, 2 or 3"):
     eval_dodge.setup_config(4)
@@ -126,18 +176,25 @@ def test_a_group_without_a_crossing_is_written_as_none_not_nan(tmp_path):
   assert json.loads(text)["table1"][0]["a_dist_m"] is None and json.loads(text)["x"] == [None, 1.0]
 
 
-def test_every_shipped_pi_high_loads_for_its_setup(cfg):
+def test_every_shipped_pi_high_loads_for_its_setup():
   """Each shipped π_H folder (dodge_setup<N>[_<variant>]) is a frozen MLP of
-  the dodging env's observation size, was trained for setup N (its
-  task.yaml's ball), and its task names the shipped π_L."""
+  the observation size of the dodging env its task.yaml describes (π_L and
+  observation: what eval.py adopts for a bare folder), was trained for
+  setup N (its task.yaml's ball), and its task names a shipped π_L."""
   import yaml  # pylint: disable=import-outside-toplevel
   from cassie_mjx import training  # pylint: disable=import-outside-toplevel
   folders = sorted(SHIPPED_PI_HIGH.parent.glob("dodge_setup*"))
-  assert {f.name for f in folders} >= {"dodge_setup1", "dodge_setup2", "dodge_setup2_clone", "dodge_setup3_clone"}
-  n_obs = dodge.Dodge(cfg).observation_size
+  assert {f.name for f in folders} >= {"dodge_setup1", "dodge_setup2", "dodge_setup2_clone", "dodge_setup3_clone",
+                                       "dodge_setup3_pendulum_clone"}
   for folder in folders:
+    _, env_cfg = training.resolve(yaml.safe_load((folder / training.TASK_FILE).read_text()))
+    setup = int(folder.name[len("dodge_setup")])
+    assert eval_dodge.setup_of(env_cfg) == setup, folder.name
+    assert env_cfg.low_level_policy.startswith(policy.SHIPPED), folder.name
+    adopted = eval_dodge.setup_config(setup, eval_dodge.trained_with_overrides(folder))
+    assert (adopted.low_level_policy, adopted.ball_path_obs) == (env_cfg.low_level_policy, env_cfg.ball_path_obs)
+    n_obs = dodge.Dodge(adopted).observation_size
     act = policy.load_frozen(folder, observation_size=n_obs)
     assert np.all(np.isfinite(np.asarray(act(jnp.zeros(n_obs))))), folder.name
-    _, env_cfg = training.resolve(yaml.safe_load((folder / training.TASK_FILE).read_text()))
-    assert eval_dodge.setup_of(env_cfg) == int(folder.name[len("dodge_setup")]), folder.name
-    assert env_cfg.low_level_policy == "shipped:low_level", folder.name
+  assert yaml.safe_load((SHIPPED_PI_HIGH.parent / "dodge_setup3_pendulum_clone" / training.TASK_FILE).read_text())[
+      "env"]["ball_path_obs"] is True

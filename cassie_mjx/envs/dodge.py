@@ -123,6 +123,15 @@ class DodgeConfig:
   # (session 9, docs/high_level.md) PPO settled on hops 0.46 s late.
   hop_timing: float = 0.0
   hop_timing_width: float = 0.3  # s
+  # Beyond the report (off = its observation): three more inputs, the ball
+  # in the frame of its own path (ball_path_features): the horizontal
+  # distance to the pelvis, the closing speed and the pelvis's signed
+  # offset from the ball's line of travel. The scripted π_H's hop time is
+  # linear in the first two and its sideways side is the third's sign; in
+  # world coordinates an MLP has to build both from products of inputs, and
+  # a clone of it hops several control steps early or late (session 34,
+  # docs/high_level.md).
+  ball_path_obs: bool = False
 
   def __post_init__(self):
     object.__setattr__(self, "low_level_policy", policy_io.portable_name(self.low_level_policy))
@@ -246,6 +255,19 @@ def mid_flight_time(ref, dt: float) -> float:
   """Seconds from a hop's start to the middle of the reference's flight."""
   flight = np.nonzero(np.asarray(ref.stance) < 0.5)[0]
   return float(flight.mean() + 1) * dt if flight.size else 0.5 * ref.n * dt
+
+
+def ball_path_features(rel, vel):
+  """(distance, closing speed, lateral offset) of a ball at horizontal
+  position ``rel`` from the pelvis, moving at ``vel``: |rel|, the speed at
+  which that distance shrinks (>= 0), and the pelvis's signed distance from
+  the ball's line of travel (> 0: to the left of the ball's heading; 0 for a
+  ball at rest)."""
+  dist = jnp.linalg.norm(rel)
+  closing = jnp.maximum(-jnp.dot(vel, rel) / (dist + 1e-6), 0.0)
+  heading = vel / (jnp.linalg.norm(vel) + 1e-6)
+  lateral = heading[1] * rel[0] - heading[0] * rel[1]
+  return jnp.stack([dist, closing, lateral])
 
 
 def hop_timing_score(along, speed_along, t_mid, width, lead=HOP_LEAD):
@@ -410,7 +432,7 @@ class Dodge(base.CassieEnv):
 
   def obs_layout(self) -> dict[str, tuple[int, int]]:
     sizes = [("ball_rel", 3), ("ball_vel", 3), ("robot", 41), ("ll_mode", 2), ("h_ref", HIST),
-             ("h_ball", 3 * HIST), ("h_dist", HIST)]
+             ("h_ball", 3 * HIST), ("h_dist", HIST)] + ([("ball_path", 3)] if self.config.ball_path_obs else [])
     return base.slices(sizes)
 
   def _obs(self, data, info):
@@ -419,5 +441,6 @@ class Dodge(base.CassieEnv):
     rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
     sensors = info["ll_obs"][:41]
     mode = jnp.stack([ll["mode"].astype(jnp.float32), ll["phase"].astype(jnp.float32) / self.ll.n_jump])
-    return jnp.concatenate([rel, robot.ball_vel(lay, data), sensors, mode, info["h_ref"], info["h_ball"],
-                            info["h_dist"]])
+    vel = robot.ball_vel(lay, data)
+    extra = [ball_path_features(rel[:2], vel[:2])] if self.config.ball_path_obs else []
+    return jnp.concatenate([rel, vel, sensors, mode, info["h_ref"], info["h_ball"], info["h_dist"], *extra])

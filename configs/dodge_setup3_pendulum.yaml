@@ -1,0 +1,12 @@
+# Ball setup 3 over the pendulum π_L (shipped:low_level_pendulum, session 33),
+# with the ball-path observation (env.ball_path_obs: distance, closing speed
+# and lateral offset of the ball in the frame of its path; beyond the report).
+# The setup-3 clone that ships as dodge_setup3_pendulum_clone was fitted on it:
+#   python -m cassie_mjx.distill configs/dodge_setup3_pendulum.yaml --out runs/clone3 --side left --ramp 1.0
+# and PPO fine-tunes it with
+#   python train.py configs/dodge_setup3_pendulum.yaml --init-from runs/clone3
+base: dodge_setup3.yaml
+run_name: dodge_setup3_pendulum
+env:
+  low_level_policy: shipped:low_level_pendulum
+  ball_path_obs: true
