@@ -123,7 +123,7 @@ def main(argv=None):
         setup = eval_dodge.setup_of(env_cfg)
       if setup is None:
         ap.exit(2, "eval.py: error: a bare dodging policy needs --setup 1, 2 or 3\n")
-      if env_cfg is None and low:  # (without --low-level, evaluate adopts the folder's π_L and observation)
+      if env_cfg is None:  # a bare folder: its own π_L and observation, then --low-level's π_L
         env_cfg = eval_dodge.setup_config(setup, eval_dodge.trained_with_overrides(pol) + low)
       res = eval_dodge.evaluate(pol, setup, episodes, args.seed, out, env_config=env_cfg,
                                 episode_length=args.episode_length, render=not args.no_render,

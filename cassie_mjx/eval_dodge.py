@@ -132,8 +132,7 @@ def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "
 
   def act(obs):
     p, v = obs[0:2], obs[3:5]
-    dist = jnp.linalg.norm(p) + 1e-6
-    closing = jnp.maximum(-jnp.dot(v, p) / dist, 0.0)
+    dist, closing, lateral = dodge.ball_path_features(p, v)
     trigger = reach + closing * t_mid
     if ramp > 0:
       a_ref = jnp.clip((trigger - dist) / ramp, -1.0, 1.0)
@@ -141,8 +140,8 @@ def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "
       a_ref = jnp.where(dist <= trigger, 1.0, -1.0)
     a_dist = jnp.clip(trigger / cfg.a_dist_scale, 0.0, 1.0)
     left = jnp.array([-v[1], v[0]]) / (jnp.linalg.norm(v) + 1e-6)  # perpendicular to the path
-    if side == "away":  # away from the ball's lateral offset
-      left = jnp.where(jnp.dot(left, -p) < 0, -left, left)
+    if side == "away":  # away from the ball's lateral offset (> 0: the pelvis is to the path's left)
+      left = jnp.where(lateral < 0, -left, left)
     elif side == "right":
       left = -left
     vel = jnp.zeros(2) if cfg.fix_vy else left
