@@ -71,6 +71,12 @@ def main(argv=None):
   ap.add_argument("--low-level", default=None, metavar="PI_L",
                   help="dodging policies: the π_L under π_H instead of the one its config names (a policy "
                        "folder or shipped:<name>, e.g. shipped:low_level_pendulum)")
+  ap.add_argument("--baselines", default="scripted,never", metavar="LIST",
+                  help="dodging policies: the baselines that run beside the learned π_H on the same balls, "
+                       "comma-separated from scripted,never (the default), or none")
+  ap.add_argument("--scripted-side", default="away", metavar="SIDE",
+                  help="dodging policies: the scripted π_H's side rule in setup 3: away (the default), "
+                       "left, right or preferred (eval_dodge.scripted_policy)")
   ap.add_argument("--randomize", action="store_true",
                   help="dodging policies: every episode on its own domain-randomised model, drawn as "
                        "in training (default: the nominal model)")
@@ -127,7 +133,9 @@ def main(argv=None):
         env_cfg = eval_dodge.setup_config(setup, eval_dodge.trained_with_overrides(pol) + low)
       res = eval_dodge.evaluate(pol, setup, episodes, args.seed, out, env_config=env_cfg,
                                 episode_length=args.episode_length, render=not args.no_render,
-                                randomization=args.randomize)
+                                randomization=args.randomize, scripted_side=args.scripted_side,
+                                baselines=() if args.baselines.strip() == "none" else
+                                [b.strip() for b in args.baselines.split(",") if b.strip()])
     else:
       ap.exit(2, f"eval.py: error: no evaluation for task {task!r} (dodge and low_level have one)\n")
   except (FileNotFoundError, ValueError, RuntimeError) as e:

@@ -31,11 +31,14 @@ Two options shape the labels (``eval_dodge.scripted_policy``), for setup 3
 above all: ``--side left`` (or ``right``) has the teacher hop always to one
 side of the ball's heading, a continuous function of the observation,
 instead of away from the ball's small lateral offset, whose sign a clone
-cannot fit; ``--ramp M`` grades the a_ref label by the distance to the hop
-trigger over M metres (the same hops), so that every state tells the clone
-where the trigger is. With ``env.ball_path_obs`` they took the setup-3
-clone over the pendulum π_L from 55 % to 82 % of 128 CPU balls
-(``configs/dodge_setup3_pendulum.yaml``; docs/high_level.md, session 34).
+cannot fit; ``--side preferred`` hops to the side nearer the direction the
+π_L hops best (``eval_dodge.PREFERRED_HOP_DEG``), the sign of a linear
+function of the ball's velocity; ``--ramp M`` grades the a_ref label by the
+distance to the hop trigger over M metres (the same hops), so that every
+state tells the clone where the trigger is. With ``env.ball_path_obs`` they
+took the setup-3 clone over the pendulum π_L from 55 % to 82 % ("left") and
+92–97 % ("preferred") of 128 CPU balls (``configs/dodge_setup3_pendulum.yaml``;
+docs/high_level.md, sessions 34 and 35).
 
 The output is a run directory that ``--init-from`` and ``eval.py`` read: a
 Brax-format checkpoint (the run's ``ppo.policy_hidden``/``value_hidden``

@@ -8,7 +8,9 @@ jitted, vmapped rollout (one compilation):
   each of three controllers on the same seeds and balls: the learned π_H,
   a *scripted* π_H that knows the ball's position and velocity and hops at
   the kinematically right moment (sideways, out of the ball's path, in setup
-  3), and *never jump* (stands still);
+  3, to the side ``scripted_side`` names), and *never jump* (stands still).
+  ``baselines`` picks which of the last two run (on a CPU each costs as
+  much as the learned π_H's episodes);
 * Table 1: the report's four (r_0, speed) tests and a speed sweep at r_0 =
   10 m, with the learned π_H's a_dist at the first crossing of d and a_dist;
 * for setup 3, the five directions of Figure 4.
@@ -47,6 +49,7 @@ from cassie_mjx.envs import dodge
 CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "configs"
 SETUP_FILES = {1: "dodge_setup1.yaml", 2: "dodge_setup2.yaml", 3: "dodge_setup3.yaml"}
 CONTROLLERS = ("learned", "scripted", "never")
+BASELINES = CONTROLLERS[1:]
 # The report's Table 1: (r_0 m, speed m/s, learned a_dist m).
 TABLE1 = ((10.0, 1.5, 1.9), (3.0, 1.5, 1.9), (5.0, 5.0, 2.8), (9.5, 9.5, 6.0))
 SWEEP_SPEEDS = (1.5, 2.5, 3.5, 5.0, 6.5, 8.0, 9.5)
@@ -101,10 +104,18 @@ def setup_of(cfg: dodge.DodgeConfig) -> int:
 SCRIPTED_LEAD = dodge.HOP_LEAD
 
 
-SIDES = ("away", "left", "right")
+SIDES = ("away", "left", "right", "preferred")
+# side="preferred": hop to the side of the ball's path whose perpendicular
+# points most along this direction (deg in the world frame, 0 = +x, Cassie's
+# heading at reset). The shipped pendulum π_L hops best forward and to its
+# right and worst toward +y and backwards; per 45° sector of ball direction
+# "left" and "right" were best on either side of 157.5° and 337.5°, which a
+# preferred direction of -22.5° reproduces (docs/high_level.md, session 35).
+PREFERRED_HOP_DEG = -22.5
 
 
-def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "away", ramp: float = 0.0):
+def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "away", ramp: float = 0.0,
+                    preferred_deg: float = PREFERRED_HOP_DEG):
   """Hops so that the ball reaches Cassie at the middle of the hop's flight.
 
   From the observed relative ball position p and velocity v: closing speed
@@ -115,7 +126,11 @@ def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "
   hops at full speed perpendicular to the ball's path: ``side`` "away" from
   the side the ball is offset to, or always to the "left" or the "right"
   of the ball's heading (continuous functions of the observation, which a
-  clone can fit; the sign of a small offset is not).
+  clone can fit; the sign of a small offset is not), or to the
+  "preferred" side: the perpendicular with the larger component along
+  ``preferred_deg`` (world frame, 0 = +x). That is the sign of a linear
+  function of the ball's velocity, and it switches only for balls that
+  roll along that direction.
 
   ``ramp`` (m): 0 gives a_ref = ±1; > 0 grades it by the distance to the
   trigger, a_ref = clip((trigger - |p|) / ramp, -1, 1). The sign, hence
@@ -128,6 +143,7 @@ def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "
     raise ValueError(f"ramp must be >= 0 (metres; 0 = a_ref of ±1), got {ramp}")
   t_mid = env.t_mid
   reach = float(lead)
+  preferred = jnp.array([np.cos(np.radians(preferred_deg)), np.sin(np.radians(preferred_deg))])
   cfg = env.config
 
   def act(obs):
@@ -144,6 +160,9 @@ def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "
       left = jnp.where(lateral < 0, -left, left)
     elif side == "right":
       left = -left
+    elif side == "preferred":
+      toward = jnp.where(left @ preferred >= 0, 1.0, -1.0)
+      left = toward * left
     vel = jnp.zeros(2) if cfg.fix_vy else left
     return jnp.concatenate([a_ref[None], vel, a_dist[None]])
 
@@ -225,11 +244,20 @@ def report_protocol(cfg: dodge.DodgeConfig) -> dodge.DodgeConfig:
 
 def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, out=None,
              env_config: dodge.DodgeConfig | None = None, episode_length: int | None = None,
-             table_episodes: int = 16, render: bool = True, randomization: bool = False) -> dict:
+             table_episodes: int = 16, render: bool = True, randomization: bool = False,
+             baselines=BASELINES, scripted_side: str = "away") -> dict:
   """See the module docstring. ``episode_length`` defaults to 1000 (the
   report's); smaller values only for quick checks. ``randomization``: every
   episode on its own domain-randomised model, drawn as in training (the
-  same models for the three controllers); off (default): the nominal model."""
+  same models for every controller); off (default): the nominal model.
+  ``baselines``: a subset of :data:`BASELINES`; ``scripted_side``: the
+  scripted π_H's ``side`` (:func:`scripted_policy`)."""
+  unknown = [b for b in baselines if b not in BASELINES]
+  if unknown:
+    raise ValueError(f"unknown baseline(s) {', '.join(map(repr, unknown))}: choose from {', '.join(BASELINES)}")
+  if scripted_side not in SIDES:
+    raise ValueError(f"scripted side must be one of {', '.join(SIDES)}, got {scripted_side!r}")
+  controllers = ("learned",) + tuple(b for b in BASELINES if b in baselines)
   cfg = env_config or setup_config(setup, trained_with_overrides(policy_dir))
   # The report's protocol whatever the run trained with: its 0/1 reward (the
   # mean return compares with its 1000) and episodes that run to their length.
@@ -237,7 +265,8 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   env = dodge.Dodge(cfg)
   obs_size = env.observation_size
   learned = policy_io.load_frozen(policy_dir, observation_size=obs_size)
-  actors = [learned, scripted_policy(env), never_policy(env)]
+  make = {"scripted": lambda: scripted_policy(env, side=scripted_side), "never": lambda: never_policy(env)}
+  actors = [learned] + [make[name]() for name in controllers[1:]]
   T = int(episode_length or 1000)
 
   # Main episodes: balls from the setup's ranges, the same for every controller.
@@ -250,7 +279,7 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
     ctrl.extend([c] * len(b))
     balls.extend(list(b))
 
-  for c, name in enumerate(CONTROLLERS):
+  for c, name in enumerate(controllers):
     add(name, c, main)
   angle0 = float(cfg.ball_setup.angle[0])
   for i, (r0, sp, _) in enumerate(TABLE1):
@@ -262,15 +291,16 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
       add(f"theta_{th:.3f}", 0, np.tile([6.0, 3.0, th], (1, 1)))
   # Under randomisation the three controllers meet the same models too.
   model = np.arange(len(ctrl))
-  for name in CONTROLLERS:
+  for name in controllers:
     model[groups[name]] = np.arange(episodes)
   traj = rollout(env, actors, np.asarray(ctrl), np.asarray(balls), T, seed, randomization, model)
 
   results = {"policy": str(policy_dir), "setup": setup, "episodes": episodes, "seed": seed,
              "episode_length": T, "device": str(jax.devices()[0]),
              "domain_randomization": bool(randomization and cfg.low_level.randomization.enabled),
-             "ball_setup": cfgmod.to_dict(cfg.ball_setup)}
-  for name in CONTROLLERS:
+             "ball_setup": cfgmod.to_dict(cfg.ball_setup), "controllers": list(controllers),
+             "scripted_side": scripted_side if "scripted" in controllers else None}
+  for name in controllers:
     results[name] = episode_stats(traj, groups[name])
   table = []
   for i, (r0, sp, paper) in enumerate(TABLE1):
@@ -374,7 +404,8 @@ def _plots(env, traj, groups, main, setup, out: pathlib.Path, T: int) -> list[st
   plt.close(fig)
   files.append("fig4_tests.png")
 
-  # Success maps of the main episodes (learned and scripted), binned.
+  # Success maps of the main episodes (learned and, if run, scripted), binned.
+  shown = [name for name in ("learned", "scripted") if name in groups]
   dims = [("r0_m", main[:, 0]), ("speed_mps", main[:, 1])]
   if setup == 3:
     dims.append(("theta_rad", main[:, 2]))
@@ -385,7 +416,7 @@ def _plots(env, traj, groups, main, setup, out: pathlib.Path, T: int) -> list[st
       edges = np.linspace(xa.min(), xa.max() + 1e-6, 9)
       centre = 0.5 * (edges[1:] + edges[:-1])
       fig, ax = plt.subplots(figsize=(6, 3.6))
-      for name in ("learned", "scripted"):
+      for name in shown:
         ok = traj["dodged"][groups[name]].max(1) > 0
         tot, _ = np.histogram(xa, bins=edges)
         hit, _ = np.histogram(xa, bins=edges, weights=ok.astype(float))
@@ -401,8 +432,9 @@ def _plots(env, traj, groups, main, setup, out: pathlib.Path, T: int) -> list[st
       plt.close(fig)
       files.append(name)
       continue
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for ax, name in zip(axes, ("learned", "scripted")):
+    fig, axes = plt.subplots(1, len(shown), figsize=(5 * len(shown), 3.6), squeeze=False)
+    axes = list(axes[0])
+    for ax, name in zip(axes, shown):
       ok = traj["dodged"][groups[name]].max(1) > 0
       xa, xb = dims[a_i][1], dims[b_i][1]
       ea = np.linspace(xa.min(), xa.max() + 1e-6, 9)
@@ -465,7 +497,7 @@ def _index(results, files, out: pathlib.Path) -> None:
            f"policy `{results['policy']}`, {results['episodes']} episodes per controller, "
            f"{results['episode_length']} steps, seed {results['seed']}, device {results['device']}", "",
            "| controller | dodged | collision | fall | mean return | jumps/episode |", "|---|---|---|---|---|---|"]
-  for name in CONTROLLERS:
+  for name in results["controllers"]:
     r = results[name]
     lines.append(f"| {name} | {r['dodge_rate']:.1%} | {r['collision_rate']:.1%} | {r['fall_rate']:.1%} | "
                  f"{r['mean_return']:.1f} | {r['jumps_per_episode']:.2f} |")

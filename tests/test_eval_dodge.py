@@ -57,6 +57,18 @@ def test_tiny_evaluation_writes_every_artifact(cfg, pi_high, tmp_path):
   assert "| learned |" in (tmp_path / "index.md").read_text()
 
 
+def test_an_evaluation_of_the_learned_policy_alone(cfg, pi_high, tmp_path):
+  """``baselines=()``: only the learned π_H's episodes (a third of the
+  physics on a CPU); the metrics, the index and the plots say so."""
+  res = eval_dodge.evaluate(pi_high, setup=1, episodes=2, seed=0, out=tmp_path, env_config=cfg,
+                            episode_length=12, table_episodes=1, render=False, baselines=())
+  assert res["controllers"] == ["learned"] and res["scripted_side"] is None
+  assert "scripted" not in res and "never" not in res and res["learned"]["episodes"] == 2
+  index = (tmp_path / "index.md").read_text()
+  assert "| learned |" in index and "| scripted |" not in index
+  assert (tmp_path / "success_r0_m.png").stat().st_size > 100
+
+
 def test_scripted_baseline_jumps_at_the_kinematic_moment(cfg):
   env = dodge.Dodge(cfg)
   act = eval_dodge.scripted_policy(env)
@@ -84,7 +96,8 @@ def test_scripted_baseline_jumps_at_the_kinematic_moment(cfg):
 
 def test_scripted_side_and_graded_hop_label(cfg):
   """Setup 3's sideways hop: "away" from the ball's offset flips with the
-  offset's sign, "left" or "right" of the ball's heading does not; a ramp
+  offset's sign, "left" or "right" of the ball's heading does not,
+  "preferred" takes the perpendicular nearer a fixed direction; a ramp
   grades a_ref by the distance to the trigger without changing a single
   hop."""
   import dataclasses
@@ -110,6 +123,19 @@ def test_scripted_side_and_graded_hop_label(cfg):
     assert (a[0] >= 0) == (g[0] >= 0), dist  # the same hop decision
     assert g[0] == pytest.approx(np.clip(trigger - dist, -1, 1), abs=1e-3)
     np.testing.assert_allclose(a[1:], g[1:])
+  # "preferred": of the two perpendiculars, the one closer to the preferred
+  # direction; it switches where the ball rolls along that direction.
+  pref = eval_dodge.scripted_policy(env, side="preferred", preferred_deg=-22.5)
+  w = np.array([np.cos(np.radians(-22.5)), np.sin(np.radians(-22.5))])
+  for from_deg in np.arange(0.0, 360.0, 15.0) + 1.0:  # the ball comes from here, rolling at Cassie
+    th = np.radians(from_deg)
+    o = obs.copy()
+    o[0:3], o[3:6] = [3.0 * np.cos(th), 3.0 * np.sin(th), 0.0], [-2.0 * np.cos(th), -2.0 * np.sin(th), 0.0]
+    v = np.asarray(pref(o))[1:3]
+    assert abs(v @ o[3:5]) < 1e-4 and np.linalg.norm(v) == pytest.approx(1.0, abs=1e-4)  # off the path
+    assert v @ w > 0, from_deg
+    heading_left = np.array([-o[4], o[3]]) / 2.0
+    assert (v @ heading_left > 0) == (not 157.5 <= from_deg < 337.5), from_deg  # right of it in between
   with pytest.raises(ValueError, match="side must be one of"):
     eval_dodge.scripted_policy(env, side="up")
   with pytest.raises(ValueError, match="ramp must be >= 0"):
@@ -150,6 +176,8 @@ def _eval_cli():
     ([], "a bare dodging policy needs --setup 1, 2 or 3"),
     (["--setup", "4"], "--setup must be 1, 2 or 3, got 4"),
     (["--setup", "1", "--episodes", "0"], "--episodes must be >= 1"),
+    (["--setup", "1", "--baselines", "scripted,always"], "unknown baseline(s) 'always'"),
+    (["--setup", "3", "--scripted-side", "up"], "scripted side must be one of away, left, right, preferred"),
 ])
 def test_eval_cli_errors_for_dodging_policies(pi_high, extra, message, capsys):
   with pytest.raises(SystemExit) as e:
