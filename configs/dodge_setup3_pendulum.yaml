@@ -2,7 +2,8 @@
 # with the ball-path observation (env.ball_path_obs: distance, closing speed
 # and lateral offset of the ball in the frame of its path; beyond the report).
 # The setup-3 clone that ships as dodge_setup3_pendulum_clone was fitted on it:
-#   python -m cassie_mjx.distill configs/dodge_setup3_pendulum.yaml --out runs/clone3 --side left --ramp 1.0
+#   python -m cassie_mjx.distill configs/dodge_setup3_pendulum.yaml --out runs/clone3 \
+#       --side preferred --ramp 1.0 --envs 128 --iterations 8 --fit-steps 3000
 # and PPO would fine-tune it (not run yet; the normaliser held as session 14 found
 # setup-3 PPO needs) with
 #   python train.py configs/dodge_setup3_pendulum.yaml --init-from runs/clone3 --set ppo.update_normalizer=false
