@@ -141,19 +141,33 @@ def _outcomes(dodged, hit, fell) -> dict:
           "fall_rate": float(np.mean(fell))}
 
 
-def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes: int = 32,
-              seconds: float = 6.7, seed: int = 0, overrides=()) -> dict:
-  """The dodging task in both engines (module docstring). ``high_level``: a
-  π_H folder, ``scripted`` or ``never`` (the evaluation's baselines);
-  ``seconds``: 6.7 s (200 control steps) lets a setup-1 ball arrive from
-  10 m; ``overrides``: ``--set``-style edits of the setup's run config."""
+def dodge_config(policy_dir, setup: int, high_level: str = "scripted", overrides=()) -> dodge.DodgeConfig:
+  """Setup ``setup``'s config for :func:`run_dodge`: π_L ``policy_dir``, a
+  π_H folder's observation settings from its ``task.yaml``, no domain
+  randomisation or pushes, the evaluation's protocol (episodes run on
+  after a pass, as in eval.py), then ``overrides``."""
   from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
-  cfg = eval_dodge.setup_config(setup, [f"env.low_level_policy={policy_dir}",
+  own = [] if high_level in ("scripted", "never") else [
+      o for o in eval_dodge.trained_with_overrides(high_level) if not o.startswith("env.low_level_policy=")]
+  cfg = eval_dodge.setup_config(setup, [*own, f"env.low_level_policy={policy_dir}",
                                         "env.low_level.randomization.enabled=false",
                                         "env.low_level.push_prob=0.0", *overrides])
-  env = dodge.Dodge(eval_dodge.report_protocol(cfg))  # episodes run on after a pass, as in eval.py
-  if high_level in ("scripted", "never"):
-    act = (eval_dodge.scripted_policy if high_level == "scripted" else eval_dodge.never_policy)(env)
+  return eval_dodge.report_protocol(cfg)
+
+
+def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes: int = 32,
+              seconds: float = 6.7, seed: int = 0, overrides=(), scripted_side: str = "away") -> dict:
+  """The dodging task in both engines (module docstring). ``high_level``: a
+  π_H folder, ``scripted`` or ``never`` (the evaluation's baselines), on
+  :func:`dodge_config`; ``seconds``: 6.7 s (200 control steps) lets a setup-1 ball
+  arrive from 10 m; ``overrides``: ``--set``-style edits of the setup's run
+  config; ``scripted_side``: the scripted π_H's side rule in setup 3."""
+  from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
+  env = dodge.Dodge(dodge_config(policy_dir, setup, high_level, overrides))
+  if high_level == "scripted":
+    act = eval_dodge.scripted_policy(env, side=scripted_side)
+  elif high_level == "never":
+    act = eval_dodge.never_policy(env)
   else:
     act = policy_io.load_frozen(high_level, observation_size=env.observation_size)
   T = int(round(seconds / env.dt))
@@ -197,6 +211,7 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
         break
   agree = np.mean(np.all(np.stack(mjx_out) == c_out, axis=0))
   return {"low_level_policy": policy_io.portable_name(policy_dir), "high_level": str(high_level), "setup": setup,
+          "scripted_side": scripted_side if high_level == "scripted" else None,
           "episodes": episodes, "seconds": T * env.dt, "seed": seed, "device": str(jax.devices()[0]),
           "mjx": _outcomes(*mjx_out), "c_mujoco": _outcomes(*c_out), "same_outcome": float(agree)}
 
@@ -211,6 +226,8 @@ def main(argv=None):
                   help="dodging task with ball setup 1, 2 or 3 (default: π_L standing)")
   ap.add_argument("--high-level", default="scripted",
                   help="with --setup: a π_H policy folder, 'scripted' or 'never' (the eval baselines)")
+  ap.add_argument("--scripted-side", default="away",
+                  help="with --setup 3 and --high-level scripted: its side rule (eval_dodge.SIDES)")
   ap.add_argument("--json", default=None, help="also write the figures here")
   args = ap.parse_args(argv)
   if args.episodes < 1 or not args.seconds > 0:
@@ -221,7 +238,8 @@ def main(argv=None):
     if args.setup is None:
       res = run(args.policy, args.episodes, args.seconds, args.seed)
     else:
-      res = run_dodge(args.policy, args.setup, args.high_level, args.episodes, args.seconds, args.seed)
+      res = run_dodge(args.policy, args.setup, args.high_level, args.episodes, args.seconds, args.seed,
+                      scripted_side=args.scripted_side)
   except (FileNotFoundError, ValueError) as e:
     ap.exit(2, f"sim2sim: error: {e}\n")
   print(json.dumps(res, indent=2))

@@ -99,6 +99,20 @@ def test_dodging_in_c_mujoco_sees_the_same_collisions():
   assert res["same_outcome"] == 1.0
 
 
+def test_a_pi_high_folder_brings_its_observation_not_its_pi_low():
+  """A π_H folder's task.yaml sets the observation (the shipped setup-3
+  pendulum clone has the ball-path inputs); π_L is the one given."""
+  import pathlib
+  from cassie_mjx import eval_dodge
+  from cassie_mjx.envs import dodge
+  clone = pathlib.Path(eval_dodge.__file__).parent / "assets" / "policies" / "dodge_setup3_pendulum_clone"
+  cfg = sim2sim.dodge_config(dodge.DEFAULT_LOW_LEVEL, 3, str(clone))
+  assert cfg.ball_path_obs and not cfg.fix_vy
+  assert cfg.low_level_policy == dodge.DodgeConfig().low_level_policy  # the given π_L, not the clone's
+  assert not cfg.low_level.randomization.enabled and cfg.low_level.push_prob == 0.0
+  assert not sim2sim.dodge_config(dodge.DEFAULT_LOW_LEVEL, 3, "scripted").ball_path_obs
+
+
 def test_sim2sim_cli_refuses_a_bad_setup(capsys):
   with pytest.raises(SystemExit):
     sim2sim.main(["--setup", "4"])
