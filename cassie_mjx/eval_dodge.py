@@ -289,7 +289,7 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   if setup == 3:
     for th in FIG4_ANGLES:
       add(f"theta_{th:.3f}", 0, np.tile([6.0, 3.0, th], (1, 1)))
-  # Under randomisation the three controllers meet the same models too.
+  # Under randomisation every controller meets the same models too.
   model = np.arange(len(ctrl))
   for name in controllers:
     model[groups[name]] = np.arange(episodes)
