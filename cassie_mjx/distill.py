@@ -37,7 +37,7 @@ function of the ball's velocity; ``--ramp M`` grades the a_ref label by the
 distance to the hop trigger over M metres (the same hops), so that every
 state tells the clone where the trigger is. With ``env.ball_path_obs`` they
 took the setup-3 clone over the pendulum π_L from 55 % to 82 % ("left") and
-92–97 % ("preferred") of 128 CPU balls (``configs/dodge_setup3_pendulum.yaml``;
+92–99 % ("preferred") of 128 CPU balls (``configs/dodge_setup3_pendulum.yaml``;
 docs/high_level.md, sessions 34 and 35).
 
 The output is a run directory that ``--init-from`` and ``eval.py`` read: a
