@@ -109,8 +109,9 @@ SIDES = ("away", "left", "right", "preferred")
 # points most along this direction (deg in the world frame, 0 = +x, Cassie's
 # heading at reset). The shipped pendulum π_L hops best forward and to its
 # right and worst toward +y and backwards; per 45° sector of ball direction
-# "left" and "right" were best on either side of 157.5° and 337.5°, which a
-# preferred direction of -22.5° reproduces (docs/high_level.md, session 35).
+# "right" was best for balls from 180-315° and "left" elsewhere. A preferred
+# direction of -22.5° switches near there, at 157.5° and 337.5°
+# (docs/high_level.md, session 35).
 PREFERRED_HOP_DEG = -22.5
 
 
