@@ -77,6 +77,10 @@ def main(argv=None):
   ap.add_argument("--scripted-side", default="away", metavar="SIDE",
                   help="dodging policies: the scripted π_H's side rule in setup 3: away (the default), "
                        "left, right or preferred (eval_dodge.scripted_policy)")
+  ap.add_argument("--scripted-toward", type=float, default=0.0, metavar="U",
+                  help="dodging policies: the scripted π_H's hop velocity toward the ball along its path, "
+                       "a fraction of π_L's command range in [-1, 1] (default 0: setups 1-2 hop in place; "
+                       "eval_dodge.SETUP12_TOWARD)")
   ap.add_argument("--randomize", action="store_true",
                   help="dodging policies: every episode on its own domain-randomised model, drawn as "
                        "in training (default: the nominal model)")
@@ -134,6 +138,7 @@ def main(argv=None):
       res = eval_dodge.evaluate(pol, setup, episodes, args.seed, out, env_config=env_cfg,
                                 episode_length=args.episode_length, render=not args.no_render,
                                 randomization=args.randomize, scripted_side=args.scripted_side,
+                                scripted_toward=args.scripted_toward,
                                 baselines=() if args.baselines.strip() == "none" else
                                 [b.strip() for b in args.baselines.split(",") if b.strip()])
     else:

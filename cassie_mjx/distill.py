@@ -38,7 +38,11 @@ distance to the hop trigger over M metres (the same hops), so that every
 state tells the clone where the trigger is. With ``env.ball_path_obs`` they
 took the setup-3 clone over the pendulum π_L from 55 % to 82 % ("left") and
 92–99 % ("preferred") of 128 CPU balls (``configs/dodge_setup3_pendulum.yaml``;
-docs/high_level.md, sessions 34 and 35).
+docs/high_level.md, sessions 34 and 35). For setups 1-2, where π_H may
+not command v_y, ``--toward 0.5`` has the teacher hop toward the ball
+along its path (``eval_dodge.SETUP12_TOWARD``): over the pendulum π_L the
+clones dodge 99–100 % of 1000 setup-1 balls and 86–88 % of setup-2 balls
+(``configs/dodge_setup{1,2}_pendulum.yaml``; docs/high_level.md, session 36).
 
 The output is a run directory that ``--init-from`` and ``eval.py`` read: a
 Brax-format checkpoint (the run's ``ppo.policy_hidden``/``value_hidden``
@@ -77,14 +81,15 @@ def _networks(env, p):
   return net, norm0
 
 
-def make_collect(env: dodge.Dodge, net, n_envs: int, T: int, side: str = "away", ramp: float = 0.0):
+def make_collect(env: dodge.Dodge, net, n_envs: int, T: int, side: str = "away", ramp: float = 0.0,
+                 toward: float = 0.0):
   """A jitted rollout of ``n_envs`` episodes of ``T`` steps: each step acts
   as the scripted controller with probability ``beta``, else as the clone
   (its deterministic action). Balls come from the env's setup ranges.
   Returns per-step arrays (n, T, ...): ``obs``, ``expert`` (the label),
   ``reward``, ``alive`` (1 until the episode ends) and ``dodged``.
-  ``side``, ``ramp``: the scripted controller's (``eval_dodge.scripted_policy``)."""
-  expert = eval_dodge.scripted_policy(env, side=side, ramp=ramp)
+  ``side``, ``ramp``, ``toward``: the scripted controller's (``eval_dodge.scripted_policy``)."""
+  expert = eval_dodge.scripted_policy(env, side=side, ramp=ramp, toward=toward)
 
   def clone_action(params, obs):
     out = net.policy_network.apply(params[0], params[1], obs)
@@ -174,7 +179,7 @@ def fit_quality(net, action_size: int, norm, policy_params, pool: dict) -> dict:
 def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.Path, envs: int = 64,
             steps: int = 200, iterations: int = 4, beta: float = 0.5, fit_steps: int = 1500,
             minibatch: int = 512, std: float = 0.3, target_clip: float = 0.95, lr: float = 1e-3,
-            seed: int = 0, side: str = "away", ramp: float = 0.0, log=print) -> dict:
+            seed: int = 0, side: str = "away", ramp: float = 0.0, toward: float = 0.0, log=print) -> dict:
   """See the module docstring. Returns the summary written to distill.json."""
   from brax.training.acme import running_statistics  # pylint: disable=import-outside-toplevel
   if cfg.task != "dodge":
@@ -189,10 +194,10 @@ def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.
     raise cfgmod.ConfigError(f"--target-clip must be in (0, 1), got {target_clip}")
   if not std > 0.0:
     raise cfgmod.ConfigError(f"--std must be > 0, got {std}")
-  if side not in eval_dodge.SIDES:
-    raise cfgmod.ConfigError(f"--side must be one of {', '.join(eval_dodge.SIDES)}, got {side!r}")
-  if ramp < 0.0:
-    raise cfgmod.ConfigError(f"--ramp must be >= 0 (metres), got {ramp}")
+  try:  # before anything compiles, naming the CLI flag
+    eval_dodge.check_scripted(side, ramp, toward, names={"side": "--side", "ramp": "--ramp", "toward": "--toward"})
+  except ValueError as e:
+    raise cfgmod.ConfigError(str(e)) from None
   p = cfg.ppo
   # Episodes run their whole length (end_after_pass 0), so that the states
   # after a pass are labelled too: a clone that never saw them keeps
@@ -202,7 +207,7 @@ def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.
   k_init, k_iters, k_final = seeds(seed, iterations)
   kp, kv = jax.random.split(k_init)
   tp = (net.policy_network.init(kp), net.value_network.init(kv))
-  collect = make_collect(env, net, envs, steps, side, ramp)
+  collect = make_collect(env, net, envs, steps, side, ramp, toward)
   opt, fit_step = make_fit(net, p, env.action_size, std, target_clip, lr)
   opt_state = opt.init(tp)
   data, history = [], []
@@ -245,7 +250,7 @@ def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.
   summary = {"config": cfg.run_name, "observation_size": env.observation_size, "action_size": env.action_size,
              "envs": envs, "steps": steps, "iterations": history, "fit": fit,
              "clone_dodged": clone_dodged, "clone_episodes": envs, "std": std, "seed": seed,
-             "expert": {"side": side, "ramp_m": ramp},
+             "expert": {"side": side, "ramp_m": ramp, "toward": toward},
              "device": str(jax.devices()[0]), "wall_s": round(time.time() - t0, 1)}
   (out / "distill.json").write_text(json.dumps(summary, indent=2))
   return summary
@@ -269,13 +274,16 @@ def main(argv=None) -> dict:
   ap.add_argument("--ramp", type=float, default=0.0, metavar="M",
                   help="> 0: label a_ref graded by the distance to the hop trigger over M metres "
                        "(the same hops; 0 = labels of ±1)")
+  ap.add_argument("--toward", type=float, default=0.0, metavar="U",
+                  help="the teacher's hop velocity toward the ball along its path, a fraction of π_L's "
+                       "command range in [-1, 1] (setups 1-2: see eval_dodge.SETUP12_TOWARD)")
   args = ap.parse_args(argv)
   try:
     data = cfgmod.apply_overrides(cfgmod.load_yaml(args.config), args.overrides)
     cfg, env_cfg = training.resolve(data)
     return distill(cfg, env_cfg, pathlib.Path(args.out), envs=args.envs, steps=args.steps,
                    iterations=args.iterations, beta=args.beta, fit_steps=args.fit_steps, std=args.std,
-                   seed=args.seed, side=args.side, ramp=args.ramp)
+                   seed=args.seed, side=args.side, ramp=args.ramp, toward=args.toward)
   except cfgmod.ConfigError as e:
     ap.exit(2, f"distill: error: {e}\n")
 

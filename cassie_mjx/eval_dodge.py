@@ -8,7 +8,9 @@ jitted, vmapped rollout (one compilation):
   each of three controllers on the same seeds and balls: the learned π_H,
   a *scripted* π_H that knows the ball's position and velocity and hops at
   the kinematically right moment (sideways, out of the ball's path, in setup
-  3, to the side ``scripted_side`` names), and *never jump* (stands still).
+  3, to the side ``scripted_side`` names; along the ball's path toward it
+  at ``scripted_toward`` of π_L's command range, in place by default in
+  setups 1-2), and *never jump* (stands still).
   ``baselines`` picks which of the last two run (on a CPU each costs as
   much as the learned π_H's episodes);
 * Table 1: the report's four (r_0, speed) tests and a speed sweep at r_0 =
@@ -114,9 +116,32 @@ SIDES = ("away", "left", "right", "preferred")
 # (docs/high_level.md, session 35).
 PREFERRED_HOP_DEG = -22.5
 
+# toward=SETUP12_TOWARD: in setups 1-2 (v_y fixed to 0) the scripted π_H
+# hops toward the ball at half of π_L's command range; the shipped
+# dodge_setup{1,2}_pendulum_clone were cloned from it (distill --toward).
+# In place, the pendulum π_L's soles come down on a 1.75 m/s ball (0 % of
+# setup 1's balls); hopping toward it, the ball passes under them sooner
+# (98-100 % of 64-128 CPU balls per seed; 0.25: 57 %, 0.75: 92 %, 1.0:
+# 89 %). The window is narrow: a lead 0.05 m either side of SCRIPTED_LEAD
+# gives 39-91 % (docs/high_level.md, session 36).
+SETUP12_TOWARD = 0.5
+
+
+def check_scripted(side: str = "away", ramp: float = 0.0, toward: float = 0.0, names=None) -> None:
+  """Raises ValueError if an option of :func:`scripted_policy` is out of
+  range. ``names`` maps an option to what the message calls it (a CLI
+  flag, e.g. ``{"side": "--side"}``); the default is the option's name."""
+  name = {"side": "side", "ramp": "ramp", "toward": "toward", **(names or {})}
+  if side not in SIDES:
+    raise ValueError(f"{name['side']} must be one of {', '.join(SIDES)}, got {side!r}")
+  if not ramp >= 0:
+    raise ValueError(f"{name['ramp']} must be >= 0 (metres; 0 = a_ref of ±1), got {ramp}")
+  if not -1.0 <= toward <= 1.0:
+    raise ValueError(f"{name['toward']} must be in [-1, 1] (a fraction of π_L's command range), got {toward}")
+
 
 def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "away", ramp: float = 0.0,
-                    preferred_deg: float = PREFERRED_HOP_DEG):
+                    preferred_deg: float = PREFERRED_HOP_DEG, toward: float = 0.0):
   """Hops so that the ball reaches Cassie at the middle of the hop's flight.
 
   From the observed relative ball position p and velocity v: closing speed
@@ -137,11 +162,15 @@ def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "
   trigger, a_ref = clip((trigger - |p|) / ramp, -1, 1). The sign, hence
   every hop, is the same; a clone fitted to the graded labels learns where
   the trigger is from every state, not only from the few at the switch.
+
+  ``toward`` (a fraction of π_L's command range, in [-1, 1]): a hop
+  velocity along the ball's path, toward the ball (< 0: away from it),
+  added to the sideways one; the env clips each component to the range.
+  With ``fix_vy`` (setups 1-2, the ball on the x axis) it is the only
+  velocity: a hop toward the ball raises the speed at which the ball
+  passes under the soles (:data:`SETUP12_TOWARD`).
   """
-  if side not in SIDES:
-    raise ValueError(f"side must be one of {SIDES}, got {side!r}")
-  if ramp < 0:
-    raise ValueError(f"ramp must be >= 0 (metres; 0 = a_ref of ±1), got {ramp}")
+  check_scripted(side, ramp, toward)
   t_mid = env.t_mid
   reach = float(lead)
   preferred = jnp.array([np.cos(np.radians(preferred_deg)), np.sin(np.radians(preferred_deg))])
@@ -156,15 +185,15 @@ def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "
     else:
       a_ref = jnp.where(dist <= trigger, 1.0, -1.0)
     a_dist = jnp.clip(trigger / cfg.a_dist_scale, 0.0, 1.0)
-    left = jnp.array([-v[1], v[0]]) / (jnp.linalg.norm(v) + 1e-6)  # perpendicular to the path
+    heading = v / (jnp.linalg.norm(v) + 1e-6)
+    left = jnp.array([-heading[1], heading[0]])  # perpendicular to the path
     if side == "away":  # away from the ball's lateral offset (> 0: the pelvis is to the path's left)
       left = jnp.where(lateral < 0, -left, left)
     elif side == "right":
       left = -left
     elif side == "preferred":
-      toward = jnp.where(left @ preferred >= 0, 1.0, -1.0)
-      left = toward * left
-    vel = jnp.zeros(2) if cfg.fix_vy else left
+      left = jnp.where(left @ preferred >= 0, 1.0, -1.0) * left
+    vel = -toward * heading + (0.0 if cfg.fix_vy else left)
     return jnp.concatenate([a_ref[None], vel, a_dist[None]])
 
   return act
@@ -246,18 +275,18 @@ def report_protocol(cfg: dodge.DodgeConfig) -> dodge.DodgeConfig:
 def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, out=None,
              env_config: dodge.DodgeConfig | None = None, episode_length: int | None = None,
              table_episodes: int = 16, render: bool = True, randomization: bool = False,
-             baselines=BASELINES, scripted_side: str = "away") -> dict:
+             baselines=BASELINES, scripted_side: str = "away", scripted_toward: float = 0.0) -> dict:
   """See the module docstring. ``episode_length`` defaults to 1000 (the
   report's); smaller values only for quick checks. ``randomization``: every
   episode on its own domain-randomised model, drawn as in training (the
   same models for every controller); off (default): the nominal model.
-  ``baselines``: a subset of :data:`BASELINES`; ``scripted_side``: the
-  scripted π_H's ``side`` (:func:`scripted_policy`)."""
+  ``baselines``: a subset of :data:`BASELINES`; ``scripted_side``,
+  ``scripted_toward``: the scripted π_H's ``side`` and ``toward``
+  (:func:`scripted_policy`)."""
   unknown = [b for b in baselines if b not in BASELINES]
   if unknown:
     raise ValueError(f"unknown baseline(s) {', '.join(map(repr, unknown))}: choose from {', '.join(BASELINES)}")
-  if scripted_side not in SIDES:
-    raise ValueError(f"scripted side must be one of {', '.join(SIDES)}, got {scripted_side!r}")
+  check_scripted(scripted_side, toward=scripted_toward, names={"side": "scripted side", "toward": "scripted toward"})
   controllers = ("learned",) + tuple(b for b in BASELINES if b in baselines)
   cfg = env_config or setup_config(setup, trained_with_overrides(policy_dir))
   # The report's protocol whatever the run trained with: its 0/1 reward (the
@@ -266,7 +295,7 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   env = dodge.Dodge(cfg)
   obs_size = env.observation_size
   learned = policy_io.load_frozen(policy_dir, observation_size=obs_size)
-  make = {"scripted": lambda: scripted_policy(env, side=scripted_side), "never": lambda: never_policy(env)}
+  make = {"scripted": lambda: scripted_policy(env, side=scripted_side, toward=scripted_toward), "never": lambda: never_policy(env)}
   actors = [learned] + [make[name]() for name in controllers[1:]]
   T = int(episode_length or 1000)
 
@@ -300,7 +329,8 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
              "episode_length": T, "device": str(jax.devices()[0]),
              "domain_randomization": bool(randomization and cfg.low_level.randomization.enabled),
              "ball_setup": cfgmod.to_dict(cfg.ball_setup), "controllers": list(controllers),
-             "scripted_side": scripted_side if "scripted" in controllers else None}
+             "scripted_side": scripted_side if "scripted" in controllers else None,
+             "scripted_toward": scripted_toward if "scripted" in controllers else None}
   for name in controllers:
     results[name] = episode_stats(traj, groups[name])
   table = []

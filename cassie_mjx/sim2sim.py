@@ -156,16 +156,18 @@ def dodge_config(policy_dir, setup: int, high_level: str = "scripted", overrides
 
 
 def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes: int = 32,
-              seconds: float = 6.7, seed: int = 0, overrides=(), scripted_side: str = "away") -> dict:
+              seconds: float = 6.7, seed: int = 0, overrides=(), scripted_side: str = "away",
+              scripted_toward: float = 0.0) -> dict:
   """The dodging task in both engines (module docstring). ``high_level``: a
   π_H folder, ``scripted`` or ``never`` (the evaluation's baselines), on
   :func:`dodge_config`; ``seconds``: 6.7 s (200 control steps) lets a setup-1 ball
   arrive from 10 m; ``overrides``: ``--set``-style edits of the setup's run
-  config; ``scripted_side``: the scripted π_H's side rule in setup 3."""
+  config; ``scripted_side``, ``scripted_toward``: the scripted π_H's side
+  rule in setup 3 and its hop toward the ball (``eval_dodge.scripted_policy``)."""
   from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
   env = dodge.Dodge(dodge_config(policy_dir, setup, high_level, overrides))
   if high_level == "scripted":
-    act = eval_dodge.scripted_policy(env, side=scripted_side)
+    act = eval_dodge.scripted_policy(env, side=scripted_side, toward=scripted_toward)
   elif high_level == "never":
     act = eval_dodge.never_policy(env)
   else:
@@ -212,6 +214,7 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
   agree = np.mean(np.all(np.stack(mjx_out) == c_out, axis=0))
   return {"low_level_policy": policy_io.portable_name(policy_dir), "high_level": str(high_level), "setup": setup,
           "scripted_side": scripted_side if high_level == "scripted" else None,
+          "scripted_toward": scripted_toward if high_level == "scripted" else None,
           "episodes": episodes, "seconds": T * env.dt, "seed": seed, "device": str(jax.devices()[0]),
           "mjx": _outcomes(*mjx_out), "c_mujoco": _outcomes(*c_out), "same_outcome": float(agree)}
 
@@ -228,6 +231,9 @@ def main(argv=None):
                   help="with --setup: a π_H policy folder, 'scripted' or 'never' (the eval baselines)")
   ap.add_argument("--scripted-side", default="away",
                   help="with --setup 3 and --high-level scripted: its side rule (eval_dodge.SIDES)")
+  ap.add_argument("--scripted-toward", type=float, default=0.0, metavar="U",
+                  help="with --high-level scripted: its hop velocity toward the ball, a fraction of "
+                       "π_L's command range in [-1, 1] (setups 1-2: eval_dodge.SETUP12_TOWARD)")
   ap.add_argument("--json", default=None, help="also write the figures here")
   args = ap.parse_args(argv)
   if args.episodes < 1 or not args.seconds > 0:
@@ -239,7 +245,7 @@ def main(argv=None):
       res = run(args.policy, args.episodes, args.seconds, args.seed)
     else:
       res = run_dodge(args.policy, args.setup, args.high_level, args.episodes, args.seconds, args.seed,
-                      scripted_side=args.scripted_side)
+                      scripted_side=args.scripted_side, scripted_toward=args.scripted_toward)
   except (FileNotFoundError, ValueError) as e:
     ap.exit(2, f"sim2sim: error: {e}\n")
   print(json.dumps(res, indent=2))

@@ -29,7 +29,7 @@ def distilled(pi_low, tmp_path_factory):
   cfg, env_cfg = _cfg(pi_low, ["env.ball_path_obs=true"])
   out = tmp_path_factory.mktemp("distill") / "run"
   summary = distill.distill(cfg, env_cfg, out, envs=2, steps=6, iterations=2, fit_steps=300, minibatch=64,
-                            std=0.3, seed=0, side="left", ramp=1.0, log=lambda *_: None)
+                            std=0.3, seed=0, side="left", ramp=1.0, toward=0.25, log=lambda *_: None)
   return cfg, env_cfg, out, summary
 
 
@@ -58,7 +58,7 @@ def test_distill_writes_a_run_that_warm_starts_ppo_and_evaluates(distilled):
   from cassie_mjx.envs import dodge
   assert n_obs == dodge.Dodge(dataclasses.replace(env_cfg, ball_path_obs=False)).observation_size + 3
   assert "env.ball_path_obs=true" in eval_dodge.trained_with_overrides(out / "policy")
-  assert summary["expert"] == {"side": "left", "ramp_m": 1.0}
+  assert summary["expert"] == {"side": "left", "ramp_m": 1.0, "toward": 0.25}
 
 
 def test_clone_imitates_the_scripted_controller(distilled):
@@ -88,6 +88,7 @@ def test_discounted_returns_stop_at_the_episode_end():
     ({"std": 0.0}, "--std must be > 0"),
     ({"side": "up"}, "--side must be one of away, left, right"),
     ({"ramp": -0.5}, "--ramp must be >= 0"),
+    ({"toward": -1.5}, r"--toward must be in \[-1, 1\]"),
 ])
 def test_distill_refuses_bad_arguments(pi_low, tmp_path, kw, message):
   cfg, env_cfg = _cfg(pi_low)

@@ -140,6 +140,33 @@ def test_scripted_side_and_graded_hop_label(cfg):
     eval_dodge.scripted_policy(env, side="up")
   with pytest.raises(ValueError, match="ramp must be >= 0"):
     eval_dodge.scripted_policy(env, ramp=-1.0)
+  with pytest.raises(ValueError, match=r"toward must be in \[-1, 1\]"):
+    eval_dodge.scripted_policy(env, toward=1.5)
+
+
+def test_scripted_hop_toward_the_ball(cfg):
+  """``toward``: the hop's velocity along the ball's path, toward the ball;
+  in setups 1-2 (fix_vy) the only velocity, added to the sideways one in
+  setup 3; the hop decision and a_dist do not change."""
+  import dataclasses
+  env = dodge.Dodge(cfg)
+  assert env.config.fix_vy
+  obs = np.zeros(env.observation_size, np.float32)
+  obs[0:3], obs[3:6] = [1.2, 0.0, 0.0], [-1.75, 0.0, 0.0]  # setup 1's ball, inside the trigger (1.35 m)
+  still, fwd = eval_dodge.scripted_policy(env), eval_dodge.scripted_policy(env, toward=0.5)
+  a0, a1 = np.asarray(still(obs)), np.asarray(fwd(obs))
+  np.testing.assert_allclose(a0[1:3], [0.0, 0.0], atol=1e-6)
+  np.testing.assert_allclose(a1[1:3], [0.5, 0.0], atol=1e-4)  # +x: where the ball comes from
+  assert a0[0] == a1[0] == 1.0 and a0[3] == a1[3]
+  np.testing.assert_allclose(np.asarray(env.decode_action(a1)[1]), [0.5 * env.ll.config.command_range, 0.0],
+                             atol=1e-4)
+  np.testing.assert_allclose(np.asarray(eval_dodge.scripted_policy(env, toward=-0.5)(obs))[1:3], [-0.5, 0.0],
+                             atol=1e-4)  # < 0: away from the ball
+  env3 = dodge.Dodge(dataclasses.replace(cfg, fix_vy=False))
+  o = np.zeros(env3.observation_size, np.float32)
+  o[0:3], o[3:6] = [0.0, 3.0, 0.0], [0.0, -2.0, 0.0]  # from +y; its heading's left is +x
+  v = np.asarray(eval_dodge.scripted_policy(env3, side="left", toward=0.5)(o))[1:3]
+  np.testing.assert_allclose(v, [1.0, 0.5], atol=1e-4)
 
 
 def test_a_bare_policy_folder_says_what_it_was_trained_with(tmp_path):
@@ -178,6 +205,7 @@ def _eval_cli():
     (["--setup", "1", "--episodes", "0"], "--episodes must be >= 1"),
     (["--setup", "1", "--baselines", "scripted,always"], "unknown baseline(s) 'always'"),
     (["--setup", "3", "--scripted-side", "up"], "scripted side must be one of away, left, right, preferred"),
+    (["--setup", "1", "--scripted-toward", "2"], "scripted toward must be in [-1, 1]"),
 ])
 def test_eval_cli_errors_for_dodging_policies(pi_high, extra, message, capsys):
   with pytest.raises(SystemExit) as e:
@@ -213,6 +241,7 @@ def test_every_shipped_pi_high_loads_for_its_setup():
   from cassie_mjx import training  # pylint: disable=import-outside-toplevel
   folders = sorted(SHIPPED_PI_HIGH.parent.glob("dodge_setup*"))
   assert {f.name for f in folders} >= {"dodge_setup1", "dodge_setup2", "dodge_setup2_clone", "dodge_setup3_clone",
+                                       "dodge_setup1_pendulum_clone", "dodge_setup2_pendulum_clone",
                                        "dodge_setup3_pendulum_clone"}
   for folder in folders:
     _, env_cfg = training.resolve(yaml.safe_load((folder / training.TASK_FILE).read_text()))
