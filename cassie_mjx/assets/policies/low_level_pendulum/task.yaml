@@ -62,8 +62,8 @@ env:
   reward:
     motor_pos: 0.3
     pelvis_height: 0.2
-    pelvis_vel: 1.0
-    pelvis_pos: 1.0
+    pelvis_vel: 0.6
+    pelvis_pos: 0.1
     orientation: 0.15
     feet_height: 0.3
     stance_width: 0.2
