@@ -176,3 +176,29 @@ def test_fuzzed_run_configs_fail_only_with_config_errors(edits):
     training.resolve(data)
   except config.ConfigError as e:
     assert str(e)  # names what is wrong
+
+
+def test_every_shipped_config_resolves_and_the_pendulum_setups_keep_their_balls():
+  """Each file in configs/ validates (a run config or a curriculum) without
+  compiling anything; each ``dodge_setupN_pendulum.yaml`` is setup N's
+  ball over the pendulum π_L with the ball-path inputs."""
+  import pathlib  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import curriculum, eval_dodge, training  # pylint: disable=import-outside-toplevel
+  root = pathlib.Path(training.DEFAULT_CONFIG).parent
+  files = sorted(root.glob("*.yaml"))
+  assert len(files) >= 11
+  for path in files:
+    data = config.load_yaml(path)
+    if curriculum.is_curriculum(data):
+      assert curriculum.resolve(data, root)[1], path.name
+      continue
+    cfg, env_cfg = training.resolve(data)
+    assert cfg.task in ("dodge", "low_level"), path.name
+    if path.name.startswith("dodge_setup"):
+      setup = int(path.name[len("dodge_setup")])
+      assert eval_dodge.setup_of(env_cfg) == setup, path.name
+      assert env_cfg.fix_vy == (setup < 3), path.name
+      if path.stem.endswith("_pendulum"):
+        assert env_cfg.low_level_policy == "shipped:low_level_pendulum" and env_cfg.ball_path_obs, path.name
+        plain = training.resolve(config.load_yaml(root / f"dodge_setup{setup}.yaml"))[1]
+        assert env_cfg.ball_setup == plain.ball_setup, path.name
