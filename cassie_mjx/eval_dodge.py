@@ -295,7 +295,8 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   env = dodge.Dodge(cfg)
   obs_size = env.observation_size
   learned = policy_io.load_frozen(policy_dir, observation_size=obs_size)
-  make = {"scripted": lambda: scripted_policy(env, side=scripted_side, toward=scripted_toward), "never": lambda: never_policy(env)}
+  make = {"scripted": lambda: scripted_policy(env, side=scripted_side, toward=scripted_toward),
+          "never": lambda: never_policy(env)}
   actors = [learned] + [make[name]() for name in controllers[1:]]
   T = int(episode_length or 1000)
 

@@ -165,6 +165,8 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
   config; ``scripted_side``, ``scripted_toward``: the scripted π_H's side
   rule in setup 3 and its hop toward the ball (``eval_dodge.scripted_policy``)."""
   from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
+  eval_dodge.check_scripted(scripted_side, toward=scripted_toward,
+                            names={"side": "--scripted-side", "toward": "--scripted-toward"})
   env = dodge.Dodge(dodge_config(policy_dir, setup, high_level, overrides))
   if high_level == "scripted":
     act = eval_dodge.scripted_policy(env, side=scripted_side, toward=scripted_toward)

@@ -117,3 +117,13 @@ def test_sim2sim_cli_refuses_a_bad_setup(capsys):
   with pytest.raises(SystemExit):
     sim2sim.main(["--setup", "4"])
   assert "--setup must be 1, 2 or 3" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--scripted-side", "up"], "--scripted-side must be one of away, left, right, preferred"),
+    (["--scripted-toward", "1.5"], "--scripted-toward must be in [-1, 1]"),
+])
+def test_sim2sim_cli_names_a_bad_scripted_option(extra, message, capsys):
+  with pytest.raises(SystemExit):
+    sim2sim.main(["--setup", "1"] + extra)
+  assert message in capsys.readouterr().err
