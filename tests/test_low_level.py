@@ -1,5 +1,7 @@
 """Reference hop and the low-level stand/hop environment."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -153,6 +155,28 @@ def test_pendulum_config_resolves_to_the_pendulum_reference():
   assert env_cfg.core == base_env.core and env_cfg.reward.pelvis_vel == 0.6
   _, _, (_, p0) = reference._pendulum_speed(env_cfg.jump, reference._segments(env_cfg.jump))  # pylint: disable=protected-access
   assert 0 < p0 < reference.FOOT_HALF_LENGTH
+
+
+def test_fast_pendulum_config_leaves_the_floor_sooner_with_the_centre_of_pressure_in_the_sole():
+  """configs/low_level_pendulum_fast.yaml is the pendulum config with a
+  shallower, shorter crouch and a shorter push-off: its reference leaves
+  the floor 11 control steps after the command instead of 15, flies as
+  long and, for a hop toward the ball at half the command range
+  (setup 2's scripted π_H), still asks for a centre of pressure inside
+  the sole at launch."""
+  import pathlib  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import config, training  # pylint: disable=import-outside-toplevel
+  root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
+  cfg, fast = training.resolve(config.load_yaml(root / "low_level_pendulum_fast.yaml"))
+  base_cfg, base = training.resolve(config.load_yaml(root / "low_level_pendulum.yaml"))
+  assert cfg.run_name == "low_level_pendulum_fast" and cfg.ppo == base_cfg.ppo and fast.reward == base.reward
+  assert (fast.jump.crouch_height, fast.jump.crouch_time, fast.jump.push_time) == (0.86, 0.2, 0.167)
+  assert dataclasses.replace(fast.jump, crouch_height=0.82, crouch_time=0.3, push_time=0.2) == base.jump
+  ref_fast, ref = reference.make_jump_reference(fast.jump), reference.make_jump_reference(base.jump)
+  assert (ref.flight[0], ref_fast.flight[0]) == (15, 11)
+  assert ref_fast.flight[1] - ref_fast.flight[0] == ref.flight[1] - ref.flight[0]
+  _, _, (delta, _) = reference._pendulum_speed(fast.jump, reference._segments(fast.jump))  # pylint: disable=protected-access
+  assert 0.5 * abs(delta) < reference.FOOT_HALF_LENGTH < abs(delta)  # inside up to 0.5 m/s, not at 1 m/s
 
 
 def _foot_cop(m, d, lay):
