@@ -202,3 +202,8 @@ def test_every_shipped_config_resolves_and_the_pendulum_setups_keep_their_balls(
         assert env_cfg.low_level_policy == "shipped:low_level_pendulum" and env_cfg.ball_path_obs, path.name
         plain = training.resolve(config.load_yaml(root / f"dodge_setup{setup}.yaml"))[1]
         assert env_cfg.ball_setup == plain.ball_setup, path.name
+      if path.stem.endswith("_fast"):  # the quicker-hop π_L, the rest as the _pendulum config
+        assert env_cfg.low_level_policy == "shipped:low_level_pendulum_fast", path.name
+        pend = training.resolve(config.load_yaml(root / f"dodge_setup{setup}_pendulum.yaml"))[1]
+        assert dataclasses.replace(env_cfg, low_level_policy=pend.low_level_policy, low_level=pend.low_level) == pend
+        assert env_cfg.low_level.jump.crouch_time < pend.low_level.jump.crouch_time, path.name

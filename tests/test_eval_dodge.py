@@ -242,7 +242,7 @@ def test_every_shipped_pi_high_loads_for_its_setup():
   folders = sorted(SHIPPED_PI_HIGH.parent.glob("dodge_setup*"))
   assert {f.name for f in folders} >= {"dodge_setup1", "dodge_setup2", "dodge_setup2_clone", "dodge_setup3_clone",
                                        "dodge_setup1_pendulum_clone", "dodge_setup2_pendulum_clone",
-                                       "dodge_setup3_pendulum_clone"}
+                                       "dodge_setup3_pendulum_clone", "dodge_setup2_fast_clone"}
   for folder in folders:
     _, env_cfg = training.resolve(yaml.safe_load((folder / training.TASK_FILE).read_text()))
     setup = int(folder.name[len("dodge_setup")])
@@ -255,3 +255,5 @@ def test_every_shipped_pi_high_loads_for_its_setup():
     assert np.all(np.isfinite(np.asarray(act(jnp.zeros(n_obs))))), folder.name
   assert yaml.safe_load((SHIPPED_PI_HIGH.parent / "dodge_setup3_pendulum_clone" / training.TASK_FILE).read_text())[
       "env"]["ball_path_obs"] is True
+  fast = yaml.safe_load((SHIPPED_PI_HIGH.parent / "dodge_setup2_fast_clone" / training.TASK_FILE).read_text())["env"]
+  assert fast["low_level_policy"] == "shipped:low_level_pendulum_fast" and fast["ball_path_obs"] is True

@@ -1,6 +1,6 @@
 """notebooks/evaluate.ipynb runs top to bottom (tiny sizes, CPU), so it
-cannot rot. Its rollout matches test_eval_dodge's, so its compilation comes
-from the persistent cache."""
+cannot rot: the best shipped setup-1 π_H over the π_L its task.yaml names,
+beside the baselines, 2 balls of 12 steps."""
 
 import os
 import pathlib
@@ -20,6 +20,7 @@ def test_evaluation_notebook_executes(monkeypatch):
                                    resources={"metadata": {"path": str(ROOT / "notebooks")}})
   client.execute()
   text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+  assert "π_H: dodge_setup1_pendulum_clone | π_L: shipped:low_level_pendulum" in text
   for name in ("learned", "scripted", "never"):
     assert f"{name} " in text and "dodged" in text
   images = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
