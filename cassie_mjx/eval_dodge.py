@@ -126,6 +126,14 @@ PREFERRED_HOP_DEG = -22.5
 # gives 39-91 % (docs/high_level.md, session 36).
 SETUP12_TOWARD = 0.5
 
+# The best π_H that ships for each setup (policy folders under
+# cassie_mjx/assets/policies/; docs/high_level.md, status table), and the
+# scripted π_H options of the teacher each was cloned from: what the
+# notebook evaluates by default.
+BEST_PI_HIGH = {1: "dodge_setup1_pendulum_clone", 2: "dodge_setup2_fast_clone", 3: "dodge_setup3_pendulum_clone"}
+BEST_SCRIPTED = {1: {"scripted_toward": SETUP12_TOWARD}, 2: {"scripted_toward": SETUP12_TOWARD},
+                 3: {"scripted_side": "preferred"}}
+
 
 def check_scripted(side: str = "away", ramp: float = 0.0, toward: float = 0.0, names=None) -> None:
   """Raises ValueError if an option of :func:`scripted_policy` is out of

@@ -255,5 +255,8 @@ def test_every_shipped_pi_high_loads_for_its_setup():
     assert np.all(np.isfinite(np.asarray(act(jnp.zeros(n_obs))))), folder.name
   assert yaml.safe_load((SHIPPED_PI_HIGH.parent / "dodge_setup3_pendulum_clone" / training.TASK_FILE).read_text())[
       "env"]["ball_path_obs"] is True
+  for setup, name in eval_dodge.BEST_PI_HIGH.items():  # the best per setup ships, for its setup
+    assert (SHIPPED_PI_HIGH.parent / name / "network.json").is_file() and name.startswith(f"dodge_setup{setup}")
+    eval_dodge.check_scripted(**{k[len("scripted_"):]: v for k, v in eval_dodge.BEST_SCRIPTED[setup].items()})
   fast = yaml.safe_load((SHIPPED_PI_HIGH.parent / "dodge_setup2_fast_clone" / training.TASK_FILE).read_text())["env"]
   assert fast["low_level_policy"] == "shipped:low_level_pendulum_fast" and fast["ball_path_obs"] is True
