@@ -129,8 +129,10 @@ SETUP12_TOWARD = 0.5
 # The best π_H that ships for each setup (policy folders under
 # cassie_mjx/assets/policies/; docs/high_level.md, status table), and the
 # scripted π_H options of the teacher each was cloned from: what the
-# notebook evaluates by default.
-BEST_PI_HIGH = {1: "dodge_setup1_pendulum_clone", 2: "dodge_setup2_fast_clone", 3: "dodge_setup3_pendulum_clone"}
+# notebook evaluates by default. Setups 1-2: Brax PPO fine-tuned from the
+# DAgger clone (100 % and 95.6 % of 1000 H200 balls); setup 3: the clone
+# (98.0 %; its PPO fine-tuning, dodge_setup3_pendulum_ppo, 97.5 %).
+BEST_PI_HIGH = {1: "dodge_setup1_pendulum_ppo", 2: "dodge_setup2_fast_ppo", 3: "dodge_setup3_pendulum_clone"}
 BEST_SCRIPTED = {1: {"scripted_toward": SETUP12_TOWARD}, 2: {"scripted_toward": SETUP12_TOWARD},
                  3: {"scripted_side": "preferred"}}
 

@@ -20,7 +20,8 @@ def test_evaluation_notebook_executes(monkeypatch):
                                    resources={"metadata": {"path": str(ROOT / "notebooks")}})
   client.execute()
   text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
-  assert "π_H: dodge_setup1_pendulum_clone | π_L: shipped:low_level_pendulum" in text
+  from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
+  assert f"π_H: {eval_dodge.BEST_PI_HIGH[1]} | π_L: shipped:low_level_pendulum" in text  # the best, its π_L
   for name in ("learned", "scripted", "never"):
     assert f"{name} " in text and "dodged" in text
   images = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
