@@ -21,11 +21,23 @@ a normal run directory inside the curriculum's directory
 ``--resume DIR`` skips finished stages and continues the first unfinished one
 from its newest checkpoint; the resolved stage configs are stored in
 ``DIR/curriculum.yaml``, so a resume does not depend on the original files.
+
+A stage with ``clone:`` (dodging stages; beyond the report) starts instead
+from a DAgger clone of the scripted π_H, made first into
+``DIR/<stage>_clone/`` by :func:`cassie_mjx.distill.distill` with the
+options under ``clone:`` (:class:`cassie_mjx.distill.Options`), so that PPO
+fine-tunes a policy that already dodges (``configs/curriculum_clone.yaml``;
+docs/high_level.md, session 38). A finished clone is kept across resumes.
+
+Every invocation appends the seconds each stage's clone and training took
+to ``DIR/timing.json`` (:func:`timing`), so the wall time of a curriculum
+that ran over several commands adds up.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import pathlib
 import time
 from typing import Any
@@ -35,9 +47,11 @@ import yaml
 
 from cassie_mjx import config as cfgmod
 from cassie_mjx import curves
+from cassie_mjx import distill
 from cassie_mjx import training
 
 CURRICULUM_FILE = "curriculum.yaml"
+TIMING_FILE = "timing.json"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +60,7 @@ class Stage:
   set: tuple[str, ...] = ()
   stop: training.StopConfig | None = None
   name: str = ""
+  clone: distill.Options | None = None  # warm start from a DAgger clone, not the previous stage
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,8 +97,13 @@ def resolve(data: dict, base_dir: pathlib.Path, overrides: list[str] = ()) -> tu
       cfg, _ = training.resolve(raw)
     except cfgmod.ConfigError as e:
       raise cfgmod.ConfigError(f"{where} ({st.config}): {e}") from None
+    if st.clone is not None and cfg.task != "dodge":
+      raise cfgmod.ConfigError(f"{where}.clone: a DAgger clone of the scripted π_H needs a dodging stage, "
+                               f"got task {cfg.task!r}")
     name = st.name or f"{i}_{path.stem}"
     stages.append({"name": name, "config": cfgmod.to_dict(cfg)})
+    if st.clone is not None:
+      stages[-1]["clone"] = cfgmod.to_dict(st.clone)
   names = [s["name"] for s in stages]
   if len(set(names)) != len(names):
     raise cfgmod.ConfigError(f"stages: names must be unique, got {names}")
@@ -107,21 +127,92 @@ def run(run_dir: pathlib.Path, stages: list[dict], resume: bool = False,
       prev = stage_dir
       continue
     cfg, env_cfg = training.resolve(st["config"])
-    init = training.latest_checkpoint(prev) if prev is not None else None
-    if prev is not None and init is None:
-      raise FileNotFoundError(f"stage {st['name']}: previous stage {prev} has no checkpoint to start from")
+    if st.get("clone") is not None:
+      if time_budget is not None and not _clone_fits(run_dir, st["name"], time_budget - (time.time() - t0)):
+        print(f"stopped by the time budget before the clone of stage {st['name']}; continue with --resume {run_dir}")
+        return False
+      init = clone_stage(run_dir, st, cfg, env_cfg)
+    else:
+      init = training.latest_checkpoint(prev) if prev is not None else None
+      if prev is not None and init is None:
+        raise FileNotFoundError(f"stage {st['name']}: previous stage {prev} has no checkpoint to start from")
     budget = None if time_budget is None else max(time_budget - (time.time() - t0), 1.0)
     print(f"stage {i}/{len(stages)} {st['name']}" + (f" (from {init})" if init else ""))
+    t_stage = time.time()
     _, _, finished = training.train(cfg, env_cfg, stage_dir, resume=resume or stage_dir.exists(),
                                     time_budget=budget, init_from=init)
+    _log_time(run_dir, st["name"], "train", time.time() - t_stage)
     if jax.process_index() == 0:  # all stages so far on one step axis
       curves.plot_if_possible([run_dir / s["name"] for s in stages[:i]], run_dir / "curves.png")
     if not finished:
       print(f"stopped by the time budget in stage {st['name']}; continue with --resume {run_dir}")
       return False
     prev = stage_dir
-  print(f"curriculum finished: final policy in {prev / 'policy'}")
+  total = timing(run_dir)
+  print(f"curriculum finished: final policy in {prev / 'policy'}; {total['total_s'] / 60:.1f} min in all "
+        f"(clones {total['clone_s'] / 60:.1f}, training {total['train_s'] / 60:.1f}; {TIMING_FILE})")
   return True
+
+
+def clone_stage(run_dir: pathlib.Path, stage: dict, cfg, env_cfg) -> pathlib.Path:
+  """A ``clone:`` stage's warm start: the checkpoint of its DAgger clone in
+  ``run_dir/<stage>_clone/``, made now unless a finished one (its
+  ``distill.json``) is there from an earlier invocation."""
+  out = pathlib.Path(run_dir) / f"{stage['name']}_clone"
+  if jax.process_count() > 1:
+    raise NotImplementedError(f"stage {stage['name']}: a clone stage runs in one process; make the clone "
+                              "with python -m cassie_mjx.distill and start the stage with --init-from")
+  if not (out / "distill.json").is_file():
+    import shutil  # pylint: disable=import-outside-toplevel
+    shutil.rmtree(out, ignore_errors=True)  # a clone cut off half-way starts again
+    print(f"stage {stage['name']}: DAgger clone of the scripted π_H into {out}")
+    t = time.time()
+    distill.distill(cfg, env_cfg, out, **stage["clone"])
+    _log_time(run_dir, stage["name"], "clone", time.time() - t)
+  init = training.latest_checkpoint(out)
+  if init is None:
+    raise FileNotFoundError(f"stage {stage['name']}: clone {out} has no checkpoint to start from")
+  return init
+
+
+def _clone_fits(run_dir: pathlib.Path, stage: str, seconds_left: float) -> bool:
+  """Whether a stage's clone may start with ``seconds_left`` of the time
+  budget: it is made already, or no clone of this run has been timed yet,
+  or the longest one timed fits (a clone cannot stop half-way)."""
+  if (pathlib.Path(run_dir) / f"{stage}_clone" / "distill.json").is_file():
+    return True
+  path = pathlib.Path(run_dir) / TIMING_FILE
+  rows = json.loads(path.read_text()) if path.is_file() else []
+  took = [r["seconds"] for r in rows if r["phase"] == "clone"]
+  return not took or max(took) <= seconds_left
+
+
+def _log_time(run_dir: pathlib.Path, stage: str, phase: str, seconds: float) -> None:
+  if jax.process_index() != 0:
+    return
+  path = pathlib.Path(run_dir) / TIMING_FILE
+  rows = json.loads(path.read_text()) if path.is_file() else []
+  rows.append({"stage": stage, "phase": phase, "seconds": round(seconds, 1), "device": str(jax.devices()[0]),
+               "at": time.strftime("%Y-%m-%dT%H:%M:%S")})
+  tmp = path.with_suffix(".tmp")
+  tmp.write_text(json.dumps(rows, indent=1))
+  tmp.replace(path)
+
+
+def timing(run_dir: pathlib.Path) -> dict:
+  """The wall time a curriculum run directory has taken so far, over all the
+  invocations that trained it (``timing.json``): seconds per stage and phase
+  (``clone``, ``train``; the training's include its compilation), and their
+  sums."""
+  path = pathlib.Path(run_dir) / TIMING_FILE
+  rows = json.loads(path.read_text()) if path.is_file() else []
+  out = {"stages": {}, "clone_s": 0.0, "train_s": 0.0}
+  for r in rows:
+    per = out["stages"].setdefault(r["stage"], {"clone_s": 0.0, "train_s": 0.0})
+    per[f"{r['phase']}_s"] += r["seconds"]
+    out[f"{r['phase']}_s"] += r["seconds"]
+  out["total_s"] = out["clone_s"] + out["train_s"]
+  return out
 
 
 def stage_dirs(run_dir: pathlib.Path) -> list[pathlib.Path]:
@@ -137,4 +228,7 @@ def load_stages(run_dir: pathlib.Path, overrides: list[str] = ()) -> list[dict[s
   for st in data["stages"]:
     cfg, _ = training.resolve(cfgmod.apply_overrides(st["config"], list(overrides)))
     out.append({"name": st["name"], "config": cfgmod.to_dict(cfg)})
+    if st.get("clone") is not None:
+      out[-1]["clone"] = cfgmod.to_dict(cfgmod.from_dict(distill.Options, st["clone"],
+                                                         path=f"{st['name']}.clone"))
   return out

@@ -176,6 +176,51 @@ def fit_quality(net, action_size: int, norm, policy_params, pool: dict) -> dict:
           "std_mean": float(std.mean()), "states": int(len(label))}
 
 
+def check_options(envs: int = 64, steps: int = 200, iterations: int = 4, beta: float = 0.5,
+                  fit_steps: int = 1500, minibatch: int = 512, std: float = 0.3, target_clip: float = 0.95,
+                  lr: float = 1e-3, seed: int = 0, side: str = "away", ramp: float = 0.0, toward: float = 0.0,
+                  flag=lambda name: f"--{name.replace('_', '-')}") -> None:
+  """Raises ValueError naming the first out-of-range option of
+  :func:`distill`, as ``flag(name)`` spells it (the CLI's ``--fit-steps``;
+  a curriculum stage's ``clone.fit_steps``)."""
+  del seed  # any integer
+  for name, v in (("envs", envs), ("steps", steps), ("iterations", iterations),
+                  ("fit_steps", fit_steps), ("minibatch", minibatch)):
+    if v < 1:
+      raise ValueError(f"{flag(name)} must be >= 1, got {v}")
+  if not 0.0 <= beta <= 1.0:
+    raise ValueError(f"{flag('beta')} must be in [0, 1], got {beta}")
+  if not 0.0 < target_clip < 1.0:
+    raise ValueError(f"{flag('target_clip')} must be in (0, 1), got {target_clip}")
+  if not std > 0.0:
+    raise ValueError(f"{flag('std')} must be > 0, got {std}")
+  if not lr > 0.0:
+    raise ValueError(f"{flag('lr')} must be > 0, got {lr}")
+  eval_dodge.check_scripted(side, ramp, toward, names={k: flag(k) for k in ("side", "ramp", "toward")})
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+  """:func:`distill`'s options as data: a curriculum stage's ``clone:``
+  (``cassie_mjx.curriculum``). The defaults are the CLI's."""
+  envs: int = 64
+  steps: int = 200
+  iterations: int = 4
+  beta: float = 0.5
+  fit_steps: int = 1500
+  minibatch: int = 512
+  std: float = 0.3
+  target_clip: float = 0.95
+  lr: float = 1e-3
+  seed: int = 0
+  side: str = "away"
+  ramp: float = 0.0
+  toward: float = 0.0
+
+  def __post_init__(self):
+    check_options(**dataclasses.asdict(self), flag=lambda name: name)
+
+
 def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.Path, envs: int = 64,
             steps: int = 200, iterations: int = 4, beta: float = 0.5, fit_steps: int = 1500,
             minibatch: int = 512, std: float = 0.3, target_clip: float = 0.95, lr: float = 1e-3,
@@ -184,18 +229,9 @@ def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.
   from brax.training.acme import running_statistics  # pylint: disable=import-outside-toplevel
   if cfg.task != "dodge":
     raise cfgmod.ConfigError(f"task: distill clones the scripted π_H of the dodging task, got {cfg.task!r}")
-  for name, v in (("--envs", envs), ("--steps", steps), ("--iterations", iterations),
-                  ("--fit-steps", fit_steps), ("--minibatch", minibatch)):
-    if v < 1:
-      raise cfgmod.ConfigError(f"{name} must be >= 1, got {v}")
-  if not 0.0 <= beta <= 1.0:
-    raise cfgmod.ConfigError(f"--beta must be in [0, 1], got {beta}")
-  if not 0.0 < target_clip < 1.0:
-    raise cfgmod.ConfigError(f"--target-clip must be in (0, 1), got {target_clip}")
-  if not std > 0.0:
-    raise cfgmod.ConfigError(f"--std must be > 0, got {std}")
   try:  # before anything compiles, naming the CLI flag
-    eval_dodge.check_scripted(side, ramp, toward, names={"side": "--side", "ramp": "--ramp", "toward": "--toward"})
+    check_options(envs, steps, iterations, beta, fit_steps, minibatch, std, target_clip, lr, seed, side, ramp,
+                  toward)
   except ValueError as e:
     raise cfgmod.ConfigError(str(e)) from None
   p = cfg.ppo

@@ -622,7 +622,7 @@ def main(argv=None) -> None:
     ap.exit(2, f"train.py: error: {e}\n")
   if init_from is not None and stages is not None:
     ap.exit(2, "train.py: error: --init-from takes a single-stage config (a curriculum warm-starts "
-            "each stage from the one before)\n")
+            "each stage from the one before, or from its clone:)\n")
   if not args.resume:
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = pathlib.Path(args.run_dir) if args.run_dir else pathlib.Path("runs") / f"{name}-{stamp}"

@@ -43,14 +43,18 @@ else
   fi
 fi
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null
-# pack_run: the run directory with only its newest checkpoint (files from
+# pack_run: the run directory with only the newest checkpoint of each run
+# in it (the run itself, or a curriculum's stages and clones; files from
 # $OUT are limited to 16 MiB each) into $OUT/$NAME.tgz, written beside it
 # and renamed, so that $OUT never holds half an archive under that name.
 pack_run() {
-  local newest ex=()
-  newest=$(ls -d "$RUN"/checkpoints/[0-9]* 2>/dev/null | sort | tail -1)
-  for c in "$RUN"/checkpoints/[0-9]*; do
-    [ -e "$c" ] && [ "$c" != "$newest" ] && ex+=(--exclude="$NAME/checkpoints/$(basename "$c")")
+  local newest ex=() d
+  for d in "$RUN"/checkpoints "$RUN"/*/checkpoints; do
+    [ -d "$d" ] || continue
+    newest=$(ls -d "$d"/[0-9]* 2>/dev/null | sort | tail -1)
+    for c in "$d"/[0-9]*; do
+      [ -e "$c" ] && [ "$c" != "$newest" ] && ex+=(--exclude="$NAME/${c#"$RUN"/}")
+    done
   done
   tar czf "$OUT/$NAME.part.tgz" -C /tmp/runs "${ex[@]}" --exclude=env_state.npz "$NAME" \
     && mv "$OUT/$NAME.part.tgz" "$OUT/$NAME.tgz"
@@ -63,7 +67,7 @@ STOP=/tmp/runs/.$NAME.stop; rm -f "$STOP"
 ( last=""
   while [ ! -e "$STOP" ]; do
     sleep 2
-    new=$(ls -d "$RUN"/checkpoints/[0-9]* 2>/dev/null | sort | tail -1)
+    new=$(ls -dt "$RUN"/checkpoints/[0-9]* "$RUN"/*/checkpoints/[0-9]* 2>/dev/null | head -1)  # the newest written
     if [ -n "$new" ] && [ "$new" != "$last" ] && { [ -e "$new/commit_success.txt" ] || [ -e "$new/_CHECKPOINT_METADATA" ]; }; then
       sleep 5; pack_run && last=$new  # 5 s: train_state.npz is written after the Brax checkpoint
     fi

@@ -24,7 +24,32 @@ def test_the_shipped_curriculum_is_the_reports(pi_low):
   assert [s["config"]["stop"]["at_least"] for s in stages] == [0.98, 0.95, 0.90]
 
 
+def test_the_clone_curriculum_fine_tunes_each_setups_clone(pi_low):
+  """configs/curriculum_clone.yaml: the three setups over the pendulum π_L
+  (setup 2 over its quicker hop), each stage a DAgger clone of the scripted
+  π_H with the shipped clones' teachers, then PPO with the normaliser held,
+  no randomisation and no entropy bonus, to the issue's targets."""
+  data = config.load_yaml(CONFIGS / "curriculum_clone.yaml")
+  _, stages = curriculum.resolve(data, CONFIGS)
+  assert [s["config"]["env"]["low_level_policy"] for s in stages] == [
+      "shipped:low_level_pendulum", "shipped:low_level_pendulum_fast", "shipped:low_level_pendulum"]
+  assert [s["config"]["env"]["fix_vy"] for s in stages] == [True, True, False]
+  assert [(s["clone"]["toward"], s["clone"]["side"], s["clone"]["ramp"]) for s in stages] == [
+      (0.5, "away", 1.0), (0.5, "away", 1.0), (0.0, "preferred", 1.0)]
+  assert all(s["clone"]["envs"] == 128 and s["clone"]["iterations"] == 8 for s in stages)
+  for s in stages:
+    p = s["config"]["ppo"]
+    assert (p["update_normalizer"], p["entropy_cost"], p["fresh_resets"]) == (False, 0.0, True)
+    assert s["config"]["env"]["low_level"]["randomization"]["enabled"] is False
+  assert [s["config"]["stop"]["at_least"] for s in stages] == [0.98, 0.95, 0.90]
+  assert "clone" not in curriculum.resolve(config.load_yaml(CONFIGS / "curriculum.yaml"), CONFIGS,
+                                           [f"env.low_level_policy={pi_low}"])[1][0]
+
+
 @pytest.mark.parametrize("data, message", [
+    ({"stages": [{"config": "dodge_setup1.yaml", "clone": {"envs": 0}}]}, "stages[0].clone: envs must be >= 1"),
+    ({"stages": [{"config": "dodge_setup1.yaml", "clone": {"side": "up"}}]}, "stages[0].clone: side must be one of"),
+    ({"stages": [{"config": "dodge_setup1.yaml", "clone": {"envz": 3}}]}, "unknown key stages[0].clone.envz"),
     ({"stages": []}, "at least one stage"),
     ({"stages": [{"config": "nope.yaml"}]}, "stages[0] (nope.yaml): config file not found"),
     ({"stages": [{"config": "dodge_setup1.yaml", "set": ["ppo.num_envs=0"]}]}, "ppo.num_envs must be >= 1"),
@@ -35,6 +60,13 @@ def test_bad_curricula_are_refused_before_training(data, message, pi_low):
   with pytest.raises(config.ConfigError) as e:
     curriculum.resolve(data, CONFIGS, [f"env.low_level_policy={pi_low}"])
   assert message in str(e.value)
+
+
+def test_a_clone_stage_must_be_a_dodging_one():
+  data = {"stages": [{"config": "quickstart_low_level_cpu.yaml", "clone": {}}]}
+  with pytest.raises(config.ConfigError, match="stages.0..clone: a DAgger clone of the scripted π_H needs a "
+                                               "dodging stage, got task 'low_level'"):
+    curriculum.resolve(data, CONFIGS)
 
 
 def test_dodge_config_names_a_missing_low_level_policy(tmp_path):
@@ -91,5 +123,12 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   assert (run / "curves.png").is_file()  # both stages on one step axis
   stored = yaml.safe_load((run / curriculum.CURRICULUM_FILE).read_text())
   assert [s["name"] for s in stored["stages"]] == ["a", "b", "c"]
+  # timing.json: the seconds of the stages this invocation trained (a was
+  # skipped), which a resume of the finished curriculum leaves as they are.
+  spent = curriculum.timing(run)
+  assert set(spent["stages"]) == {"b", "c"} and spent["clone_s"] == 0.0
+  assert all(v["train_s"] > 0 for v in spent["stages"].values())
+  assert spent["total_s"] == pytest.approx(sum(v["train_s"] for v in spent["stages"].values()))
   training.main(["--resume", str(run)])
   assert int(training.latest_checkpoint(b).name) == 640 and int(training.latest_checkpoint(c).name) == 640
+  assert curriculum.timing(run) == spent

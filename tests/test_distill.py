@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cassie_mjx import config, distill, policy, training
+from cassie_mjx import config, curriculum, distill, policy, training
 
 ROOT = pathlib.Path(training.__file__).resolve().parent.parent
 
@@ -100,3 +100,80 @@ def test_distill_refuses_a_non_dodging_config(tmp_path, capsys):
   with pytest.raises(SystemExit):
     distill.main([str(ROOT / "configs" / "quickstart_low_level_cpu.yaml"), "--out", str(tmp_path / "x")])
   assert "distill clones the scripted π_H of the dodging task" in capsys.readouterr().err
+
+
+def test_a_curriculum_clone_stage_makes_its_clone_once(pi_low, tmp_path):
+  """A curriculum stage with ``clone:`` (configs/curriculum_clone.yaml)
+  starts PPO from a real DAgger clone made into DIR/<stage>_clone/, kept
+  across resumes (only a clone cut off before its distill.json is made
+  again); DIR/timing.json counts each clone's seconds. The same sizes as
+  the module's fixture, so its compiled rollout is reused."""
+  cfg, env_cfg = _cfg(pi_low, ["env.ball_path_obs=true"])
+  opts = distill.Options(envs=2, steps=6, iterations=2, fit_steps=300, minibatch=64, side="left", ramp=1.0,
+                         toward=0.25)
+  stage = {"name": "s1", "config": config.to_dict(cfg), "clone": config.to_dict(opts)}
+  init = curriculum.clone_stage(tmp_path, stage, cfg, env_cfg)
+  clone = tmp_path / "s1_clone"
+  assert init == training.latest_checkpoint(clone) == training.init_checkpoint(clone)
+  assert json.loads((clone / "distill.json").read_text())["expert"] == {"side": "left", "ramp_m": 1.0, "toward": 0.25}
+  spent = curriculum.timing(tmp_path)
+  assert spent["stages"]["s1"]["clone_s"] > 0 and spent["train_s"] == 0.0
+  made = (clone / "distill.json").stat().st_mtime_ns
+  assert curriculum.clone_stage(tmp_path, stage, cfg, env_cfg) == init  # kept: not made again
+  assert (clone / "distill.json").stat().st_mtime_ns == made and curriculum.timing(tmp_path) == spent
+  (clone / "distill.json").unlink()  # cut off before it finished
+  assert curriculum.clone_stage(tmp_path, stage, cfg, env_cfg) == init
+  assert (clone / "distill.json").is_file()
+  assert len(json.loads((tmp_path / curriculum.TIMING_FILE).read_text())) == 2
+  # Under a time budget, a stage's clone starts only if the longest clone
+  # timed so far fits what is left (a clone cannot stop half-way).
+  longest = max(r["seconds"] for r in json.loads((tmp_path / curriculum.TIMING_FILE).read_text()))
+  assert curriculum._clone_fits(tmp_path, "s1", 0.0)  # pylint: disable=protected-access  (made already)
+  assert not curriculum._clone_fits(tmp_path, "s2", longest - 0.1)  # pylint: disable=protected-access
+  assert curriculum._clone_fits(tmp_path, "s2", longest)  # pylint: disable=protected-access
+  assert curriculum._clone_fits(tmp_path / "fresh", "s2", 0.0)  # pylint: disable=protected-access  (none timed)
+
+
+def test_options_refuse_bad_values_naming_the_key():
+  with pytest.raises(ValueError, match="fit_steps must be >= 1"):
+    distill.Options(fit_steps=0)
+  with pytest.raises(ValueError, match="lr must be > 0"):
+    distill.Options(lr=0.0)
+  import inspect  # pylint: disable=import-outside-toplevel
+  defaults = dataclasses.asdict(distill.Options())
+  sig = inspect.signature(distill.distill)
+  assert defaults == {k: sig.parameters[k].default for k in defaults}  # one set of defaults
+
+
+def test_a_clone_curriculum_trains_ppo_from_its_clone(pi_low, tmp_path):
+  """train.py on a one-stage curriculum with ``clone:``: a real DAgger clone,
+  then a real Brax PPO epoch (tiny) from it, with the clone's normaliser
+  held; timing.json holds both phases, and a resume of the finished
+  curriculum makes and trains nothing."""
+  import yaml  # pylint: disable=import-outside-toplevel
+  from brax.training.agents.ppo import checkpoint as ppo_ckpt  # pylint: disable=import-outside-toplevel
+  from conftest import normalizer_count  # pylint: disable=import-outside-toplevel
+  tiny = [f"env.low_level_policy={pi_low}", "env.ball_setup.distance=[5.0,5.3]", "env.ball_setup.speed=[6,6]",
+          "ppo.policy_hidden=[32]", "ppo.value_hidden=[16]", "env.ball_path_obs=true",  # the fixture's sizes
+          "ppo.update_normalizer=false", "ppo.num_timesteps=640", "ppo.num_evals=2", "ppo.num_envs=8",
+          "ppo.batch_size=8", "ppo.num_minibatches=2", "ppo.unroll_length=4", "ppo.episode_length=16",
+          "ppo.num_eval_envs=4", "ppo.run_evals=false"]
+  cur = tmp_path / "cur.yaml"
+  cur.write_text(yaml.safe_dump({"run_name": "t", "stages": [{
+      "config": str(ROOT / "configs" / "dodge_setup1.yaml"), "name": "s1", "set": tiny,
+      "clone": {"envs": 2, "steps": 6, "iterations": 2, "fit_steps": 300, "minibatch": 64, "side": "left",
+                "ramp": 1.0, "toward": 0.25}}]}))
+  run = tmp_path / "run"
+  training.main([str(cur), "--run-dir", str(run)])
+  stage, clone = run / "s1", run / "s1_clone"
+  assert training.is_finished(stage) and int(training.latest_checkpoint(stage).name) == 640
+  (n0, p0, _), (n1, p1, _) = (ppo_ckpt.load(str(training.latest_checkpoint(r))) for r in (clone, stage))
+  assert normalizer_count(n1) == normalizer_count(n0) > 0  # PPO started from the clone, normaliser held
+  np.testing.assert_array_equal(np.asarray(n1.mean), np.asarray(n0.mean))
+  assert any(not np.array_equal(x, y) for x, y in zip(jax.tree.leaves(p0), jax.tree.leaves(p1)))  # and trained
+  spent = curriculum.timing(run)
+  assert spent["stages"]["s1"]["clone_s"] > 0 and spent["stages"]["s1"]["train_s"] > 0
+  stored = yaml.safe_load((run / curriculum.CURRICULUM_FILE).read_text())["stages"][0]
+  assert stored["clone"]["side"] == "left" and stored["clone"]["envs"] == 2
+  training.main(["--resume", str(run)])
+  assert curriculum.timing(run) == spent and int(training.latest_checkpoint(stage).name) == 640

@@ -1,0 +1,25 @@
+# Beyond the report: the three setups, each stage Brax PPO fine-tuning a
+# DAgger clone of the scripted π_H (cassie_mjx.distill) instead of the
+# previous stage's policy, over the pendulum π_L (setup 2: its quicker hop).
+# Each stage makes its clone first (DIR/<stage>_clone/; `clone:` holds
+# cassie_mjx.distill.Options, the teachers of the shipped clones), then
+# trains PPO from it with the clone's observation normaliser held, no
+# domain randomisation and no entropy bonus (docs/high_level.md, session
+# 38), and ends at its step budget or once its training episodes reach the
+# issue's dodge target. DIR/timing.json adds up the wall time.
+#   python train.py configs/curriculum_clone.yaml      (resume: --resume runs/<dir>)
+run_name: curriculum_clone
+stages:
+  - config: dodge_setup1_pendulum.yaml
+    clone: {envs: 128, iterations: 8, fit_steps: 3000, ramp: 1.0, toward: 0.5}
+    set: &finetune [ppo.update_normalizer=false, env.low_level.randomization.enabled=false, ppo.entropy_cost=0,
+                    ppo.learning_rate=1e-4, ppo.fresh_resets=true, ppo.num_timesteps=16_000_000, ppo.num_evals=15]
+    stop: {metric: dodged, at_least: 0.98}
+  - config: dodge_setup2_fast.yaml
+    clone: {envs: 128, iterations: 8, fit_steps: 3000, ramp: 1.0, toward: 0.5}
+    set: *finetune
+    stop: {metric: dodged, at_least: 0.95}
+  - config: dodge_setup3_pendulum.yaml
+    clone: {envs: 128, iterations: 8, fit_steps: 3000, ramp: 1.0, side: preferred}
+    set: *finetune
+    stop: {metric: dodged, at_least: 0.90}
