@@ -10,7 +10,9 @@
 #            last checkpoint that fits and exports it; a hard timeout 45 s
 #            later guards against a hang)
 # SEED_TGZ   a run directory packed by an earlier call (resumed if given;
-#            "" for none when extra arguments follow)
+#            "" for none when extra arguments follow), or the run directory
+#            itself (/tmp/runs/NAME) that an earlier command left on the same
+#            warm machine, resumed in place (nothing to carry)
 # RUN_NAME   (environment, optional) run directory /tmp/runs/RUN_NAME and
 #            $OUT/RUN_NAME.tgz instead of the config's name
 # INIT_TGZ   (environment, optional) a run packed by an earlier call: a new
@@ -32,9 +34,14 @@ shift 3 2>/dev/null || shift $#
 [ -f .jax_cache_gpu/cache.tgz ] && tar xzf .jax_cache_gpu/cache.tgz -C /tmp/jaxcache
 NAME=${RUN_NAME:-$(basename "$CONFIG" .yaml)}  # RUN_NAME=...: two runs of one config side by side
 RUN=/tmp/runs/$NAME
-if [ -n "$SEED" ] && [ -f "$SEED" ]; then
+if [ -n "$SEED" ] && [ -d "$SEED" ]; then
+  [ "$(cd "$SEED" && pwd)" = "$RUN" ] || { echo "device_train.sh: a run directory to resume must be $RUN, got $SEED"; exit 2; }
+  ARGS=(--resume "$RUN")
+elif [ -n "$SEED" ] && [ -f "$SEED" ]; then
   tar xzf "$SEED" -C /tmp/runs
   ARGS=(--resume "$RUN")
+elif [ -n "$SEED" ]; then
+  echo "device_train.sh: $SEED is neither a packed run nor a run directory (a cold machine has lost /tmp/runs)"; exit 2
 else
   ARGS=("$CONFIG" --run-dir "$RUN")
   if [ -n "${INIT_TGZ:-}" ]; then
