@@ -115,23 +115,23 @@ SHARED_GROUPS = {"test_train": "tiny_run", "test_compat": "tiny_run", "test_curr
 
 
 # The groups in the order the workers take them: the longest first (wall
-# seconds in a cold run on 2 cores, session 20, in the comments), so that the
+# seconds in a cold run on 2 cores, session 38, in the comments), so that the
 # last ones handed out are short and the two workers finish together. In
 # collection order (alphabetical) test_notebook came last, onto the worker
 # that finished 96 s after the other. test_notebook comes after
 # test_eval_dodge, whose compiled rollout it loads from the cache. Groups
 # not listed run after these, in collection order.
-LONGEST_FIRST = ("tiny_run",             # 525: train, compat, curriculum, two devices
-                 "test_physics",         # 320
-                 "test_sim2sim",         # 204
-                 "test_randomize",       # 156
-                 "test_eval_low_level",  # 126
-                 "test_eval_dodge",      # 70
-                 "test_low_level",       # 96
-                 "test_divergence",      # 90
-                 "test_dodge",           # 88
-                 "test_distill",         # 84
-                 "test_notebook")        # 51
+LONGEST_FIRST = ("test_physics",         # 480
+                 "tiny_run",             # 460: train, compat, curriculum, two devices
+                 "test_sim2sim",         # 177
+                 "test_low_level",       # 155
+                 "test_eval_dodge",      # 150
+                 "test_dodge",           # 130
+                 "test_distill",         # 110 (290 with CASSIE_FULL_TESTS=1)
+                 "test_randomize",       # 110
+                 "test_divergence",      # 88
+                 "test_eval_low_level",  # 81
+                 "test_notebook")        # 89
 
 
 def _group(item) -> str:

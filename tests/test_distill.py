@@ -4,6 +4,7 @@ Brax checkpoint that a PPO warm start and eval.py read."""
 
 import dataclasses
 import json
+import os
 import pathlib
 
 import jax
@@ -145,6 +146,9 @@ def test_options_refuse_bad_values_naming_the_key():
   assert defaults == {k: sig.parameters[k].default for k in defaults}  # one set of defaults
 
 
+@pytest.mark.skipif(not os.environ.get("CASSIE_FULL_TESTS"),
+                    reason="opt-in (CASSIE_FULL_TESTS=1): a PPO compile of the dodging task, about 2 min "
+                           "more of a cold 2-core run, which the default suite keeps under 15 min")
 def test_a_clone_curriculum_trains_ppo_from_its_clone(pi_low, tmp_path):
   """train.py on a one-stage curriculum with ``clone:``: a real DAgger clone,
   then a real Brax PPO epoch (tiny) from it, with the clone's normaliser
