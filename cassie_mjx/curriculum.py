@@ -181,17 +181,21 @@ def _clone_fits(run_dir: pathlib.Path, stage: str, seconds_left: float) -> bool:
   or the longest one timed fits (a clone cannot stop half-way)."""
   if (pathlib.Path(run_dir) / f"{stage}_clone" / "distill.json").is_file():
     return True
-  path = pathlib.Path(run_dir) / TIMING_FILE
-  rows = json.loads(path.read_text()) if path.is_file() else []
-  took = [r["seconds"] for r in rows if r["phase"] == "clone"]
+  took = [r["seconds"] for r in _timing_rows(run_dir) if r["phase"] == "clone"]
   return not took or max(took) <= seconds_left
+
+
+def _timing_rows(run_dir: pathlib.Path) -> list[dict]:
+  """The rows of ``run_dir/timing.json`` (none before the first)."""
+  path = pathlib.Path(run_dir) / TIMING_FILE
+  return json.loads(path.read_text()) if path.is_file() else []
 
 
 def _log_time(run_dir: pathlib.Path, stage: str, phase: str, seconds: float) -> None:
   if jax.process_index() != 0:
     return
   path = pathlib.Path(run_dir) / TIMING_FILE
-  rows = json.loads(path.read_text()) if path.is_file() else []
+  rows = _timing_rows(run_dir)
   rows.append({"stage": stage, "phase": phase, "seconds": round(seconds, 1), "device": str(jax.devices()[0]),
                "at": time.strftime("%Y-%m-%dT%H:%M:%S")})
   tmp = path.with_suffix(".tmp")
@@ -204,10 +208,8 @@ def timing(run_dir: pathlib.Path) -> dict:
   invocations that trained it (``timing.json``): seconds per stage and phase
   (``clone``, ``train``; the training's include its compilation), and their
   sums."""
-  path = pathlib.Path(run_dir) / TIMING_FILE
-  rows = json.loads(path.read_text()) if path.is_file() else []
   out = {"stages": {}, "clone_s": 0.0, "train_s": 0.0}
-  for r in rows:
+  for r in _timing_rows(run_dir):
     per = out["stages"].setdefault(r["stage"], {"clone_s": 0.0, "train_s": 0.0})
     per[f"{r['phase']}_s"] += r["seconds"]
     out[f"{r['phase']}_s"] += r["seconds"]

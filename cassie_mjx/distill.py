@@ -176,27 +176,24 @@ def fit_quality(net, action_size: int, norm, policy_params, pool: dict) -> dict:
           "std_mean": float(std.mean()), "states": int(len(label))}
 
 
-def check_options(envs: int = 64, steps: int = 200, iterations: int = 4, beta: float = 0.5,
-                  fit_steps: int = 1500, minibatch: int = 512, std: float = 0.3, target_clip: float = 0.95,
-                  lr: float = 1e-3, seed: int = 0, side: str = "away", ramp: float = 0.0, toward: float = 0.0,
-                  flag=lambda name: f"--{name.replace('_', '-')}") -> None:
+def check_options(o: dict, flag=lambda name: f"--{name.replace('_', '-')}") -> None:
   """Raises ValueError naming the first out-of-range option of
-  :func:`distill`, as ``flag(name)`` spells it (the CLI's ``--fit-steps``;
-  a curriculum stage's ``clone.fit_steps``)."""
-  del seed  # any integer
-  for name, v in (("envs", envs), ("steps", steps), ("iterations", iterations),
-                  ("fit_steps", fit_steps), ("minibatch", minibatch)):
-    if v < 1:
-      raise ValueError(f"{flag(name)} must be >= 1, got {v}")
-  if not 0.0 <= beta <= 1.0:
-    raise ValueError(f"{flag('beta')} must be in [0, 1], got {beta}")
-  if not 0.0 < target_clip < 1.0:
-    raise ValueError(f"{flag('target_clip')} must be in (0, 1), got {target_clip}")
-  if not std > 0.0:
-    raise ValueError(f"{flag('std')} must be > 0, got {std}")
-  if not lr > 0.0:
-    raise ValueError(f"{flag('lr')} must be > 0, got {lr}")
-  eval_dodge.check_scripted(side, ramp, toward, names={k: flag(k) for k in ("side", "ramp", "toward")})
+  :func:`distill` in ``o`` (name -> value, the fields of :class:`Options`),
+  as ``flag(name)`` spells it (the CLI's ``--fit-steps``; a curriculum
+  stage's ``clone.fit_steps``)."""
+  for name in ("envs", "steps", "iterations", "fit_steps", "minibatch"):
+    if o[name] < 1:
+      raise ValueError(f"{flag(name)} must be >= 1, got {o[name]}")
+  if not 0.0 <= o["beta"] <= 1.0:
+    raise ValueError(f"{flag('beta')} must be in [0, 1], got {o['beta']}")
+  if not 0.0 < o["target_clip"] < 1.0:
+    raise ValueError(f"{flag('target_clip')} must be in (0, 1), got {o['target_clip']}")
+  if not o["std"] > 0.0:
+    raise ValueError(f"{flag('std')} must be > 0, got {o['std']}")
+  if not o["lr"] > 0.0:
+    raise ValueError(f"{flag('lr')} must be > 0, got {o['lr']}")
+  eval_dodge.check_scripted(o["side"], o["ramp"], o["toward"],
+                            names={k: flag(k) for k in ("side", "ramp", "toward")})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -218,7 +215,7 @@ class Options:
   toward: float = 0.0
 
   def __post_init__(self):
-    check_options(**dataclasses.asdict(self), flag=lambda name: name)
+    check_options(dataclasses.asdict(self), flag=lambda name: name)
 
 
 def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.Path, envs: int = 64,
@@ -230,8 +227,9 @@ def distill(cfg: training.TrainConfig, env_cfg: dodge.DodgeConfig, out: pathlib.
   if cfg.task != "dodge":
     raise cfgmod.ConfigError(f"task: distill clones the scripted π_H of the dodging task, got {cfg.task!r}")
   try:  # before anything compiles, naming the CLI flag
-    check_options(envs, steps, iterations, beta, fit_steps, minibatch, std, target_clip, lr, seed, side, ramp,
-                  toward)
+    check_options({"envs": envs, "steps": steps, "iterations": iterations, "beta": beta, "fit_steps": fit_steps,
+                   "minibatch": minibatch, "std": std, "target_clip": target_clip, "lr": lr, "side": side,
+                   "ramp": ramp, "toward": toward})
   except ValueError as e:
     raise cfgmod.ConfigError(str(e)) from None
   p = cfg.ppo
