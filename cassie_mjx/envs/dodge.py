@@ -338,10 +338,9 @@ class Dodge(base.CassieEnv):
     use this; ``reset`` draws the three from ``ball_setup``)."""
     lay = self.layout
     rng, k_ll = jax.random.split(rng)
-    ll_state = self.ll.reset_standing(k_ll)
     r0, speed, angle = (jnp.asarray(x, jnp.float32) for x in (r0, speed, angle))
+    ll_state = self.ll.reset_standing(k_ll, place_ball=lambda q: pd_stand.ball_start(lay, q[0:2], r0, speed, angle))
     data = ll_state.pipeline_state
-    data = self.init_data(data.qpos, data.qvel, ball=pd_stand.ball_start(lay, data.qpos[0:2], r0, speed, angle))
     ll_obs = ll_state.obs  # the ball is not part of π_L's observation
     rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
     info = {"rng": rng, "ll": ll_state.info, "ll_obs": ll_obs, "t": jnp.zeros((), jnp.int32),

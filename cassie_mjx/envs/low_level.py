@@ -229,11 +229,16 @@ class LowLevel(base.CassieEnv):
     v = jnp.where(hop, jax.random.uniform(k_v, (2,), minval=-r, maxval=r), 0.0)
     return self._reset(rng, phase, v)
 
-  def reset_standing(self, rng: jax.Array) -> base.State:
-    """Standing on the reference pose, no hop under way."""
-    return self._reset(rng, jnp.asarray(self.n_jump), jnp.zeros(2))
+  def reset_standing(self, rng: jax.Array, place_ball=None) -> base.State:
+    """Standing on the reference pose, no hop under way. ``place_ball``: an
+    optional function of the start's qpos that returns the ball's
+    (position, velocity) for :meth:`init_data`, so that a task with a ball
+    (the dodging task) gets its start from this one forward pass instead
+    of a second one (a reset compiles in less time; it sits inside the
+    training step with ``ppo.fresh_resets``)."""
+    return self._reset(rng, jnp.asarray(self.n_jump), jnp.zeros(2), place_ball)
 
-  def _reset(self, rng, row, cmd_v):
+  def _reset(self, rng, row, cmd_v, place_ball=None):
     """At reference row ``row`` (``n_jump`` = standing) of a hop commanded
     at ``cmd_v``, motors perturbed by 0.02 rad."""
     lay = self.layout
@@ -242,7 +247,7 @@ class LowLevel(base.CassieEnv):
     qpos = self.ref_qpos(row, cmd_v * hop)
     qpos = qpos.at[lay.motor_qpos].add(0.02 * jax.random.normal(k_q, (10,)))
     qvel = self._r_qvel[row].at[0:2].set(cmd_v * self._r_s[row])
-    data = self.init_data(qpos, qvel)
+    data = self.init_data(qpos, qvel, ball=None if place_ball is None else place_ball(qpos))
     mp = robot.motor_pos(lay, data)
     grav = robot.gravity_in_pelvis(lay, data)
     origin = qpos[0:2] - self._r_travel[row] * cmd_v * hop
