@@ -19,7 +19,7 @@
 # the machine goes back with the jobs.
 set -u
 ACTION=${1:-}; shift || true
-BG=/tmp/bg; mkdir -p "$BG"
+BG=${DEVICE_BG_DIR:-/tmp/bg}; mkdir -p "$BG"  # DEVICE_BG_DIR: elsewhere (the tests)
 case "$ACTION" in
   start)
     NAME=$1; CMD=$2
