@@ -220,3 +220,20 @@ def pi_low(tmp_path_factory):
 _HUGE = float(np.float32(1e30))
 FUZZ_VALUES = st.one_of(st.floats(-1.5, 1.5, width=32), st.floats(width=32),
                         st.sampled_from([np.nan, np.inf, -np.inf, _HUGE, -_HUGE]))
+
+
+def poison_step_outputs(data):
+  """``data`` (an mjx.Data, batched or not) with every float field that is
+  not a physics step's input (``envs.base.STEP_INPUTS``) set to NaN: a step
+  from it gives the same bits as from ``data`` only if it reads nothing
+  else."""
+  import jax
+  import jax.numpy as jnp
+  from cassie_mjx.envs import base
+  paths, tree = jax.tree_util.tree_flatten_with_path(data)
+  names = [jax.tree_util.keystr(p).rpartition(".")[2] for p, _ in paths]
+  assert base.STEP_INPUTS <= set(names), base.STEP_INPUTS - set(names)  # MJX renamed a field
+  poisoned = [x if n in base.STEP_INPUTS or not jnp.issubdtype(x.dtype, jnp.floating) else jnp.full_like(x, jnp.nan)
+              for n, (_, x) in zip(names, paths)]
+  assert sum(y is not x for y, (_, x) in zip(poisoned, paths)) > 40  # the outputs really were poisoned
+  return jax.tree_util.tree_unflatten(tree, poisoned)

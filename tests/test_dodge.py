@@ -44,6 +44,22 @@ def test_jump_threshold_shifts_the_hop_request(pi_low):
     dodge.DodgeConfig(low_level_policy=pi_low, jump_threshold=1.0)
 
 
+def test_step_reads_only_the_physics_inputs_of_its_state(env, fns):
+  """The dodging step (π_L's plan, the physics, π_H's observation and
+  reward) reads no field of the incoming mjx.Data but base.STEP_INPUTS:
+  with every other float field set to NaN, two steps give the same bits.
+  ppo.fresh_resets relies on it (it takes only those fields of a new start)."""
+  from conftest import poison_step_outputs
+  reset, step = fns
+  s = reset(jax.random.PRNGKey(3))
+  a, b = s, s.replace(pipeline_state=poison_step_outputs(s.pipeline_state))
+  for act in ([1.0, 0.3, 0.0, 0.2], [-1.0, 0.0, 0.0, -1.0]):
+    a, b = step(a, jnp.array(act)), step(b, jnp.array(act))
+    for x, y in ((a.pipeline_state.qpos, b.pipeline_state.qpos), (a.pipeline_state.qvel, b.pipeline_state.qvel),
+                 (a.obs, b.obs), (a.reward, b.reward), (a.done, b.done)):
+      np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
 def test_reward_table_and_latch(env, fns):
   reset, step = fns
   s = reset(jax.random.PRNGKey(0))

@@ -125,12 +125,6 @@ def test_jit_vmap_reset_and_step(env, batched):
   assert not np.allclose(np.asarray(s.pipeline_state.qpos), np.asarray(s2.pipeline_state.qpos))
 
 
-# What a step takes from the state it starts at; every other float field of
-# mjx.Data is an output of the physics (kinematics, dynamics, contacts).
-_STEP_INPUTS = {"time", "qpos", "qvel", "act", "history", "qacc_warmstart", "plugin_state", "ctrl",
-                "qfrc_applied", "xfrc_applied", "eq_active", "mocap_pos", "mocap_quat", "userdata"}
-
-
 def test_light_reset_data_steps_like_a_forward_one(env, batched):
   """``init_data`` skips the dynamics of ``mjx.forward`` (mass matrix,
   constraints, solve). (1) The step reads none of what it skips: with every
@@ -138,14 +132,9 @@ def test_light_reset_data_steps_like_a_forward_one(env, batched):
   physics and observations. (2) What the reset's observation reads is
   forward's: body and site poses and the active contacts agree with C
   MuJoCo's ``mj_forward`` of the same state (env 0 and env 7)."""
+  from conftest import poison_step_outputs
   s = batched.reset(batched.keys(N, seed=5))
-  paths, tree = jax.tree_util.tree_flatten_with_path(s.pipeline_state)
-  names = [jax.tree_util.keystr(p).rpartition(".")[2] for p, _ in paths]
-  assert _STEP_INPUTS <= set(names), _STEP_INPUTS - set(names)  # MJX renamed a field
-  poisoned = [x if n in _STEP_INPUTS or not jnp.issubdtype(x.dtype, jnp.floating) else jnp.full_like(x, jnp.nan)
-              for n, (_, x) in zip(names, paths)]
-  assert sum(y is not x for y, (_, x) in zip(poisoned, paths)) > 40  # the outputs really were poisoned
-  a, b = s, s.replace(pipeline_state=jax.tree_util.tree_unflatten(tree, poisoned))
+  a, b = s, s.replace(pipeline_state=poison_step_outputs(s.pipeline_state))
   for k in range(2):
     act = jnp.full((N, 10), 0.2 * (k + 1), jnp.float32)  # not weak-typed: the compiled step is reused
     a, b = batched.step(a, act), batched.step(b, act)

@@ -188,6 +188,13 @@ class CassieEnv(brax_base.Env):
     return (data.qpos[2] < min_height) | (up < 0.5)
 
 
+# The fields of mjx.Data that a physics step reads from the state it starts
+# at; every other field is an output of the step (kinematics, dynamics,
+# contacts, sensors), recomputed from these. The tests check that the tasks'
+# steps read nothing else (tests/test_physics.py, tests/test_dodge.py).
+STEP_INPUTS = frozenset({"time", "qpos", "qvel", "act", "history", "qacc_warmstart", "plugin_state", "ctrl",
+                         "qfrc_applied", "xfrc_applied", "eq_active", "mocap_pos", "mocap_quat", "userdata"})
+
 # What Brax's wrappers keep in ``info`` (everything else is the task's).
 WRAPPER_INFO = frozenset({"steps", "truncation", "episode_done", "episode_metrics", "first_pipeline_state",
                           "first_obs", "first_info"})
@@ -231,7 +238,12 @@ class AutoResetWrapper(brax_training.AutoResetWrapper):
   32 balls in the CPU configs (docs/high_level.md, session 12). The reset
   is computed for the whole batch in a ``lax.cond`` that runs only at
   steps where some episode ended, and its state is kept only where one
-  did; each env keeps its own domain-randomised model.
+  did; each env keeps its own domain-randomised model. Of the new start's
+  physics only the step's inputs (:data:`STEP_INPUTS`) are taken; the
+  rest (body poses, contacts) the next step recomputes from them, and
+  leaving it out lets XLA drop the reset's collision pass and most of its
+  outputs: a 4-step rollout with fresh resets compiled in 35.1 s instead
+  of 39.2 s (8 envs, 2-core CPU, session 39).
   """
 
   def __init__(self, env: brax_base.Env, fresh: bool = False):
@@ -263,7 +275,10 @@ class AutoResetWrapper(brax_training.AutoResetWrapper):
     task_keys = [k for k in info if k not in WRAPPER_INFO]
     info.update(jax.tree.map(where, {k: new.info[k] for k in task_keys}, {k: info[k] for k in task_keys}))
     info["rng"] = where(new.info["rng"], keys[:, 0])  # the envs that go on: a key not used for a reset
-    return state.replace(pipeline_state=jax.tree.map(where, new.pipeline_state, state.pipeline_state),
+    old = state.pipeline_state
+    physics = {f: jax.tree.map(where, getattr(new.pipeline_state, f), getattr(old, f))
+               for f in STEP_INPUTS if hasattr(old, f)}
+    return state.replace(pipeline_state=old.replace(**physics),
                          obs=jax.tree.map(where, new.obs, state.obs), info=info)
 
 
