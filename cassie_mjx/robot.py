@@ -21,6 +21,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from cassie_mjx import scene
+
 MOTOR_NAMES = tuple(f"{s}_{j}" for s in ("left", "right")
                     for j in ("hip_roll", "hip_yaw", "hip_pitch", "knee", "foot"))
 PASSIVE_NAMES = tuple(f"{s}_{j}" for s in ("left", "right") for j in ("shin", "tarsus", "heel_spring"))
@@ -58,6 +60,11 @@ class Layout:
   ball_radius: float
   ball_touch_geoms: np.ndarray  # Cassie geoms whose contact with the ball counts
   home_qpos: np.ndarray
+  # No ball-Cassie contact pairs (scene.BallConfig.touch = "geometry"): a
+  # touch is found from the ball's distance to those geoms, capsules or
+  # spheres of these (radius, half-length) sizes.
+  ball_touch_geometry: bool = False
+  ball_touch_size: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
 
   @property
   def has_ball(self) -> bool:
@@ -85,6 +92,17 @@ class Layout:
     for g1, g2 in zip(model.pair_geom1, model.pair_geom2):
       if ball_g >= 0 and ball_g in (g1, g2) and floor not in (g1, g2):
         touch.add(int(g2 if g1 == ball_g else g1))
+    by_geometry = ball_g >= 0 and not touch
+    if by_geometry:
+      touch = set(int(g) for g in _ids(model, mujoco.mjtObj.mjOBJ_GEOM, list(scene.BALL_TOUCH_GEOMS)))
+    size = []
+    for g in sorted(touch):
+      kind = int(model.geom_type[g])
+      if by_geometry and kind not in (int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_SPHERE)):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g)
+        raise ValueError(f"ball touches by geometry need capsules and spheres; geom {name!r} is "
+                         f"{mujoco.mjtGeom(kind).name}")
+      size.append((model.geom_size[g, 0], model.geom_size[g, 1] if kind == int(mujoco.mjtGeom.mjGEOM_CAPSULE) else 0.0))
     key = _ids(model, mujoco.mjtObj.mjOBJ_KEY, ["home"])[0]
     return cls(
         motor_qpos=model.jnt_qposadr[motors], motor_qvel=model.jnt_dofadr[motors],
@@ -98,6 +116,7 @@ class Layout:
         ball_geom=int(ball_g), ball_radius=float(model.geom_size[ball_g, 0]) if ball_g >= 0 else 0.0,
         ball_touch_geoms=np.asarray(sorted(touch), dtype=int),
         home_qpos=model.key_qpos[key].copy(),
+        ball_touch_geometry=bool(by_geometry), ball_touch_size=np.asarray(size, float).reshape(-1, 2),
     )
 
 
@@ -305,8 +324,27 @@ def _contact(d):
   return impl.contact if impl is not None and hasattr(impl, "contact") else d.contact
 
 
+def ball_clearances(lay: Layout, d) -> jax.Array:
+  """Signed distances (m) from the ball's sphere to each of
+  ``lay.ball_touch_geoms`` (capsules and spheres), from the geom poses in
+  ``d`` (an mjx.Data or a C ``mujoco.MjData``): negative where they
+  overlap. The closed form of MuJoCo's sphere-capsule and sphere-sphere
+  collision; ``scene.BallConfig.touch = "geometry"`` finds touches with it."""
+  g = np.asarray(lay.ball_touch_geoms)
+  p = jnp.asarray(d.geom_xpos)[g]
+  axis = jnp.reshape(jnp.asarray(d.geom_xmat)[g], (-1, 3, 3))[:, :, 2]  # a capsule's axis: its frame's z
+  c = jnp.asarray(d.geom_xpos)[lay.ball_geom]
+  half = jnp.asarray(lay.ball_touch_size[:, 1])
+  t = jnp.clip(jnp.sum((c - p) * axis, axis=-1), -half, half)
+  return jnp.linalg.norm(c - (p + t[:, None] * axis), axis=-1) - lay.ball_radius - jnp.asarray(lay.ball_touch_size[:, 0])
+
+
 def _ball_cassie_contacts(lay: Layout, d):
-  """(mask, dist) over the contact list: mask selects the ball-Cassie pairs."""
+  """(mask, dist) over the contact list: mask selects the ball-Cassie pairs;
+  in a scene that finds touches by geometry, the distances to the touch geoms."""
+  if lay.ball_touch_geometry:
+    dist = ball_clearances(lay, d)
+    return jnp.ones(dist.shape, bool), dist
   c = _contact(d)
   g1, g2 = c.geom1, c.geom2
   other = jnp.where(g1 == lay.ball_geom, g2, g1)
@@ -319,7 +357,9 @@ def ball_contact(lay: Layout, d) -> jax.Array:
 
   Reads the contact list that the last physics step computed; only the
   ball-Cassie pairs of the scene are considered (none in a scene without
-  the ball, where this is always false).
+  the ball, where this is always false). With ``scene.BallConfig.touch =
+  "geometry"``, the same from :func:`ball_clearances` of the poses that
+  step computed its contacts from.
   """
   mask, dist = _ball_cassie_contacts(lay, d)
   return jnp.any(mask & (dist < 0.0))

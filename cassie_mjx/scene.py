@@ -16,7 +16,9 @@ conaffinity = 0), so MJX evaluates exactly these pairs and nothing else:
 * ball  - every collision capsule of both legs and the pelvis sphere
                                    (condim 1: the episode ends at first touch,
                                    only the detection matters; condim 3
-                                   with elliptic cones, which MJX needs)
+                                   with elliptic cones, which MJX needs;
+                                   none with ``BallConfig(touch="geometry")``,
+                                   which finds the touches in closed form)
 * left foot - right foot, left tarsus - right tarsus (condim 3; the legs
                                    cannot pass through each other at the feet)
 
@@ -43,6 +45,10 @@ CASSIE_XML = pathlib.Path(__file__).resolve().parent / "assets" / "cassie.xml"
 
 # Collision capsules of one leg that the ball can touch (see build_cassie).
 LEG_COLLISION_GEOMS = ("shin", "tarsus_upper", "tarsus_lower", "foot")
+# Every Cassie geom a touch of the ball counts on.
+BALL_TOUCH_GEOMS = tuple(f"{side}_{g}" for side in ("left", "right") for g in LEG_COLLISION_GEOMS) + (
+    "pelvis_collision",)
+BALL_TOUCH = ("contacts", "geometry")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,8 +79,20 @@ class BallConfig:
   # physics step (docs/model.md, "A kinematic ball"). Its velocity is kept
   # in ``data.userdata[0:3]``.
   kinematic: bool = False
+  # How a touch of Cassie is found. "contacts": MJX's collision, through a
+  # contact pair per Cassie geom (8 leg capsules and the pelvis sphere).
+  # "geometry": no such pairs; the touch is the closed-form distance of
+  # the ball's sphere to those capsules and that sphere
+  # (robot.ball_clearances), so the pairs' 9 contacts (27 constraint rows
+  # with elliptic cones) leave the collision and the solver of every
+  # physics step: π_H's env step takes 28.6 ms instead of 53.8 ms (32
+  # envs, 2-core CPU, session 39). The ball then never pushes Cassie; the
+  # dodging episode ends at the first touch either way.
+  touch: str = "contacts"
 
   def __post_init__(self):
+    if self.touch not in BALL_TOUCH:
+      raise ValueError(f"ball.touch must be one of {', '.join(BALL_TOUCH)}, got {self.touch!r}")
     if not self.radius > 0:
       raise ValueError(f"ball.radius must be > 0 m, got {self.radius}")
     if not self.mass > 0:
@@ -271,10 +289,9 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
     bf = cfg.ball.friction
     if not cfg.ball.kinematic:
       pair("floor", "ball", 6, (bf[0], bf[0], bf[1], bf[2], bf[2]))
-    for side in ("left", "right"):
-      for g in LEG_COLLISION_GEOMS:
-        pair("ball", f"{side}_{g}", touch_dim)
-    pair("ball", "pelvis_collision", touch_dim)
+    if cfg.ball.touch == "contacts":
+      for g in BALL_TOUCH_GEOMS:
+        pair("ball", g, touch_dim)
   pair("floor", "pelvis_collision", 3, (ff, ff, 0.005, 0.0001, 0.0001))
   pair("left_foot", "right_foot", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
   pair("left_tarsus_lower", "right_tarsus_lower", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))

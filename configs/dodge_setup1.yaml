@@ -15,8 +15,12 @@ env:
   # takes its 6 degrees of freedom and its floor contact out of every
   # physics step; MJX still detects its touches (docs/model.md, "A
   # kinematic ball"; false: the free, rolling ball the shipped π_H trained on).
+  # touch: geometry finds its touches of Cassie in closed form instead of
+  # through 9 contact pairs, which leave every physics step's collision and
+  # solver: π_H's env step 1.5x as fast on the 2-core CPU, the same touches
+  # (scene.BallConfig.touch; docs/model.md, "Touches by geometry").
   low_level:
-    core: {scene: {ball: {friction: [0.8, 0.005, 0.0], kinematic: true}}}
+    core: {scene: {ball: {friction: [0.8, 0.005, 0.0], kinematic: true, touch: geometry}}}
   # Beyond the report's reward (docs/high_level.md, sessions 9-10): the
   # recipe the shipped π_H policies were trained with. Set all four to 0
   # for the report's reward alone (0 % dodged after 24.6 M env steps on an

@@ -243,6 +243,18 @@ def test_kinematic_ball_gives_the_free_balls_episode(env, fns, pi_low):
       np.testing.assert_allclose(np.asarray(robot.ball_pos(kin.layout, s.pipeline_state)), p0 + v0 * k * kin.dt,
                                  atol=1e-4)
   assert ends["free"] == ends["kinematic"] and ends["free"][1] == 1.0, ends
+  # The kinematic ball without its contact pairs (touches by geometry, the
+  # GPU configs' setting): the same collision at the same control step.
+  geo = dodge.Dodge(dataclasses.replace(kin.config, low_level=dataclasses.replace(
+      kin.config.low_level, core=dataclasses.replace(kin.config.low_level.core, scene=dataclasses.replace(
+          kin.config.low_level.core.scene, ball=dataclasses.replace(kb, touch="geometry"))))))
+  assert geo.layout.ball_touch_geometry and geo.mj_model.npair == kin.mj_model.npair - 9
+  s, step_g = jax.jit(geo.reset)(jax.random.PRNGKey(2)), jax.jit(geo.step)
+  for k in range(1, 21):
+    s = step_g(s, jnp.array([-1.0, 0.0, 0.0, -1.0]))
+    if float(s.done):
+      break
+  assert (k, float(s.metrics["collision"])) == ends["kinematic"]
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,

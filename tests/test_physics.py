@@ -364,3 +364,36 @@ def test_kinematic_ball_moves_and_touches_like_a_free_one_without_rolling_fricti
     touch_x.append(bool(robot.ball_contact(lay, dx)))
   assert int(np.argmax(touch_x)) == first_k and any(touch_x)
   np.testing.assert_allclose(np.asarray(dx.mocap_pos[0]), pk[first_k], atol=1e-4)
+
+
+def test_ball_touches_by_geometry_match_mujocos_contacts():
+  """scene.BallConfig(touch="geometry"): the ball-Cassie pairs leave the
+  model, and robot.ball_clearances gives the distances MuJoCo's collision
+  gives for them (C MuJoCo, 300 ball positions around the legs and pelvis,
+  about a third of them touching): the same touches, the same distances."""
+  cfg = scene.SceneConfig(cone="elliptic", ball=scene.BallConfig(kinematic=True, friction=(0.8, 0.005, 0.0)))
+  m = scene.make_model(cfg)
+  mg = scene.make_model(dataclasses.replace(cfg, ball=dataclasses.replace(cfg.ball, touch="geometry")))
+  lay, lg = robot.Layout.from_model(m), robot.Layout.from_model(mg)
+  assert not lay.ball_touch_geometry and lg.ball_touch_geometry and m.npair - mg.npair == 9
+  assert list(lg.ball_touch_geoms) == list(lay.ball_touch_geoms)
+  d, dg = mujoco.MjData(m), mujoco.MjData(mg)
+  mujoco.mj_resetDataKeyframe(m, d, 0)
+  rng = np.random.default_rng(0)
+  touches, compared = 0, 0
+  for _ in range(300):
+    d.mocap_pos[lay.ball_mocap] = d.xpos[1] + rng.uniform([-0.4, -0.4, -1.0], [0.4, 0.4, 0.1])
+    dg.qpos[:], dg.mocap_pos[:] = d.qpos, d.mocap_pos
+    mujoco.mj_forward(m, d)
+    mujoco.mj_forward(mg, dg)
+    geo = np.asarray(robot.ball_clearances(lg, dg))
+    assert bool(robot.ball_contact(lay, d)) == bool(robot.ball_contact(lg, dg)) == bool(np.any(geo < 0))
+    touches += bool(np.any(geo < 0))
+    for c in d.contact[:d.ncon]:
+      if lay.ball_geom in (c.geom1, c.geom2):
+        other = c.geom2 if c.geom1 == lay.ball_geom else c.geom1
+        assert abs(geo[list(lg.ball_touch_geoms).index(other)] - c.dist) < 1e-6
+        compared += 1
+  assert 50 < touches < 250 and compared > touches
+  with pytest.raises(ValueError, match="ball.touch must be one of contacts, geometry"):
+    scene.BallConfig(touch="mesh")
