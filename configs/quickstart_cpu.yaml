@@ -11,6 +11,11 @@ env:
   fix_vy: true
   low_level:
     randomization: {enabled: false}
+    # The ball's touches of Cassie in closed form, not through 9 contact
+    # pairs (scene.BallConfig.touch; docs/model.md): the same learning
+    # curve, 9 % more env steps/s here (session 39: 419-438 against
+    # 378-402, 135 against 142 s for the whole run, cache off).
+    core: {scene: {ball: {touch: geometry}}}
 ppo:
   obs_clip: 5.0          # normalised observations clipped to [-5, 5] (docs/high_level.md)
   num_timesteps: 30_720

@@ -46,10 +46,9 @@ def test_device_bg_runs_a_job_past_its_command_and_reports_it(repo):
 
 
 def test_device_bg_wait_stops_at_its_deadline(repo):
-  _bg(repo, "start", "slow", "sleep 30")
+  _bg(repo, "start", "slow", "sleep 8")  # ends by itself a few seconds after the test
   t = time.time()
   r = _bg(repo, "wait", "2", "slow")
-  assert time.time() - t < 15 and "== slow: running" in r.stdout, r.stdout
-  subprocess.run(["pkill", "-f", "sleep 30"], check=False)
+  assert time.time() - t < 7 and "== slow: running" in r.stdout, r.stdout
   r = _bg(repo, "bogus")
   assert r.returncode == 2 and "usage" in r.stdout
