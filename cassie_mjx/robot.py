@@ -331,9 +331,9 @@ def ball_clearances(lay: Layout, d) -> jax.Array:
   overlap. The closed form of MuJoCo's sphere-capsule and sphere-sphere
   collision; ``scene.BallConfig.touch = "geometry"`` finds touches with it."""
   g = np.asarray(lay.ball_touch_geoms)
-  p = jnp.asarray(d.geom_xpos)[g]
+  xpos = jnp.asarray(d.geom_xpos)
+  p, c = xpos[g], xpos[lay.ball_geom]
   axis = jnp.reshape(jnp.asarray(d.geom_xmat)[g], (-1, 3, 3))[:, :, 2]  # a capsule's axis: its frame's z
-  c = jnp.asarray(d.geom_xpos)[lay.ball_geom]
   half = jnp.asarray(lay.ball_touch_size[:, 1])
   t = jnp.clip(jnp.sum((c - p) * axis, axis=-1), -half, half)
   return jnp.linalg.norm(c - (p + t[:, None] * axis), axis=-1) - lay.ball_radius - jnp.asarray(lay.ball_touch_size[:, 0])
