@@ -151,9 +151,20 @@ class PPOConfig:
 class StopConfig:
   """Ends a run early, after the first checkpoint at which an episode metric
   (``eval/episode_<metric>``, or ``episode/<metric>`` with ``run_evals:
-  false``) is at least ``at_least``; ``metric: ""`` never stops early."""
+  false``) is at least ``at_least``; ``metric: ""`` never stops early.
+
+  ``confirm`` (with ``run_evals: false``): the training episodes only
+  nominate a checkpoint. Their actions are sampled, and they were played by
+  the parameters of the epoch's updates, not by the ones the run would
+  export after it (session 40: a setup-3 stage stopped at 90.3 % of its
+  training episodes, and the exported policy dodged 75.3 % of 1000 balls).
+  So when they reach ``at_least``, Brax's evaluator plays the checkpoint's
+  own parameters, deterministically, for ``ppo.num_eval_envs`` episodes;
+  its ``eval/`` columns join that progress row, and the run stops only if
+  ``eval/episode_<metric>`` reaches ``at_least`` too."""
   metric: str = ""
   at_least: float = 1.0
+  confirm: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -270,9 +281,16 @@ class TargetReached(EarlyStop):
 
 def metric_value(scalars: dict, name: str) -> float | None:
   """An episode metric from a progress row: eval/episode_<name> or episode/<name>."""
+  found = metric_entry(scalars, name)
+  return None if found is None else found[1]
+
+
+def metric_entry(scalars: dict, name: str) -> tuple[str, float] | None:
+  """(column, value) of an episode metric: the evaluation's if the row has
+  one, else the training episodes'."""
   for key in (f"eval/episode_{name}", f"episode/{name}"):
     if key in scalars:
-      return float(scalars[key])
+      return key, float(scalars[key])
   return None
 
 
@@ -340,11 +358,20 @@ class _Logger:
     if step <= self.start_step:
       return
     if self.stop.metric:
-      val = metric_value(scalars, self.stop.metric)
-      if val is not None and val >= self.stop.at_least:
-        raise TargetReached(f"{self.stop.metric} = {val:.3f} >= {self.stop.at_least} at {step} steps")
+      found = metric_entry(scalars, self.stop.metric)
+      if found is not None and found[1] >= self.stop.at_least:
+        raise TargetReached(f"{found[0]} = {found[1]:.3f} >= {self.stop.at_least} at {step} steps")
     if self.time_budget is not None and now - self.t0 + 1.1 * self.last_epoch > self.time_budget:
       raise BudgetReached(f"time budget of {self.time_budget:.0f} s reached at {step} steps")
+
+  def needs_confirmation(self, step: int, metrics: dict) -> bool:
+    """Whether this epoch's row would stop the run on the training episodes
+    alone while ``stop.confirm`` asks for an evaluation first (see
+    :class:`StopConfig`)."""
+    if not (self.stop.metric and self.stop.confirm) or int(step) <= self.start_step:
+      return False
+    found = metric_entry({k: v for k, v in metrics.items() if np.ndim(v) == 0}, self.stop.metric)
+    return found is not None and not found[0].startswith("eval/") and found[1] >= self.stop.at_least
 
   def _write_csv(self) -> None:
     """Rewrites progress.csv atomically (columns: the union of all rows')."""
@@ -519,7 +546,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
       state, metrics = trainer.epoch(state)
       step += trainer.steps_per_epoch
       params = checkpoint(step, state)
-      if p.run_evals and main_process:
+      if main_process and (p.run_evals or logger.needs_confirmation(step, metrics)):
         metrics.update(trainer.evaluate(params, step))
       if logger is not None:
         logger(step, metrics)

@@ -1,7 +1,9 @@
 # The report's curriculum on one GPU: setup 1, then setup 2 warm-started from
 # setup 1, then setup 3 from setup 2. Each stage ends at its step budget
 # (ppo.num_timesteps of its config) or as soon as its dodge rate reaches the
-# target (training episodes; each stage checks once per epoch).
+# target (each stage checks its training episodes once per epoch; once they
+# reach it, a deterministic evaluation of that checkpoint must reach it too:
+# stop.confirm, docs/high_level.md).
 #   python train.py configs/curriculum.yaml      (resume: --resume runs/<dir>)
 run_name: curriculum
 stages:

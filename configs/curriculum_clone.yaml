@@ -5,8 +5,9 @@
 # cassie_mjx.distill.Options, the teachers of the shipped clones), then
 # trains PPO from it with the clone's observation normaliser held, no
 # domain randomisation and no entropy bonus (docs/high_level.md, session
-# 38), and ends at its step budget or once its training episodes reach the
-# issue's dodge target. DIR/timing.json adds up the wall time.
+# 38), and ends at its step budget or at the issue's dodge target: reached by
+# its training episodes, then confirmed by a deterministic evaluation of that
+# checkpoint (stop.confirm). DIR/timing.json adds up the wall time.
 #   python train.py configs/curriculum_clone.yaml      (resume: --resume runs/<dir>)
 run_name: curriculum_clone
 stages:

@@ -282,6 +282,19 @@ def test_logger_stops_at_target_and_budget(tmp_path):
   with pytest.raises(training.TargetReached, match="dodged = 0.950 >= 0.9 at 25 steps"):
     log(25, {"episode/dodged": 0.95, "training/sps": 2.0})
   log.close()
+  log = training._Logger(tmp_path / "confirm", total=100, start_step=10, stop=training.StopConfig("dodged", 0.9))
+  assert not log.needs_confirmation(10, {"episode/dodged": 0.95})  # the step resumed from
+  assert not log.needs_confirmation(15, {"episode/dodged": 0.85})
+  assert log.needs_confirmation(15, {"episode/dodged": np.float32(0.95), "training/sps": 2.0})
+  assert not log.needs_confirmation(15, {"episode/dodged": 0.95, "eval/episode_dodged": 0.5})  # evaluated already
+  log(15, {"episode/dodged": 0.95, "eval/episode_dodged": 0.75})  # the evaluation has the last word
+  with pytest.raises(training.TargetReached, match=r"eval/episode_dodged = 0.920 >= 0.9 at 20 steps"):
+    log(20, {"episode/dodged": 0.91, "eval/episode_dodged": 0.92})
+  log.close()
+  unconfirmed = training._Logger(tmp_path / "confirm", total=100, start_step=10,
+                                 stop=training.StopConfig("dodged", 0.9, confirm=False))
+  assert not unconfirmed.needs_confirmation(15, {"episode/dodged": 0.95})
+  unconfirmed.close()
   log = training._Logger(tmp_path, total=100, start_step=25, time_budget=1e-3)  # resumed at 25
   with pytest.raises(training.BudgetReached):
     log(30, {"training/sps": 1.0})
@@ -371,6 +384,29 @@ def test_run_evals_logs_evaluations_whose_reward_is_the_weighted_terms(tiny_run,
   first = {int(r["step"]): r for r in csv.DictReader(open(tiny_run / "progress.csv"))}[640]
   assert rows[640]["episode/sum_reward"] == first["episode/sum_reward"]
   assert rows[640]["training/policy_loss"] == first["training/policy_loss"]
+
+
+def test_a_stop_on_training_episodes_waits_for_an_evaluation(tiny_run, tmp_path):
+  """``stop`` with ``run_evals: false`` (``stop.confirm``, the default): when
+  the training episodes reach the target, the evaluator plays the
+  checkpoint's own parameters before the run may stop, its columns land in
+  that epoch's row, and finished.json names the evaluation's figure. The
+  first epoch is tiny_run's (same config and seed): evaluating takes no
+  step of training."""
+  import json
+
+  from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN
+  run_dir = tmp_path / "stop"
+  training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
+                + ["--set", "stop.metric=reward/motor_pos", "--set", "stop.at_least=-1e9"])
+  rows = list(csv.DictReader(open(run_dir / "progress.csv")))
+  assert [int(r["step"]) for r in rows] == [640]  # stopped after the first of two epochs
+  assert float(rows[0]["eval/episode_reward/motor_pos"]) > -1e9 and 1.0 <= float(rows[0]["eval/avg_episode_length"]) <= 16.0
+  reason = json.loads((run_dir / training.FINISHED).read_text())["reason"]
+  assert reason.startswith("eval/episode_reward/motor_pos = ") and reason.endswith(">= -1000000000.0 at 640 steps")
+  first = {int(r["step"]): r for r in csv.DictReader(open(tiny_run / "progress.csv"))}[640]
+  assert rows[0]["training/policy_loss"] == first["training/policy_loss"]
+  assert "eval/episode_reward/motor_pos" not in first  # tiny_run has no stop rule: no evaluation
 
 
 def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
