@@ -74,13 +74,14 @@ def main(argv=None):
   ap.add_argument("--baselines", default="scripted,never", metavar="LIST",
                   help="dodging policies: the baselines that run beside the learned π_H on the same balls, "
                        "comma-separated from scripted,never (the default), or none")
-  ap.add_argument("--scripted-side", default="away", metavar="SIDE",
-                  help="dodging policies: the scripted π_H's side rule in setup 3: away (the default), "
-                       "left, right or preferred (eval_dodge.scripted_policy)")
-  ap.add_argument("--scripted-toward", type=float, default=0.0, metavar="U",
+  ap.add_argument("--scripted-side", default=None, metavar="SIDE",
+                  help="dodging policies: the scripted π_H's side rule in setup 3: away, left, right or "
+                       "preferred (eval_dodge.scripted_policy; default: eval_dodge.scripted_options, "
+                       "preferred over the pendulum π_L, else away)")
+  ap.add_argument("--scripted-toward", type=float, default=None, metavar="U",
                   help="dodging policies: the scripted π_H's hop velocity toward the ball along its path, "
-                       "a fraction of π_L's command range in [-1, 1] (default 0: setups 1-2 hop in place; "
-                       "eval_dodge.SETUP12_TOWARD)")
+                       "a fraction of π_L's command range in [-1, 1] (default: eval_dodge.scripted_options, "
+                       "setups 1-2 over the pendulum π_L 0.5, else 0: in place)")
   ap.add_argument("--randomize", action="store_true",
                   help="dodging policies: every episode on its own domain-randomised model, drawn as "
                        "in training (default: the nominal model)")
@@ -135,10 +136,13 @@ def main(argv=None):
         ap.exit(2, "eval.py: error: a bare dodging policy needs --setup 1, 2 or 3\n")
       if env_cfg is None:  # a bare folder: its own π_L and observation, then --low-level's π_L
         env_cfg = eval_dodge.setup_config(setup, eval_dodge.trained_with_overrides(pol) + low)
+      scripted = eval_dodge.scripted_options(setup, env_cfg.low_level_policy, args.scripted_side,
+                                             args.scripted_toward)
+      print(f"scripted π_H: side {scripted['scripted_side']}, toward {scripted['scripted_toward']:g} "
+            f"(setup {setup}, π_L {env_cfg.low_level_policy})")
       res = eval_dodge.evaluate(pol, setup, episodes, args.seed, out, env_config=env_cfg,
                                 episode_length=args.episode_length, render=not args.no_render,
-                                randomization=args.randomize, scripted_side=args.scripted_side,
-                                scripted_toward=args.scripted_toward,
+                                randomization=args.randomize, **scripted,
                                 baselines=() if args.baselines.strip() == "none" else
                                 [b.strip() for b in args.baselines.split(",") if b.strip()])
     else:

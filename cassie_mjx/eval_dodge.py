@@ -135,6 +135,25 @@ SETUP12_TOWARD = 0.5
 BEST_PI_HIGH = {1: "dodge_setup1_pendulum_ppo", 2: "dodge_setup2_fast_ppo", 3: "dodge_setup3_pendulum_clone"}
 BEST_SCRIPTED = {1: {"scripted_toward": SETUP12_TOWARD}, 2: {"scripted_toward": SETUP12_TOWARD},
                  3: {"scripted_side": "preferred"}}
+# The π_L that BEST_SCRIPTED was tuned over (sessions 35-37). Over another
+# π_L the scripted π_H keeps its plain rule: hop in place, away from the ball.
+SCRIPTED_TUNED_FOR = frozenset({"shipped:low_level_pendulum", "shipped:low_level_pendulum_fast"})
+
+
+def scripted_options(setup: int, low_level_policy, side: str | None = None,
+                     toward: float | None = None) -> dict:
+  """``{"scripted_side", "scripted_toward"}`` for the scripted baseline: the
+  ones given, the rest :data:`BEST_SCRIPTED` for the setup when
+  ``low_level_policy`` is one it was tuned over (:data:`SCRIPTED_TUNED_FOR`),
+  else side ``away`` and ``toward`` 0 (in place). So a shipped π_H is
+  compared with the teacher it was cloned from unless a flag says otherwise."""
+  best = BEST_SCRIPTED.get(setup, {}) if policy_io.portable_name(low_level_policy) in SCRIPTED_TUNED_FOR else {}
+  out = {"scripted_side": "away", "scripted_toward": 0.0, **best}
+  if side is not None:
+    out["scripted_side"] = side
+  if toward is not None:
+    out["scripted_toward"] = float(toward)
+  return out
 
 
 def check_scripted(side: str = "away", ramp: float = 0.0, toward: float = 0.0, names=None) -> None:

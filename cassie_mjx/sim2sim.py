@@ -231,11 +231,12 @@ def main(argv=None):
                   help="dodging task with ball setup 1, 2 or 3 (default: π_L standing)")
   ap.add_argument("--high-level", default="scripted",
                   help="with --setup: a π_H policy folder, 'scripted' or 'never' (the eval baselines)")
-  ap.add_argument("--scripted-side", default="away",
-                  help="with --setup 3 and --high-level scripted: its side rule (eval_dodge.SIDES)")
-  ap.add_argument("--scripted-toward", type=float, default=0.0, metavar="U",
+  ap.add_argument("--scripted-side", default=None,
+                  help="with --setup 3 and --high-level scripted: its side rule (eval_dodge.SIDES; "
+                       "default: eval_dodge.scripted_options for the setup and π_L)")
+  ap.add_argument("--scripted-toward", type=float, default=None, metavar="U",
                   help="with --high-level scripted: its hop velocity toward the ball, a fraction of "
-                       "π_L's command range in [-1, 1] (setups 1-2: eval_dodge.SETUP12_TOWARD)")
+                       "π_L's command range in [-1, 1] (default: eval_dodge.scripted_options)")
   ap.add_argument("--json", default=None, help="also write the figures here")
   args = ap.parse_args(argv)
   if args.episodes < 1 or not args.seconds > 0:
@@ -246,8 +247,10 @@ def main(argv=None):
     if args.setup is None:
       res = run(args.policy, args.episodes, args.seconds, args.seed)
     else:
+      from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
+      scripted = eval_dodge.scripted_options(args.setup, args.policy, args.scripted_side, args.scripted_toward)
       res = run_dodge(args.policy, args.setup, args.high_level, args.episodes, args.seconds, args.seed,
-                      scripted_side=args.scripted_side, scripted_toward=args.scripted_toward)
+                      **scripted)
   except (FileNotFoundError, ValueError) as e:
     ap.exit(2, f"sim2sim: error: {e}\n")
   print(json.dumps(res, indent=2))

@@ -215,6 +215,41 @@ def test_eval_cli_errors_for_dodging_policies(pi_high, extra, message, capsys):
   assert len(err) == 1 and message in err[0]
 
 
+def test_scripted_options_follow_the_pi_l_they_were_tuned_over():
+  """The scripted baseline's default options: BEST_SCRIPTED over the
+  pendulum π_L (either name form), the plain in-place rule over any other
+  π_L; a given option always wins."""
+  pendulum = pathlib.Path(policy.__file__).parent / "assets" / "policies" / "low_level_pendulum"
+  assert eval_dodge.scripted_options(1, "shipped:low_level_pendulum") == {"scripted_side": "away",
+                                                                         "scripted_toward": 0.5}
+  assert eval_dodge.scripted_options(1, str(pendulum)) == eval_dodge.scripted_options(1, "shipped:low_level_pendulum")
+  assert eval_dodge.scripted_options(3, "shipped:low_level_pendulum_fast") == {"scripted_side": "preferred",
+                                                                              "scripted_toward": 0.0}
+  assert eval_dodge.scripted_options(2, "shipped:low_level") == {"scripted_side": "away", "scripted_toward": 0.0}
+  assert eval_dodge.scripted_options(1, "shipped:low_level_pendulum", toward=0.0)["scripted_toward"] == 0.0
+  assert eval_dodge.scripted_options(3, "shipped:low_level_pendulum", side="left")["scripted_side"] == "left"
+
+
+@pytest.mark.parametrize("folder, setup, extra, expected", [
+    ("dodge_setup1_pendulum_ppo", "1", [], ("away", 0.5)),
+    ("dodge_setup3_pendulum_ppo", "3", [], ("preferred", 0.0)),
+    ("dodge_setup3_pendulum_ppo", "3", ["--scripted-side", "away", "--scripted-toward", "0.25"], ("away", 0.25)),
+    ("dodge_setup1", "1", [], ("away", 0.0)),  # over the default π_L
+])
+def test_eval_cli_passes_the_scripted_options_for_the_policy_s_pi_l(folder, setup, extra, expected, monkeypatch,
+                                                                     tmp_path, capsys):
+  """eval.py's wiring alone (the evaluation itself is tested above): the
+  options that reach eval_dodge.evaluate, and the line that names them."""
+  pol = pathlib.Path(eval_dodge.__file__).parent / "assets" / "policies" / folder
+  if not (pol / "network.json").exists():
+    pytest.skip(f"{folder} does not ship")
+  seen = {}
+  monkeypatch.setattr(eval_dodge, "evaluate", lambda *a, **kw: seen.update(kw) or {})
+  _eval_cli().main([str(pol), "--setup", setup, "--episodes", "1", "--out", str(tmp_path)] + extra)
+  assert (seen["scripted_side"], seen["scripted_toward"]) == expected
+  assert f"scripted π_H: side {expected[0]}, toward {expected[1]:g}" in capsys.readouterr().out
+
+
 def test_a_group_without_a_crossing_is_written_as_none_not_nan(tmp_path):
   """A Table-1 group whose d never crossed a_dist has no a_dist: metrics.json
   stays valid JSON (null), the CSV cell is empty and the Markdown says why."""
