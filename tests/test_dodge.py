@@ -419,3 +419,15 @@ def test_setup_configs_validate(pi_low):
             report.step_reward) == (0.0, 0.0, 0.0, 0.0, "agreement")
     assert report.ball_setup == env_cfg.ball_setup and report.low_level == env_cfg.low_level
   assert env_cfg.ball_setup.speed_up_to_distance and env_cfg.ball_setup.angle[1] > 6.28
+
+
+def test_step_carries_the_metrics_it_does_not_write(env):
+  """Brax's evaluator adds ``reward`` to the metrics at its reset and then
+  scans the step, whose carry must keep its keys: until session 40 the
+  dodging step dropped it, and a deterministic evaluation of a dodging run
+  (``ppo.run_evals``, the stop's confirmation) failed to trace. Shapes
+  only (jax.eval_shape: traced, not compiled)."""
+  s = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
+  s = s.replace(metrics={**s.metrics, "reward": s.reward})
+  out = jax.eval_shape(env.step, s, jax.ShapeDtypeStruct((env.action_size,), jnp.float32))
+  assert set(out.metrics) == set(s.metrics)

@@ -174,12 +174,15 @@ class CassieEnv(brax_base.Env):
     """The one exit of every task's ``step``: an env whose physics diverged
     ends its episode (Brax's auto-reset then replaces its state), is counted
     in ``metrics["diverged"]``, and never hands the learner a NaN/Inf
-    observation or reward (they are zeroed)."""
+    observation or reward (they are zeroed). ``metrics`` are this step's
+    values; keys the incoming state has beyond them (Brax's evaluator adds
+    ``reward`` at its reset) are carried through, since a ``lax.scan`` over
+    steps needs the same keys in and out."""
     bad = self.diverged(data)
     obs = jnp.where(jnp.isfinite(obs) & ~bad, obs, 0.0)
     reward = jnp.where(bad | ~jnp.isfinite(reward), 0.0, reward)
     done = jnp.maximum(done, bad.astype(jnp.float32))
-    metrics = dict(metrics, diverged=bad.astype(jnp.float32))
+    metrics = {**state.metrics, **metrics, "diverged": bad.astype(jnp.float32)}
     return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
   def fallen(self, data: mjx.Data, min_height: float = 0.55) -> jax.Array:

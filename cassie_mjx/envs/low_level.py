@@ -347,8 +347,7 @@ class LowLevel(base.CassieEnv):
     # History: this step's (motor positions, gravity), then the previous one's.
     hist = jnp.concatenate([mp, grav, state.info["hist"][:13]])
     info = dict(info, last_action=action, hist=hist, foot_z=feet)
-    metrics = dict(state.metrics)
-    metrics.update({f"reward/{k}": v for k, v in terms.items()})
+    metrics = {f"reward/{k}": v for k, v in terms.items()}
     metrics.update({"fall": fall.astype(jnp.float32), "hopping": (mode > 0).astype(jnp.float32),
                     "jumps": start.astype(jnp.float32),  # summed per episode = hops started
                     # summed per episode = control steps with both soles > 5 cm up

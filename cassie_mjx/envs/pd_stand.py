@@ -92,8 +92,7 @@ class PDStand(base.CassieEnv):
     scales = dataclasses.asdict(cfg.reward)
     reward = sum(scales[k] * v for k, v in terms.items()) * self.dt
     done = (fall | hit).astype(jnp.float32)
-    metrics = dict(state.metrics)
-    metrics.update({f"reward/{k}": v for k, v in terms.items()})
+    metrics = {f"reward/{k}": v for k, v in terms.items()}
     metrics["ball_contact"] = hit.astype(jnp.float32)
     metrics["fall"] = fall.astype(jnp.float32)
     info = dict(state.info, last_action=action)
