@@ -23,4 +23,7 @@ stages:
   - config: dodge_setup3_pendulum.yaml
     clone: {envs: 128, iterations: 8, fit_steps: 3000, ramp: 1.0, side: preferred}
     set: *finetune
-    stop: {metric: dodged, at_least: 0.90}
+    # 3 points above the issue's 90 %: the stop's evaluation (1024 episodes)
+    # and the held-out 1000 balls are different draws, and this stage's
+    # policies reach 97-98 % (session 38), so the margin costs little.
+    stop: {metric: dodged, at_least: 0.93}

@@ -41,7 +41,8 @@ def test_the_clone_curriculum_fine_tunes_each_setups_clone(pi_low):
     p = s["config"]["ppo"]
     assert (p["update_normalizer"], p["entropy_cost"], p["fresh_resets"]) == (False, 0.0, True)
     assert s["config"]["env"]["low_level"]["randomization"]["enabled"] is False
-  assert [s["config"]["stop"]["at_least"] for s in stages] == [0.98, 0.95, 0.90]
+  assert [s["config"]["stop"]["at_least"] for s in stages] == [0.98, 0.95, 0.93]
+  assert all(s["config"]["stop"]["confirm"] for s in stages)  # each stop waits for an evaluation
   assert "clone" not in curriculum.resolve(config.load_yaml(CONFIGS / "curriculum.yaml"), CONFIGS,
                                            [f"env.low_level_policy={pi_low}"])[1][0]
 
