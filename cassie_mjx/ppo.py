@@ -359,7 +359,7 @@ class PPO:
       env = self._wrap(self.p.num_eval_envs, self._k_eval)
       self._evaluator = acting.Evaluator(
           env, functools.partial(self.make_policy, deterministic=True), num_eval_envs=self.p.num_eval_envs,
-          episode_length=self.p.episode_length, action_repeat=1, key=self._k_eval)
+          episode_length=self.p.eval_episode_length or self.p.episode_length, action_repeat=1, key=self._k_eval)
     # Brax's Evaluator draws each evaluation's key from ``_key`` (brax 0.14.2;
     # tests/test_compat.py fails if that changes): set from the step.
     self._evaluator._key = jax.random.fold_in(self._k_eval, step)  # pylint: disable=protected-access

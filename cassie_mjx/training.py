@@ -121,12 +121,21 @@ class PPOConfig:
   # episodes' metrics instead (``episode/...``); saves one episode of
   # simulation per epoch.
   run_evals: bool = True
+  # > 0: Brax's evaluation rollouts (run_evals, a stop's confirmation) last
+  # this many steps instead of episode_length; each env's first episode is
+  # counted as far as it got. The dodging configs end an episode 0.5 s after
+  # the ball's pass (env.end_after_pass), within 6.5 s for their slowest
+  # ball, so most of a 1000-step evaluation would simulate nothing counted.
+  eval_episode_length: int = 0
 
   def __post_init__(self):
     for name in ("num_timesteps", "num_envs", "episode_length", "num_evals", "num_eval_envs",
                  "unroll_length", "batch_size", "num_minibatches", "num_updates_per_batch"):
       if getattr(self, name) < 1:
         raise ValueError(f"ppo.{name} must be >= 1, got {getattr(self, name)}")
+    if not 0 <= self.eval_episode_length <= self.episode_length:
+      raise ValueError(f"ppo.eval_episode_length must be in [0, ppo.episode_length = {self.episode_length}] "
+                       f"(0 = episode_length), got {self.eval_episode_length}")
     if not self.learning_rate > 0:
       raise ValueError(f"ppo.learning_rate must be > 0, got {self.learning_rate}")
     if not 0 < self.discounting <= 1:

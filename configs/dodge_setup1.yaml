@@ -38,6 +38,10 @@ ppo:
   run_evals: false       # training-episode metrics: no 1000-step evaluation rollouts
   save_env_state: false  # ~0.8 GB of env states an epoch at 8192 envs (resumes keep the optimiser)
   num_eval_envs: 1024
+  # Evaluations (a stop's confirmation) run 8 s: the slowest ball, 10 m at
+  # 1.75 m/s, is 0.5 m past Cassie after 6.0 s and its episode over 0.5 s
+  # later (tests/test_curriculum.py checks this against every setup config).
+  eval_episode_length: 240
   learning_rate: 3.0e-4
   entropy_cost: 1.0e-2
   discounting: 0.97

@@ -47,6 +47,23 @@ def test_the_clone_curriculum_fine_tunes_each_setups_clone(pi_low):
                                            [f"env.low_level_policy={pi_low}"])[1][0]
 
 
+@pytest.mark.parametrize("name", ["dodge_setup1.yaml", "dodge_setup2.yaml", "dodge_setup3.yaml",
+                                  "dodge_setup1_pendulum.yaml", "dodge_setup2_fast.yaml",
+                                  "dodge_setup3_pendulum.yaml"])
+def test_the_setups_evaluations_last_until_every_episode_is_decided(name, pi_low):
+  """``ppo.eval_episode_length``: a stop's evaluation counts each env's
+  first episode as far as it got, so it must outlast the slowest ball of
+  the setup (farthest, slowest, then ``pass_margin`` beyond the pelvis)
+  plus ``end_after_pass``."""
+  from cassie_mjx import training
+  cfg, env_cfg = training.resolve(config.apply_overrides(config.load_yaml(CONFIGS / name),
+                                                         [f"env.low_level_policy={pi_low}"]))
+  su = env_cfg.ball_setup
+  latest = (su.distance[1] + env_cfg.pass_margin) / su.speed[0] + env_cfg.end_after_pass
+  assert env_cfg.end_after_pass > 0 and 0 < cfg.ppo.eval_episode_length <= cfg.ppo.episode_length
+  assert latest < cfg.ppo.eval_episode_length * env_cfg.low_level.core.ctrl_dt, (latest, name)
+
+
 @pytest.mark.parametrize("data, message", [
     ({"stages": [{"config": "dodge_setup1.yaml", "clone": {"envs": 0}}]}, "stages[0].clone: envs must be >= 1"),
     ({"stages": [{"config": "dodge_setup1.yaml", "clone": {"side": "up"}}]}, "stages[0].clone: side must be one of"),

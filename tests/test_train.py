@@ -153,6 +153,9 @@ def test_truncated_policy_file_is_reported(run, tmp_path):
     (["configs/quickstart_cpu.yaml", "--set", "env.ball_setup.distance=[9, 4]"], "ball_setup.distance must be [low, high]"),
     (["configs/quickstart_cpu.yaml", "--set", "env.low_level.action_scale=0.5"], "low_level.action_scale: π_L"),
     (["configs/quickstart_cpu.yaml", "--set", "stop.at_least=high"], "stop.at_least: expected a number"),
+    (["configs/quickstart_cpu.yaml", "--set", "ppo.eval_episode_length=151"],
+     "ppo.eval_episode_length must be in [0, ppo.episode_length = 150]"),
+    (["configs/quickstart_cpu.yaml", "--set", "stop.confirm=maybe"], "stop.confirm: expected"),
 ])
 def test_cli_errors_are_one_line(args, message, capsys, monkeypatch):
   monkeypatch.chdir(training.DEFAULT_CONFIG.parent.parent)
@@ -389,19 +392,21 @@ def test_run_evals_logs_evaluations_whose_reward_is_the_weighted_terms(tiny_run,
 def test_a_stop_on_training_episodes_waits_for_an_evaluation(tiny_run, tmp_path):
   """``stop`` with ``run_evals: false`` (``stop.confirm``, the default): when
   the training episodes reach the target, the evaluator plays the
-  checkpoint's own parameters before the run may stop, its columns land in
-  that epoch's row, and finished.json names the evaluation's figure. The
-  first epoch is tiny_run's (same config and seed): evaluating takes no
-  step of training."""
+  checkpoint's own parameters (for ``ppo.eval_episode_length`` steps) before
+  the run may stop, its columns land in that epoch's row, and finished.json
+  names the evaluation's figure. The first epoch is tiny_run's (same config
+  and seed): evaluating takes no step of training."""
   import json
 
   from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN
   run_dir = tmp_path / "stop"
   training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
-                + ["--set", "stop.metric=reward/motor_pos", "--set", "stop.at_least=-1e9"])
+                + ["--set", "stop.metric=reward/motor_pos", "--set", "stop.at_least=-1e9",
+                   "--set", "ppo.eval_episode_length=6"])
   rows = list(csv.DictReader(open(run_dir / "progress.csv")))
   assert [int(r["step"]) for r in rows] == [640]  # stopped after the first of two epochs
-  assert float(rows[0]["eval/episode_reward/motor_pos"]) > -1e9 and 1.0 <= float(rows[0]["eval/avg_episode_length"]) <= 16.0
+  # The evaluation ran 6 steps (ppo.eval_episode_length), not the 16 of an episode.
+  assert float(rows[0]["eval/episode_reward/motor_pos"]) > -1e9 and 1.0 <= float(rows[0]["eval/avg_episode_length"]) <= 6.0
   reason = json.loads((run_dir / training.FINISHED).read_text())["reason"]
   assert reason.startswith("eval/episode_reward/motor_pos = ") and reason.endswith(">= -1000000000.0 at 640 steps")
   first = {int(r["step"]): r for r in csv.DictReader(open(tiny_run / "progress.csv"))}[640]
