@@ -8,8 +8,8 @@ Contacts are explicit ``<pair>`` elements only (every geom has contype =
 conaffinity = 0), so MJX evaluates exactly these pairs and nothing else:
 
 * floor - left/right foot         (condim 3; feet are the only robot parts that
-                                   touch the floor: a fall terminates an episode
-                                   before a shin would)
+                                   touch the floor in an episode: a fall ends it
+                                   before a shin or the pelvis would)
 * floor - ball                    (condim 6: sliding, torsional and rolling
                                    friction, so the ball rolls and slows down;
                                    not with a kinematic ball, which needs no floor)
@@ -21,6 +21,12 @@ conaffinity = 0), so MJX evaluates exactly these pairs and nothing else:
                                    which finds the touches in closed form)
 * left foot - right foot, left tarsus - right tarsus (condim 3; the legs
                                    cannot pass through each other at the feet)
+* floor - pelvis sphere           (condim 3; holds a fallen robot up, for
+                                   pictures: the sphere is 0.37 m above the
+                                   floor at the lowest pelvis that is not a
+                                   fall, so it never acts in an episode;
+                                   ``SceneConfig(pelvis_floor=False)``, which
+                                   the training configs set, leaves it out)
 
 ``SceneConfig(with_ball=False)`` leaves the ball and its pairs out, for
 tasks that never use it. ``BallConfig(kinematic=True)`` makes the ball a
@@ -190,6 +196,11 @@ class SceneConfig:
   # config uses it (docs/model.md, "Beyond 1/240 s, and the implicitfast
   # integrator").
   integrator: str = "euler"
+  # False: no floor-pelvis pair. It only holds a fallen robot up (its sphere
+  # reaches the floor with the pelvis far below a task's fall height), so in
+  # training, where a fall ends the episode, it is one more contact in every
+  # physics step for nothing (docs/performance.md, session 40).
+  pelvis_floor: bool = True
 
   def __post_init__(self):
     if not 0 < self.timestep <= 0.01:
@@ -292,7 +303,8 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
     if cfg.ball.touch == "contacts":
       for g in BALL_TOUCH_GEOMS:
         pair("ball", g, touch_dim)
-  pair("floor", "pelvis_collision", 3, (ff, ff, 0.005, 0.0001, 0.0001))
+  if cfg.pelvis_floor:
+    pair("floor", "pelvis_collision", 3, (ff, ff, 0.005, 0.0001, 0.0001))
   pair("left_foot", "right_foot", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
   pair("left_tarsus_lower", "right_tarsus_lower", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
 

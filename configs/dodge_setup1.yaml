@@ -20,7 +20,10 @@ env:
   # solver: π_H's env step 1.5x as fast on the 2-core CPU, the same touches
   # (scene.BallConfig.touch; docs/model.md, "Touches by geometry").
   low_level:
-    core: {scene: {ball: {friction: [0.8, 0.005, 0.0], kinematic: true, touch: geometry}}}
+    core: {scene: {ball: {friction: [0.8, 0.005, 0.0], kinematic: true, touch: geometry},
+                   # no floor-pelvis pair: it only holds up a robot that has fallen,
+                   # after the episode's end (scene.SceneConfig.pelvis_floor)
+                   pelvis_floor: false}}
   # Beyond the report's reward (docs/high_level.md, sessions 9-10): the
   # recipe the shipped π_H policies were trained with. Set all four to 0
   # for the report's reward alone (0 % dodged after 24.6 M env steps on an

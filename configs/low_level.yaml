@@ -17,6 +17,9 @@ env:
       with_ball: false      # π_L never sees the ball; leaving it out of the model
                             # saves 6 of 38 degrees of freedom in every step
                             # (docs/performance.md, "A scene without the ball")
+      pelvis_floor: false   # the floor-pelvis pair only holds up a fallen robot, after
+                            # the episode's end: one contact less, 7 % faster on the CPU
+                            # (scene.SceneConfig.pelvis_floor, docs/performance.md)
       preset: reduced       # the reduced model at timestep 1/240 s (scene.REDUCED):
                             # 22 instead of 32 degrees of freedom, nearer a
                             # stiff-rod Cassie than the full model, and 8 physics

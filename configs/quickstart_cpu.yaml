@@ -15,7 +15,9 @@ env:
     # pairs (scene.BallConfig.touch; docs/model.md): the same learning
     # curve, 9 % more env steps/s here (session 39: 419-438 against
     # 378-402, 135 against 142 s for the whole run, cache off).
-    core: {scene: {ball: {touch: geometry}}}
+    # No floor-pelvis pair: it only holds up a fallen robot, after the
+    # episode's end (scene.SceneConfig.pelvis_floor).
+    core: {scene: {ball: {touch: geometry}, pelvis_floor: false}}
 ppo:
   obs_clip: 5.0          # normalised observations clipped to [-5, 5] (docs/high_level.md)
   num_timesteps: 30_720

@@ -10,6 +10,7 @@ env:
     scene:                # as configs/low_level.yaml, but pyramidal cones (faster on a CPU):
       with_ball: false    # no ball in π_L's task, and the reduced model at
       preset: reduced     # 1/240 s: 8 physics steps a control period
+      pelvis_floor: false # no floor-pelvis pair (it only acts after a fall)
 ppo:
   num_timesteps: 20_000
   num_envs: 32

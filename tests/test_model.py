@@ -78,6 +78,30 @@ def test_contact_pairs_only(model):
   assert len(scene.ball_contact_pair_ids(model)) == 9
 
 
+def _pair_names(m):
+  return {tuple(sorted((mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, a),
+                        mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, b))))
+          for a, b in zip(m.pair_geom1, m.pair_geom2)}
+
+
+def test_the_floor_pelvis_pair_cannot_act_before_a_fall(model):
+  """``scene.pelvis_floor: false`` (the training configs) leaves out exactly
+  the floor-pelvis pair. It can go because it never acts in an episode: with
+  the pelvis at the lowest height that is not a fall, at any tilt, the
+  sphere's lowest point is 0.37 m above the floor, more than a pelvis
+  falling at 5 m/s covers in a control period, and a fall ends the episode
+  at the end of the period in which it happens."""
+  from cassie_mjx.envs import low_level
+  without = scene.make_model(scene.SceneConfig(pelvis_floor=False))
+  assert _pair_names(model) - _pair_names(without) == {("floor", "pelvis_collision")}
+  assert _pair_names(without) < _pair_names(model)
+  g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "pelvis_collision")
+  assert model.geom_bodyid[g] == mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "pelvis")
+  lowest = min(low_level.LowLevelConfig().fall_height, 0.55)  # 0.55: base.CassieEnv.fallen's default
+  clearance = lowest - np.linalg.norm(model.geom_pos[g]) - model.geom_size[g, 0]
+  assert clearance > 0.35 and clearance > 5.0 * low_level.LowLevelConfig().core.ctrl_dt
+
+
 @pytest.mark.parametrize("make, message", [
     (lambda: scene.SceneConfig(timestep=0.0), "scene.timestep"),
     (lambda: scene.SceneConfig(iterations=0), "iterations"),

@@ -167,9 +167,11 @@ class DodgeConfig:
 
 def _with_ball_of(core: base.CoreConfig, other: scene.SceneConfig) -> base.CoreConfig:
   """``core`` with the ball (whether there is one, its size, mass, friction
-  and resting place) of ``other``."""
+  and resting place) of ``other``, and its floor-pelvis pair (which only
+  acts on a fallen robot, after π_L's episode would have ended)."""
   return dataclasses.replace(core, scene=dataclasses.replace(
-      core.scene, ball=other.ball, ball_park=other.ball_park, with_ball=other.with_ball))
+      core.scene, ball=other.ball, ball_park=other.ball_park, with_ball=other.with_ball,
+      pelvis_floor=other.pelvis_floor))
 
 
 LOW_LEVEL_PHYSICS = ("trained", "own")
