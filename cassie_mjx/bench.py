@@ -48,6 +48,14 @@ scene, on which the shipped π_L then runs (``DodgeConfig.low_level_physics:
 own``, e.g. the reduced model of π_L's training configs). ``--ball kinematic`` gives the dodge rows the
 kinematic ball (``scene.BallConfig.kinematic``: a mocap body at constant
 velocity, no degrees of freedom) instead of the free, rolling one.
+``--config FILE`` (with ``--set KEY=VALUE`` edits, as train.py takes them)
+builds the rows of the config's task instead: ``dodge`` / ``ppo_dodge`` or
+``low_level`` / ``ppo_low_level`` as ``train.py FILE`` would train them (the
+scene, the ball, π_L, the task's settings, the networks and the rest of
+``ppo``: fresh resets, the observation clip, domain randomisation), only
+laid out per batch size as the other PPO rows; ``--tasks`` defaults to those
+two rows, and ``--scene``/``--ball`` are refused (edit the config or
+``--set``).
 """
 
 from __future__ import annotations
@@ -208,16 +216,34 @@ def task_tables(ball: str = "physics"):
   return dict(TASKS, dodge=make), dict(PPO_TASKS, ppo_dodge=(make,) + PPO_TASKS["ppo_dodge"][1:])
 
 
-def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label=""):
+def config_rows(path, overrides=()) -> tuple[str, tuple, tuple]:
+  """``--config``: (task, env row, PPO row) of a train.py config, built as
+  train.py builds them (``training.resolve``, the task's env class); the
+  PPO row carries the config's ``ppo`` settings and its env config (for the
+  domain randomisation). Raises ``config.ConfigError`` naming a bad key."""
+  from cassie_mjx import config as cfgmod, envs, training  # pylint: disable=import-outside-toplevel
+  cfg, env_cfg = training.resolve(cfgmod.apply_overrides(cfgmod.load_yaml(path), list(overrides)))
+  env = envs.get(cfg.task)[0](env_cfg)
+  row = (env, env.n_substeps, env.dt)
+  return cfg.task, row, row + (tuple(cfg.ppo.policy_hidden), tuple(cfg.ppo.value_hidden), cfg.ppo, env_cfg)
+
+
+def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label="", base_ppo=None, env_cfg=None):
+  """One PPO row. ``base_ppo``, ``env_cfg`` (``--config``): that config's
+  ppo settings and domain randomisation, resized to the row's layout."""
   from cassie_mjx import ppo, training  # pylint: disable=import-outside-toplevel
   mb = min(32, n_envs)
   while n_envs % mb:
     mb -= 1
-  p = training.PPOConfig(num_timesteps=n_envs * n_steps, num_envs=n_envs, num_evals=2,
-                         batch_size=n_envs // mb, num_minibatches=mb, unroll_length=n_steps,
-                         num_updates_per_batch=4, episode_length=1000, obs_clip=5.0,
-                         policy_hidden=hidden[0], value_hidden=hidden[1], run_evals=False)
-  trainer = ppo.PPO(env, p, training._network_factory(p))  # pylint: disable=protected-access
+  layout = dict(num_timesteps=n_envs * n_steps, num_envs=n_envs, num_evals=2, batch_size=n_envs // mb,
+                num_minibatches=mb, unroll_length=n_steps, policy_hidden=hidden[0], value_hidden=hidden[1],
+                run_evals=False)
+  if base_ppo is None:
+    p = training.PPOConfig(num_updates_per_batch=4, episode_length=1000, obs_clip=5.0, **layout)
+    trainer = ppo.PPO(env, p, training._network_factory(p))  # pylint: disable=protected-access
+  else:
+    p = dataclasses.replace(base_ppo, num_eval_envs=min(base_ppo.num_eval_envs, n_envs), **layout)
+    trainer = training.make_trainer(env, env_cfg, p)
   t0 = time.perf_counter()
   state = trainer.init()
   jax.block_until_ready(state)
@@ -239,7 +265,7 @@ def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label=""
       "env_steps_per_s": n / wall, "physics_steps_per_s": n * substeps / wall,
       "sim_s_per_wall_s": n * ctrl_dt / wall,
       "finite": bool(all(map(lambda v: v == v, metrics.values()))),
-      "minibatches": mb, "updates_per_batch": 4, "program_bytes": memory,
+      "minibatches": mb, "updates_per_batch": p.num_updates_per_batch, "program_bytes": memory,
   }
 
 
@@ -306,7 +332,9 @@ def main(argv=None) -> dict:
   p.add_argument("--envs", default="1,8,32", help="comma-separated batch sizes")
   p.add_argument("--steps", type=int, default=10, help="control steps per timed rollout")
   p.add_argument("--repeats", type=int, default=2)
-  p.add_argument("--tasks", default="cassie", help=f"comma-separated, of {', '.join(list(TASKS) + list(PPO_TASKS))}")
+  p.add_argument("--tasks", default=None,
+                 help=f"comma-separated, of {', '.join(list(TASKS) + list(PPO_TASKS))} (default: cassie; with "
+                      "--config, its task's env and PPO rows)")
   p.add_argument("--no-anchor", action="store_true", help="skip the Brax humanoid anchor")
   p.add_argument("--json", default=None, help="write the results here")
   p.add_argument("--plot", default=None, help="draw env steps/s against the batch size into this PNG")
@@ -316,6 +344,10 @@ def main(argv=None) -> dict:
                       "shipped π_L on that physics)")
   p.add_argument("--ball", choices=BALLS, default="physics",
                  help="the dodge rows' ball: the free one that rolls (the shipped π_H's) or the kinematic one")
+  p.add_argument("--config", default=None, metavar="FILE",
+                 help="rows of a train.py config's task (its env and ppo settings) instead of the defaults")
+  p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                 help="with --config: override a config value, as train.py --set (repeatable)")
   p.add_argument("--compile-only", action="store_true",
                  help="env rows: compile and report the program's memory, run nothing (sizes beyond this machine)")
   args = p.parse_args(argv)
@@ -327,7 +359,28 @@ def main(argv=None) -> dict:
     p.error(f"--envs needs batch sizes >= 1, got {args.envs!r}")
   if args.steps < 1 or args.repeats < 1:
     p.error("--steps and --repeats must be >= 1")
+  config_task = None
+  if args.overrides and not args.config:
+    p.error("--set edits a --config; without one the rows have no config to edit (use --scene)")
+  if args.config:
+    if args.scene or args.ball != "physics":
+      p.error("--config sets the rows' scene and ball; edit the config or use --set instead of --scene/--ball")
+    from cassie_mjx import config as cfgmod  # pylint: disable=import-outside-toplevel
+    try:
+      config_task, config_env, config_ppo = config_rows(args.config, args.overrides)
+    except (cfgmod.ConfigError, ValueError, OSError) as e:
+      p.error(f"--config {args.config}: {e}")
+    if config_task not in TASKS:
+      p.error(f"--config {args.config}: task {config_task!r} has no bench rows (of {', '.join(TASKS)})")
+  if args.tasks is None:
+    args.tasks = f"{config_task},ppo_{config_task}" if config_task else "cassie"
   tasks = [t for t in args.tasks.split(",") if t]
+  if config_task is not None:
+    other = [t for t in tasks if t in ("low_level", "dodge", "ppo_low_level", "ppo_dodge")
+             and t not in (config_task, f"ppo_{config_task}")]
+    if other:
+      p.error(f"--tasks {','.join(other)}: --config {args.config} is a {config_task} config "
+              f"(its rows: {config_task}, ppo_{config_task})")
   bad = [t for t in tasks if t not in TASKS and t not in PPO_TASKS]
   if bad or not tasks:
     p.error(f"--tasks: unknown {bad or tasks}; choose from {', '.join(list(TASKS) + list(PPO_TASKS))}")
@@ -352,14 +405,16 @@ def main(argv=None) -> dict:
   device = device_name()
   print(f"device {device}  jax {jax.__version__}  python {platform.python_version()}", flush=True)
   task_fns, ppo_fns = task_tables(args.ball)
-  envs = {t: task_fns[t](scene_cfg) for t in tasks if t in task_fns}
-  trainers = {t: ppo_fns[t][0](scene_cfg) + ppo_fns[t][1:] for t in tasks if t in ppo_fns}
+  envs = {t: config_env if t == config_task else task_fns[t](scene_cfg) for t in tasks if t in task_fns}
+  trainers = {t: config_ppo if t == f"ppo_{config_task}" else ppo_fns[t][0](scene_cfg) + ppo_fns[t][1:] + (None, None)
+              for t in tasks if t in ppo_fns}
   if not args.no_anchor:
     if envs:
       envs["humanoid"] = humanoid_env()
     if trainers:
-      trainers["ppo_humanoid"] = humanoid_env() + PPO_ANCHOR_HIDDEN
-  results = {"device": device, "jax": jax.__version__, "scene": overrides, "ball": args.ball, "rows": []}
+      trainers["ppo_humanoid"] = humanoid_env() + PPO_ANCHOR_HIDDEN + (None, None)
+  results = {"device": device, "jax": jax.__version__, "scene": overrides, "ball": args.ball,
+             "config": args.config, "config_set": list(args.overrides), "rows": []}
   header = (f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'physics st/s':>13s} {'sim s/wall s':>12s} "
             f"{'env st/s':>10s} {'ratio':>6s} {'MiB':>8s}")
   print(header)
@@ -369,8 +424,9 @@ def main(argv=None) -> dict:
       r = _time_env(env, n, args.steps, args.repeats, substeps, dt, label=f"{name} {n}")
       r.update(env=name, substeps=substeps, ctrl_dt=dt)
       row[name] = r
-    for name, (env, substeps, dt, pol, val) in trainers.items():
-      r = _time_ppo(env, n, args.steps, args.repeats, substeps, dt, (pol, val), label=f"{name} {n}")
+    for name, (env, substeps, dt, pol, val, base_ppo, env_cfg) in trainers.items():
+      r = _time_ppo(env, n, args.steps, args.repeats, substeps, dt, (pol, val), label=f"{name} {n}",
+                    base_ppo=base_ppo, env_cfg=env_cfg)
       r.update(env=name, substeps=substeps, ctrl_dt=dt, policy_hidden=list(pol), value_hidden=list(val))
       row[name] = r
     for name in tasks:

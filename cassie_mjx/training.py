@@ -462,6 +462,18 @@ def check_multi_process(time_budget: float | None, stop: StopConfig | None) -> N
                              "remove the stop rule (stages then end at ppo.num_timesteps)")
 
 
+def make_trainer(env, env_cfg, p: PPOConfig):
+  """The PPO trainer of ``env`` as train.py runs it: ``p``'s networks and the
+  domain randomisation of the task's own ``randomization`` section, or its
+  low level's (dodge). The benchmark's ``--config`` rows use it too."""
+  from cassie_mjx import ppo, randomize  # pylint: disable=import-outside-toplevel
+  rand_cfg = getattr(env_cfg, "randomization", None)
+  if rand_cfg is None and hasattr(env_cfg, "low_level"):
+    rand_cfg = env_cfg.low_level.randomization
+  rand_fn = randomize.make_randomization_fn(rand_cfg, env.mj_model) if rand_cfg is not None else None
+  return ppo.PPO(env, p, _network_factory(p), randomization_fn=rand_fn)
+
+
 def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False,
           time_budget: float | None = None, init_from: pathlib.Path | None = None):
   """Trains one run. ``resume``: continue from the run's newest checkpoint;
@@ -470,7 +482,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
 
   Returns ``(make_policy, params, finished)``; ``finished`` is False when the
   time budget stopped the run (resume it later)."""
-  from cassie_mjx import ppo, randomize
+  from cassie_mjx import ppo
 
   t_start = time.time()
   p = cfg.ppo
@@ -501,14 +513,8 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
     source = pathlib.Path(init_from)
     print(f"warm start from {source}")
 
-  # Domain randomisation: the task's own section, or its low level's (dodge).
-  rand_cfg = getattr(env_cfg, "randomization", None)
-  if rand_cfg is None and hasattr(env_cfg, "low_level"):
-    rand_cfg = env_cfg.low_level.randomization
-  rand_fn = randomize.make_randomization_fn(rand_cfg, env.mj_model) if rand_cfg is not None else None
-
   ckpt_config = checkpoint_config(env, p)
-  trainer = ppo.PPO(env, p, _network_factory(p), randomization_fn=rand_fn)
+  trainer = make_trainer(env, env_cfg, p)
   if restore is not None:
     try:
       state, held = trainer.restore(restore)

@@ -4,7 +4,9 @@ MJX rollout of the same policy and seeds (short horizon, tiny batch)."""
 import numpy as np
 import pytest
 
-from cassie_mjx import bench, sim2sim
+from cassie_mjx import bench, sim2sim, training
+
+QUICKSTART = str(training.DEFAULT_CONFIG)  # configs/quickstart_cpu.yaml, wherever pytest runs from
 
 
 def test_c_mujoco_and_mjx_agree_under_the_same_policy(pi_low):
@@ -32,11 +34,45 @@ def test_c_mujoco_and_mjx_agree_under_the_same_policy(pi_low):
     (["--scene", "with_ball=false"], "--scene with_ball=false: the cassie and dodge rows roll the ball"),
     (["--ball", "kinematic", "--tasks", "low_level"], "--ball kinematic applies to the dodge and ppo_dodge rows"),
     (["--ball", "glass"], "argument --ball: invalid choice: 'glass'"),
+    (["--set", "ppo.num_envs=8"], "--set edits a --config"),
+    (["--config", QUICKSTART, "--scene", "ls_iterations=3"], "--config sets the rows' scene and ball"),
+    (["--config", "/nowhere/c.yaml"], "--config /nowhere/c.yaml: "),
+    (["--config", QUICKSTART, "--set", "env.a_dist_min=20"], "need a_dist_scale > a_dist_min"),
+    (["--config", QUICKSTART, "--tasks", "low_level"],
+     f"--tasks low_level: --config {QUICKSTART} is a dodge config (its rows: dodge, ppo_dodge)"),
 ])
 def test_bench_refuses_bad_arguments(args, message, capsys):
   with pytest.raises(SystemExit):
     bench.main(args)
   assert message in capsys.readouterr().err
+
+
+def test_bench_config_rows_are_the_configs_env_and_ppo():
+  """``--config``: the rows of a train.py config's task, built as train.py
+  builds them (here the setup-1 pendulum config with an edit: the touches
+  by geometry and no floor-pelvis pair leave 4 pairs; π_L's physics at 8
+  physics steps a control period; the config's networks and ppo settings)."""
+  task, (env, substeps, dt), ppo_row = bench.config_rows(str(training.DEFAULT_CONFIG.parent / "dodge_setup1_pendulum.yaml"),
+                                                         ["ppo.fresh_resets=false"])
+  assert task == "dodge" and env.mj_model.npair == 4 and substeps == 8 and dt == pytest.approx(1 / 30)
+  assert env.config.low_level_policy == "shipped:low_level_pendulum"
+  assert ppo_row[:3] == (env, substeps, dt) and ppo_row[3:5] == ((128, 128), (256, 256))
+  assert ppo_row[5].fresh_resets is False and ppo_row[5].obs_clip == 5.0 and ppo_row[6] is env.config
+
+
+def test_bench_times_a_config_s_ppo_row(tmp_path):
+  """A real PPO row of ``--config`` (the CPU quickstart, 2 envs, 2 steps):
+  the config's networks and update count, finite losses, the config named
+  in the JSON."""
+  import json
+  out = tmp_path / "b.json"
+  res = bench.main(["--config", QUICKSTART, "--tasks", "ppo_dodge", "--envs", "2", "--steps", "2",
+                    "--repeats", "1", "--no-anchor", "--json", str(out)])
+  (row,) = res["rows"]
+  assert row["env"] == "ppo_dodge" and row["envs"] == 2 and row["finite"] and row["env_steps_per_s"] > 0
+  assert row["policy_hidden"] == [64, 64] and row["updates_per_batch"] == 4
+  saved = json.loads(out.read_text())
+  assert saved["config"] == QUICKSTART and saved["rows"][0]["env"] == "ppo_dodge"
 
 
 def test_bench_scene_settings_reach_the_rows_physics():
