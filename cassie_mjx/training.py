@@ -288,12 +288,6 @@ class TargetReached(EarlyStop):
   """The run's ``stop`` metric reached its threshold."""
 
 
-def metric_value(scalars: dict, name: str) -> float | None:
-  """An episode metric from a progress row: eval/episode_<name> or episode/<name>."""
-  found = metric_entry(scalars, name)
-  return None if found is None else found[1]
-
-
 def metric_entry(scalars: dict, name: str) -> tuple[str, float] | None:
   """(column, value) of an episode metric: the evaluation's if the row has
   one, else the training episodes'."""
