@@ -231,7 +231,7 @@ def config_rows(path, overrides=()) -> tuple[str, tuple, tuple]:
 def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label="", base_ppo=None, env_cfg=None):
   """One PPO row. ``base_ppo``, ``env_cfg`` (``--config``): that config's
   ppo settings and domain randomisation, resized to the row's layout."""
-  from cassie_mjx import ppo, training  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import training  # pylint: disable=import-outside-toplevel
   mb = min(32, n_envs)
   while n_envs % mb:
     mb -= 1
@@ -240,10 +240,9 @@ def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label=""
                 run_evals=False)
   if base_ppo is None:
     p = training.PPOConfig(num_updates_per_batch=4, episode_length=1000, obs_clip=5.0, **layout)
-    trainer = ppo.PPO(env, p, training._network_factory(p))  # pylint: disable=protected-access
   else:
     p = dataclasses.replace(base_ppo, num_eval_envs=min(base_ppo.num_eval_envs, n_envs), **layout)
-    trainer = training.make_trainer(env, env_cfg, p)
+  trainer = training.make_trainer(env, env_cfg, p)  # env_cfg None: no domain randomisation
   t0 = time.perf_counter()
   state = trainer.init()
   jax.block_until_ready(state)
@@ -304,14 +303,12 @@ def device_name() -> str:
   return f"{dev.platform}:{getattr(dev, 'device_kind', '')}"
 
 
-def _memory_only(args, sizes, tasks, overrides, scene_cfg) -> dict:
+def _memory_only(args, sizes, envs, overrides) -> dict:
   """``--compile-only``: each env row's compile time and program memory."""
   results = {"device": device_name(), "jax": jax.__version__, "scene": overrides, "ball": args.ball,
-             "compile_only": True, "rows": []}
+             "config": args.config, "config_set": list(args.overrides), "compile_only": True, "rows": []}
   print(f"device {results['device']}  jax {jax.__version__}  (compile only: memory, no timing)", flush=True)
   print(f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'MiB':>8s} {'KiB/env':>8s}")
-  task_fns = task_tables(args.ball)[0]
-  envs = {t: task_fns[t](scene_cfg) for t in tasks}
   for n in sizes:
     for name, (env, substeps, dt) in envs.items():
       r = _time_env(env, n, args.steps, 1, substeps, dt, compile_only=True, label=f"{name} {n}")
@@ -399,13 +396,13 @@ def main(argv=None) -> dict:
   if overrides:
     from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
     scene_cfg = scene.SceneConfig(**overrides)
+  task_fns, ppo_fns = task_tables(args.ball)
+  envs = {t: config_env if t == config_task else task_fns[t](scene_cfg) for t in tasks if t in task_fns}
   if args.compile_only:
-    return _memory_only(args, sizes, tasks, overrides, scene_cfg)
+    return _memory_only(args, sizes, envs, overrides)
 
   device = device_name()
   print(f"device {device}  jax {jax.__version__}  python {platform.python_version()}", flush=True)
-  task_fns, ppo_fns = task_tables(args.ball)
-  envs = {t: config_env if t == config_task else task_fns[t](scene_cfg) for t in tasks if t in task_fns}
   trainers = {t: config_ppo if t == f"ppo_{config_task}" else ppo_fns[t][0](scene_cfg) + ppo_fns[t][1:] + (None, None)
               for t in tasks if t in ppo_fns}
   if not args.no_anchor:

@@ -75,6 +75,17 @@ def test_bench_times_a_config_s_ppo_row(tmp_path):
   assert saved["config"] == QUICKSTART and saved["rows"][0]["env"] == "ppo_dodge"
 
 
+def test_bench_compile_only_rows_are_the_config_s_env():
+  """``--compile-only`` with ``--config`` compiles the config's env (the
+  pendulum setup-1 config: π_L's physics at 8 physics steps a control
+  period; the default dodge row has 16) and names the config."""
+  res = bench.main(["--config", str(training.DEFAULT_CONFIG.parent / "dodge_setup1_pendulum.yaml"), "--tasks", "dodge",
+                    "--compile-only", "--envs", "1", "--steps", "1"])
+  (row,) = res["rows"]
+  assert row["env"] == "dodge" and row["substeps"] == 8 and res["config"].endswith("dodge_setup1_pendulum.yaml")
+  assert bench.dodge_env()[1] == 16
+
+
 def test_bench_scene_settings_reach_the_rows_physics():
   over = bench.scene_overrides(["ls_iterations=3", "timestep=2e-3", "kp=[1, 2, 3, 4, 5]"])
   assert over == {"ls_iterations": 3, "timestep": 0.002, "kp": (1.0, 2.0, 3.0, 4.0, 5.0)}
