@@ -165,13 +165,17 @@ class DodgeConfig:
                        f"a_dist_min={self.a_dist_min}")
 
 
-def _with_ball_of(core: base.CoreConfig, other: scene.SceneConfig) -> base.CoreConfig:
-  """``core`` with the ball (whether there is one, its size, mass, friction
-  and resting place) of ``other``, and its floor-pelvis pair (which only
-  acts on a fallen robot, after π_L's episode would have ended)."""
+# The scene fields that are the task's own, whatever π_L trained with: the
+# ball (whether there is one, its size, mass, friction, touches and resting
+# place; π_L trains with it parked out of reach or absent) and the
+# floor-pelvis pair (it only acts on a fallen robot, after an episode ends).
+TASK_SCENE = ("ball", "ball_park", "with_ball", "pelvis_floor")
+
+
+def _with_task_scene_of(core: base.CoreConfig, other: scene.SceneConfig) -> base.CoreConfig:
+  """``core`` with the :data:`TASK_SCENE` fields of ``other``."""
   return dataclasses.replace(core, scene=dataclasses.replace(
-      core.scene, ball=other.ball, ball_park=other.ball_park, with_ball=other.with_ball,
-      pelvis_floor=other.pelvis_floor))
+      core.scene, **{k: getattr(other, k) for k in TASK_SCENE}))
 
 
 LOW_LEVEL_PHYSICS = ("trained", "own")
@@ -181,9 +185,8 @@ SCENE_MEANING = ("kp", "kd")
 
 
 def _meaning(ll: "low_level.LowLevelConfig", key: str, physics: str = "trained"):
-  """``ll.<key>`` as far as it matters to π_L: the ball is left out of
-  ``core``, because π_L trains with the ball parked out of reach or with
-  no ball at all (``scene.with_ball``), so a dodging task may use any ball;
+  """``ll.<key>`` as far as it matters to π_L: the :data:`TASK_SCENE`
+  fields are left out of ``core`` (a dodging task may use any ball);
   with ``physics="own"`` (``DodgeConfig.low_level_physics``) the whole scene
   but its PD gains is left out."""
   value = getattr(ll, key)
@@ -191,7 +194,7 @@ def _meaning(ll: "low_level.LowLevelConfig", key: str, physics: str = "trained")
     return value
   if physics == "own":
     return dataclasses.replace(value, scene=scene.SceneConfig(**{k: getattr(value.scene, k) for k in SCENE_MEANING}))
-  return _with_ball_of(value, scene.SceneConfig())
+  return _with_task_scene_of(value, scene.SceneConfig())
 
 
 def adopt_low_level_meaning(config: "DodgeConfig", trained=None) -> "low_level.LowLevelConfig | None":
@@ -212,8 +215,8 @@ def adopt_low_level_meaning(config: "DodgeConfig", trained=None) -> "low_level.L
     own = config.low_level.core.scene
     take["core"] = dataclasses.replace(take["core"], scene=dataclasses.replace(
         own, **{k: getattr(take["core"].scene, k) for k in SCENE_MEANING}))
-  elif "core" in take:  # π_L's physics settings, this task's ball
-    take["core"] = _with_ball_of(take["core"], config.low_level.core.scene)
+  elif "core" in take:  # π_L's physics settings, this task's TASK_SCENE fields
+    take["core"] = _with_task_scene_of(take["core"], config.low_level.core.scene)
   return dataclasses.replace(config.low_level, **take) if take else None
 
 
