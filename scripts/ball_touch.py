@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import jax
 import numpy as np
@@ -33,30 +32,8 @@ def _touch(touch: str) -> str:
 
 
 def speed(config: str, n: int, rounds: int) -> dict:
-  from cassie_mjx import config as cfgmod, training  # pylint: disable=import-outside-toplevel
-  from cassie_mjx.envs import dodge  # pylint: disable=import-outside-toplevel
-  fns = {}
-  for touch in TOUCHES:
-    _, env_cfg = training.resolve(cfgmod.apply_overrides(cfgmod.load_yaml(config), [_touch(touch)]))
-    env = dodge.Dodge(env_cfg)
-    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
-    a = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (n, env.action_size))  # every env its own action
-    t = time.perf_counter()
-    step = jax.jit(jax.vmap(env.step)).lower(s, a).compile()
-    fns[touch] = (step, s, a, time.perf_counter() - t, env.mj_model.npair)
-  times = {k: [] for k in fns}
-  for _ in range(rounds):
-    for k, (step, s, a, _, _) in fns.items():
-      t = time.perf_counter()
-      for _ in range(5):
-        y = step(s, a)
-      jax.block_until_ready(y)
-      times[k].append((time.perf_counter() - t) / 5)
-  out = {k: {"pairs": int(fns[k][4]), "compile_s": round(fns[k][3], 1), "median_ms": round(1e3 * float(np.median(v)), 2),
-             "min_ms": round(1e3 * float(np.min(v)), 2)} for k, v in times.items()}
-  for k, r in out.items():
-    print(f"{k:9s} {r['pairs']:2d} pairs: step median {r['median_ms']:.1f} ms, min {r['min_ms']:.1f} ms "
-          f"({n} envs, {rounds} x 5 calls in turn), compile {r['compile_s']:.1f} s")
+  from step_ab import time_variants  # pylint: disable=import-outside-toplevel  (scripts/step_ab.py)
+  out = time_variants(config, {touch: [_touch(touch)] for touch in TOUCHES}, n, rounds)
   print(f"speed-up: medians {out['contacts']['median_ms'] / out['geometry']['median_ms']:.2f}x, "
         f"minima {out['contacts']['min_ms'] / out['geometry']['min_ms']:.2f}x")
   return {"config": config, "envs": n, "device": str(jax.devices()[0]), **out}
