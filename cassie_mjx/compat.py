@@ -65,6 +65,22 @@ XLA's CPU backend on small machines
    π_L protocols' test took 81 s instead of 93 s, the dodging evaluation's
    76 s instead of 58 s.
 
+brax 0.14.2's evaluator, compiled ahead
+---------------------------------------
+7. Not a failure, a cost: ``acting.Evaluator`` compiles on the path of the
+   first evaluation. Its constructor jits and runs the env's reset, and its
+   first ``run_evaluation`` compiles the rollout (``_generate_eval_unroll``,
+   jitted with the env state donated), while training waits. On an H200
+   that was 70-113 s for each stage of the clone curriculum, almost all of
+   a stop's confirming evaluation (docs/performance.md, session 41).
+   :func:`compile_evaluator` builds the evaluator and compiles its rollout
+   ahead (``lower(...).compile()``), so that ``ppo.PPO`` can do both in a
+   background thread while the first epochs train
+   (``ppo.compile_eval_early``); the compiled program then stands in for
+   the jitted one. Should Brax ever call it with arguments of other types
+   than those it was compiled for, the call goes back to the jitted
+   function, with a warning, instead of failing.
+
 ``tests/test_compat.py`` shows that each failure is real (without the fix) and
 that the fix works. Everything else in the package calls :func:`install` on
 import, so user code never sees the broken paths.
@@ -251,6 +267,38 @@ def save_ppo_checkpoint(path, step: int, params, config) -> None:
     ppo_ckpt.save(path, step, params, config)
   finally:
     brax_ckpt.ocp = real
+
+
+class AheadOfTime:
+  """Calls ``compiled`` (a ``jax.stages.Compiled`` of ``jitted``) and, should
+  its arguments' types differ from those it was compiled for, ``jitted``
+  from then on, with a warning (item 7 of the module doc)."""
+
+  def __init__(self, compiled, jitted):
+    self.compiled, self.jitted = compiled, jitted
+
+  def __call__(self, *args):
+    if self.compiled is not None:
+      try:
+        return self.compiled(*args)
+      except (TypeError, ValueError) as e:  # raised before it runs: nothing is donated yet
+        import warnings  # pylint: disable=import-outside-toplevel
+        warnings.warn(f"the program compiled ahead does not take these arguments ({e}); "
+                      "it compiles again on this call", stacklevel=2)
+        self.compiled = None
+    return self.jitted(*args)
+
+
+def compile_evaluator(make_evaluator, policy_params, key):
+  """``make_evaluator()`` (a Brax ``acting.Evaluator``, whose constructor
+  compiles and runs the env's reset) with its rollout compiled for
+  ``policy_params`` and an unroll key like ``key`` (item 7 of the module
+  doc): its first ``run_evaluation`` runs at once."""
+  evaluator = make_evaluator()
+  jitted = evaluator._generate_eval_unroll  # pylint: disable=protected-access
+  compiled = jitted.lower(evaluator._eval_state_to_donate, policy_params, key).compile()  # pylint: disable=protected-access
+  evaluator._generate_eval_unroll = AheadOfTime(compiled, jitted)  # pylint: disable=protected-access
+  return evaluator
 
 
 def _host_copy(tree):

@@ -136,6 +136,7 @@ class PPO:
     self._compiled_epoch = None  # self._epoch compiled for the state's shapes, at the first epoch
     self._reset = jax.pmap(self.env.reset, axis_name=AXIS, devices=self.devices)
     self._evaluator = None
+    self._evaluator_ahead = None  # a Future of the evaluator, compiling (compile_evaluation_ahead)
 
   # -- the env ---------------------------------------------------------------
   def _wrap(self, n_envs: int, key):
@@ -351,27 +352,41 @@ class PPO:
     analyses), once the first epoch has run; None before."""
     return self._compiled_epoch
 
+  def _new_evaluator(self):
+    from brax.training import acting  # pylint: disable=import-outside-toplevel
+    env = self._wrap(self.p.num_eval_envs, self._k_eval)
+    return acting.Evaluator(
+        env, functools.partial(self.make_policy, deterministic=True), num_eval_envs=self.p.num_eval_envs,
+        episode_length=self.p.eval_episode_length or self.p.episode_length, action_repeat=1, key=self._k_eval)
+
+  def compile_evaluation_ahead(self, params) -> None:
+    """Builds Brax's evaluator and compiles its rollout in a background
+    thread (``cassie-eval-compile``), so that the first :meth:`evaluate`
+    finds it ready instead of compiling while training waits
+    (``compat.compile_evaluator``; ``ppo.compile_eval_early``). ``params``:
+    any parameters of the run (their shapes are what count). Does nothing
+    once the evaluator exists or is on its way."""
+    if self._evaluator is not None or self._evaluator_ahead is not None:
+      return
+    import concurrent.futures  # pylint: disable=import-outside-toplevel
+    params = _fresh(params)  # copied now: the next epoch donates the state they came from
+    key = jax.random.split(self._k_eval)[1]  # typed as run_evaluation's unroll keys
+    pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="cassie-eval-compile")
+    self._evaluator_ahead = pool.submit(compat.compile_evaluator, self._new_evaluator, params, key)
+    pool.shutdown(wait=False)  # the thread ends with its one task
+
   def evaluate(self, params, step: int) -> dict[str, float]:
     """Brax's evaluator (deterministic actions, ``num_eval_envs`` episodes),
     its key drawn from the step so that a resumed run evaluates alike."""
-    from brax.training import acting
     if self._evaluator is None:
-      env = self._wrap(self.p.num_eval_envs, self._k_eval)
-      self._evaluator = acting.Evaluator(
-          env, functools.partial(self.make_policy, deterministic=True), num_eval_envs=self.p.num_eval_envs,
-          episode_length=self.p.eval_episode_length or self.p.episode_length, action_repeat=1, key=self._k_eval)
+      if self._evaluator_ahead is not None:  # compiled in the background: wait for it (raises its error)
+        self._evaluator, self._evaluator_ahead = self._evaluator_ahead.result(), None
+      else:
+        self._evaluator = self._new_evaluator()
     # Brax's Evaluator draws each evaluation's key from ``_key`` (brax 0.14.2;
     # tests/test_compat.py fails if that changes): set from the step.
     self._evaluator._key = jax.random.fold_in(self._k_eval, step)  # pylint: disable=protected-access
-    # The parameters are device 0's slice of the pmapped state: their type
-    # carries its mesh axis "i" (compat item 1; jax.device_put keeps that).
-    # The evaluator's jitted unroll hands the mesh on to the env state it
-    # keeps for its next call, whose input type then differs from the first
-    # call's, so the second evaluation compiled the unroll again (2 x 30 s on
-    # the CPU; tests/test_train.py). Fresh arrays from the host (the
-    # networks' few MB) have no mesh, and the state's type stays put.
-    params = jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), params)
-    metrics = self._evaluator.run_evaluation(params, training_metrics={})
+    metrics = self._evaluator.run_evaluation(_fresh(params), training_metrics={})
     return {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0}
 
   def check_replicated(self, state: LoopState) -> None:
@@ -380,6 +395,18 @@ class PPO:
       x = np.asarray(x)
       if x.shape[0] > 1 and not (x == x[:1]).all():
         raise AssertionError("PPO state differs between devices")
+
+
+def _fresh(params):
+  """The parameters as new arrays from the host, for the evaluator. The
+  training state's are device 0's slice of the pmapped state: their type
+  carries its mesh axis "i" (compat item 1; jax.device_put keeps that). The
+  evaluator's jitted unroll hands the mesh on to the env state it keeps for
+  its next call, whose input type then differs from the first call's, so the
+  second evaluation compiled the unroll again (2 x 30 s on the CPU;
+  tests/test_train.py). Fresh arrays from the host (the networks' few MB)
+  have no mesh, and the state's type stays put."""
+  return jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), params)
 
 
 def with_constant_std(params, std: float, action_size: int):

@@ -127,6 +127,14 @@ class PPOConfig:
   # the ball's pass (env.end_after_pass), within 6.5 s for their slowest
   # ball, so most of a 1000-step evaluation would simulate nothing counted.
   eval_episode_length: int = 0
+  # True: when the run will evaluate (run_evals, or a stop with confirm),
+  # Brax's evaluator is built and its rollout compiled in a background
+  # thread from the start, beside the first epoch's compilation and the
+  # first epochs, instead of when the first evaluation is due (a stop's
+  # confirmation waited 70-113 s for it on an H200, session 41; compat item
+  # 7). False: compiled on first use, as Brax does; on a machine of few
+  # cores the two compilations share them.
+  compile_eval_early: bool = True
 
   def __post_init__(self):
     for name in ("num_timesteps", "num_envs", "episode_length", "num_evals", "num_eval_envs",
@@ -544,6 +552,8 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
         shutil.rmtree(old, ignore_errors=True)
     return params
 
+  if main_process and p.compile_eval_early and (p.run_evals or (cfg.stop.metric and cfg.stop.confirm)):
+    trainer.compile_evaluation_ahead(trainer.params(state))
   step = start
   reason = None
   try:

@@ -143,6 +143,33 @@ def test_epoch_opt_level_comes_from_the_environment(monkeypatch):
     compat.epoch_compiler_options()
 
 
+def test_brax_evaluator_runs_the_rollout_that_compile_evaluator_replaces():
+  """compat.compile_evaluator swaps the Evaluator's jitted rollout for one
+  compiled ahead, lowered on the env state it keeps: this fails if Brax
+  stops calling it by that attribute with those arguments."""
+  import inspect  # pylint: disable=import-outside-toplevel
+  from brax.training import acting  # pylint: disable=import-outside-toplevel
+  init, run = inspect.getsource(acting.Evaluator.__init__), inspect.getsource(acting.Evaluator.run_evaluation)
+  assert "self._generate_eval_unroll = jax.jit(" in init and "self._eval_state_to_donate = " in init
+  assert " ".join(run.split()).count(
+      "self._generate_eval_unroll( self._eval_state_to_donate, policy_params, unroll_key )") == 1
+
+
+def test_a_program_compiled_ahead_falls_back_to_its_jitted_function():
+  """compat.AheadOfTime runs the compiled program for the arguments it was
+  compiled for, and for others warns and runs the jitted function (which
+  compiles for them) instead of failing."""
+  import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
+  jitted = jax.jit(lambda x, k: x * 2 + k)
+  call = compat.AheadOfTime(jitted.lower(jnp.ones(3), jnp.float32(1)).compile(), jitted)
+  np.testing.assert_array_equal(call(jnp.arange(3.0), jnp.float32(1)), [1, 3, 5])
+  assert call.compiled is not None
+  with pytest.warns(UserWarning, match="does not take these arguments"):
+    np.testing.assert_array_equal(call(jnp.arange(4.0), jnp.float32(0)), [0, 2, 4, 6])
+  assert call.compiled is None  # the jitted function from then on
+  np.testing.assert_array_equal(call(jnp.arange(3.0), jnp.float32(1)), [1, 3, 5])
+
+
 def test_brax_evaluator_draws_its_keys_from_key_attribute():
   """PPO.evaluate seeds each evaluation from the training step by setting
   the private ``_key`` of Brax's Evaluator, so that a resumed run evaluates

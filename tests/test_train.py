@@ -354,7 +354,8 @@ def test_run_evals_logs_evaluations_whose_reward_is_the_weighted_terms(tiny_run,
   (the env's reward is exactly that), its episodes last 1 to
   ``episode_length`` steps, and the training itself is untouched: the same
   first epoch as ``tiny_run`` (same config and seed, no evaluations). The
-  evaluation rollout compiles once for both evaluations."""
+  evaluation rollout compiles once for both evaluations, here on first use
+  (``ppo.compile_eval_early: false``; the stop test below compiles it ahead)."""
   import math
 
   from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN
@@ -369,7 +370,8 @@ def test_run_evals_logs_evaluations_whose_reward_is_the_weighted_terms(tiny_run,
   run_dir = tmp_path / "evals"
   try:
     training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
-                  + ["--set", "ppo.run_evals=true", "--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2"])
+                  + ["--set", "ppo.run_evals=true", "--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2",
+                     "--set", "ppo.compile_eval_early=false"])
   finally:  # the listener would otherwise outlive the test in this worker
     jax.monitoring.unregister_event_duration_listener(count)
   assert len(traced) == 1, "the evaluation rollout was traced (and compiled) again for the second evaluation"
@@ -395,14 +397,29 @@ def test_a_stop_on_training_episodes_waits_for_an_evaluation(tiny_run, tmp_path)
   checkpoint's own parameters (for ``ppo.eval_episode_length`` steps) before
   the run may stop, its columns land in that epoch's row, and finished.json
   names the evaluation's figure. The first epoch is tiny_run's (same config
-  and seed): evaluating takes no step of training."""
+  and seed): evaluating takes no step of training. The evaluator's rollout
+  was traced (and compiled) once, in the background thread that
+  ``ppo.compile_eval_early`` (the default) starts with the run."""
   import json
+  import threading
 
   from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN
+
+  import jax
+
+  traced = []
+  def where(event, _secs, fun_name="", **_):
+    if event == "/jax/core/compile/jaxpr_trace_duration" and fun_name == "generate_eval_unroll":
+      traced.append(threading.current_thread().name)
+  jax.monitoring.register_event_duration_secs_listener(where)
   run_dir = tmp_path / "stop"
-  training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
-                + ["--set", "stop.metric=reward/motor_pos", "--set", "stop.at_least=-1e9",
-                   "--set", "ppo.eval_episode_length=6"])
+  try:
+    training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
+                  + ["--set", "stop.metric=reward/motor_pos", "--set", "stop.at_least=-1e9",
+                     "--set", "ppo.eval_episode_length=6"])
+  finally:
+    jax.monitoring.unregister_event_duration_listener(where)
+  assert len(traced) == 1 and traced[0].startswith("cassie-eval-compile"), traced
   rows = list(csv.DictReader(open(run_dir / "progress.csv")))
   assert [int(r["step"]) for r in rows] == [640]  # stopped after the first of two epochs
   # The evaluation ran 6 steps (ppo.eval_episode_length), not the 16 of an episode.
