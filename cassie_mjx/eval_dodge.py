@@ -129,10 +129,14 @@ SETUP12_TOWARD = 0.5
 # The best π_H that ships for each setup (policy folders under
 # cassie_mjx/assets/policies/; docs/high_level.md, status table), and the
 # scripted π_H options of the teacher each was cloned from: what the
-# notebook evaluates by default. Setups 1-2: Brax PPO fine-tuned from the
-# DAgger clone (100 % and 95.6 % of 1000 H200 balls); setup 3: the clone
-# (98.0 %; its PPO fine-tuning, dodge_setup3_pendulum_ppo, 97.5 %).
-BEST_PI_HIGH = {1: "dodge_setup1_pendulum_ppo", 2: "dodge_setup2_fast_ppo", 3: "dodge_setup3_pendulum_clone"}
+# notebook evaluates by default. All three are the stages of one run of
+# configs/curriculum_clone.yaml (session 41, 18.5 min on an H200): Brax PPO
+# fine-tuning a DAgger clone of that teacher, 100 %, 95.7 % and 98.0 % of
+# 1000 H200 balls. They tie with session 38's separate runs
+# (dodge_setup1_pendulum_ppo 100 %, dodge_setup2_fast_ppo 95.6 %) and the
+# setup-3 clone (98.0 %) within the sampling error, and a rerun of that one
+# command reproduces them.
+BEST_PI_HIGH = {1: "dodge_setup1_curriculum", 2: "dodge_setup2_curriculum", 3: "dodge_setup3_curriculum"}
 BEST_SCRIPTED = {1: {"scripted_toward": SETUP12_TOWARD}, 2: {"scripted_toward": SETUP12_TOWARD},
                  3: {"scripted_side": "preferred"}}
 # The π_L that BEST_SCRIPTED was tuned over (sessions 35-37). Over another

@@ -278,7 +278,8 @@ def test_every_shipped_pi_high_loads_for_its_setup():
   assert {f.name for f in folders} >= {"dodge_setup1", "dodge_setup2", "dodge_setup2_clone", "dodge_setup3_clone",
                                        "dodge_setup1_pendulum_clone", "dodge_setup2_pendulum_clone",
                                        "dodge_setup3_pendulum_clone", "dodge_setup2_fast_clone",
-                                       "dodge_setup1_pendulum_ppo", "dodge_setup2_fast_ppo", "dodge_setup3_pendulum_ppo"}
+                                       "dodge_setup1_pendulum_ppo", "dodge_setup2_fast_ppo", "dodge_setup3_pendulum_ppo",
+                                       "dodge_setup1_curriculum", "dodge_setup2_curriculum", "dodge_setup3_curriculum"}
   for folder in folders:
     _, env_cfg = training.resolve(yaml.safe_load((folder / training.TASK_FILE).read_text()))
     setup = int(folder.name[len("dodge_setup")])
