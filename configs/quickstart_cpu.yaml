@@ -9,6 +9,14 @@ run_name: quickstart_cpu
 env:
   ball_setup: {distance: [3.5, 6.0], speed: [1.75, 1.75], angle: [0.0, 0.0]}
   fix_vy: true
+  # The pendulum π_L, the shipped one that meets all of π_L's targets
+  # (docs/low_level.md). It simulates 8 physics steps of 1/240 s a control
+  # step where the default low_level/ simulates 16 of 1/480 s, so this run
+  # trains 2-3x as fast on 2 cores (session 42: 619-979 training/sps over
+  # two cold runs, against 274-354 with low_level/; 120-127 s for the
+  # whole command with an empty cache, against 167 s) and its return still
+  # rises (42.4 -> 64.6 of 150, the same curve in both runs).
+  low_level_policy: shipped:low_level_pendulum
   low_level:
     randomization: {enabled: false}
     # The ball's touches of Cassie in closed form, not through 9 contact

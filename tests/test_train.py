@@ -326,12 +326,12 @@ def test_logger_stops_at_target_and_budget(tmp_path):
   assert [int(r["step"]) for r in csv.DictReader(open(tmp_path / "progress.csv"))] == [10, 15]
 
 
-def test_default_quickstart_uses_the_shipped_low_level_policy():
+def test_default_quickstart_uses_the_shipped_pendulum_low_level_policy():
   cfg, env_cfg = training.resolve(config.load_yaml(training.DEFAULT_CONFIG))
   from cassie_mjx.envs import dodge
-  assert cfg.task == "dodge" and env_cfg.low_level_policy == "shipped:low_level"
+  assert cfg.task == "dodge" and env_cfg.low_level_policy == "shipped:low_level_pendulum"
   assert policy.folder(env_cfg.low_level_policy) == \
-      pathlib.Path(training.__file__).resolve().parent / "assets" / "policies" / "low_level"
+      pathlib.Path(training.__file__).resolve().parent / "assets" / "policies" / "low_level_pendulum"
   dodge.check_low_level_match(env_cfg)  # the shipped π_L was trained with these settings
 
 
