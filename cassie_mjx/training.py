@@ -183,6 +183,12 @@ class StopConfig:
   at_least: float = 1.0
   confirm: bool = True
 
+  @property
+  def confirms(self) -> bool:
+    """Whether a stop nominated by the training episodes waits for an
+    evaluation (a metric to stop on, and ``confirm``)."""
+    return bool(self.metric and self.confirm)
+
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
@@ -379,7 +385,7 @@ class _Logger:
     """Whether this epoch's row would stop the run on the training episodes
     alone while ``stop.confirm`` asks for an evaluation first (see
     :class:`StopConfig`)."""
-    if not (self.stop.metric and self.stop.confirm) or int(step) <= self.start_step:
+    if not self.stop.confirms or int(step) <= self.start_step:
       return False
     found = metric_entry({k: v for k, v in metrics.items() if np.ndim(v) == 0}, self.stop.metric)
     return found is not None and not found[0].startswith("eval/") and found[1] >= self.stop.at_least
@@ -552,7 +558,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
         shutil.rmtree(old, ignore_errors=True)
     return params
 
-  if main_process and p.compile_eval_early and (p.run_evals or (cfg.stop.metric and cfg.stop.confirm)):
+  if main_process and p.compile_eval_early and (p.run_evals or cfg.stop.confirms):
     trainer.compile_evaluation_ahead(trainer.params(state))
   step = start
   reason = None

@@ -1,8 +1,10 @@
 """train.py end to end on a tiny config: run dir, logs, checkpoints, export,
 resume; and the one-line errors for bad input."""
 
+import contextlib
 import csv
 import pathlib
+import threading
 import time
 
 import jax
@@ -346,6 +348,21 @@ def test_num_envs_must_split_over_the_devices(monkeypatch):
                                                   max_devices_per_host=2)) == 2
 
 
+@contextlib.contextmanager
+def _eval_unroll_traces():
+  """The names of the threads in which Brax's evaluation rollout
+  (``generate_eval_unroll``) was traced, and so compiled, inside the block."""
+  traced = []
+  def record(event, _secs, fun_name="", **_):
+    if event == "/jax/core/compile/jaxpr_trace_duration" and fun_name == "generate_eval_unroll":
+      traced.append(threading.current_thread().name)
+  jax.monitoring.register_event_duration_secs_listener(record)
+  try:
+    yield traced
+  finally:  # the listener would otherwise outlive the test in this worker
+    jax.monitoring.unregister_event_duration_listener(record)
+
+
 def test_run_evals_logs_evaluations_whose_reward_is_the_weighted_terms(tiny_run, tmp_path):
   """``ppo.run_evals: true`` (the default; the low-level quickstart uses it):
   Brax's evaluator runs before the first epoch and after every epoch, and
@@ -360,20 +377,11 @@ def test_run_evals_logs_evaluations_whose_reward_is_the_weighted_terms(tiny_run,
 
   from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN
 
-  import jax
-
-  traced = []
-  def count(event, _secs, fun_name="", **_):
-    if event == "/jax/core/compile/jaxpr_trace_duration" and fun_name == "generate_eval_unroll":
-      traced.append(fun_name)
-  jax.monitoring.register_event_duration_secs_listener(count)
   run_dir = tmp_path / "evals"
-  try:
+  with _eval_unroll_traces() as traced:
     training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
                   + ["--set", "ppo.run_evals=true", "--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2",
                      "--set", "ppo.compile_eval_early=false"])
-  finally:  # the listener would otherwise outlive the test in this worker
-    jax.monitoring.unregister_event_duration_listener(count)
   assert len(traced) == 1, "the evaluation rollout was traced (and compiled) again for the second evaluation"
   rows = {int(r["step"]): r for r in csv.DictReader(open(run_dir / "progress.csv"))}
   assert sorted(rows) == [0, 640]  # the evaluation before training, then one epoch
@@ -401,24 +409,14 @@ def test_a_stop_on_training_episodes_waits_for_an_evaluation(tiny_run, tmp_path)
   was traced (and compiled) once, in the background thread that
   ``ppo.compile_eval_early`` (the default) starts with the run."""
   import json
-  import threading
 
   from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN
 
-  import jax
-
-  traced = []
-  def where(event, _secs, fun_name="", **_):
-    if event == "/jax/core/compile/jaxpr_trace_duration" and fun_name == "generate_eval_unroll":
-      traced.append(threading.current_thread().name)
-  jax.monitoring.register_event_duration_secs_listener(where)
   run_dir = tmp_path / "stop"
-  try:
+  with _eval_unroll_traces() as traced:
     training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
                   + ["--set", "stop.metric=reward/motor_pos", "--set", "stop.at_least=-1e9",
                      "--set", "ppo.eval_episode_length=6"])
-  finally:
-    jax.monitoring.unregister_event_duration_listener(where)
   assert len(traced) == 1 and traced[0].startswith("cassie-eval-compile"), traced
   rows = list(csv.DictReader(open(run_dir / "progress.csv")))
   assert [int(r["step"]) for r in rows] == [640]  # stopped after the first of two epochs
