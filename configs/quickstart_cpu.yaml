@@ -12,10 +12,10 @@ env:
   # The pendulum π_L, the shipped one that meets all of π_L's targets
   # (docs/low_level.md). It simulates 8 physics steps of 1/240 s a control
   # step where the default low_level/ simulates 16 of 1/480 s, so this run
-  # trains 2-3x as fast on 2 cores (session 42: 619-979 training/sps over
-  # two cold runs, against 274-354 with low_level/; 120-127 s for the
-  # whole command with an empty cache, against 167 s) and its return still
-  # rises (42.4 -> 64.6 of 150, the same curve in both runs).
+  # trains 2-3x as fast on 2 cores (session 42: 577-979 training/sps over
+  # three cold runs, against 274-354 with low_level/; 114-126 s from the
+  # start to the last epoch with an empty cache, against 167 s) and its
+  # return still rises (42.4 -> 64.6 of 150, the same curve in every run).
   low_level_policy: shipped:low_level_pendulum
   low_level:
     randomization: {enabled: false}
