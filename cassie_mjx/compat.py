@@ -81,6 +81,26 @@ brax 0.14.2's evaluator, compiled ahead
    than those it was compiled for, the call goes back to the jitted
    function, with a warning, instead of failing.
 
+MJX 3.17's constraint solver on a GPU
+-------------------------------------
+8. Not a failure, a cost: ``mjx._src.solver.solve`` runs its Newton
+   iterations as a ``lax.while_loop`` that stops when every env has met the
+   tolerance or ``opt.iterations``. Under ``vmap`` its predicate is "any env
+   not done", which the GPU hands to the host after every iteration before
+   the next can be launched: 800 round trips in a PPO epoch of 20 control
+   steps x 8 physics steps x 5 checks, and the GPU idle for 15 % of the
+   epoch (H200, π_H's PPO at 16384 envs: 207 ms of gaps in 1371 ms, 32 ms
+   of them right after those copies; docs/performance.md, session 43). In
+   float32 the loop runs to its limit anyway (the tolerance never stops it:
+   docs/performance.md, "Solver variants"). :func:`install_solver_loop`
+   makes ``solve`` run the same loop as a ``lax.scan`` of
+   ``opt.iterations`` steps, each step the body under a ``lax.cond`` on the
+   same predicate (under ``vmap`` a select, as the batched while loop's own
+   step is), so the trip count is known and nothing goes back to the host.
+   The iterations are the same, only the steps after convergence become
+   no-ops instead of being skipped. Opt out with
+   ``CASSIE_MJX_SOLVER_WHILE_LOOP=1`` (read at import).
+
 ``tests/test_compat.py`` shows that each failure is real (without the fix) and
 that the fix works. Everything else in the package calls :func:`install` on
 import, so user code never sees the broken paths.
@@ -88,6 +108,8 @@ import, so user code never sees the broken paths.
 
 from __future__ import annotations
 
+import contextvars
+import functools
 import json
 import os
 from typing import Any
@@ -168,11 +190,81 @@ def device_put_replicated(x: Any, devices) -> Any:
 
 
 def install() -> None:
-  """Installs the jax shim if this jax lacks ``device_put_replicated``."""
+  """Installs the jax shim if this jax lacks ``device_put_replicated``, and
+  the bounded Newton loop (item 8) unless ``CASSIE_MJX_SOLVER_WHILE_LOOP`` is set."""
   global _INSTALLED
   if not hasattr(jax, "device_put_replicated"):
     jax.device_put_replicated = device_put_replicated
+  if not os.environ.get(SOLVER_WHILE_ENV):
+    install_solver_loop()
   _INSTALLED = True
+
+
+# -- item 8: MJX's Newton loop with a known trip count -----------------------
+SOLVER_WHILE_ENV = "CASSIE_MJX_SOLVER_WHILE_LOOP"
+_NEWTON_BOUND = contextvars.ContextVar("cassie_mjx_newton_bound", default=None)
+
+
+def bounded_while_loop(cond_fun, body_fun, init_val, max_iter: int):
+  """``lax.while_loop(cond_fun, body_fun, init_val)`` for a loop known to
+  stop within ``max_iter`` iterations: a ``lax.scan`` of ``max_iter``
+  steps, each ``body_fun`` under ``lax.cond(cond_fun(val))``. The same
+  values as the while loop (the steps after it would have stopped change
+  nothing), with a trip count XLA knows."""
+  def step(val, _):
+    return jax.lax.cond(cond_fun(val), body_fun, lambda v: v, val), None
+
+  return jax.lax.scan(step, init_val, None, length=max_iter)[0]
+
+
+class _LaxForSolver:
+  """``jax.lax`` as MJX's solver module sees it: ``while_loop`` is bounded
+  by ``opt.iterations`` while :func:`install_solver_loop`'s ``solve`` runs."""
+
+  def __getattr__(self, name):
+    return getattr(jax.lax, name)
+
+  @staticmethod
+  def while_loop(cond_fun, body_fun, init_val):
+    bound = _NEWTON_BOUND.get()
+    if bound is None:
+      return jax.lax.while_loop(cond_fun, body_fun, init_val)
+    return bounded_while_loop(cond_fun, body_fun, init_val, bound)
+
+
+class _JaxForSolver:
+  """``jax`` as MJX's solver module sees it (everything but ``lax`` is jax's)."""
+  lax = _LaxForSolver()
+
+  def __getattr__(self, name):
+    return getattr(jax, name)
+
+
+def solver_loop_installed() -> bool:
+  from mujoco.mjx._src import solver  # pylint: disable=import-outside-toplevel
+  return bool(getattr(solver.solve, "_cassie_mjx_bounded", False))
+
+
+def install_solver_loop() -> None:
+  """Item 8: MJX's ``solve`` with its Newton loop bounded by the model's
+  ``opt.iterations`` (``forward`` looks ``solver.solve`` up at each call)."""
+  from mujoco.mjx._src import solver  # pylint: disable=import-outside-toplevel
+  if solver_loop_installed():
+    return
+  original = solver.solve
+
+  @functools.wraps(original)  # keeps the name: MJX's named scope "solve"
+  def solve(m, d):
+    token = _NEWTON_BOUND.set(int(m.opt.iterations))
+    try:
+      return original(m, d)
+    finally:
+      _NEWTON_BOUND.reset(token)
+
+  solve._cassie_mjx_bounded = True  # pylint: disable=protected-access
+  solve._cassie_mjx_original = original  # pylint: disable=protected-access
+  solver.solve = solve
+  solver.jax = _JaxForSolver()
 
 
 def load_ppo_config(path) -> Any:

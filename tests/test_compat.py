@@ -178,3 +178,104 @@ def test_brax_evaluator_draws_its_keys_from_key_attribute():
   from brax.training import acting  # pylint: disable=import-outside-toplevel
   assert "self._key = key" in inspect.getsource(acting.Evaluator.__init__)
   assert "self._key, unroll_key = jax.random.split(self._key)" in inspect.getsource(acting.Evaluator.run_evaluation)
+
+
+# -- item 8: MJX's Newton loop with a known trip count -------------------------
+_TINY = """<mujoco><option timestep="0.005" iterations="4" ls_iterations="4" cone="elliptic"/>
+<worldbody><geom type="plane" size="2 2 .1"/>
+<body pos="0 0 0.3"><freejoint/><geom type="box" size=".1 .1 .1" mass="1"/></body></worldbody></mujoco>"""
+
+
+def _tiny():
+  import mujoco  # pylint: disable=import-outside-toplevel
+  from mujoco import mjx  # pylint: disable=import-outside-toplevel
+  mx = mjx.put_model(mujoco.MjModel.from_xml_string(_TINY))
+  return mx, mjx.make_data(mx)
+
+
+def _primitives(jaxpr, name: str) -> int:
+  """How many ``name`` equations a jaxpr holds, its sub-jaxprs included."""
+  count = 0
+  for eqn in jaxpr.eqns:
+    count += eqn.primitive.name == name
+    for v in eqn.params.values():
+      for sub in v if isinstance(v, (tuple, list)) else (v,):
+        inner = getattr(sub, "jaxpr", sub)
+        if hasattr(inner, "eqns"):
+          count += _primitives(inner, name)
+  return count
+
+
+def _mjx_while_loop(monkeypatch):
+  """MJX's own solve, as it is without item 8."""
+  from mujoco.mjx._src import solver  # pylint: disable=import-outside-toplevel
+  monkeypatch.setattr(solver, "solve", solver.solve._cassie_mjx_original)  # pylint: disable=protected-access
+  monkeypatch.setattr(solver, "jax", jax)
+
+
+def test_mjx_newton_loop_has_a_known_trip_count(monkeypatch):
+  """Item 8: with the package imported, a vmapped mjx.step holds no
+  ``while`` (its Newton loop is a scan of opt.iterations steps); MJX's own
+  solve holds one, whose predicate the GPU hands to the host each iteration."""
+  from mujoco import mjx  # pylint: disable=import-outside-toplevel
+  assert compat.solver_loop_installed()
+  mx, d = _tiny()
+  batch = jax.tree.map(lambda x: jnp.stack([x, x]), d)
+
+  def whiles():  # a new function each time: make_jaxpr caches a traced function
+    return _primitives(jax.make_jaxpr(jax.vmap(lambda dd: mjx.step(mx, dd)))(batch).jaxpr, "while")
+
+  assert whiles() == 0
+  _mjx_while_loop(monkeypatch)
+  assert whiles() >= 1
+
+
+def test_bounded_newton_loop_gives_mjx_s_own_steps(monkeypatch):
+  """The same states bit for bit as MJX's while loop: a box dropped from four
+  heights (some envs converge before others), 40 vmapped physics steps."""
+  from mujoco import mjx  # pylint: disable=import-outside-toplevel
+  mx, d = _tiny()
+  z0 = jnp.array([0.1, 0.12, 0.2, 0.4])
+
+  def roll(z):
+    start = d.replace(qpos=d.qpos.at[2].set(z).at[3].set(1.0), qvel=d.qvel.at[0].set(z))
+    return jax.lax.scan(lambda x, _: (mjx.step(mx, x), None), start, None, length=40)[0]
+
+  ours = jax.jit(jax.vmap(roll))(z0)
+  _mjx_while_loop(monkeypatch)
+  assert _primitives(jax.make_jaxpr(jax.vmap(roll))(z0).jaxpr, "while") >= 1  # really MJX's loop
+  theirs = jax.jit(jax.vmap(roll))(z0)
+  assert float(ours.qpos[0, 2]) < 0.11  # the first box rests on the floor: contacts were solved
+  np.testing.assert_array_equal(np.asarray(ours.qpos), np.asarray(theirs.qpos))
+  np.testing.assert_array_equal(np.asarray(ours.qvel), np.asarray(theirs.qvel))
+
+
+def test_bounded_while_loop_is_the_while_loop():
+  """compat.bounded_while_loop gives lax.while_loop's result, batched (each
+  env stopping at its own step) and not."""
+  def cond(c):
+    return c[0] < c[1]
+
+  def body(c):
+    return c[0] + 1, c[1], c[2] * 1.5 + c[0]
+
+  starts = (jnp.array([0, 2, 5]), jnp.array([3, 4, 5]), jnp.array([1.0, 2.0, 3.0]))
+  want = jax.vmap(lambda *c: jax.lax.while_loop(cond, body, c))(*starts)
+  got = jax.vmap(lambda *c: compat.bounded_while_loop(cond, body, c, 6))(*starts)
+  for w, g in zip(want, got):
+    np.testing.assert_array_equal(np.asarray(w), np.asarray(g))
+  one = (jnp.int32(1), jnp.int32(4), jnp.float32(2.0))
+  np.testing.assert_array_equal(np.asarray(jax.lax.while_loop(cond, body, one)[2]),
+                                np.asarray(jax.jit(lambda c: compat.bounded_while_loop(cond, body, c, 3))(one)[2]))
+
+
+def test_mjx_solver_while_loop_opt_out():
+  """CASSIE_MJX_SOLVER_WHILE_LOOP=1 keeps MJX's own loop (read at import)."""
+  import os  # pylint: disable=import-outside-toplevel
+  import subprocess  # pylint: disable=import-outside-toplevel
+  import sys  # pylint: disable=import-outside-toplevel
+  code = "import cassie_mjx; from cassie_mjx import compat; print(compat.solver_loop_installed())"
+  for value, expected in (("1", "False"), ("", "True")):
+    env = dict(os.environ, **{compat.SOLVER_WHILE_ENV: value})
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == expected, out.stderr[-500:]
