@@ -7,8 +7,10 @@ Layout (one concept, one place):
 * ``cassie_mjx.robot``              -- state layout and sensor functions
 * ``cassie_mjx.envs``               -- the tasks (one module each, config beside it)
 * ``cassie_mjx.randomize``          -- domain randomisation for Brax's wrappers
-* ``cassie_mjx.compat``             -- workarounds for brax 0.14.2 on jax >= 0.10
+* ``cassie_mjx.compat``             -- workarounds: brax 0.14.2 on jax >= 0.10, XLA's CPU
+                                       scheduler, MJX's Newton loop on a GPU
 * ``cassie_mjx.bench``              -- the benchmark command
+* ``cassie_mjx.profiling``          -- where a PPO epoch's device time goes (``bench --profile``)
 """
 
 import contextlib as _contextlib

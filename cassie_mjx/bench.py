@@ -35,6 +35,11 @@ program needs while it runs, from XLA's buffer assignment of the compiled
 rollout or epoch (arguments, outputs, temporaries): the memory a batch size
 costs, per row, on any backend. ``peak_bytes_so_far`` is the process's
 device peak after each batch size (GPU only; it includes every row before).
+``--profile DIR`` traces one more epoch of each PPO row with the JAX
+profiler and prints how its device time splits into the rollout's physics
+(by MJX stage), π_L's network, the task code, fresh resets, the normaliser
+and the SGD passes (``cassie_mjx.profiling``; the trace stays in DIR; per-op
+device times exist on a GPU only).
 ``--compile-only`` compiles the env rows and reports their memory without
 running them, for batch sizes this machine could not run in time.
 ``--scene KEY=VALUE`` changes a physics setting of the ``cassie``,
@@ -228,9 +233,12 @@ def config_rows(path, overrides=()) -> tuple[str, tuple, tuple]:
   return cfg.task, row, row + (tuple(cfg.ppo.policy_hidden), tuple(cfg.ppo.value_hidden), cfg.ppo, env_cfg)
 
 
-def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label="", base_ppo=None, env_cfg=None):
+def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label="", base_ppo=None, env_cfg=None,
+              profile_dir=None):
   """One PPO row. ``base_ppo``, ``env_cfg`` (``--config``): that config's
-  ppo settings and domain randomisation, resized to the row's layout."""
+  ppo settings and domain randomisation, resized to the row's layout.
+  ``profile_dir``: one more epoch under the JAX profiler, its trace there
+  and its parts in the row (``cassie_mjx.profiling``)."""
   from cassie_mjx import training  # pylint: disable=import-outside-toplevel
   mb = min(32, n_envs)
   while n_envs % mb:
@@ -259,7 +267,18 @@ def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label=""
   wall = min(walls)
   n = trainer.steps_per_epoch
   memory = compiled_bytes(trainer.epoch_program)
-  return {
+  extra = {}
+  if profile_dir is not None:
+    from cassie_mjx import profiling  # pylint: disable=import-outside-toplevel
+    box = [state]
+
+    def one_epoch():
+      box[0], _ = trainer.epoch(box[0])
+      return box[0]
+
+    extra["profile"] = profiling.profile(one_epoch, profile_dir, trainer.epoch_program.as_text())
+    print(profiling.format_summary(extra["profile"]), flush=True)
+  return {**extra,
       "envs": n_envs, "steps": n_steps, "compile_s": round(first["training/compile_s"], 2), "wall_s": round(wall, 4),
       "env_steps_per_s": n / wall, "physics_steps_per_s": n * substeps / wall,
       "sim_s_per_wall_s": n * ctrl_dt / wall,
@@ -345,6 +364,9 @@ def main(argv=None) -> dict:
                  help="rows of a train.py config's task (its env and ppo settings) instead of the defaults")
   p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                  help="with --config: override a config value, as train.py --set (repeatable)")
+  p.add_argument("--profile", default=None, metavar="DIR",
+                 help="PPO rows: trace one more epoch with the JAX profiler into DIR/<row>_<envs> and print "
+                      "where its device time goes (cassie_mjx.profiling; per-op times on a GPU only)")
   p.add_argument("--compile-only", action="store_true",
                  help="env rows: compile and report the program's memory, run nothing (sizes beyond this machine)")
   args = p.parse_args(argv)
@@ -423,7 +445,8 @@ def main(argv=None) -> dict:
       row[name] = r
     for name, (env, substeps, dt, pol, val, base_ppo, env_cfg) in trainers.items():
       r = _time_ppo(env, n, args.steps, args.repeats, substeps, dt, (pol, val), label=f"{name} {n}",
-                    base_ppo=base_ppo, env_cfg=env_cfg)
+                    base_ppo=base_ppo, env_cfg=env_cfg,
+                    profile_dir=None if args.profile is None else f"{args.profile}/{name}_{n}")
       r.update(env=name, substeps=substeps, ctrl_dt=dt, policy_hidden=list(pol), value_hidden=list(val))
       row[name] = r
     for name in tasks:

@@ -266,7 +266,11 @@ class PPO:
     p = self.p
     opt, net, norm, key, env_state = carry
     key, k_unroll, k_sgd = jax.random.split(key, 3)
-    policy = self.make_policy((norm, net.policy))
+    sample = self.make_policy((norm, net.policy))
+
+    def policy(obs, k):
+      with jax.named_scope("policy_sampling"):  # the parts of cassie_mjx.profiling
+        return sample(obs, k)
 
     def unroll(c, _):
       s, k = c
@@ -274,14 +278,16 @@ class PPO:
       s, data = acting.generate_unroll(self.env, s, policy, k, p.unroll_length, extra_fields=_EXTRAS)
       return (s, k_next), data
 
-    (env_state, _), data = jax.lax.scan(unroll, (env_state, k_unroll), None, length=self.unrolls)
+    with jax.named_scope("rollout"):
+      (env_state, _), data = jax.lax.scan(unroll, (env_state, k_unroll), None, length=self.unrolls)
     # [unrolls, time, envs, ...] -> [unrolls * envs, time, ...]
     data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2).reshape((-1, x.shape[1]) + x.shape[3:]), data)
     # A traced flag, not a Python branch: runs that hold the normaliser
     # (``ppo.update_normalizer: false``) share the compiled epoch with runs
     # that update it (one compilation, one persistent-cache entry).
-    updated = self._running_statistics.update(norm, data.observation, pmap_axis_name=AXIS)
-    norm = jax.tree.map(lambda new, old: jnp.where(update_normalizer, new, old), updated, norm)
+    with jax.named_scope("normalizer"):
+      updated = self._running_statistics.update(norm, data.observation, pmap_axis_name=AXIS)
+      norm = jax.tree.map(lambda new, old: jnp.where(update_normalizer, new, old), updated, norm)
 
     def sgd_pass(c, _):
       opt, net, k = c
@@ -299,7 +305,8 @@ class PPO:
       (opt, net, _), metrics = jax.lax.scan(minibatch, (opt, net, k_mb), batches)
       return (opt, net, k), metrics
 
-    (opt, net, _), losses = jax.lax.scan(sgd_pass, (opt, net, k_sgd), None, length=p.num_updates_per_batch)
+    with jax.named_scope("sgd"):
+      (opt, net, _), losses = jax.lax.scan(sgd_pass, (opt, net, k_sgd), None, length=p.num_updates_per_batch)
     extras = data.extras["state_extras"]
     done = extras["episode_done"]
     ends = extras["episode_metrics"]

@@ -63,16 +63,25 @@ def test_bench_config_rows_are_the_configs_env_and_ppo():
 def test_bench_times_a_config_s_ppo_row(tmp_path):
   """A real PPO row of ``--config`` (the CPU quickstart, 2 envs, 2 steps):
   the config's networks and update count, finite losses, the config named
-  in the JSON."""
+  in the JSON; ``--profile``: one more epoch traced, its program's ops
+  carrying the scopes that cassie_mjx.profiling sums a GPU trace into."""
+  import gzip
   import json
+  from cassie_mjx import profiling
   out = tmp_path / "b.json"
   res = bench.main(["--config", QUICKSTART, "--tasks", "ppo_dodge", "--envs", "2", "--steps", "2",
-                    "--repeats", "1", "--no-anchor", "--json", str(out)])
+                    "--repeats", "1", "--no-anchor", "--json", str(out), "--profile", str(tmp_path / "prof")])
   (row,) = res["rows"]
   assert row["env"] == "ppo_dodge" and row["envs"] == 2 and row["finite"] and row["env_steps_per_s"] > 0
   assert row["policy_hidden"] == [64, 64] and row["updates_per_batch"] == 4
   saved = json.loads(out.read_text())
   assert saved["config"] == QUICKSTART and saved["rows"][0]["env"] == "ppo_dodge"
+  assert saved["rows"][0]["profile"]["wall_s"] > 0 and saved["rows"][0]["profile"]["trace"]
+  with gzip.open(tmp_path / "prof" / "ppo_dodge_2" / "program.hlo.txt.gz", "rt") as f:
+    parts = {profiling.part_of(*m) for m in profiling.op_metadata(f.read()).values()}
+  assert {"physics: solver", "physics: collision", "physics: position stage, rest (kinematics, inertia, mass matrix)",
+          "π_L network", "policy sampling", "normalizer", "sgd: gradient and optimiser",
+          "task code (cassie_mjx)"} <= parts
 
 
 def test_bench_compile_only_rows_are_the_config_s_env():

@@ -270,6 +270,7 @@ class AutoResetWrapper(brax_training.AutoResetWrapper):
       state = jax.lax.cond(jnp.any(state.done > 0), self._fresh_where_done, lambda s: s, state)
     return state
 
+  @jax.named_scope("fresh_reset")  # a part of cassie_mjx.profiling's summary
   def _fresh_where_done(self, state: State) -> State:
     keys = jax.vmap(jax.random.split)(state.info["rng"])  # (n, 2, key)
     new = self.env.reset(keys[:, 1])

@@ -380,7 +380,8 @@ class Dodge(base.CassieEnv):
     run the physics in between (:mod:`cassie_mjx.sim2sim`)."""
     info = state.info
     a_ref, v, a_dist = self.decode_action(action)
-    ll_action = self.pi_low(info["ll_obs"])
+    with jax.named_scope("low_level_policy"):  # a part of cassie_mjx.profiling's summary
+      ll_action = self.pi_low(info["ll_obs"])
     ll_in = base.State(state.pipeline_state, info["ll_obs"], jnp.zeros(()), jnp.zeros(()),
                        {}, info["ll"])
     return {"a_ref": a_ref, "v": v, "a_dist": a_dist, "ll_in": ll_in,
