@@ -213,26 +213,13 @@ def _mjx_while_loop(monkeypatch):
   monkeypatch.setattr(solver, "jax", jax)
 
 
-def test_mjx_newton_loop_has_a_known_trip_count(monkeypatch):
-  """Item 8: with the package imported, a vmapped mjx.step holds no
-  ``while`` (its Newton loop is a scan of opt.iterations steps); MJX's own
-  solve holds one, whose predicate the GPU hands to the host each iteration."""
-  from mujoco import mjx  # pylint: disable=import-outside-toplevel
-  assert compat.solver_loop_installed()
-  mx, d = _tiny()
-  batch = jax.tree.map(lambda x: jnp.stack([x, x]), d)
-
-  def whiles():  # a new function each time: make_jaxpr caches a traced function
-    return _primitives(jax.make_jaxpr(jax.vmap(lambda dd: mjx.step(mx, dd)))(batch).jaxpr, "while")
-
-  assert whiles() == 0
-  _mjx_while_loop(monkeypatch)
-  assert whiles() >= 1
-
-
-def test_bounded_newton_loop_gives_mjx_s_own_steps(monkeypatch):
-  """The same states bit for bit as MJX's while loop: a box dropped from four
-  heights (some envs converge before others), 40 vmapped physics steps."""
+def test_mjx_newton_loop_is_a_scan_with_mjx_s_own_steps():
+  """Item 8: with the package imported, vmapped mjx.steps hold no ``while``
+  (the Newton loop is a scan of opt.iterations steps); MJX's own solve holds
+  one, whose predicate the GPU hands to the host each iteration. Both give
+  the same states bit for bit: a box dropped from four heights (some envs
+  converge before others), 40 vmapped physics steps, both loops traced into
+  one program so that it compiles once."""
   from mujoco import mjx  # pylint: disable=import-outside-toplevel
   mx, d = _tiny()
   z0 = jnp.array([0.1, 0.12, 0.2, 0.4])
@@ -241,10 +228,19 @@ def test_bounded_newton_loop_gives_mjx_s_own_steps(monkeypatch):
     start = d.replace(qpos=d.qpos.at[2].set(z).at[3].set(1.0), qvel=d.qvel.at[0].set(z))
     return jax.lax.scan(lambda x, _: (mjx.step(mx, x), None), start, None, length=40)[0]
 
-  ours = jax.jit(jax.vmap(roll))(z0)
-  _mjx_while_loop(monkeypatch)
-  assert _primitives(jax.make_jaxpr(jax.vmap(roll))(z0).jaxpr, "while") >= 1  # really MJX's loop
-  theirs = jax.jit(jax.vmap(roll))(z0)
+  assert compat.solver_loop_installed()
+  assert _primitives(jax.make_jaxpr(jax.vmap(roll))(z0).jaxpr, "while") == 0
+
+  def both(z):
+    ours = jax.vmap(roll)(z)
+    with pytest.MonkeyPatch.context() as mp:  # MJX's own loop for the second trace
+      _mjx_while_loop(mp)
+      assert _primitives(jax.make_jaxpr(jax.vmap(roll))(z).jaxpr, "while") >= 1  # really MJX's loop
+      theirs = jax.vmap(roll)(z)
+    return ours, theirs
+
+  ours, theirs = jax.jit(both)(z0)
+  assert compat.solver_loop_installed()  # the context put item 8 back
   assert float(ours.qpos[0, 2]) < 0.11  # the first box rests on the floor: contacts were solved
   np.testing.assert_array_equal(np.asarray(ours.qpos), np.asarray(theirs.qpos))
   np.testing.assert_array_equal(np.asarray(ours.qvel), np.asarray(theirs.qvel))
@@ -274,8 +270,8 @@ def test_mjx_solver_while_loop_opt_out():
   import os  # pylint: disable=import-outside-toplevel
   import subprocess  # pylint: disable=import-outside-toplevel
   import sys  # pylint: disable=import-outside-toplevel
+  assert compat.solver_loop_installed()  # this process: installed on import
   code = "import cassie_mjx; from cassie_mjx import compat; print(compat.solver_loop_installed())"
-  for value, expected in (("1", "False"), ("", "True")):
-    env = dict(os.environ, **{compat.SOLVER_WHILE_ENV: value})
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.strip().splitlines()[-1] == expected, out.stderr[-500:]
+  env = dict(os.environ, **{compat.SOLVER_WHILE_ENV: "1"})
+  out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+  assert out.stdout.strip().splitlines()[-1] == "False", out.stderr[-500:]
