@@ -273,7 +273,7 @@ def profile(fn: Callable[[], object], folder, hlo_text: str | None = None) -> di
   folder = pathlib.Path(folder)
   folder.mkdir(parents=True, exist_ok=True)
   if hlo_text is not None:
-    with gzip.open(folder / "program.hlo.txt.gz", "wt") as f:
+    with gzip.open(folder / "program.hlo.txt.gz", "wt", compresslevel=1) as f:  # 10 MB of text: fast, not small
       f.write(hlo_text)
   with jax.profiler.trace(str(folder), create_perfetto_trace=True):
     t = time.perf_counter()
