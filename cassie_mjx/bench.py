@@ -267,24 +267,18 @@ def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label=""
   wall = min(walls)
   n = trainer.steps_per_epoch
   memory = compiled_bytes(trainer.epoch_program)
-  extra = {}
-  if profile_dir is not None:
-    from cassie_mjx import profiling  # pylint: disable=import-outside-toplevel
-    box = [state]
-
-    def one_epoch():
-      box[0], _ = trainer.epoch(box[0])
-      return box[0]
-
-    extra["profile"] = profiling.profile(one_epoch, profile_dir, trainer.epoch_program.as_text())
-    print(profiling.format_summary(extra["profile"]), flush=True)
-  return {**extra,
+  row = {
       "envs": n_envs, "steps": n_steps, "compile_s": round(first["training/compile_s"], 2), "wall_s": round(wall, 4),
       "env_steps_per_s": n / wall, "physics_steps_per_s": n * substeps / wall,
       "sim_s_per_wall_s": n * ctrl_dt / wall,
       "finite": bool(all(map(lambda v: v == v, metrics.values()))),
       "minibatches": mb, "updates_per_batch": p.num_updates_per_batch, "program_bytes": memory,
   }
+  if profile_dir is not None:  # one more epoch (it consumes the state, which nothing needs after it)
+    from cassie_mjx import profiling  # pylint: disable=import-outside-toplevel
+    row["profile"] = profiling.profile(lambda: trainer.epoch(state)[0], profile_dir, trainer.epoch_program.as_text())
+    print(profiling.format_summary(row["profile"]), flush=True)
+  return row
 
 
 def plot(results: dict, out: str) -> None:
