@@ -38,6 +38,11 @@ def read(run_dir) -> list[dict[str, float]]:
   path = pathlib.Path(run_dir) / "progress.csv"
   if not path.is_file():
     raise FileNotFoundError(f"{run_dir}: no progress.csv (not a run directory, or no epoch finished yet)")
+  return read_csv(path)
+
+
+def read_csv(path) -> list[dict[str, float]]:
+  """The rows of one progress CSV, each column that has a value as a float."""
   rows = []
   with open(path, newline="") as f:
     for r in csv.DictReader(f):
@@ -50,6 +55,15 @@ def _column(rows, name):
     if any(key in r for r in rows):
       return key
   return None
+
+
+def reward_terms(rows) -> list[str]:
+  """The reward terms a run logged, from its training episodes'
+  (``episode/reward/T``) or its evaluations' (``eval/episode_reward/T``)
+  columns; not the evaluator's spreads (``eval/episode_reward/T_std``),
+  which are no terms."""
+  return sorted({k.rsplit("/", 1)[-1] for r in rows for k in r
+                 if k.startswith(("episode/reward/", "eval/episode_reward/")) and not k.endswith("_std")})
 
 
 def plot(run_dirs, out=None) -> pathlib.Path:
@@ -69,11 +83,10 @@ def plot(run_dirs, out=None) -> pathlib.Path:
     if xs:
       bounds.append(offset)
     xs.extend(offset + r.get("step", i) for i, r in enumerate(rs))
-  reward_terms = sorted({k.rsplit("/", 1)[-1] for r in rows for k in r
-                         if k.startswith(("episode/reward/", "eval/episode_reward/"))})
+  terms = reward_terms(rows)
   panels = []
   for title, names, log in PANELS:
-    names = tuple(f"reward/{t}" for t in reward_terms) if names is None else names
+    names = tuple(f"reward/{t}" for t in terms) if names is None else names
     cols = [(n, _column(rows, n)) for n in names]
     cols = [(n, c) for n, c in cols if c is not None]
     if cols:
