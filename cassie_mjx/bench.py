@@ -42,6 +42,13 @@ and the SGD passes (``cassie_mjx.profiling``; the trace stays in DIR; per-op
 device times exist on a GPU only).
 ``--compile-only`` compiles the env rows and reports their memory without
 running them, for batch sizes this machine could not run in time.
+``--compile-threads N`` compiles every row's program (each env row's
+rollout; each PPO row's reset envs and epoch) first, N side by side, and
+times them one after another only then, so that a sweep over many batch
+sizes on a GPU host (16 cores for one GPU) waits for its compilations about
+once instead of once per row; no compilation runs beside a timed run. Each
+row's ``compile s`` is then its compilation beside the others (longer than
+alone), and ``peak_bytes_so_far`` holds every row's envs from the start.
 ``--scene KEY=VALUE`` changes a physics setting of the ``cassie``,
 ``low_level`` and ``ppo_low_level`` rows (``cassie_mjx.scene.SceneConfig``,
 e.g. ``--scene ls_iterations=3``; recorded under ``scene`` in the JSON), to
@@ -104,18 +111,24 @@ def _phase(label: str, what: str, seconds: float) -> None:
   print(f"  [{label}] {what}: {seconds:.1f} s", file=sys.stderr, flush=True)
 
 
-def _time_env(env, n_envs, n_steps, repeats, substeps, ctrl_dt, compile_only=False, label=""):
+def _prepare_env(env, n_envs, n_steps, label=""):
+  """An env row's rollout, compiled (the row's ``compile_s``)."""
   fn = jax.jit(_rollout_fn(env, n_envs, n_steps))
-  key = jax.random.PRNGKey(0)
   t0 = time.perf_counter()
-  compiled = fn.lower(key).compile()
+  compiled = fn.lower(jax.random.PRNGKey(0)).compile()
   compile_s = time.perf_counter() - t0
   _phase(label, "compiled", compile_s)
+  return compiled, compile_s
+
+
+def _run_env(prepared, n_envs, n_steps, repeats, substeps, ctrl_dt, compile_only=False, label=""):
+  """Times a prepared env row: a warm-up run, then the best of ``repeats``."""
+  compiled, compile_s = prepared
   memory = compiled_bytes(compiled)
   if compile_only:
     return {"envs": n_envs, "steps": n_steps, "compile_s": round(compile_s, 2), "program_bytes": memory}
   t0 = time.perf_counter()
-  jax.block_until_ready(compiled(key))  # warm-up (includes the reset)
+  jax.block_until_ready(compiled(jax.random.PRNGKey(0)))  # warm-up (includes the reset)
   _phase(label, "warm-up run", time.perf_counter() - t0)
   walls = []
   for r in range(repeats):
@@ -132,6 +145,25 @@ def _time_env(env, n_envs, n_steps, repeats, substeps, ctrl_dt, compile_only=Fal
       "sim_s_per_wall_s": n * ctrl_dt / wall, "finite": bool(jnp.all(jnp.isfinite(out))),
       "program_bytes": memory,
   }
+
+
+def prepared_in_order(jobs, prepare, threads: int = 1):
+  """Yields ``(job, prepare(job))`` in the order of ``jobs``. With
+  ``threads`` > 1 every job is prepared first, that many side by side (XLA
+  compiles one program on about one core; a GPU host has cores to spare),
+  and only then yielded, so that no compilation (nor the GPU's autotuning)
+  runs beside a timed run. A job's error is raised at its turn."""
+  if threads <= 1:
+    for job in jobs:
+      yield job, prepare(job)
+    return
+  import collections  # pylint: disable=import-outside-toplevel
+  import concurrent.futures  # pylint: disable=import-outside-toplevel
+  with concurrent.futures.ThreadPoolExecutor(threads, thread_name_prefix="bench-compile") as pool:
+    futures = collections.deque(pool.submit(prepare, job) for job in jobs)
+    concurrent.futures.wait(futures)
+  for job in jobs:  # each prepared program is let go once its row is timed
+    yield job, futures.popleft().result()
 
 
 def compiled_bytes(compiled) -> int | None:
@@ -233,12 +265,11 @@ def config_rows(path, overrides=()) -> tuple[str, tuple, tuple]:
   return cfg.task, row, row + (tuple(cfg.ppo.policy_hidden), tuple(cfg.ppo.value_hidden), cfg.ppo, env_cfg)
 
 
-def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label="", base_ppo=None, env_cfg=None,
-              profile_dir=None):
-  """One PPO row. ``base_ppo``, ``env_cfg`` (``--config``): that config's
-  ppo settings and domain randomisation, resized to the row's layout.
-  ``profile_dir``: one more epoch under the JAX profiler, its trace there
-  and its parts in the row (``cassie_mjx.profiling``)."""
+def _prepare_ppo(env, n_envs, n_steps, hidden, label="", base_ppo=None, env_cfg=None):
+  """A PPO row's trainer, its envs reset and its epoch compiled (the row's
+  ``compile_s``, ``training/compile_s``). ``base_ppo``, ``env_cfg``
+  (``--config``): that config's ppo settings and domain randomisation,
+  resized to the row's layout."""
   from cassie_mjx import training  # pylint: disable=import-outside-toplevel
   mb = min(32, n_envs)
   while n_envs % mb:
@@ -255,9 +286,18 @@ def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label=""
   state = trainer.init()
   jax.block_until_ready(state)
   _phase(label, "envs reset", time.perf_counter() - t0)
+  _phase(label, "epoch compiled", trainer.compile_epoch(state))
+  return trainer, state, mb
+
+
+def _run_ppo(prepared, n_envs, n_steps, repeats, substeps, ctrl_dt, label="", profile_dir=None):
+  """Times a prepared PPO row: a first epoch, then the best of ``repeats``.
+  ``profile_dir``: one more epoch under the JAX profiler, its trace there
+  and its parts in the row (``cassie_mjx.profiling``)."""
+  trainer, state, mb = prepared
   t0 = time.perf_counter()
-  state, first = trainer.epoch(state)  # compiles it (training/compile_s), then runs it once
-  _phase(label, f"first epoch (compilation {first['training/compile_s']:.1f} s)", time.perf_counter() - t0)
+  state, first = trainer.epoch(state)  # runs once (its metrics carry training/compile_s)
+  _phase(label, "first epoch", time.perf_counter() - t0)
   walls = []
   for r in range(repeats):
     t0 = time.perf_counter()
@@ -272,7 +312,7 @@ def _time_ppo(env, n_envs, n_steps, repeats, substeps, ctrl_dt, hidden, label=""
       "env_steps_per_s": n / wall, "physics_steps_per_s": n * substeps / wall,
       "sim_s_per_wall_s": n * ctrl_dt / wall,
       "finite": bool(all(map(lambda v: v == v, metrics.values()))),
-      "minibatches": mb, "updates_per_batch": p.num_updates_per_batch, "program_bytes": memory,
+      "minibatches": mb, "updates_per_batch": trainer.p.num_updates_per_batch, "program_bytes": memory,
   }
   if profile_dir is not None:  # one more epoch (it consumes the state, which nothing needs after it)
     from cassie_mjx import profiling  # pylint: disable=import-outside-toplevel
@@ -319,17 +359,20 @@ def device_name() -> str:
 def _memory_only(args, sizes, envs, overrides) -> dict:
   """``--compile-only``: each env row's compile time and program memory."""
   results = {"device": device_name(), "jax": jax.__version__, "scene": overrides, "ball": args.ball,
-             "config": args.config, "config_set": list(args.overrides), "compile_only": True, "rows": []}
+             "config": args.config, "config_set": list(args.overrides), "compile_only": True,
+             "compile_threads": args.compile_threads, "rows": []}
   print(f"device {results['device']}  jax {jax.__version__}  (compile only: memory, no timing)", flush=True)
   print(f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'MiB':>8s} {'KiB/env':>8s}")
-  for n in sizes:
-    for name, (env, substeps, dt) in envs.items():
-      r = _time_env(env, n, args.steps, 1, substeps, dt, compile_only=True, label=f"{name} {n}")
-      r.update(env=name, substeps=substeps, ctrl_dt=dt)
-      b = r["program_bytes"]
-      print(f"{name:13s} {n:6d} {r['compile_s']:9.1f} {'' if b is None else f'{b / 2**20:8.0f}':>8s} "
-            f"{'' if b is None else f'{b / 2**10 / n:8.1f}':>8s}", flush=True)
-      results["rows"].append(r)
+  jobs = [(n, name) for n in sizes for name in envs]
+  prepare = lambda job: _prepare_env(envs[job[1]][0], job[0], args.steps, label=f"{job[1]} {job[0]}")  # noqa: E731
+  for (n, name), prepared in prepared_in_order(jobs, prepare, args.compile_threads):
+    _, substeps, dt = envs[name]
+    r = _run_env(prepared, n, args.steps, 1, substeps, dt, compile_only=True)
+    r.update(env=name, substeps=substeps, ctrl_dt=dt)
+    b = r["program_bytes"]
+    print(f"{name:13s} {n:6d} {r['compile_s']:9.1f} {'' if b is None else f'{b / 2**20:8.0f}':>8s} "
+          f"{'' if b is None else f'{b / 2**10 / n:8.1f}':>8s}", flush=True)
+    results["rows"].append(r)
   if args.json:
     with open(args.json, "w") as f:
       json.dump(results, f, indent=2)
@@ -361,6 +404,9 @@ def main(argv=None) -> dict:
   p.add_argument("--profile", default=None, metavar="DIR",
                  help="PPO rows: trace one more epoch with the JAX profiler into DIR/<row>_<envs> and print "
                       "where its device time goes (cassie_mjx.profiling; per-op times on a GPU only)")
+  p.add_argument("--compile-threads", type=int, default=1, metavar="N",
+                 help="compile every row's program first, N side by side, then time them one after another "
+                      "(a sweep of many sizes on a GPU host; compile s is then each one's time beside the others)")
   p.add_argument("--compile-only", action="store_true",
                  help="env rows: compile and report the program's memory, run nothing (sizes beyond this machine)")
   args = p.parse_args(argv)
@@ -372,6 +418,8 @@ def main(argv=None) -> dict:
     p.error(f"--envs needs batch sizes >= 1, got {args.envs!r}")
   if args.steps < 1 or args.repeats < 1:
     p.error("--steps and --repeats must be >= 1")
+  if args.compile_threads < 1:
+    p.error(f"--compile-threads must be >= 1, got {args.compile_threads}")
   config_task = None
   if args.overrides and not args.config:
     p.error("--set edits a --config; without one the rows have no config to edit (use --scene)")
@@ -427,26 +475,43 @@ def main(argv=None) -> dict:
     if trainers:
       trainers["ppo_humanoid"] = humanoid_env() + PPO_ANCHOR_HIDDEN + (None, None)
   results = {"device": device, "jax": jax.__version__, "scene": overrides, "ball": args.ball,
-             "config": args.config, "config_set": list(args.overrides), "rows": []}
+             "config": args.config, "config_set": list(args.overrides), "compile_threads": args.compile_threads,
+             "rows": []}
   header = (f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'physics st/s':>13s} {'sim s/wall s':>12s} "
             f"{'env st/s':>10s} {'ratio':>6s} {'MiB':>8s}")
+
+  def prepare(job):
+    n, name = job
+    if name in envs:
+      return _prepare_env(envs[name][0], n, args.steps, label=f"{name} {n}")
+    env, _, _, pol, val, base_ppo, env_cfg = trainers[name]
+    return _prepare_ppo(env, n, args.steps, (pol, val), label=f"{name} {n}", base_ppo=base_ppo, env_cfg=env_cfg)
+
+  per_size = list(envs) + list(trainers)
+  jobs = [(n, name) for n in sizes for name in per_size]
+  if args.compile_threads > 1:
+    print(f"compiling {len(jobs)} programs, {args.compile_threads} side by side, before any is timed "
+          "(compile s: each beside the others)", flush=True)
   print(header)
-  for n in sizes:
-    row = {}
-    for name, (env, substeps, dt) in envs.items():
-      r = _time_env(env, n, args.steps, args.repeats, substeps, dt, label=f"{name} {n}")
+  row = {}
+  for (n, name), prepared in prepared_in_order(jobs, prepare, args.compile_threads):
+    if name in envs:
+      _, substeps, dt = envs[name]
+      r = _run_env(prepared, n, args.steps, args.repeats, substeps, dt, label=f"{name} {n}")
       r.update(env=name, substeps=substeps, ctrl_dt=dt)
-      row[name] = r
-    for name, (env, substeps, dt, pol, val, base_ppo, env_cfg) in trainers.items():
-      r = _time_ppo(env, n, args.steps, args.repeats, substeps, dt, (pol, val), label=f"{name} {n}",
-                    base_ppo=base_ppo, env_cfg=env_cfg,
-                    profile_dir=None if args.profile is None else f"{args.profile}/{name}_{n}")
+    else:
+      _, substeps, dt, pol, val, _, _ = trainers[name]
+      r = _run_ppo(prepared, n, args.steps, args.repeats, substeps, dt, label=f"{name} {n}",
+                   profile_dir=None if args.profile is None else f"{args.profile}/{name}_{n}")
       r.update(env=name, substeps=substeps, ctrl_dt=dt, policy_hidden=list(pol), value_hidden=list(val))
-      row[name] = r
-    for name in tasks:
-      anchor = row.get("ppo_humanoid" if name in PPO_TASKS else "humanoid")
+    del prepared  # its envs and program go once the row is timed
+    row[name] = r
+    if name != per_size[-1]:
+      continue
+    for t in tasks:
+      anchor = row.get("ppo_humanoid" if t in PPO_TASKS else "humanoid")
       if anchor is not None:
-        row[name]["ratio_vs_humanoid"] = row[name]["physics_steps_per_s"] / anchor["physics_steps_per_s"]
+        row[t]["ratio_vs_humanoid"] = row[t]["physics_steps_per_s"] / anchor["physics_steps_per_s"]
     peak = _peak_memory()
     for name, r in row.items():
       r["peak_bytes_so_far"] = peak  # the process-wide device peak after this batch size
@@ -460,6 +525,7 @@ def main(argv=None) -> dict:
     if args.json:  # after every batch size, so a cut-off run keeps its rows
       with open(args.json, "w") as f:
         json.dump(results, f, indent=2)
+    row = {}
   results["peak_bytes_in_use"] = _peak_memory()
   if results["peak_bytes_in_use"]:
     print(f"peak device memory: {results['peak_bytes_in_use'] / 2**20:.0f} MiB")

@@ -134,6 +134,7 @@ class PPO:
     self._running_statistics = running_statistics
     self._epoch = jax.pmap(self._epoch_fn, axis_name=AXIS, devices=self.devices, donate_argnums=0)
     self._compiled_epoch = None  # self._epoch compiled for the state's shapes, at the first epoch
+    self._compile_s_unreported = None  # its compilation's seconds, until the first epoch's metrics carry them
     self._reset = jax.pmap(self.env.reset, axis_name=AXIS, devices=self.devices)
     self._evaluator = None
     self._evaluator_ahead = None  # a Future of the evaluator, compiling (compile_evaluation_ahead)
@@ -330,15 +331,12 @@ class PPO:
     include ``training/compile_s``, the time its compilation took (or its
     load from the persistent cache), which ``training/sps`` leaves out."""
     state = _strong(state)
-    update_normalizer = jnp.full((len(self.devices),), bool(self.p.update_normalizer))
-    compile_s = None
-    if self._compiled_epoch is None:
-      # Compiled ahead of the call so that its time is known apart from the
-      # run's: ``training/sps`` is then the compiled epoch's speed, and a
-      # time budget estimates the next epoch without the compilation.
-      t = time.time()
-      self._compiled_epoch = self._epoch.lower(state, update_normalizer).compile(compat.epoch_compiler_options())
-      compile_s = time.time() - t
+    update_normalizer = self._update_normalizer_flags()
+    # Compiled ahead of the call so that its time is known apart from the
+    # run's: ``training/sps`` is then the compiled epoch's speed, and a
+    # time budget estimates the next epoch without the compilation.
+    self.compile_epoch(state)
+    compile_s, self._compile_s_unreported = self._compile_s_unreported, None
     t = time.time()
     state, out = self._compiled_epoch(state, update_normalizer)
     out = jax.device_get(jax.tree.map(lambda x: x[0], out))
@@ -352,6 +350,24 @@ class PPO:
     if n > 0:
       metrics.update({f"episode/{k}": float(v) / n for k, v in out["episode_sums"].items()})
     return state, metrics
+
+  def _update_normalizer_flags(self):
+    return jnp.full((len(self.devices),), bool(self.p.update_normalizer))
+
+  def compile_epoch(self, state: LoopState) -> float:
+    """Compiles the epoch for ``state``'s shapes now rather than in the
+    first :meth:`epoch` (which then reports this compilation's seconds as
+    its ``training/compile_s``); e.g. several trainers' epochs side by side
+    in threads, ``bench --compile-threads``. Runs nothing and leaves
+    ``state`` as it is. Returns the seconds the compilation took; once
+    compiled, does nothing and returns 0."""
+    if self._compiled_epoch is not None:
+      return 0.0
+    t = time.time()
+    self._compiled_epoch = self._epoch.lower(_strong(state), self._update_normalizer_flags()).compile(
+        compat.epoch_compiler_options())
+    self._compile_s_unreported = time.time() - t
+    return self._compile_s_unreported
 
   @property
   def epoch_program(self):

@@ -35,6 +35,7 @@ def test_c_mujoco_and_mjx_agree_under_the_same_policy(pi_low):
     (["--ball", "kinematic", "--tasks", "low_level"], "--ball kinematic applies to the dodge and ppo_dodge rows"),
     (["--ball", "glass"], "argument --ball: invalid choice: 'glass'"),
     (["--set", "ppo.num_envs=8"], "--set edits a --config"),
+    (["--compile-threads", "0"], "--compile-threads must be >= 1, got 0"),
     (["--config", QUICKSTART, "--scene", "ls_iterations=3"], "--config sets the rows' scene and ball"),
     (["--config", "/nowhere/c.yaml"], "--config /nowhere/c.yaml: "),
     (["--config", QUICKSTART, "--set", "env.a_dist_min=20"], "need a_dist_scale > a_dist_min"),
@@ -69,9 +70,13 @@ def test_bench_times_a_config_s_ppo_row(tmp_path):
   import json
   from cassie_mjx import profiling
   out = tmp_path / "b.json"
+  # --compile-threads 2: the trainer's envs are reset and its epoch compiled
+  # in a worker thread (PPO.compile_epoch), then timed here.
   res = bench.main(["--config", QUICKSTART, "--tasks", "ppo_dodge", "--envs", "2", "--steps", "2",
-                    "--repeats", "1", "--no-anchor", "--json", str(out), "--profile", str(tmp_path / "prof")])
+                    "--repeats", "1", "--no-anchor", "--json", str(out), "--profile", str(tmp_path / "prof"),
+                    "--compile-threads", "2"])
   (row,) = res["rows"]
+  assert res["compile_threads"] == 2 and row["compile_s"] > 0  # the worker's compilation, reported by the first epoch
   assert row["env"] == "ppo_dodge" and row["envs"] == 2 and row["finite"] and row["env_steps_per_s"] > 0
   assert row["policy_hidden"] == [64, 64] and row["updates_per_batch"] == 4
   saved = json.loads(out.read_text())
@@ -82,6 +87,34 @@ def test_bench_times_a_config_s_ppo_row(tmp_path):
   assert {"physics: solver", "physics: collision", "physics: position stage, rest (kinematics, inertia, mass matrix)",
           "π_L network", "policy sampling", "normalizer", "sgd: gradient and optimiser",
           "task code (cassie_mjx)"} <= parts
+
+
+def test_bench_prepares_side_by_side_then_yields_in_order():
+  """``--compile-threads``' scheduler: with 2 threads two preparations run
+  at once (each waits at a barrier for the other: one at a time would time
+  out), all end before the first job is handed out, the jobs come back in
+  their order, and a job's error surfaces at its turn. With 1 thread each
+  job is prepared just before it is handed out."""
+  import threading
+  barrier, done = threading.Barrier(2, timeout=10), []
+
+  def prepare(job):
+    if job in ("a", "b"):
+      barrier.wait()  # raises BrokenBarrierError unless "a" and "b" overlap
+    if job == "bad":
+      raise ValueError("job bad")
+    done.append(job)
+    return job.upper()
+
+  got = bench.prepared_in_order(["a", "b", "c", "bad"], prepare, threads=2)
+  assert next(got) == ("a", "A") and sorted(done) == ["a", "b", "c"]
+  assert list(zip(range(2), got)) == [(0, ("b", "B")), (1, ("c", "C"))]
+  with pytest.raises(ValueError, match="job bad"):
+    next(got)
+  done.clear()
+  one = bench.prepared_in_order(["c", "d"], prepare, threads=1)
+  assert next(one) == ("c", "C") and done == ["c"]
+  assert next(one) == ("d", "D") and done == ["c", "d"]
 
 
 def test_bench_compile_only_rows_are_the_config_s_env():
