@@ -218,38 +218,39 @@ def test_contact_is_watched_at_every_physics_step(env, fns):
 
 
 def test_kinematic_ball_gives_the_free_balls_episode(env, fns, pi_low):
-  """The module's task with ``ball.kinematic: true``: the same first
-  observation, a ball moving at its constant velocity, and standing still
-  ends the episode with the collision at the same control step as the free
-  ball's (1.2 m away at 4 m/s, its rolling friction left: 2 mm slower by then);
-  so does the kinematic ball whose touches are found by geometry."""
+  """The module's task with the kinematic ball whose touches are found by
+  geometry (every setup config's ball): the same first observation, a ball
+  moving at its constant velocity, and standing still ends the episode with
+  the collision at the same control step as the free ball's (1.2 m away at
+  4 m/s, its rolling friction left: 2 mm slower by then). The kinematic
+  ball with its contact pairs is built here and stepped in MJX by
+  tests/test_physics.py (the same touches as C MuJoCo's)."""
   def with_ball(ball):
     return dodge.Dodge(dataclasses.replace(env.config, low_level=dataclasses.replace(
         env.config.low_level, core=dataclasses.replace(env.config.low_level.core, scene=dataclasses.replace(
             env.config.low_level.core.scene, ball=ball)))))
   kb = scene.BallConfig(friction=(0.8, 0.005, 0.0), kinematic=True)
   kin = with_ball(kb)
-  # The kinematic ball without its contact pairs (touches by geometry, the
-  # GPU configs' setting): the same collision at the same control step.
+  # Stepped below: the kinematic ball without its contact pairs (touches by
+  # geometry). ``kin``, with its pairs, is only built, for the models' sizes.
   geo = with_ball(dataclasses.replace(kb, touch="geometry"))
   assert kin.layout.kinematic_ball and kin.mj_model.nv == env.mj_model.nv - 6
   assert geo.layout.ball_touch_geometry and geo.mj_model.npair == kin.mj_model.npair - 9
   reset, step = fns
-  sf, sk = reset(jax.random.PRNGKey(2)), jax.jit(kin.reset)(jax.random.PRNGKey(2))
-  np.testing.assert_allclose(np.asarray(sk.obs), np.asarray(sf.obs), atol=2e-3)
-  p0, v0 = np.asarray(robot.ball_pos(kin.layout, sk.pipeline_state)), np.asarray(sk.obs[3:6])
+  sf, sg = reset(jax.random.PRNGKey(2)), jax.jit(geo.reset)(jax.random.PRNGKey(2))
+  np.testing.assert_allclose(np.asarray(sg.obs), np.asarray(sf.obs), atol=2e-3)
+  p0, v0 = np.asarray(robot.ball_pos(geo.layout, sg.pipeline_state)), np.asarray(sg.obs[3:6])
   ends = {}
-  for name, s, f in (("free", sf, step), ("kinematic", sk, jax.jit(kin.step)),
-                     ("geometry", jax.jit(geo.reset)(jax.random.PRNGKey(2)), jax.jit(geo.step))):
+  for name, s, f in (("free", sf, step), ("geometry", sg, jax.jit(geo.step))):
     for k in range(1, 21):
       s = f(s, jnp.array([-1.0, 0.0, 0.0, -1.0]))  # stand still: the ball rolls into the legs
       if float(s.done):
         ends[name] = (k, float(s.metrics["collision"]))
         break
     if name != "free":
-      np.testing.assert_allclose(np.asarray(robot.ball_pos(kin.layout, s.pipeline_state)), p0 + v0 * k * kin.dt,
+      np.testing.assert_allclose(np.asarray(robot.ball_pos(geo.layout, s.pipeline_state)), p0 + v0 * k * geo.dt,
                                  atol=1e-4)
-  assert ends["free"] == ends["kinematic"] == ends["geometry"] and ends["free"][1] == 1.0, ends
+  assert ends["free"] == ends["geometry"] and ends["free"][1] == 1.0, ends
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
