@@ -380,7 +380,7 @@ class PPO:
     env = self._wrap(self.p.num_eval_envs, self._k_eval)
     return acting.Evaluator(
         env, functools.partial(self.make_policy, deterministic=True), num_eval_envs=self.p.num_eval_envs,
-        episode_length=self.p.eval_episode_length or self.p.episode_length, action_repeat=1, key=self._k_eval)
+        episode_length=self.p.evaluation_length, action_repeat=1, key=self._k_eval)
 
   def compile_evaluation_ahead(self, params) -> None:
     """Builds Brax's evaluator and compiles its rollout in a background

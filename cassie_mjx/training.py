@@ -136,6 +136,12 @@ class PPOConfig:
   # cores the two compilations share them.
   compile_eval_early: bool = True
 
+  @property
+  def evaluation_length(self) -> int:
+    """Steps of each of Brax's evaluation rollouts: ``eval_episode_length``,
+    or ``episode_length`` where that is 0."""
+    return self.eval_episode_length or self.episode_length
+
   def __post_init__(self):
     for name in ("num_timesteps", "num_envs", "episode_length", "num_evals", "num_eval_envs",
                  "unroll_length", "batch_size", "num_minibatches", "num_updates_per_batch"):

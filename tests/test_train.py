@@ -392,7 +392,7 @@ def test_run_evals_logs_evaluations_whose_reward_is_the_weighted_terms(tiny_run,
   with _eval_unroll_traces() as traced:
     training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
                   + ["--set", "ppo.run_evals=true", "--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2",
-                     "--set", "ppo.compile_eval_early=false"])
+                     "--set", "ppo.compile_eval_early=false", "--set", "ppo.eval_episode_length=6"])
   assert len(traced) == 1, "the evaluation rollout was traced (and compiled) again for the second evaluation"
   rows = {int(r["step"]): r for r in csv.DictReader(open(run_dir / "progress.csv"))}
   assert sorted(rows) == [0, 640]  # the evaluation before training, then one epoch
@@ -402,12 +402,19 @@ def test_run_evals_logs_evaluations_whose_reward_is_the_weighted_terms(tiny_run,
     terms = {k: float(r[f"eval/episode_reward/{k}"]) for k in scales}
     weighted = sum(scales[k] * v for k, v in terms.items())
     assert math.isfinite(total) and total == pytest.approx(weighted, rel=1e-4, abs=1e-4), (step, total, weighted)
-    assert 1.0 <= float(r["eval/avg_episode_length"]) <= 16.0  # ppo.episode_length in TINY_TRAIN
+    # ppo.eval_episode_length (16, the training episodes' length, without
+    # it); the stop test below compiles the same evaluation (from the cache)
+    assert 1.0 <= float(r["eval/avg_episode_length"]) <= 6.0
   assert rows[0]["episode/sum_reward"] == ""  # step 0 is the evaluation alone
   # Evaluations take no step of training: the first epoch is tiny_run's.
   first = {int(r["step"]): r for r in csv.DictReader(open(tiny_run / "progress.csv"))}[640]
   assert rows[640]["episode/sum_reward"] == first["episode/sum_reward"]
   assert rows[640]["training/policy_loss"] == first["training/policy_loss"]
+
+
+def test_evaluations_last_eval_episode_length_or_an_episode():
+  p = training.PPOConfig(episode_length=16)
+  assert p.evaluation_length == 16 and training.PPOConfig(episode_length=16, eval_episode_length=6).evaluation_length == 6
 
 
 def test_a_stop_on_training_episodes_waits_for_an_evaluation(tiny_run, tmp_path):
