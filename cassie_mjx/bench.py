@@ -159,9 +159,12 @@ def prepared_in_order(jobs, prepare, threads: int = 1):
     return
   import collections  # pylint: disable=import-outside-toplevel
   import concurrent.futures  # pylint: disable=import-outside-toplevel
-  with concurrent.futures.ThreadPoolExecutor(threads, thread_name_prefix="bench-compile") as pool:
+  pool = concurrent.futures.ThreadPoolExecutor(threads, thread_name_prefix="bench-compile")
+  try:
     futures = collections.deque(pool.submit(prepare, job) for job in jobs)
     concurrent.futures.wait(futures)
+  finally:  # after Ctrl-C, the jobs not yet begun are dropped, not compiled
+    pool.shutdown(wait=False, cancel_futures=True)
   for job in jobs:  # each prepared program is let go once its row is timed
     yield job, futures.popleft().result()
 
