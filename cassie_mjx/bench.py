@@ -75,6 +75,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
+import itertools
 import json
 import platform
 import sys
@@ -490,14 +491,8 @@ def main(argv=None) -> dict:
     env, _, _, pol, val, base_ppo, env_cfg = trainers[name]
     return _prepare_ppo(env, n, args.steps, (pol, val), label=f"{name} {n}", base_ppo=base_ppo, env_cfg=env_cfg)
 
-  per_size = list(envs) + list(trainers)
-  jobs = [(n, name) for n in sizes for name in per_size]
-  if args.compile_threads > 1:
-    print(f"compiling {len(jobs)} programs, {args.compile_threads} side by side, before any is timed "
-          "(compile s: each beside the others)", flush=True)
-  print(header)
-  row = {}
-  for (n, name), prepared in prepared_in_order(jobs, prepare, args.compile_threads):
+  def run(job, prepared):
+    n, name = job
     if name in envs:
       _, substeps, dt = envs[name]
       r = _run_env(prepared, n, args.steps, args.repeats, substeps, dt, label=f"{name} {n}")
@@ -507,10 +502,17 @@ def main(argv=None) -> dict:
       r = _run_ppo(prepared, n, args.steps, args.repeats, substeps, dt, label=f"{name} {n}",
                    profile_dir=None if args.profile is None else f"{args.profile}/{name}_{n}")
       r.update(env=name, substeps=substeps, ctrl_dt=dt, policy_hidden=list(pol), value_hidden=list(val))
-    del prepared  # its envs and program go once the row is timed
-    row[name] = r
-    if name != per_size[-1]:
-      continue
+    return r
+
+  jobs = [(n, name) for n in sizes for name in list(envs) + list(trainers)]
+  if args.compile_threads > 1:
+    print(f"compiling {len(jobs)} programs, {args.compile_threads} side by side, before any is timed "
+          "(compile s: each beside the others)", flush=True)
+  print(header)
+  timed = prepared_in_order(jobs, prepare, args.compile_threads)
+  for n, of_size in itertools.groupby(timed, key=lambda item: item[0][0]):
+    # each prepared program (its envs too) is let go once its row is timed
+    row = {job[1]: run(job, prepared) for job, prepared in of_size}
     for t in tasks:
       anchor = row.get("ppo_humanoid" if t in PPO_TASKS else "humanoid")
       if anchor is not None:
@@ -528,7 +530,6 @@ def main(argv=None) -> dict:
     if args.json:  # after every batch size, so a cut-off run keeps its rows
       with open(args.json, "w") as f:
         json.dump(results, f, indent=2)
-    row = {}
   results["peak_bytes_in_use"] = _peak_memory()
   if results["peak_bytes_in_use"]:
     print(f"peak device memory: {results['peak_bytes_in_use'] / 2**20:.0f} MiB")
