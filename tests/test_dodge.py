@@ -1,6 +1,7 @@
 """The dodging environment: π_L inside the step, the report's action
 decoding, reward table, latch, histories, termination on contact."""
 
+import copy
 import dataclasses
 
 import jax
@@ -432,3 +433,14 @@ def test_step_carries_the_metrics_it_does_not_write(env):
   s = s.replace(metrics={**s.metrics, "reward": s.reward})
   out = jax.eval_shape(env.step, s, jax.ShapeDtypeStruct((env.action_size,), jnp.float32))
   assert set(out.metrics) == set(s.metrics)
+
+
+def test_a_copy_swaps_sys_without_touching_the_original(env):
+  """Dodge's ``sys`` is its low level's: a copy (``base.wrap_for_training``
+  wraps one for the DR wrapper) has a low level of its own."""
+  c = copy.copy(env)
+  assert c.ll is not env.ll and c.pi_low is env.pi_low and c.config is env.config
+  swapped = env.sys.replace(body_mass=env.sys.body_mass * 2.0)
+  c.sys = swapped
+  assert c.sys is swapped and c.ll.sys is swapped
+  assert env.sys is not swapped and env.ll.sys is not swapped

@@ -150,3 +150,27 @@ def test_fuzzed_actions_give_finite_learner_inputs_at_batch_16(wrapped, data):
     assert np.all(np.isfinite(reward)), "non-finite reward reached the learner"
     assert set(np.unique(done)) <= {0.0, 1.0}
     assert np.all(done >= np.asarray(s.metrics["diverged"]))
+
+
+def test_each_randomised_wrapper_swaps_sys_on_a_copy_of_its_own(env, monkeypatch):
+  """Brax's DR wrapper sets ``sys`` on the env it wraps while it traces.
+  Two wrappers of one env traced at once in two threads (the evaluator
+  compiled beside the first epoch, ``bench --compile-threads``) met each
+  other's tracers there (UnexpectedTracerError on the GPU, session 45):
+  each wrapper now swaps ``sys`` on a copy, and the env's own stays put."""
+  fn = randomize.make_randomization_fn(randomize.DomainRandomization(), env.mj_model)
+  w = base.wrap_for_training(env, episode_length=5,
+                             randomization_fn=functools.partial(fn, rng=jax.random.split(jax.random.PRNGKey(1), 2)))
+  inner = w.unwrapped
+  assert inner is not env and type(inner) is type(env)
+  seen = {}
+
+  def spy(rng):  # the wrapped env's reset, seen from inside the wrapper's trace
+    seen["copy"] = isinstance(inner.sys.body_mass, jax.core.Tracer)
+    seen["env"] = isinstance(env.sys.body_mass, jax.core.Tracer)
+    return type(inner).reset(inner, rng)
+
+  monkeypatch.setattr(inner, "reset", spy)
+  jax.eval_shape(w.reset, jax.random.split(jax.random.PRNGKey(0), 2))
+  assert seen == {"copy": True, "env": False}
+  assert not isinstance(inner.sys.body_mass, jax.core.Tracer)  # put back after the trace

@@ -21,6 +21,7 @@ keeps state of its own.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 from typing import Callable
@@ -295,7 +296,14 @@ def wrap_for_training(env: brax_base.Env, episode_length: int, action_repeat: in
   if randomization_fn is None:
     env = brax_training.VmapWrapper(env)
   else:
-    env = brax_training.DomainRandomizationVmapWrapper(env, randomization_fn)
+    # Brax's DR wrapper sets ``sys`` on the env it wraps while it traces a
+    # reset or step, and puts the old one back after. Two wrappers of one
+    # env traced at once in two threads (the evaluator compiled beside the
+    # first epoch, ``bench --compile-threads``) would each find the other's
+    # tracer there (UnexpectedTracerError, or a tracer left in ``sys`` for
+    # good). So each wrapper swaps ``sys`` on a shallow copy of its own
+    # (``Dodge.__copy__`` copies its low level too).
+    env = brax_training.DomainRandomizationVmapWrapper(copy.copy(env), randomization_fn)
   env = brax_training.EpisodeWrapper(env, episode_length, action_repeat)
   return AutoResetWrapper(env, fresh=fresh_resets)
 

@@ -37,6 +37,7 @@ the ball has passed Cassie without touching it), ``collision``, ``fall``,
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import jax
@@ -315,6 +316,15 @@ class Dodge(base.CassieEnv):
   @sys.setter
   def sys(self, value):
     self.ll.sys = value
+
+  def __copy__(self):
+    """A shallow copy with a shallow copy of the low level: setting
+    ``sys`` on it (Brax's DR wrapper, while it traces) leaves this env's
+    ``sys`` alone (``base.wrap_for_training``)."""
+    new = object.__new__(type(self))
+    new.__dict__.update(self.__dict__)
+    new.ll = copy.copy(self.ll)
+    return new
 
   @property
   def action_size(self) -> int:
