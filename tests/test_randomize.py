@@ -174,3 +174,24 @@ def test_each_randomised_wrapper_swaps_sys_on_a_copy_of_its_own(env, monkeypatch
   jax.eval_shape(w.reset, jax.random.split(jax.random.PRNGKey(0), 2))
   assert seen == {"copy": True, "env": False}
   assert not isinstance(inner.sys.body_mass, jax.core.Tracer)  # put back after the trace
+
+
+def test_two_randomised_wrappers_of_one_env_trace_side_by_side(env):
+  """What the GPU sweep and ``train.py`` with a confirmed stop do: two
+  threads trace a step of two randomised wrappers of one env at once (no
+  compilation: ``jax.eval_shape``). Before each wrapper had its own copy,
+  this raised UnexpectedTracerError."""
+  import concurrent.futures
+
+  fn = randomize.make_randomization_fn(randomize.DomainRandomization(), env.mj_model)
+
+  def trace(seed):
+    w = base.wrap_for_training(env, episode_length=5,
+                               randomization_fn=functools.partial(fn, rng=jax.random.split(jax.random.PRNGKey(seed), 2)))
+    state = jax.eval_shape(w.reset, jax.random.split(jax.random.PRNGKey(0), 2))
+    return jax.eval_shape(w.step, state, jax.ShapeDtypeStruct((2, w.action_size), jnp.float32))
+
+  with concurrent.futures.ThreadPoolExecutor(2) as pool:
+    out = [f.result() for f in [pool.submit(trace, s) for s in (1, 2)]]
+  assert out[0].obs.shape == out[1].obs.shape == (2, env.observation_size)
+  assert not isinstance(env.sys.body_mass, jax.core.Tracer)
