@@ -6,7 +6,10 @@ A task is a subclass of :class:`CassieEnv` that implements ``reset(rng)`` and
 ``mjx.Data``). The core provides what every task needs:
 
 * the compiled scene (``self.mj_model`` for C MuJoCo and rendering,
-  ``self.sys`` for MJX; Brax's domain-randomisation wrapper swaps ``sys``);
+  ``self.sys`` for MJX; Brax's domain-randomisation wrapper swaps ``sys``,
+  on a shallow copy of the env (:func:`wrap_for_training`). A task whose
+  ``sys`` lives in another object, as :class:`~cassie_mjx.envs.dodge.Dodge`'s
+  lives in its low level, copies that object in ``__copy__`` too);
 * :meth:`physics_step`: motor-position targets -> joint PD at the physics rate
   (MuJoCo affine actuators, torque-limited) for ``n_substeps`` physics steps;
 * the 30 Hz control period (``n_substeps = round(ctrl_dt / timestep)``);
