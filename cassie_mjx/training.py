@@ -133,7 +133,10 @@ class PPOConfig:
   # first epochs, instead of when the first evaluation is due (a stop's
   # confirmation waited 70-113 s for it on an H200, session 41; compat item
   # 7). False: compiled on first use, as Brax does; on a machine of few
-  # cores the two compilations share them.
+  # cores the two compilations share them, and a run that never needs the
+  # evaluator waits at its end for the compilation to finish: a tiny
+  # low-level run on the 2-core CPU with a stop it never reached took 112 s
+  # against 77 s with False (session 45, empty cache).
   compile_eval_early: bool = True
 
   @property
