@@ -67,7 +67,10 @@ scene, the ball, π_L, the task's settings, the networks and the rest of
 ``ppo``: fresh resets, the observation clip, domain randomisation), only
 laid out per batch size as the other PPO rows; ``--tasks`` defaults to those
 two rows, and ``--scene``/``--ball`` are refused (edit the config or
-``--set``).
+``--set``). ``--plot PNG`` draws env steps/s and each program's memory
+against the batch size; ``--from-json FILE`` measures nothing: it prints a
+``--json`` results file as a Markdown table (for ``docs/performance.md``)
+and, with ``--plot``, draws it again.
 """
 
 from __future__ import annotations
@@ -326,26 +329,73 @@ def _run_ppo(prepared, n_envs, n_steps, repeats, substeps, ctrl_dt, label="", pr
 
 
 def plot(results: dict, out: str) -> None:
-  """env steps/s against the batch size, one line per row kind."""
+  """env steps/s against the batch size, one line per row kind, and beside
+  it each program's device memory (``program_bytes``); either panel only
+  where the rows have its figure."""
   import matplotlib  # pylint: disable=import-outside-toplevel
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
-  fig, ax = plt.subplots(figsize=(6.4, 4.2))
-  kinds = sorted({r["env"] for r in results["rows"]})
-  for k in kinds:
-    rows = sorted((r for r in results["rows"] if r["env"] == k), key=lambda r: r["envs"])
-    ax.plot([r["envs"] for r in rows], [r["env_steps_per_s"] for r in rows], "o-" if "humanoid" not in k else "s--",
-            label=k)
-  ax.set_xscale("log", base=2)
-  ax.set_yscale("log")
-  ax.set_xlabel("envs (batch size)")
-  ax.set_ylabel("env steps / s")
-  ax.set_title(f"{results['device']}, jax {results['jax']}")
-  ax.grid(True, which="both", alpha=0.3)
-  ax.legend(fontsize=8)
+  panels = [(key, scale, label) for key, scale, label in (
+      ("env_steps_per_s", 1.0, "env steps / s"),
+      ("program_bytes", 2.0 ** -20, "device memory of the timed program (MiB)"))
+            if any(r.get(key) for r in results["rows"])]  # --compile-only rows: memory alone
+  if not panels:
+    raise ValueError("the results hold neither env steps/s nor program memory to plot")
+  fig, axes = plt.subplots(1, len(panels), figsize=(4.6 + 5.4 * (len(panels) - 1) + 1.8, 4.2), squeeze=False)
+  for ax, (key, scale, label) in zip(axes[0], panels):
+    for k in sorted({r["env"] for r in results["rows"]}):
+      rows = sorted((r for r in results["rows"] if r["env"] == k and r.get(key)), key=lambda r: r["envs"])
+      if rows:
+        ax.plot([r["envs"] for r in rows], [r[key] * scale for r in rows], "o-" if "humanoid" not in k else "s--",
+                label=k)
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("envs (batch size)")
+    ax.set_ylabel(label)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+  fig.suptitle(f"{results['device']}, jax {results['jax']}" + (f", {results['config']}" if results.get("config") else ""))
   fig.tight_layout()
   fig.savefig(out, dpi=120)
   plt.close(fig)
+
+
+def markdown_table(results: dict) -> str:
+  """A results file's timed rows as a Markdown table (``--from-json``), in
+  the order they were measured."""
+  lines = ["| row | envs | env steps/s | physics steps/s | ratio | MiB | compile s |",
+           "|---|---:|---:|---:|---:|---:|---:|"]
+  for r in results["rows"]:
+    if "env_steps_per_s" not in r:  # --compile-only rows: memory and compile time
+      r = dict(r, env_steps_per_s=None, physics_steps_per_s=None)
+    ratio, mem = r.get("ratio_vs_humanoid"), r.get("program_bytes")
+    cells = [r["env"], f"{r['envs']}",
+             "" if r["env_steps_per_s"] is None else f"{r['env_steps_per_s']:,.0f}",
+             "" if r["physics_steps_per_s"] is None else f"{r['physics_steps_per_s']:,.0f}",
+             "" if ratio is None else f"{ratio:.2f}", "" if mem is None else f"{mem / 2**20:,.0f}",
+             f"{r['compile_s']:.1f}"]
+    lines.append("| " + " | ".join(cells) + " |")
+  return "\n".join(lines)
+
+
+def from_json(path: str, plot_to: str | None) -> dict:
+  """``--from-json FILE``: a results file printed as a Markdown table and,
+  with ``--plot``, drawn again; nothing is measured."""
+  try:
+    with open(path) as f:
+      results = json.load(f)
+    rows = results["rows"]
+    if not isinstance(rows, list) or any("env" not in r or "envs" not in r for r in rows):
+      raise KeyError("rows")
+  except (OSError, ValueError, KeyError, TypeError) as e:
+    raise ValueError(f"--from-json {path}: not a results file of this bench ({type(e).__name__}: {e})") from None
+  print(f"{results.get('device', '?')}, jax {results.get('jax', '?')}"
+        + (f", {results['config']}" if results.get("config") else ""))
+  print(markdown_table(results))
+  if plot_to:
+    plot(results, plot_to)
+    print(f"wrote {plot_to}")
+  return results
 
 
 def humanoid_env():
@@ -411,9 +461,16 @@ def main(argv=None) -> dict:
   p.add_argument("--compile-threads", type=int, default=1, metavar="N",
                  help="compile every row's program first, N side by side, then time them one after another "
                       "(a sweep of many sizes on a GPU host; compile s is then each one's time beside the others)")
+  p.add_argument("--from-json", default=None, metavar="FILE",
+                 help="measure nothing: print a results file (--json) as a Markdown table, and redraw it with --plot")
   p.add_argument("--compile-only", action="store_true",
                  help="env rows: compile and report the program's memory, run nothing (sizes beyond this machine)")
   args = p.parse_args(argv)
+  if args.from_json:
+    try:
+      return from_json(args.from_json, args.plot)
+    except ValueError as e:
+      p.error(str(e))
   try:
     sizes = [int(s) for s in args.envs.split(",") if s]
   except ValueError:

@@ -216,3 +216,38 @@ def test_sim2sim_cli_names_a_bad_scripted_option(extra, message, capsys):
   with pytest.raises(SystemExit):
     sim2sim.main(["--setup", "1"] + extra)
   assert message in capsys.readouterr().err
+
+
+def test_bench_from_json_prints_the_table_and_redraws_the_plot(tmp_path, capsys):
+  """``--from-json`` measures nothing: a results file the bench wrote (the
+  session-45 H200 sweep) comes back as a Markdown table, one line per row in
+  the order measured, and ``--plot`` draws it again with both panels
+  (speed, memory); a ``--compile-only`` file has memory alone; a file of
+  another kind is refused by name."""
+  import json
+  from PIL import Image
+  docs = training.DEFAULT_CONFIG.parent.parent / "docs"
+  src = docs / "img" / "perf_s45" / "h200_sweep_dodge_setup1_pendulum.json"
+  rows = json.loads(src.read_text())["rows"]
+  bench.main(["--from-json", str(src), "--plot", str(tmp_path / "sweep.png")])
+  lines = capsys.readouterr().out.splitlines()
+  table = [l for l in lines if l.startswith("| ") and not l.startswith("| row ")]
+  assert len(table) == len(rows) == 30
+  for line, r in zip(table, rows):
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[0] == r["env"] and int(cells[1]) == r["envs"]
+    assert float(cells[2].replace(",", "")) == pytest.approx(r["env_steps_per_s"], abs=0.5)
+    assert float(cells[5].replace(",", "")) == pytest.approx(r["program_bytes"] / 2**20, abs=0.5)
+    assert (cells[4] == "") == ("ratio_vs_humanoid" not in r)  # the anchor rows have no ratio
+  w, h = Image.open(tmp_path / "sweep.png").size
+  assert w > 2 * h  # two panels side by side
+
+  bench.main(["--from-json", str(docs / "bench_cpu_memory.json"), "--plot", str(tmp_path / "memory.png")])
+  table = [l for l in capsys.readouterr().out.splitlines() if l.startswith("| ") and not l.startswith("| row ")]
+  assert table and all(l.split("|")[3].strip() == "" for l in table)  # compiled only: no speed
+  w, h = Image.open(tmp_path / "memory.png").size
+  assert w < 2 * h  # the memory panel alone
+
+  with pytest.raises(SystemExit):
+    bench.main(["--from-json", str(docs / "model_reductions_s25.json")])
+  assert "--from-json " in (err := capsys.readouterr().err) and "model_reductions_s25.json: not a results file" in err
