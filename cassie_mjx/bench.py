@@ -341,7 +341,7 @@ def plot(results: dict, out: str) -> None:
             if any(r.get(key) for r in results["rows"])]  # --compile-only rows: memory alone
   if not panels:
     raise ValueError("the results hold neither env steps/s nor program memory to plot")
-  fig, axes = plt.subplots(1, len(panels), figsize=(4.6 + 5.4 * (len(panels) - 1) + 1.8, 4.2), squeeze=False)
+  fig, axes = plt.subplots(1, len(panels), figsize=(6.4 if len(panels) == 1 else 11.8, 4.2), squeeze=False)
   for ax, (key, scale, label) in zip(axes[0], panels):
     for k in sorted({r["env"] for r in results["rows"]}):
       rows = sorted((r for r in results["rows"] if r["env"] == k and r.get(key)), key=lambda r: r["envs"])
