@@ -354,7 +354,7 @@ def plot(results: dict, out: str) -> None:
     ax.set_ylabel(label)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-  fig.suptitle(f"{results['device']}, jax {results['jax']}" + (f", {results['config']}" if results.get("config") else ""))
+  fig.suptitle(_title(results))
   fig.tight_layout()
   fig.savefig(out, dpi=120)
   plt.close(fig)
@@ -362,20 +362,26 @@ def plot(results: dict, out: str) -> None:
 
 def markdown_table(results: dict) -> str:
   """A results file's timed rows as a Markdown table (``--from-json``), in
-  the order they were measured."""
+  the order they were measured; a ``--compile-only`` row leaves its speed
+  cells empty, an anchor row its ratio."""
+  def cell(value, spec):
+    return "" if value is None else format(value, spec)
+
   lines = ["| row | envs | env steps/s | physics steps/s | ratio | MiB | compile s |",
            "|---|---:|---:|---:|---:|---:|---:|"]
   for r in results["rows"]:
-    if "env_steps_per_s" not in r:  # --compile-only rows: memory and compile time
-      r = dict(r, env_steps_per_s=None, physics_steps_per_s=None)
-    ratio, mem = r.get("ratio_vs_humanoid"), r.get("program_bytes")
-    cells = [r["env"], f"{r['envs']}",
-             "" if r["env_steps_per_s"] is None else f"{r['env_steps_per_s']:,.0f}",
-             "" if r["physics_steps_per_s"] is None else f"{r['physics_steps_per_s']:,.0f}",
-             "" if ratio is None else f"{ratio:.2f}", "" if mem is None else f"{mem / 2**20:,.0f}",
-             f"{r['compile_s']:.1f}"]
+    mem = r.get("program_bytes")
+    cells = [r["env"], f"{r['envs']}", cell(r.get("env_steps_per_s"), ",.0f"),
+             cell(r.get("physics_steps_per_s"), ",.0f"), cell(r.get("ratio_vs_humanoid"), ".2f"),
+             cell(None if mem is None else mem / 2**20, ",.0f"), cell(r["compile_s"], ".1f")]
     lines.append("| " + " | ".join(cells) + " |")
   return "\n".join(lines)
+
+
+def _title(results: dict) -> str:
+  """What a results file was measured on: the device, jax and the config."""
+  return f"{results.get('device', '?')}, jax {results.get('jax', '?')}" + (
+      f", {results['config']}" if results.get("config") else "")
 
 
 def from_json(path: str, plot_to: str | None) -> dict:
@@ -389,8 +395,7 @@ def from_json(path: str, plot_to: str | None) -> dict:
       raise KeyError("rows")
   except (OSError, ValueError, KeyError, TypeError) as e:
     raise ValueError(f"--from-json {path}: not a results file of this bench ({type(e).__name__}: {e})") from None
-  print(f"{results.get('device', '?')}, jax {results.get('jax', '?')}"
-        + (f", {results['config']}" if results.get("config") else ""))
+  print(_title(results))
   print(markdown_table(results))
   if plot_to:
     plot(results, plot_to)
