@@ -80,6 +80,7 @@ import dataclasses
 import functools
 import itertools
 import json
+import pathlib
 import platform
 import sys
 import time
@@ -343,8 +344,8 @@ def plot(results: dict, out: str) -> None:
     raise ValueError("the results hold neither env steps/s nor program memory to plot")
   fig, axes = plt.subplots(1, len(panels), figsize=(6.4 if len(panels) == 1 else 11.8, 4.2), squeeze=False)
   for ax, (key, scale, label) in zip(axes[0], panels):
-    for k in sorted({r["env"] for r in results["rows"]}):
-      rows = sorted((r for r in results["rows"] if r["env"] == k and r.get(key)), key=lambda r: r["envs"])
+    for k in sorted({_label(r) for r in results["rows"]}):
+      rows = sorted((r for r in results["rows"] if _label(r) == k and r.get(key)), key=lambda r: r["envs"])
       if rows:
         ax.plot([r["envs"] for r in rows], [r[key] * scale for r in rows], "o-" if "humanoid" not in k else "s--",
                 label=k)
@@ -371,30 +372,67 @@ def markdown_table(results: dict) -> str:
            "|---|---:|---:|---:|---:|---:|---:|"]
   for r in results["rows"]:
     mem = r.get("program_bytes")
-    cells = [r["env"], f"{r['envs']}", cell(r.get("env_steps_per_s"), ",.0f"),
+    cells = [_label(r), f"{r['envs']}", cell(r.get("env_steps_per_s"), ",.0f"),
              cell(r.get("physics_steps_per_s"), ",.0f"), cell(r.get("ratio_vs_humanoid"), ".2f"),
              cell(None if mem is None else mem / 2**20, ",.0f"), cell(r["compile_s"], ".1f")]
     lines.append("| " + " | ".join(cells) + " |")
   return "\n".join(lines)
 
 
+def _label(row: dict) -> str:
+  """A row's name in a table or a plot's legend: its kind, and where files
+  were merged (:func:`merge_results`) and two of them have that kind, the
+  file it came from."""
+  return row.get("label", row["env"])
+
+
 def _title(results: dict) -> str:
-  """What a results file was measured on: the device, jax and the config."""
+  """What a results file was measured on: the device, jax and the config
+  (merged files: each value that differs, joined with ' + ')."""
   return f"{results.get('device', '?')}, jax {results.get('jax', '?')}" + (
       f", {results['config']}" if results.get("config") else "")
 
 
-def from_json(path: str, plot_to: str | None) -> dict:
-  """``--from-json FILE``: a results file printed as a Markdown table and,
-  with ``--plot``, drawn again; nothing is measured."""
-  try:
-    with open(path) as f:
-      results = json.load(f)
-    rows = results["rows"]
-    if not isinstance(rows, list) or any("env" not in r or "envs" not in r for r in rows):
-      raise KeyError("rows")
-  except (OSError, ValueError, KeyError, TypeError) as e:
-    raise ValueError(f"--from-json {path}: not a results file of this bench ({type(e).__name__}: {e})") from None
+def merge_results(files: list[tuple[str, dict]]) -> dict:
+  """Several results files as one (``--from-json A B ...``): their rows in
+  file order, for one table and one plot of, say, two configs' curves
+  beside the anchor that one of them ran. A row kind that more than one file
+  has is labelled with its file's name, so its lines stay apart. Nothing is
+  recomputed: a ratio stays the one measured in its own process, and rows
+  of a file run without the anchor keep none."""
+  if len(files) == 1:
+    return files[0][1]
+  def joined(key):
+    values = list(dict.fromkeys(str(r[key]) for _, r in files if r.get(key)))
+    return " + ".join(values) if values else None
+  owners: dict[str, set] = {}
+  for path, res in files:
+    for r in res["rows"]:
+      owners.setdefault(r["env"], set()).add(path)
+  rows = []
+  for path, res in files:
+    stem = pathlib.Path(path).stem
+    rows += [dict(r, label=f"{r['env']} ({stem})") if len(owners[r["env"]]) > 1 else dict(r) for r in res["rows"]]
+  return {"device": joined("device"), "jax": joined("jax"), "config": joined("config"),
+          "sources": [path for path, _ in files], "rows": rows}
+
+
+def from_json(paths, plot_to: str | None) -> dict:
+  """``--from-json FILE [FILE ...]``: results files printed as one Markdown
+  table (several: :func:`merge_results`) and, with ``--plot``, drawn again
+  as one figure; nothing is measured."""
+  files = []
+  for path in [paths] if isinstance(paths, str) else paths:
+    try:
+      with open(path) as f:
+        results = json.load(f)
+      rows = results["rows"]
+      if not isinstance(rows, list) or any("env" not in r or "envs" not in r for r in rows):
+        raise KeyError("rows")
+    except (OSError, ValueError, KeyError, TypeError) as e:
+      raise ValueError(f"--from-json {path}: not a results file of this bench ({type(e).__name__}: {e})") from None
+    files.append((path, results))
+  results = merge_results(files)
   print(_title(results))
   print(markdown_table(results))
   if plot_to:
@@ -466,8 +504,9 @@ def main(argv=None) -> dict:
   p.add_argument("--compile-threads", type=int, default=1, metavar="N",
                  help="compile every row's program first, N side by side, then time them one after another "
                       "(a sweep of many sizes on a GPU host; compile s is then each one's time beside the others)")
-  p.add_argument("--from-json", default=None, metavar="FILE",
-                 help="measure nothing: print a results file (--json) as a Markdown table, and redraw it with --plot")
+  p.add_argument("--from-json", nargs="+", default=None, metavar="FILE",
+                 help="measure nothing: print results files (--json) as one Markdown table, and redraw them as "
+                      "one figure with --plot (a row kind two files share is labelled with its file's name)")
   p.add_argument("--compile-only", action="store_true",
                  help="env rows: compile and report the program's memory, run nothing (sizes beyond this machine)")
   args = p.parse_args(argv)

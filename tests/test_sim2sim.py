@@ -222,8 +222,9 @@ def test_bench_from_json_prints_the_table_and_redraws_the_plot(tmp_path, capsys)
   """``--from-json`` measures nothing: a results file the bench wrote (the
   session-45 H200 sweep) comes back as a Markdown table, one line per row in
   the order measured, and ``--plot`` draws it again with both panels
-  (speed, memory); a ``--compile-only`` file has memory alone; a file of
-  another kind is refused by name."""
+  (speed, memory); a ``--compile-only`` file has memory alone; several
+  files make one table and one figure; a file of another kind is refused
+  by name."""
   import json
   from PIL import Image
   docs = training.DEFAULT_CONFIG.parent.parent / "docs"
@@ -247,6 +248,24 @@ def test_bench_from_json_prints_the_table_and_redraws_the_plot(tmp_path, capsys)
   assert table and all(l.split("|")[3].strip() == "" for l in table)  # compiled only: no speed
   w, h = Image.open(tmp_path / "memory.png").size
   assert w < 2 * h  # the memory panel alone
+
+  # Several files, one table and one figure: π_L's curve (run without the
+  # anchor) after π_H's; a kind both files have is labelled with its file.
+  low = docs / "img" / "perf_s46" / "h200_sweep_low_level_pendulum.json"
+  low_rows = json.loads(low.read_text())["rows"]
+  bench.main(["--from-json", str(src), str(low), "--plot", str(tmp_path / "both.png")])
+  lines = capsys.readouterr().out.splitlines()
+  assert lines[0].endswith("configs/dodge_setup1_pendulum.yaml + configs/low_level_pendulum.yaml")
+  table = [l for l in lines if l.startswith("| ") and not l.startswith("| row ")]
+  assert [l.split("|")[1].strip() for l in table] == [r["env"] for r in rows + low_rows]
+  assert all(l.split("|")[5].strip() == "" for l in table[len(rows):])  # no anchor in π_L's run: no ratio
+  assert Image.open(tmp_path / "both.png").size == (w2 := Image.open(tmp_path / "sweep.png").size) and w2[0] > 0
+  twin = tmp_path / "again.json"
+  twin.write_text(src.read_text())
+  merged = bench.merge_results([(str(src), json.loads(src.read_text())), (str(twin), json.loads(twin.read_text()))])
+  labels = {r["label"] for r in merged["rows"]}
+  assert len(merged["rows"]) == 60 and len(labels) == 10 and "ppo_dodge (again)" in labels
+  assert merged["device"] == "gpu:NVIDIA H200"  # one device: named once
 
   with pytest.raises(SystemExit):
     bench.main(["--from-json", str(docs / "model_reductions_s25.json")])
