@@ -22,6 +22,7 @@ sensor noise are task-level (they live in the env's ``step``).
 from __future__ import annotations
 
 import dataclasses
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -99,6 +100,10 @@ def make_randomization_fn(cfg: DomainRandomization, mj_model: mujoco.MjModel):
   return randomize
 
 
+# Held by each vmap_models run while ``env.sys`` is swapped (see there).
+_SWAP_LOCK = threading.RLock()
+
+
 def vmap_models(env, one, cfg: DomainRandomization | None, model_keys: jax.Array):
   """``jit(vmap(one))`` over episodes, each on its own randomised model.
 
@@ -110,6 +115,14 @@ def vmap_models(env, one, cfg: DomainRandomization | None, model_keys: jax.Array
   disabled, every episode runs on ``env.sys``. The evaluations use this, so
   that a policy can be scored on the models it was trained on. Returns
   ``run(*args)``, which leaves ``env.sys`` as it found it.
+
+  ``one`` closes over ``env``, so the swap cannot go to a copy as the
+  training wrappers' does (:func:`cassie_mjx.envs.base.wrap_for_training`).
+  Instead every ``run`` holds one module lock from the swap to the
+  restore: two runs in two threads (over one env or two) take turns rather
+  than trace with each other's model, or restore the other's tracer as the
+  env's own. Only tracing ``env`` itself in another thread during a
+  ``run`` is left unguarded.
   """
   fn = make_randomization_fn(cfg, env.mj_model) if cfg is not None else None
   if fn is None:
@@ -121,10 +134,11 @@ def vmap_models(env, one, cfg: DomainRandomization | None, model_keys: jax.Array
     return one(*args)
 
   def run(*args):
-    original = env.sys
-    try:
-      return jax.jit(jax.vmap(on_model, in_axes=(in_axes,) + (0,) * len(args)))(sys_v, *args)
-    finally:
-      env.sys = original
+    with _SWAP_LOCK:
+      original = env.sys
+      try:
+        return jax.jit(jax.vmap(on_model, in_axes=(in_axes,) + (0,) * len(args)))(sys_v, *args)
+      finally:
+        env.sys = original
 
   return run

@@ -51,6 +51,32 @@ def test_vmap_models_runs_each_episode_on_its_keys_model(env):
     np.testing.assert_array_equal(randomize.vmap_models(env, one, cfg, keys)(jnp.zeros(4)), nominal)
 
 
+def test_vmap_models_runs_in_two_threads_take_turns(env):
+  """Two evaluations in two threads at once (say, two setups scored side
+  by side): each ``run`` swaps ``env.sys`` for its trace, so without a
+  lock one trace read the other's model (a tracer of another trace) and a
+  run could restore the other's tracer as the env's own. ``one`` reads
+  ``env.sys`` twice with a pause between, so that the two traces overlap."""
+  import concurrent.futures
+  import time
+
+  original = env.sys
+
+  def one(x):
+    first = env.sys.body_mass[1]
+    time.sleep(0.2)  # at trace time: the other thread's run starts meanwhile
+    return env.sys.body_mass[1] - first + 0.0 * x
+
+  def score(seed):
+    keys = jax.random.split(jax.random.PRNGKey(seed), 2)
+    return np.asarray(randomize.vmap_models(env, one, randomize.DomainRandomization(), keys)(jnp.zeros(2)))
+
+  with concurrent.futures.ThreadPoolExecutor(2) as pool:
+    out = [f.result() for f in [pool.submit(score, s) for s in (5, 6)]]
+  np.testing.assert_array_equal(np.concatenate(out), 0.0)  # each trace saw one model throughout
+  assert env.sys is original
+
+
 N = 16  # also the batch of the env-step fuzz below
 
 
