@@ -68,9 +68,10 @@ scene, the ball, π_L, the task's settings, the networks and the rest of
 laid out per batch size as the other PPO rows; ``--tasks`` defaults to those
 two rows, and ``--scene``/``--ball`` are refused (edit the config or
 ``--set``). ``--plot PNG`` draws env steps/s and each program's memory
-against the batch size; ``--from-json FILE`` measures nothing: it prints a
-``--json`` results file as a Markdown table (for ``docs/performance.md``)
-and, with ``--plot``, draws it again.
+against the batch size; ``--from-json FILE [FILE ...]`` measures nothing:
+it prints ``--json`` results files as one Markdown table (for
+``docs/performance.md``) and, with ``--plot``, draws them again as one
+figure.
 """
 
 from __future__ import annotations
@@ -387,8 +388,7 @@ def _label(row: dict) -> str:
 
 
 def _title(results: dict) -> str:
-  """What a results file was measured on: the device, jax and the config
-  (merged files: each value that differs, joined with ' + ')."""
+  """What a results file was measured on: the device, jax and the config."""
   return f"{results.get('device', '?')}, jax {results.get('jax', '?')}" + (
       f", {results['config']}" if results.get("config") else "")
 
@@ -399,30 +399,30 @@ def merge_results(files: list[tuple[str, dict]]) -> dict:
   beside the anchor that one of them ran. A row kind that more than one file
   has is labelled with its file's name, so its lines stay apart. Nothing is
   recomputed: a ratio stays the one measured in its own process, and rows
-  of a file run without the anchor keep none."""
+  of a file run without the anchor keep none. The device, jax and config
+  of the whole are each file's distinct values joined with ' + '."""
   if len(files) == 1:
     return files[0][1]
   def joined(key):
     values = list(dict.fromkeys(str(r[key]) for _, r in files if r.get(key)))
     return " + ".join(values) if values else None
-  owners: dict[str, set] = {}
-  for path, res in files:
+  owners: dict[str, set] = {}  # row kind -> the files (by position) that have it
+  for i, (_, res) in enumerate(files):
     for r in res["rows"]:
-      owners.setdefault(r["env"], set()).add(path)
+      owners.setdefault(r["env"], set()).add(i)
   rows = []
   for path, res in files:
     stem = pathlib.Path(path).stem
     rows += [dict(r, label=f"{r['env']} ({stem})") if len(owners[r["env"]]) > 1 else dict(r) for r in res["rows"]]
-  return {"device": joined("device"), "jax": joined("jax"), "config": joined("config"),
-          "sources": [path for path, _ in files], "rows": rows}
+  return {"device": joined("device"), "jax": joined("jax"), "config": joined("config"), "rows": rows}
 
 
-def from_json(paths, plot_to: str | None) -> dict:
+def from_json(paths: list[str], plot_to: str | None) -> dict:
   """``--from-json FILE [FILE ...]``: results files printed as one Markdown
   table (several: :func:`merge_results`) and, with ``--plot``, drawn again
   as one figure; nothing is measured."""
   files = []
-  for path in [paths] if isinstance(paths, str) else paths:
+  for path in paths:
     try:
       with open(path) as f:
         results = json.load(f)

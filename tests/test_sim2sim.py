@@ -259,7 +259,8 @@ def test_bench_from_json_prints_the_table_and_redraws_the_plot(tmp_path, capsys)
   table = [l for l in lines if l.startswith("| ") and not l.startswith("| row ")]
   assert [l.split("|")[1].strip() for l in table] == [r["env"] for r in rows + low_rows]
   assert all(l.split("|")[5].strip() == "" for l in table[len(rows):])  # no anchor in π_L's run: no ratio
-  assert Image.open(tmp_path / "both.png").size == (w2 := Image.open(tmp_path / "sweep.png").size) and w2[0] > 0
+  w, h = Image.open(tmp_path / "both.png").size
+  assert w > 2 * h  # one figure, both panels
   twin = tmp_path / "again.json"
   twin.write_text(src.read_text())
   merged = bench.merge_results([(str(src), json.loads(src.read_text())), (str(twin), json.loads(twin.read_text()))])
