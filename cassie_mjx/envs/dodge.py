@@ -52,6 +52,8 @@ from cassie_mjx.envs import base, low_level, pd_stand
 DEFAULT_LOW_LEVEL = policy_io.ASSETS / "low_level"
 HIST = 10
 HIST_EVERY = 3
+# The action a delayed episode applies at its first step: no hop, no velocity.
+IDLE_ACTION = np.array([-1.0, 0.0, 0.0, 0.0], np.float32)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,6 +135,10 @@ class DodgeConfig:
   # a clone of it hops several control steps early or late (session 34,
   # docs/high_level.md).
   ball_path_obs: bool = False
+  # Randomisation of π_H's own loop (0 = off), beside π_L's model ranges,
+  # sensor noise and pushes (low_level.randomization, obs_noise, push_*).
+  ball_obs_noise: float = 0.0  # std of Gaussian noise on the observed ball position (m) and velocity (m/s)
+  action_delay: float = 0.0  # share of episodes whose π_H actions act one control step late
 
   def __post_init__(self):
     object.__setattr__(self, "low_level_policy", policy_io.portable_name(self.low_level_policy))
@@ -161,6 +167,10 @@ class DodgeConfig:
     if self.hop_timing < 0 or not self.hop_timing_width > 0:
       raise ValueError(f"need hop_timing >= 0 and hop_timing_width > 0 (s), got "
                        f"{self.hop_timing}, {self.hop_timing_width}")
+    if self.ball_obs_noise < 0:
+      raise ValueError(f"ball_obs_noise must be >= 0 (m, m/s), got {self.ball_obs_noise}")
+    if not 0 <= self.action_delay <= 1:
+      raise ValueError(f"action_delay must be a share of episodes in [0, 1], got {self.action_delay}")
     if not self.a_dist_scale > self.a_dist_min > 0:
       raise ValueError(f"need a_dist_scale > a_dist_min > 0, got a_dist_scale={self.a_dist_scale}, "
                        f"a_dist_min={self.a_dist_min}")
@@ -353,19 +363,36 @@ class Dodge(base.CassieEnv):
     use this; ``reset`` draws the three from ``ball_setup``)."""
     lay = self.layout
     rng, k_ll = jax.random.split(rng)
+    k_delay, k_noise = jax.random.split(jax.random.fold_in(rng, 1))
     r0, speed, angle = (jnp.asarray(x, jnp.float32) for x in (r0, speed, angle))
     ll_state = self.ll.reset_standing(k_ll, place_ball=lambda q: pd_stand.ball_start(lay, q[0:2], r0, speed, angle))
     data = ll_state.pipeline_state
     ll_obs = ll_state.obs  # the ball is not part of π_L's observation
-    rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
+    rel, vel = self.observed_ball(data, k_noise)
     info = {"rng": rng, "ll": ll_state.info, "ll_obs": ll_obs, "t": jnp.zeros((), jnp.int32),
             "h_ref": jnp.zeros(HIST), "h_ball": jnp.tile(rel, HIST), "h_dist": jnp.zeros(HIST),
+            "delayed": jax.random.bernoulli(k_delay, self.config.action_delay).astype(jnp.float32),
+            "prev_action": jnp.asarray(IDLE_ACTION),
             "crossed": jnp.zeros(()), "passed": jnp.zeros(()), "ball_dir": -jnp.array(
                 [jnp.cos(angle), jnp.sin(angle), 0.0]), "r0": r0, "speed": speed}
     metrics = {k: jnp.zeros(()) for k in ("dodged", "collision", "fall", "jumps", "a_dist_first", "vy_abs",
                                           "diverged", "reward/agreement", "reward/dodge", "reward/collision",
                                           "reward/hop_timing")}
-    return base.State(data, self._obs(data, info), jnp.zeros(()), jnp.zeros(()), metrics, info)
+    return base.State(data, self._obs(info, rel, vel), jnp.zeros(()), jnp.zeros(()), metrics, info)
+
+  def observed_ball(self, data, noise_key):
+    """The ball's position relative to the pelvis and its velocity as π_H
+    sees them: with ``ball_obs_noise`` > 0, each plus Gaussian noise of
+    that std (drawn with ``noise_key``)."""
+    lay = self.layout
+    rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
+    vel = robot.ball_vel(lay, data)
+    sd = self.config.ball_obs_noise
+    if sd > 0:
+      k_p, k_v = jax.random.split(noise_key)
+      rel = rel + sd * jax.random.normal(k_p, rel.shape)
+      vel = vel + sd * jax.random.normal(k_v, vel.shape)
+    return rel, vel
 
   def decode_action(self, action):
     cfg = self.config
@@ -389,12 +416,14 @@ class Dodge(base.CassieEnv):
     targets, push). Split out, like the low level's, so that C MuJoCo can
     run the physics in between (:mod:`cassie_mjx.sim2sim`)."""
     info = state.info
-    a_ref, v, a_dist = self.decode_action(action)
+    # An episode drawn as delayed (action_delay) applies the previous step's action.
+    applied = jnp.where(info["delayed"] > 0, info["prev_action"], action)
+    a_ref, v, a_dist = self.decode_action(applied)
     with jax.named_scope("low_level_policy"):  # a part of cassie_mjx.profiling's summary
       ll_action = self.pi_low(info["ll_obs"])
     ll_in = base.State(state.pipeline_state, info["ll_obs"], jnp.zeros(()), jnp.zeros(()),
                        {}, info["ll"])
-    return {"a_ref": a_ref, "v": v, "a_dist": a_dist, "ll_in": ll_in,
+    return {"a_ref": a_ref, "v": v, "a_dist": a_dist, "ll_in": ll_in, "action": action,
             "ll": self.ll.plan_step(ll_in, ll_action, a_ref >= 0.0, v)}
 
   def complete_step(self, state: base.State, plan: dict, data, hit) -> base.State:
@@ -427,8 +456,10 @@ class Dodge(base.CassieEnv):
     def push(h, x):
       return jnp.where(roll, jnp.concatenate([jnp.atleast_1d(x), h[:-jnp.size(x)]]), h)
 
-    info = dict(info, ll=ll_out.info, ll_obs=ll_out.obs, t=t,
-                h_ref=push(info["h_ref"], a_ref), h_ball=push(info["h_ball"], rel),
+    rng, k_noise = jax.random.split(info["rng"]) if cfg.ball_obs_noise > 0 else (info["rng"], None)
+    seen_rel, seen_vel = self.observed_ball(data, k_noise)
+    info = dict(info, rng=rng, ll=ll_out.info, ll_obs=ll_out.obs, t=t, prev_action=plan["action"],
+                h_ref=push(info["h_ref"], a_ref), h_ball=push(info["h_ball"], seen_rel),
                 h_dist=push(info["h_dist"], a_dist / cfg.a_dist_scale),
                 crossed=jnp.maximum(info["crossed"], first_cross.astype(jnp.float32)),
                 passed=jnp.where(info["passed"] > 0, info["passed"] + 1.0, newly_passed.astype(jnp.float32)))
@@ -443,19 +474,18 @@ class Dodge(base.CassieEnv):
     }
     over = (cfg.end_after_pass > 0) & ((info["passed"] - 1.0) * self.dt >= cfg.end_after_pass)
     done = (hit | fall | over).astype(jnp.float32)
-    return self.finish_step(state, data, self._obs(data, info), reward, done, metrics, info)
+    return self.finish_step(state, data, self._obs(info, seen_rel, seen_vel), reward, done, metrics, info)
 
   def obs_layout(self) -> dict[str, tuple[int, int]]:
     sizes = [("ball_rel", 3), ("ball_vel", 3), ("robot", 41), ("ll_mode", 2), ("h_ref", HIST),
              ("h_ball", 3 * HIST), ("h_dist", HIST)] + ([("ball_path", 3)] if self.config.ball_path_obs else [])
     return base.slices(sizes)
 
-  def _obs(self, data, info):
-    lay = self.layout
+  def _obs(self, info, rel, vel):
+    """π_H's observation from the observed ball (``rel``, ``vel``:
+    :meth:`observed_ball`) and ``info``."""
     ll = info["ll"]
-    rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
     sensors = info["ll_obs"][:41]
     mode = jnp.stack([ll["mode"].astype(jnp.float32), ll["phase"].astype(jnp.float32) / self.ll.n_jump])
-    vel = robot.ball_vel(lay, data)
     extra = [ball_path_features(rel[:2], vel[:2])] if self.config.ball_path_obs else []
     return jnp.concatenate([rel, vel, sensors, mode, info["h_ref"], info["h_ball"], info["h_dist"], *extra])
