@@ -68,10 +68,11 @@ def setup_config(setup: int, overrides=()) -> dodge.DodgeConfig:
   return env_cfg
 
 
-# The DodgeConfig fields a π_H depends on beyond the ball: the π_L under it
-# and its observation. A policy folder's task.yaml (train.py and distill
-# write one) records them.
-TRAINED_WITH = ("low_level_policy", "ball_path_obs")
+# The DodgeConfig fields a π_H depends on beyond the ball: the π_L under it,
+# its observation, and the randomisation of its own loop that a randomised
+# evaluation applies (ball_obs_noise, action_delay). A policy folder's
+# task.yaml (train.py and distill write one) records them.
+TRAINED_WITH = ("low_level_policy", "ball_path_obs", "ball_obs_noise", "action_delay")
 
 
 def trained_with_overrides(policy_dir) -> list[str]:
@@ -325,6 +326,8 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   # The report's protocol whatever the run trained with: its 0/1 reward (the
   # mean return compares with its 1000) and episodes that run to their length.
   cfg = report_protocol(cfg)
+  if not randomization:  # the nominal model: π_H's own noise and delay off too
+    cfg = dataclasses.replace(cfg, ball_obs_noise=0.0, action_delay=0.0)
   env = dodge.Dodge(cfg)
   obs_size = env.observation_size
   learned = policy_io.load_frozen(policy_dir, observation_size=obs_size)

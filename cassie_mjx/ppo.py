@@ -44,6 +44,7 @@ import json
 import math
 import os
 import pathlib
+import sys
 import time
 from typing import Any, Callable
 
@@ -121,6 +122,9 @@ class PPO:
     self._k_rand, self._k_reset, self._k_eval, self._k_loop = jax.random.split(k_local, 4)
 
     self.env = self._wrap(self.local_envs, self._k_rand)
+    # Episode metrics that flag an event (at most 1 an episode): an epoch
+    # whose mean of one exceeds 1 says so, with its largest episode sum.
+    self._rate_keys = tuple(getattr(env, "rate_metrics", ()))
     normalize = running_statistics.normalize if p.normalize_observations else (lambda x, _: x)
     self.network = network_factory(env.observation_size, env.action_size,
                                    preprocess_observations_fn=normalize)
@@ -313,13 +317,15 @@ class PPO:
     ends = extras["episode_metrics"]
     length = jnp.maximum(ends["length"], 1.0)
     sums = {k: jnp.sum(done * (v / length if k.endswith("_per_step") else v)) for k, v in ends.items()}
-    return (opt, net, norm, key, env_state), (losses, sums, jnp.sum(done))
+    peaks = {k: jnp.max(done * ends[k]) for k in self._rate_keys if k in ends}
+    return (opt, net, norm, key, env_state), (losses, sums, jnp.sum(done), peaks)
 
   def _epoch_fn(self, state: LoopState, update_normalizer: jax.Array):
     carry = (state.optimizer_state, state.params, state.normalizer_params, state.key, state.env_state)
-    carry, (losses, sums, ended) = jax.lax.scan(functools.partial(self._update, update_normalizer), carry,
-                                                None, length=self.updates_per_epoch)
+    carry, (losses, sums, ended, peaks) = jax.lax.scan(functools.partial(self._update, update_normalizer),
+                                                       carry, None, length=self.updates_per_epoch)
     out = {"losses": jax.lax.pmean(jax.tree.map(jnp.mean, losses), AXIS),
+           "peaks": jax.tree.map(lambda x: jax.lax.pmax(jnp.max(x), AXIS), peaks),
            "episode_sums": jax.tree.map(lambda x: jax.lax.psum(jnp.sum(x), AXIS), sums),
            "episodes": jax.lax.psum(jnp.sum(ended), AXIS)}
     return LoopState(*carry), out
@@ -349,6 +355,11 @@ class PPO:
     metrics["episode/count"] = n
     if n > 0:
       metrics.update({f"episode/{k}": float(v) / n for k, v in out["episode_sums"].items()})
+    over = {k: float(v) for k, v in out["peaks"].items() if float(v) > 1.0 + 1e-6}
+    if over:
+      print("warning: an episode counted an event more than once: "
+            + ", ".join(f"{k} up to {v:g} in one episode (episode/{k} = {metrics.get(f'episode/{k}', 0):.3f})"
+                        for k, v in over.items()), file=sys.stderr)
     return state, metrics
 
   def _update_normalizer_flags(self):

@@ -444,3 +444,63 @@ def test_a_copy_swaps_sys_without_touching_the_original(env):
   c.sys = swapped
   assert c.sys is swapped and c.ll.sys is swapped
   assert env.sys is not swapped and env.ll.sys is not swapped
+
+
+def test_action_delay_applies_the_previous_steps_action(env, fns):
+  """An episode drawn as delayed (action_delay 1) hops one control step
+  after π_H asks; an undelayed one (0) at once; the first step of a delayed
+  episode applies the idle action (no hop)."""
+  reset, step = fns
+  delayed_env = dodge.Dodge(dataclasses.replace(env.config, action_delay=1.0))
+  d_reset, d_step = jax.jit(delayed_env.reset), jax.jit(delayed_env.step)
+  key = jax.random.PRNGKey(4)
+  hop, stand = jnp.array([1.0, 0.0, 0.0, -1.0]), jnp.array([-1.0, 0.0, 0.0, -1.0])
+  now, late = reset(key), d_reset(key)
+  assert float(now.info["delayed"]) == 0.0 and float(late.info["delayed"]) == 1.0
+  now1, late1 = step(now, hop), d_step(late, hop)
+  assert float(now1.metrics["jumps"]) == 1.0 and float(late1.metrics["jumps"]) == 0.0
+  np.testing.assert_array_equal(np.asarray(late1.info["prev_action"]), np.asarray(hop))
+  late2 = d_step(late1, stand)  # the hop asked for at the first step starts now
+  assert float(late2.metrics["jumps"]) == 1.0
+  with pytest.raises(ValueError, match="action_delay must be a share of episodes"):
+    dataclasses.replace(env.config, action_delay=1.5)
+
+
+def test_ball_obs_noise_perturbs_only_the_observed_ball(env, fns):
+  """ball_obs_noise: the observed ball position and velocity (and their
+  history) carry noise of about that std; the physics, the distance that
+  the reward and the termination read, and the rest of the observation do not."""
+  reset, step = fns
+  noisy = dodge.Dodge(dataclasses.replace(env.config, ball_obs_noise=0.05))
+  n_reset, n_step = jax.jit(noisy.reset), jax.jit(noisy.step)
+  key, a = jax.random.PRNGKey(5), jnp.array([-1.0, 0.0, 0.0, -1.0])
+  s, t = step(reset(key), a), n_step(n_reset(key), a)
+  np.testing.assert_array_equal(np.asarray(s.pipeline_state.qpos), np.asarray(t.pipeline_state.qpos))
+  assert float(s.reward) == float(t.reward)
+  lay = env.obs_layout()
+  diff = np.asarray(t.obs - s.obs)
+  ball = np.concatenate([diff[slice(*lay["ball_rel"])], diff[slice(*lay["ball_vel"])]])
+  assert 0.0 < np.abs(ball).max() < 0.05 * 5  # noise within 5 sigma
+  np.testing.assert_array_equal(diff[slice(*lay["robot"])], 0.0)
+  t2 = n_step(t, a)  # a new draw every step
+  assert not np.array_equal(np.asarray(t2.obs[:3] - t.obs[:3]),
+                            np.asarray(step(s, a).obs[:3] - s.obs[:3]))
+  with pytest.raises(ValueError, match="ball_obs_noise must be >= 0"):
+    dataclasses.replace(env.config, ball_obs_noise=-0.1)
+
+
+def test_scratch_configs_train_from_random_initialisation(pi_low):
+  """The from-scratch recipe: every setup config has π_H's own randomisation
+  on, π_L's domain randomisation on, fresh resets, no clone; the curriculum
+  runs setups 1 -> 2 -> 3 without a clone stage."""
+  from cassie_mjx import curriculum, training
+  import pathlib
+  root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
+  name, stages = curriculum.resolve(config.load_yaml(root / "dodge_curriculum.yaml"), root)
+  assert [eval_dodge.setup_of(training.resolve(s["config"])[1]) for s in stages] == [1, 2, 3]
+  for st in stages:
+    assert "clone" not in st
+    cfg, env_cfg = training.resolve(st["config"])
+    assert env_cfg.ball_obs_noise > 0 and 0 < env_cfg.action_delay < 1
+    assert env_cfg.low_level.randomization.enabled and cfg.ppo.fresh_resets and cfg.ppo.run_evals
+    assert cfg.stop.metric == "dodged" and cfg.stop.confirms

@@ -305,6 +305,9 @@ def total_reward(terms: dict, cfg: "DodgeConfig"):
 class Dodge(base.CassieEnv):
   """See the module docstring."""
 
+  # Per-episode metrics that flag an event: at most 1 in an episode.
+  rate_metrics = ("dodged", "collision", "fall", "diverged")
+
   def __init__(self, config: DodgeConfig | None = None):
     config = DodgeConfig() if config is None else config
     self.ll = low_level.LowLevel(config.low_level)
