@@ -3,7 +3,7 @@
 # the run directory into $OUT so it survives the machine (also after each
 # checkpoint while it trains, so a command cut off early still returns one).
 #
-#   bash scripts/device_train.sh CONFIG SECONDS [SEED_TGZ] [-- extra train.py args]
+#   bash gpu_runs/device_train.sh CONFIG SECONDS [SEED_TGZ] [-- extra train.py args]
 #
 # CONFIG     e.g. configs/low_level.yaml
 # SECONDS    wall-clock budget for train.py (--time-budget: it stops after the
@@ -19,7 +19,7 @@
 #            run starts from its parameters (train.py --init-from), fresh
 #            optimiser; ignored when SEED_TGZ resumes a run
 #
-# Wheels and environment: scripts/device_env.sh.
+# Wheels and environment: gpu_runs/device_env.sh.
 #
 # Compilation cache: if .jax_cache_gpu/cache.tgz exists (carry it with the
 # wheels), the JAX persistent cache starts from it, so a command on the same

@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Run several measurement jobs in one device command, within one deadline.
 #
-#   bash scripts/device_jobs.sh SECONDS [SEED_TGZ] -- 'NAME:COMMAND' ...
+#   bash gpu_runs/device_jobs.sh SECONDS [SEED_TGZ] -- 'NAME:COMMAND' ...
 #
 # Each job runs in the repository root in the environment of
-# scripts/device_env.sh (wheels, $OUT, JAX cache); its output goes to
+# gpu_runs/device_env.sh (wheels, $OUT, JAX cache); its output goes to
 # $OUT/NAME.log. A job starts only if at least 30 s of the deadline are left
 # and is killed when the deadline passes, so the command always returns what
 # finished. A NAME that starts with '&' runs in the background beside the

@@ -5,11 +5,11 @@
 # what it wrote. The device tool kills what a command leaves running unless
 # it started a new process session, so each job here runs under setsid.
 #
-#   bash scripts/device_bg.sh start NAME 'COMMAND'     # returns at once
-#   bash scripts/device_bg.sh wait SECONDS NAME...     # until they end or SECONDS pass
+#   bash gpu_runs/device_bg.sh start NAME 'COMMAND'     # returns at once
+#   bash gpu_runs/device_bg.sh wait SECONDS NAME...     # until they end or SECONDS pass
 #
 # A job runs in the repository root in the environment of
-# scripts/device_env.sh, with its own OUT=/tmp/bg/NAME (a command's $OUT is
+# gpu_runs/device_env.sh, with its own OUT=/tmp/bg/NAME (a command's $OUT is
 # emptied before the next command); its output goes to /tmp/bg/NAME.log and
 # its exit status to /tmp/bg/NAME.rc once it ends. `wait` prints each job's
 # state and the tail of its log, and copies the logs into $OUT. What a job
@@ -25,7 +25,7 @@ case "$ACTION" in
     NAME=$1; CMD=$2
     [ -e "$BG/$NAME.log" ] && { echo "device_bg.sh: job $NAME exists already ($BG/$NAME.log)"; exit 2; }
     mkdir -p "$BG/$NAME"
-    . scripts/device_env.sh || exit 1  # here, not in the job: the wheels are installed before it starts
+    . gpu_runs/device_env.sh || exit 1  # here, not in the job: the wheels are installed before it starts
     OUT=$BG/$NAME setsid bash -c 'bash -c "$1"; echo $? > "$2"' _ "$CMD" "$BG/$NAME.rc" \
       > "$BG/$NAME.log" 2>&1 < /dev/null &
     echo "started $NAME (pid $!): $BG/$NAME.log"

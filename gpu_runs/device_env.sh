@@ -4,7 +4,7 @@
 # importing from it), and put on PYTHONPATH with the repository.
 # The install holds a lock: jobs started side by side (device_jobs.sh's
 # '&' jobs, device_bg.sh) would otherwise race pip into the same folder
-# and fail (seen in session 39: "File exists: /tmp/site/blinker").
+# and fail ("File exists: /tmp/site/blinker").
 if [ -d .whl ]; then
   mkdir -p /tmp/site
   ( flock 9
