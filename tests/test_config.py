@@ -207,3 +207,17 @@ def test_every_shipped_config_resolves_and_the_pendulum_setups_keep_their_balls(
         pend = training.resolve(config.load_yaml(root / f"dodge_setup{setup}_pendulum.yaml"))[1]
         assert dataclasses.replace(env_cfg, low_level_policy=pend.low_level_policy, low_level=pend.low_level) == pend
         assert env_cfg.low_level.jump.crouch_time < pend.low_level.jump.crouch_time, path.name
+
+
+def test_registry_load_builds_a_task_from_its_default_or_given_config():
+  from cassie_mjx import envs  # pylint: disable=import-outside-toplevel
+  assert envs.default_config("pd_stand") == pd_stand.PDStandConfig()
+  env = envs.load("pd_stand", overrides={"target_height": 0.9, "action_scale": 0.2})
+  assert isinstance(env, pd_stand.PDStand)
+  assert (env.config.target_height, env.config.action_scale) == (0.9, 0.2)
+  with pytest.raises(ValueError, match="PDStandConfig has no field 'target_heigth'"):
+    envs.load("pd_stand", overrides={"target_heigth": 0.9})
+  with pytest.raises(TypeError, match="task 'dodge' takes a DodgeConfig, got PDStandConfig"):
+    envs.load("dodge", config=pd_stand.PDStandConfig())
+  with pytest.raises(ValueError, match="unknown task 'jump'"):
+    envs.load("jump")
