@@ -7,7 +7,9 @@ trains with Brax PPO and the foreign PyTorch policies it imports
 * ``kind: mlp``  -- observation normaliser, Dense layers ``hidden_0..hidden_k``
   (the last one is the output layer; Brax's layout), activation between them.
   ``output``: ``tanh_normal`` (Brax PPO: the first half of the outputs is the
-  mean, the action is ``tanh(mean)``), ``linear`` or ``tanh``.
+  mean, the action is ``tanh(mean)``), ``linear`` or ``tanh``; a ``linear``
+  or ``tanh`` action is multiplied by ``output_scale`` (default 1, e.g.
+  ``tanh(x) * 1.7``).
 * ``kind: lstm`` -- normaliser, stacked LSTM layers with PyTorch's gate
   equations and parameter layout, a ``means`` Dense output layer.
 
@@ -82,6 +84,7 @@ class PolicySpec:
   activation: str = "swish"
   output: str = "tanh_normal"  # tanh_normal | linear | tanh
   obs_clip: float = 0.0  # > 0: normalised observations clipped to [-obs_clip, obs_clip]
+  output_scale: float = 1.0  # linear/tanh outputs: the action is the output times this
 
   def __post_init__(self):
     if self.kind not in ("mlp", "lstm"):
@@ -90,6 +93,10 @@ class PolicySpec:
       raise ValueError(f"policy activation {self.activation!r} unknown; choose from {sorted(ACTIVATIONS)}")
     if self.output not in ("tanh_normal", "linear", "tanh"):
       raise ValueError(f"policy output must be tanh_normal, linear or tanh, got {self.output!r}")
+    if not (np.isfinite(self.output_scale) and self.output_scale > 0):
+      raise ValueError(f"policy output_scale must be a positive number, got {self.output_scale}")
+    if self.output == "tanh_normal" and self.output_scale != 1.0:
+      raise ValueError("policy output_scale applies to linear and tanh outputs, not tanh_normal")
     if self.obs_clip < 0:
       raise ValueError(f"policy obs_clip must be >= 0 (0 = no clip), got {self.obs_clip}")
     if self.observation_size < 1 or self.action_size < 1 or not self.hidden:
@@ -178,8 +185,8 @@ def _head(spec: PolicySpec, out):
   if spec.output == "tanh_normal":
     return jnp.tanh(out[..., :spec.action_size])
   if spec.output == "tanh":
-    return jnp.tanh(out)
-  return out
+    out = jnp.tanh(out)
+  return out if spec.output_scale == 1.0 else out * spec.output_scale
 
 
 def normalize(spec: PolicySpec, bundle: dict, obs):
@@ -213,7 +220,10 @@ def save(path, spec: PolicySpec, bundle: dict) -> pathlib.Path:
   tmp.mkdir(parents=True)
   data = jax.tree.map(np.asarray, jax.device_get(bundle))
   (tmp / "params.msgpack").write_bytes(serialization.msgpack_serialize(data))
-  (tmp / "network.json").write_text(json.dumps(dataclasses.asdict(spec), indent=2))
+  desc = dataclasses.asdict(spec)
+  if desc["output_scale"] == 1.0:  # the default is left out: network.json names a scale only where one applies
+    del desc["output_scale"]
+  (tmp / "network.json").write_text(json.dumps(desc, indent=2))
   shutil.rmtree(path, ignore_errors=True)
   tmp.rename(path)
   return path
