@@ -4,6 +4,10 @@
         [--activation relu|tanh|elu|silu] [--output linear|tanh]
         [--output-scale S] [--force] [--trust]
 
+docs/pytorch_import.md tabulates the layouts, the notices and the errors,
+and shows how to run a converted actor on the MJX Cassie
+(:mod:`cassie_mjx.foreign`).
+
 What the file may be:
 
 * a whole pickled actor module (needs ``--trust``, see below);
@@ -32,8 +36,8 @@ broadcasts it. A file without one gets the identity.
 
 Settings read from the file where it carries them: the activation
 (``nonlinearity``: a name, a torch function or module), ``bounded`` (the
-action is ``tanh`` of the output layer) and ``max_action`` (the action is
-``tanh(x) * max_action``). A flag that contradicts the file is an error
+action is ``tanh`` of the output layer, or the output layer itself, unscaled)
+and ``max_action`` (the action is ``tanh(x) * max_action``). A flag that contradicts the file is an error
 unless ``--force`` is given; what the file does not say comes from the
 flags or the defaults (relu, linear, scale 1), and a notice says so.
 
@@ -500,6 +504,7 @@ def file_settings(values: dict, kind: str) -> tuple[dict, list[str]]:
   if "bounded" in values:
     val, label = values["bounded"]
     said["output"] = ("tanh" if _scalar(val, label, bool) else "linear", label)
+    said["output_scale"] = (1.0, label)  # bounded alone: tanh(x) or x, unscaled (max_action below scales)
   if "max_action" in values:
     val, label = values["max_action"]
     scale = _scalar(val, label, float)

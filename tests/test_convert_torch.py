@@ -566,6 +566,9 @@ CONTRADICTIONS = {
         ("activation", "tanh")),
     "--output against bounded": (_bounded_dict, {"output": "linear"},
                                  r"--output linear contradicts the file: bounded says tanh", ("output", "linear")),
+    "--output-scale against bounded": (_bounded_dict, {"output_scale": 2.0},
+                                       r"--output-scale 2.0 contradicts the file: bounded says 1.0",
+                                       ("output_scale", 2.0)),
     "--output-scale against max_action": (
         _scaled_module, {"output_scale": 2.0}, r"--output-scale 2.0 contradicts the file: FF_Actor.max_action says 1.7",
         ("output_scale", 2.0)),
