@@ -24,8 +24,6 @@ import json
 import pathlib
 import sys
 
-import cassie_mjx  # noqa: F401
-
 
 def _kind(target: pathlib.Path, pol: pathlib.Path):
   """(task name, the run's config mapping or None) of a run dir or policy
@@ -154,6 +152,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-  from cassie_mjx import cache
+  from cassie_mjx import cache, compat
+  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
   main(sys.argv[1:])

@@ -3,9 +3,10 @@
 
 With no config it trains ``configs/quickstart_cpu.yaml``. See cassie_mjx/training.py.
 """
-from cassie_mjx import cache
+from cassie_mjx import cache, compat
 from cassie_mjx.training import main
 
 if __name__ == "__main__":
+  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
   main()

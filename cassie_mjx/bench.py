@@ -86,7 +86,6 @@ import platform
 import sys
 import time
 
-import cassie_mjx  # noqa: F401  (XLA flags, compat)
 import jax
 import jax.numpy as jnp
 
@@ -645,6 +644,7 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-  from cassie_mjx import cache
+  from cassie_mjx import cache, compat
+  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   cache.disable()  # the compile columns are cold compilations (cassie_mjx/cache.py)
   main(sys.argv[1:])

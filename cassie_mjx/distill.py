@@ -59,7 +59,6 @@ import pathlib
 import sys
 import time
 
-import cassie_mjx  # noqa: F401  (XLA flags, compat)
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -323,6 +322,7 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
+  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   from cassie_mjx import cache
   cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
   main(sys.argv[1:])

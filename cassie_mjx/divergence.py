@@ -32,7 +32,6 @@ import platform
 import sys
 import time
 
-import cassie_mjx  # noqa: F401  (XLA flags, compat)
 import jax
 import jax.numpy as jnp
 
@@ -183,6 +182,7 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-  from cassie_mjx import cache
+  from cassie_mjx import cache, compat
+  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
   sys.exit(0 if main() else 1)

@@ -46,7 +46,6 @@ import pathlib
 import sys
 import tempfile
 
-import cassie_mjx  # noqa: F401
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -288,6 +287,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-  from cassie_mjx import cache
+  from cassie_mjx import cache, compat
+  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
   main(sys.argv[1:])

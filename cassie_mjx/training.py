@@ -47,7 +47,6 @@ import sys
 import time
 from typing import Any
 
-import cassie_mjx  # noqa: F401  (XLA flags, compat)
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -699,6 +698,7 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
+  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   from cassie_mjx import cache
   cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
   main()

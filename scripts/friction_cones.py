@@ -39,7 +39,6 @@ import pathlib
 import sys
 import time
 
-import cassie_mjx  # noqa: F401  (XLA flags)
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -204,6 +203,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-  from cassie_mjx import cache
+  from cassie_mjx import cache, compat
+  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   cache.enable()
   main(sys.argv[1:])

@@ -67,4 +67,6 @@ def main():
 
 
 if __name__ == "__main__":
+  from cassie_mjx import compat
+  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   main()

@@ -35,7 +35,6 @@ import json
 import sys
 import time
 
-import cassie_mjx  # noqa: F401  (XLA flags, compat)
 import jax
 import numpy as np
 
@@ -134,4 +133,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
+  from cassie_mjx import compat
+  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   main(sys.argv[1:])

@@ -49,7 +49,6 @@ import json
 import sys
 import time
 
-import cassie_mjx  # noqa: F401  (XLA flags)
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -229,4 +228,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
+  from cassie_mjx import compat
+  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   main()

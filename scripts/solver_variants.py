@@ -45,7 +45,6 @@ import json
 import sys
 import time
 
-import cassie_mjx  # noqa: F401  (XLA flags)
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -235,4 +234,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
+  from cassie_mjx import compat
+  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   main(sys.argv[1:])

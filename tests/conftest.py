@@ -26,8 +26,9 @@ TEST_OPT_LEVEL = "--xla_backend_optimization_level=0"
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
   os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + TEST_OPT_LEVEL).strip()
 
-import cassie_mjx  # noqa: E402,F401  (sets XLA flags before jax starts)
 from cassie_mjx import compat  # noqa: E402
+
+compat.install()  # the workarounds (cassie_mjx/compat.py), before jax starts its backend
 
 os.environ.setdefault(compat.EPOCH_OPT_ENV, "1")  # read when the epoch compiles; subprocesses inherit it
 import jax  # noqa: E402
