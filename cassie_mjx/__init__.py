@@ -11,6 +11,17 @@ Layout (one concept, one place):
                                        scheduler, MJX's Newton loop on a GPU
 * ``cassie_mjx.bench``              -- the benchmark command
 * ``cassie_mjx.profiling``          -- where a PPO epoch's device time goes (``bench --profile``)
+
+Importing the package or any of its modules changes no global state
+(``XLA_FLAGS``, the ``jax`` namespace, MJX's functions). The workarounds that
+do are installed by one call, first thing, before any jax computation::
+
+    from cassie_mjx import compat
+    compat.install()
+
+The commands (``train.py``, ``eval.py``, ``python -m cassie_mjx.X``), the
+scripts, the tests and the notebook make it; ``cassie_mjx/compat.py`` says
+what it installs and when code of your own needs it.
 """
 
 import contextlib as _contextlib
@@ -20,7 +31,5 @@ import io as _io
 # absent; it is not used here, so keep that line out of users' terminals.
 with _contextlib.redirect_stdout(_io.StringIO()):
   from mujoco import mjx as _mjx  # noqa: F401
-
-from cassie_mjx import compat as _compat  # noqa: E402  (installs the jax shim)
 
 __version__ = "0.1.0"

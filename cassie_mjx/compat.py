@@ -1,5 +1,26 @@
 """The one place where cassie-mjx works around its dependencies.
 
+Importing ``cassie_mjx`` or any of its modules changes nothing outside the
+package: ``XLA_FLAGS``, the ``jax`` namespace and MJX's functions stay as
+they are. One call installs the workarounds that act on them::
+
+    from cassie_mjx import compat
+    compat.install()   # first thing, before any jax computation
+
+It adds the CPU scheduler flag to ``XLA_FLAGS`` (item 3), puts
+``jax.device_put_replicated`` back where this jax lacks it (item 1) and
+bounds MJX's Newton loop (item 8). ``train.py``, ``eval.py``, every
+``python -m cassie_mjx.X`` command that runs jax, the scripts in
+``scripts/``, ``tests/conftest.py`` and ``notebooks/evaluate.ipynb`` call it
+first. No function of the package installs anything by itself: its PPO
+(``cassie_mjx.ppo``) calls this module's :func:`device_put_replicated`
+directly, and MJX gives the same results without item 8, only with a host
+round trip per Newton iteration on a GPU. Code of your own that calls
+``brax.training.agents.ppo.train`` on jax >= 0.10, runs vmapped rollouts of
+64 or more envs on a small CPU, or wants the GPU speed that
+docs/performance.md reports calls :func:`install` first. The other items
+are functions to call in place of Brax's and change nothing global.
+
 brax 0.14.2 on jax >= 0.10
 --------------------------
 1. ``brax.training.agents.ppo.train`` (and ``brax.training.pmap``) call
@@ -99,11 +120,11 @@ MJX 3.17's constraint solver on a GPU
    step is), so the trip count is known and nothing goes back to the host.
    The iterations are the same, only the steps after convergence become
    no-ops instead of being skipped. Opt out with
-   ``CASSIE_MJX_SOLVER_WHILE_LOOP=1`` (read at import).
+   ``CASSIE_MJX_SOLVER_WHILE_LOOP=1`` (read by :func:`install`).
 
 ``tests/test_compat.py`` shows that each failure is real (without the fix) and
-that the fix works. Everything else in the package calls :func:`install` on
-import, so user code never sees the broken paths.
+that the fix works; ``tests/test_import_effects.py`` that importing installs
+nothing and that :func:`install` and every command install items 1, 3 and 8.
 """
 
 from __future__ import annotations
@@ -117,7 +138,6 @@ from typing import Any
 import jax
 import numpy as np
 
-_INSTALLED = False
 CPU_SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
 
 
@@ -125,7 +145,7 @@ def configure_xla() -> None:
   """Adds the CPU scheduler flag to XLA_FLAGS (see item 3 of the module doc).
 
   Effective only before jax creates its CPU backend (first computation), so
-  ``import cassie_mjx`` early; a warning says when it came too late.
+  :func:`install` runs it first; a warning says when it came too late.
   """
   if os.environ.get("CASSIE_MJX_KEEP_XLA_FLAGS"):
     return
@@ -140,9 +160,9 @@ def configure_xla() -> None:
     started = False
   if started:
     import warnings  # pylint: disable=import-outside-toplevel
-    warnings.warn("cassie_mjx was imported after jax started its backend: XLA_FLAGS "
+    warnings.warn("cassie_mjx.compat.install() ran after jax started its backend: XLA_FLAGS "
                   f"{CPU_SCHEDULER_FLAG} is not in effect; CPU batches of 64+ envs may hang. "
-                  "Import cassie_mjx before running any jax computation.", stacklevel=3)
+                  "Call it before running any jax computation.", stacklevel=3)
 
 
 EPOCH_OPT_ENV = "CASSIE_MJX_EPOCH_OPT_LEVEL"
@@ -190,14 +210,18 @@ def device_put_replicated(x: Any, devices) -> Any:
 
 
 def install() -> None:
-  """Installs the jax shim if this jax lacks ``device_put_replicated``, and
-  the bounded Newton loop (item 8) unless ``CASSIE_MJX_SOLVER_WHILE_LOOP`` is set."""
-  global _INSTALLED
+  """Installs the workarounds that change global state (module doc): the
+  CPU scheduler flag in ``XLA_FLAGS`` (item 3, :func:`configure_xla`;
+  unless ``CASSIE_MJX_KEEP_XLA_FLAGS`` is set), the jax shim where this jax
+  lacks ``device_put_replicated`` (item 1) and the bounded Newton loop
+  (item 8, :func:`install_solver_loop`; unless ``CASSIE_MJX_SOLVER_WHILE_LOOP``
+  is set). Call it before any jax computation; calling it again changes
+  nothing."""
+  configure_xla()
   if not hasattr(jax, "device_put_replicated"):
     jax.device_put_replicated = device_put_replicated
   if not os.environ.get(SOLVER_WHILE_ENV):
     install_solver_loop()
-  _INSTALLED = True
 
 
 # -- item 8: MJX's Newton loop with a known trip count -----------------------
@@ -410,7 +434,3 @@ def _host_copy(tree):
     return np.asarray(x) if isinstance(x, jax.Array) else x
 
   return jax.tree.map(leaf, tree, is_leaf=lambda x: isinstance(x, UInt64))
-
-
-configure_xla()
-install()

@@ -214,7 +214,7 @@ def _mjx_while_loop(monkeypatch):
 
 
 def test_mjx_newton_loop_is_a_scan_with_mjx_s_own_steps():
-  """Item 8: with the package imported, vmapped mjx.steps hold no ``while``
+  """Item 8: once compat.install() ran (tests/conftest.py), vmapped mjx.steps hold no ``while``
   (the Newton loop is a scan of opt.iterations steps); MJX's own solve holds
   one, whose predicate the GPU hands to the host each iteration. Both give
   the same states bit for bit: a box dropped from four heights (some envs
@@ -266,12 +266,12 @@ def test_bounded_while_loop_is_the_while_loop():
 
 
 def test_mjx_solver_while_loop_opt_out():
-  """CASSIE_MJX_SOLVER_WHILE_LOOP=1 keeps MJX's own loop (read at import)."""
+  """CASSIE_MJX_SOLVER_WHILE_LOOP=1 keeps MJX's own loop (read by compat.install)."""
   import os  # pylint: disable=import-outside-toplevel
   import subprocess  # pylint: disable=import-outside-toplevel
   import sys  # pylint: disable=import-outside-toplevel
-  assert compat.solver_loop_installed()  # this process: installed on import
-  code = "import cassie_mjx; from cassie_mjx import compat; print(compat.solver_loop_installed())"
+  assert compat.solver_loop_installed()  # this process: tests/conftest.py installed it
+  code = "from cassie_mjx import compat; compat.install(); print(compat.solver_loop_installed())"
   env = dict(os.environ, **{compat.SOLVER_WHILE_ENV: "1"})
   out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
   assert out.stdout.strip().splitlines()[-1] == "False", out.stderr[-500:]
