@@ -45,7 +45,7 @@ for name in modules:
   importlib.import_module(name)
 after_import = state()
 from jax._src import xla_bridge
-backend_started = bool(xla_bridge._backends)
+backend_started = xla_bridge.backends_are_initialized()
 from cassie_mjx import compat
 with warnings.catch_warnings(record=True) as caught:
   warnings.simplefilter("always")
