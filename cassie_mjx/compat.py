@@ -9,10 +9,10 @@ they are. One call installs the workarounds that act on them::
 
 It adds the CPU scheduler flag to ``XLA_FLAGS`` (item 3), puts
 ``jax.device_put_replicated`` back where this jax lacks it (item 1) and
-bounds MJX's Newton loop (item 8). ``train.py``, ``eval.py``, every
-``python -m cassie_mjx.X`` command that runs jax, the scripts in
-``scripts/``, ``tests/conftest.py`` and ``notebooks/evaluate.ipynb`` call it
-first. No function of the package installs anything by itself: its PPO
+bounds MJX's Newton loop (item 8). ``train.py``, ``eval.py``, and every
+``python -m cassie_mjx.X`` command and script in ``scripts/`` that runs jax
+call it first, and so do ``tests/conftest.py`` and
+``notebooks/evaluate.ipynb``. No function of the package installs anything by itself: its PPO
 (``cassie_mjx.ppo``) calls this module's :func:`device_put_replicated`
 directly, and MJX gives the same results without item 8, only with a host
 round trip per Newton iteration on a GPU. Code of your own that calls
