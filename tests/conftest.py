@@ -22,6 +22,15 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "2")
 # and runs three times faster, so it is compiled at -O1
 # (CASSIE_MJX_EPOCH_OPT_LEVEL, cassie_mjx/compat.py item 6): the tiny training
 # run took 160 s instead of 202 s.
+# Offscreen rendering: where OSMesa is installed (`apt-get install libosmesa6`,
+# which .ci/run does) and no GL backend is chosen, the render tests draw real
+# frames through it; MuJoCo reads MUJOCO_GL when it is first imported.
+import ctypes.util  # noqa: E402
+
+if "MUJOCO_GL" not in os.environ and ctypes.util.find_library("OSMesa"):
+  os.environ["MUJOCO_GL"] = "osmesa"
+  os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+
 TEST_OPT_LEVEL = "--xla_backend_optimization_level=0"
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
   os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + TEST_OPT_LEVEL).strip()

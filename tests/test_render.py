@@ -1,6 +1,8 @@
 """Offscreen renders: the kinematic ball is drawn where ``mocap_pos`` puts it,
 and a machine without OpenGL gets an error that says what to install."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -25,7 +27,8 @@ def test_kinematic_ball_is_drawn_at_its_mocap_position():
   near = np.array([[0.8, 0.0, lay.ball_radius]])  # in front of Cassie
   try:
     imgs = render.frames(m, qpos, height=64, width=64, mocap_pos=np.stack([parked, near]))
-  except RuntimeError as e:  # no OpenGL on this machine (the CPU CI)
+  except RuntimeError as e:  # no OpenGL on this machine
+    assert os.environ.get("MUJOCO_GL") != "osmesa", f"OSMesa is installed (conftest), yet rendering failed: {e}"
     assert "MUJOCO_GL" in str(e)
     return
   assert imgs[0].shape == (64, 64, 3)
