@@ -278,9 +278,29 @@ def rollout(env: dodge.Dodge, actors, controller, balls, T: int, seed: int = 0,
   return jax.tree.map(np.asarray, traj)
 
 
+# The window after π_H's first crossing of d and a_dist over which a_dist's
+# spread is measured: the jump phase (1 s at 30 Hz covers crouch, flight and
+# landing of π_L's hop).
+JUMP_PHASE_STEPS = 30
+
+
+def a_dist_spread(traj: dict) -> np.ndarray:
+  """Per episode, the standard deviation of a_dist (m) over the
+  :data:`JUMP_PHASE_STEPS` steps from its first crossing (d <= a_dist) on,
+  while the episode lasts; NaN where it never crosses."""
+  first = np.where((traj["a_dist_first"] > 0).any(1), (traj["a_dist_first"] > 0).argmax(1), -1)
+  t = np.arange(traj["a_dist"].shape[1])[None, :]
+  win = (first[:, None] >= 0) & (t >= first[:, None]) & (t < first[:, None] + JUMP_PHASE_STEPS) & (traj["alive"] > 0)
+  n = win.sum(1)
+  mean = np.where(win, traj["a_dist"], 0.0).sum(1) / np.maximum(n, 1)
+  var = np.where(win, (traj["a_dist"] - mean[:, None]) ** 2, 0.0).sum(1) / np.maximum(n, 1)
+  return np.where(n > 0, np.sqrt(var), np.nan)
+
+
 def episode_stats(traj: dict, idx) -> dict:
   """Rates and means over the episodes ``idx`` of a rollout."""
   sl = {k: v[idx] for k, v in traj.items()}
+  spread = a_dist_spread(sl)
   dodged = sl["dodged"].max(1) > 0
   first = sl["a_dist_first"].sum(1)
   crossed = (sl["a_dist_first"] > 0).any(1)
@@ -293,6 +313,8 @@ def episode_stats(traj: dict, idx) -> dict:
       "jumps_per_episode": float(sl["jumps"].sum(1).mean()),
       "a_dist_first_mean_m": float(first[crossed].mean()) if crossed.any() else float("nan"),
       "mean_abs_vy_at_hops": float(sl["vy_abs"].sum() / max(sl["jumps"].sum(), 1.0)),
+      # The report's weakness: how much a_dist moves once the hop is on.
+      "a_dist_std_jump_phase_m": float(np.nanmean(spread)) if np.isfinite(spread).any() else float("nan"),
   }
 
 
@@ -564,11 +586,12 @@ def _index(results, files, out: pathlib.Path) -> None:
   lines = [f"# Dodging evaluation — setup {results['setup']}", "",
            f"policy `{results['policy']}`, {results['episodes']} episodes per controller, "
            f"{results['episode_length']} steps, seed {results['seed']}, device {results['device']}", "",
-           "| controller | dodged | collision | fall | mean return | jumps/episode |", "|---|---|---|---|---|---|"]
+           "| controller | dodged | collision | fall | mean return | jumps/episode | a_dist std, jump phase (m) |",
+           "|---|---|---|---|---|---|---|"]
   for name in results["controllers"]:
     r = results[name]
     lines.append(f"| {name} | {r['dodge_rate']:.1%} | {r['collision_rate']:.1%} | {r['fall_rate']:.1%} | "
-                 f"{r['mean_return']:.1f} | {r['jumps_per_episode']:.2f} |")
+                 f"{r['mean_return']:.1f} | {r['jumps_per_episode']:.2f} | {_metres(r['a_dist_std_jump_phase_m'])} |")
   lines += ["", "## Table 1", "", (out / "table1.md").read_text(), ""]
   lines += [f"a_dist grows with speed: {results['a_dist_grows_with_speed']}", ""]
   for f in files:

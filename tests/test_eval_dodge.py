@@ -297,3 +297,19 @@ def test_every_shipped_pi_high_loads_for_its_setup():
     eval_dodge.check_scripted(**{k[len("scripted_"):]: v for k, v in eval_dodge.BEST_SCRIPTED[setup].items()})
   fast = yaml.safe_load((SHIPPED_PI_HIGH.parent / "dodge_setup2_fast_clone" / training.TASK_FILE).read_text())["env"]
   assert fast["low_level_policy"] == "shipped:low_level_pendulum_fast" and fast["ball_path_obs"] is True
+
+
+def test_a_dist_spread_is_measured_over_the_jump_phase_from_the_first_crossing():
+  T = 40
+  a_dist = np.full((3, T), 2.0)
+  a_dist[0, 5:] = [1.0, 3.0] * ((T - 5) // 2) + [1.0] * ((T - 5) % 2)  # alternates after step 5
+  a_dist[1, 12:] = 4.0  # a step before its crossing at 12 and a constant after
+  first = np.zeros((3, T))
+  first[0, 5], first[1, 12] = 1.0, 4.0  # episode 2 never crosses
+  alive = np.ones((3, T))
+  alive[0, 5 + 10:] = 0.0  # episode 0 ends 10 steps after its crossing
+  spread = eval_dodge.a_dist_spread({"a_dist": a_dist, "a_dist_first": first, "alive": alive})
+  assert spread[0] == pytest.approx(1.0)  # 1, 3, 1, ... over its 10 live steps
+  assert spread[1] == 0.0  # the value before the crossing does not count
+  assert np.isnan(spread[2])
+  assert eval_dodge.JUMP_PHASE_STEPS == 30
