@@ -82,7 +82,7 @@ def test_reward_table_and_latch(env, fns):
 def test_optional_dodge_and_collision_terms(pi_low):
   terms = dodge.reward_terms(jnp.array(0.5), jnp.array(2.0), jnp.array(3.0), jnp.array(True), jnp.array(False))
   assert {k: float(v) for k, v in terms.items()} == {"agreement": 1.0, "dodge": 1.0, "collision": 0.0,
-                                                    "hop_timing": 0.0}
+                                                    "hop_timing": 0.0, "a_dist_steady": 0.0}
   report = dodge.DodgeConfig(low_level_policy=pi_low)
   shaped = dodge.DodgeConfig(low_level_policy=pi_low, dodge_bonus=10.0, collision_penalty=5.0)
   assert float(dodge.total_reward(terms, report)) == 1.0  # the report's reward by default
@@ -504,3 +504,18 @@ def test_scratch_configs_train_from_random_initialisation(pi_low):
     assert env_cfg.ball_obs_noise > 0 and 0 < env_cfg.action_delay < 1
     assert env_cfg.low_level.randomization.enabled and cfg.ppo.fresh_resets and cfg.ppo.run_evals
     assert cfg.stop.metric == "dodged" and cfg.stop.confirms
+
+
+def test_a_dist_steady_measures_a_dist_from_its_first_crossing_on(env, fns, pi_low):
+  reset, step = fns
+  s = reset(jax.random.PRNGKey(0))  # the ball 1.2 m away: a_dist 10 m crosses d at once
+  s1 = step(s, jnp.array([1.0, 0.0, 0.0, 1.0]))
+  assert float(s1.metrics["a_dist_first"]) == 10.0 and float(s1.metrics["reward/a_dist_steady"]) == 0.0
+  s2 = step(s1, jnp.array([1.0, 0.0, 0.0, 0.5]))  # a_dist moves to 5 m after the crossing
+  assert float(s2.metrics["reward/a_dist_steady"]) == pytest.approx(5.0)
+  assert float(s2.reward) == 1.0  # weight 0 (the default): logged, not paid
+  terms = dodge.reward_terms(jnp.array(1.0), jnp.array(2.0), jnp.array(5.0), False, False, 0.0, 5.0)
+  steady = dodge.DodgeConfig(low_level_policy=pi_low, a_dist_steady=0.1)
+  assert float(dodge.total_reward(terms, steady)) == pytest.approx(0.5)
+  with pytest.raises(ValueError, match="a_dist_steady must be >= 0"):
+    dodge.DodgeConfig(low_level_policy=pi_low, a_dist_steady=-0.1)

@@ -228,7 +228,7 @@ def test_bench_from_json_prints_the_table_and_redraws_the_plot(tmp_path, capsys)
   import json
   from PIL import Image
   docs = training.DEFAULT_CONFIG.parent.parent / "docs"
-  src = docs / "img" / "perf_s45" / "h200_sweep_dodge_setup1_pendulum.json"
+  src = docs / "results" / "performance" / "bench_h200_batch_curve_dodge_setup1_pendulum.json"
   rows = json.loads(src.read_text())["rows"]
   bench.main(["--from-json", str(src), "--plot", str(tmp_path / "sweep.png")])
   lines = capsys.readouterr().out.splitlines()
@@ -243,7 +243,7 @@ def test_bench_from_json_prints_the_table_and_redraws_the_plot(tmp_path, capsys)
   w, h = Image.open(tmp_path / "sweep.png").size
   assert w > 2 * h  # two panels side by side
 
-  bench.main(["--from-json", str(docs / "bench_cpu_memory.json"), "--plot", str(tmp_path / "memory.png")])
+  bench.main(["--from-json", str(docs / "results" / "performance" / "bench_cpu_memory_compile_only.json"), "--plot", str(tmp_path / "memory.png")])
   table = [l for l in capsys.readouterr().out.splitlines() if l.startswith("| ") and not l.startswith("| row ")]
   assert table and all(l.split("|")[3].strip() == "" for l in table)  # compiled only: no speed
   w, h = Image.open(tmp_path / "memory.png").size
@@ -251,7 +251,7 @@ def test_bench_from_json_prints_the_table_and_redraws_the_plot(tmp_path, capsys)
 
   # Several files, one table and one figure: π_L's curve (run without the
   # anchor) after π_H's; a kind both files have is labelled with its file.
-  low = docs / "img" / "perf_s46" / "h200_sweep_low_level_pendulum.json"
+  low = docs / "results" / "performance" / "bench_h200_batch_curve_low_level_pendulum.json"
   low_rows = json.loads(low.read_text())["rows"]
   bench.main(["--from-json", str(src), str(low), "--plot", str(tmp_path / "both.png")])
   lines = capsys.readouterr().out.splitlines()
@@ -269,5 +269,5 @@ def test_bench_from_json_prints_the_table_and_redraws_the_plot(tmp_path, capsys)
   assert merged["device"] == "gpu:NVIDIA H200"  # one device: named once
 
   with pytest.raises(SystemExit):
-    bench.main(["--from-json", str(docs / "model_reductions_s25.json")])
-  assert "--from-json " in (err := capsys.readouterr().err) and "model_reductions_s25.json: not a results file" in err
+    bench.main(["--from-json", str(docs / "results" / "model" / "model_reductions_timestep_integrator_cpu.json")])
+  assert "--from-json " in (err := capsys.readouterr().err) and "model_reductions_timestep_integrator_cpu.json: not a results file" in err

@@ -44,12 +44,12 @@ def test_curves_cli(run, tmp_path, capsys):
 
 
 def test_curves_draw_each_reward_term_once():
-  """A GPU curriculum stage's progress.csv (session 44: training episodes
-  and the stop's evaluation in one file): the reward panel holds the env's
-  four terms, not the evaluator's ``_std`` columns beside them."""
+  """A GPU run's progress.csv (training episodes and the evaluation after
+  every epoch in one file): the reward panel holds the env's four terms,
+  not the evaluator's ``_std`` columns beside them."""
   from conftest import ROOT
   from cassie_mjx import curves
-  rows = curves.read_csv(ROOT / "docs" / "img" / "dodge_s44" / "progress_1_dodge_setup1_pendulum.csv")
+  rows = curves.read_csv(ROOT / "docs" / "results" / "training" / "setup2_scratch_progress.csv")
   assert any("eval/episode_reward/agreement_std" in r for r in rows)
   assert curves.reward_terms(rows) == ["agreement", "collision", "dodge", "hop_timing"]
 

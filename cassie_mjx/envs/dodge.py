@@ -126,6 +126,12 @@ class DodgeConfig:
   # (session 9, docs/high_level.md) PPO settled on hops 0.46 s late.
   hop_timing: float = 0.0
   hop_timing_width: float = 0.3  # s
+  # Beyond the report (0 = off): weight of a penalty on |a_dist - a_dist at
+  # its first crossing of d| (m), paid at every step after that crossing, so
+  # that π_H keeps a_dist where it met d through the jump phase (the
+  # report's a_dist keeps moving there; docs/evaluation.md, "a_dist in the
+  # jump phase").
+  a_dist_steady: float = 0.0
   # Beyond the report (off = its observation): three more inputs, the ball
   # in the frame of its own path (ball_path_features): the horizontal
   # distance to the pelvis, the closing speed and the pelvis's signed
@@ -161,6 +167,8 @@ class DodgeConfig:
       raise ValueError(f"jump_threshold must be in (-1, 1) (the a_ref output's range), got {self.jump_threshold}")
     if self.end_after_pass < 0:
       raise ValueError(f"end_after_pass must be >= 0 seconds (0 = never), got {self.end_after_pass}")
+    if self.a_dist_steady < 0:
+      raise ValueError(f"a_dist_steady must be >= 0 (a penalty weight; 0 = off), got {self.a_dist_steady}")
     if self.dodge_bonus < 0 or self.collision_penalty < 0:
       raise ValueError(f"dodge_bonus and collision_penalty must be >= 0, got {self.dodge_bonus}, "
                        f"{self.collision_penalty}")
@@ -247,15 +255,17 @@ def check_low_level_match(config: "DodgeConfig", trained=None) -> None:
                      f"(set env.low_level.{bad[0]} to match{hint})")
 
 
-def reward_terms(a_ref, d, a_dist, passed, hit, timing=0.0) -> dict:
+def reward_terms(a_ref, d, a_dist, passed, hit, timing=0.0, steady=0.0) -> dict:
   """The dodging reward as named terms (each logged as ``reward/<name>``):
   ``agreement`` is the report's 0/1 table, 1 when ``(a_ref >= 0) == (d <=
   a_dist)``; ``dodge`` and ``collision`` are the optional events, weighted
   by ``dodge_bonus`` and ``-collision_penalty``; ``hop_timing`` (0..1 at a
-  hop's start, see :func:`hop_timing_score`) is weighted by ``hop_timing``."""
+  hop's start, see :func:`hop_timing_score`) is weighted by ``hop_timing``;
+  ``a_dist_steady`` (m, a_dist's distance from its value at the first
+  crossing, after it) by ``-a_dist_steady``."""
   return {"agreement": jnp.where((a_ref >= 0.0) == (d <= a_dist), 1.0, 0.0),
           "dodge": jnp.asarray(passed, jnp.float32), "collision": jnp.asarray(hit, jnp.float32),
-          "hop_timing": jnp.asarray(timing, jnp.float32)}
+          "hop_timing": jnp.asarray(timing, jnp.float32), "a_dist_steady": jnp.asarray(steady, jnp.float32)}
 
 
 # Where a hop should have the ball at the middle of its flight: the ball's
@@ -299,7 +309,7 @@ def hop_timing_score(along, speed_along, t_mid, width, lead=HOP_LEAD):
 def total_reward(terms: dict, cfg: "DodgeConfig"):
   step = terms["agreement"] if cfg.step_reward == "agreement" else 1.0
   return (step + cfg.dodge_bonus * terms["dodge"] - cfg.collision_penalty * terms["collision"]
-          + cfg.hop_timing * terms["hop_timing"])
+          + cfg.hop_timing * terms["hop_timing"] - cfg.a_dist_steady * terms["a_dist_steady"])
 
 
 class Dodge(base.CassieEnv):
@@ -376,11 +386,11 @@ class Dodge(base.CassieEnv):
             "h_ref": jnp.zeros(HIST), "h_ball": jnp.tile(rel, HIST), "h_dist": jnp.zeros(HIST),
             "delayed": jax.random.bernoulli(k_delay, self.config.action_delay).astype(jnp.float32),
             "prev_action": jnp.asarray(IDLE_ACTION),
-            "crossed": jnp.zeros(()), "passed": jnp.zeros(()), "ball_dir": -jnp.array(
+            "crossed": jnp.zeros(()), "a_dist_cross": jnp.zeros(()), "passed": jnp.zeros(()), "ball_dir": -jnp.array(
                 [jnp.cos(angle), jnp.sin(angle), 0.0]), "r0": r0, "speed": speed}
     metrics = {k: jnp.zeros(()) for k in ("dodged", "collision", "fall", "jumps", "a_dist_first", "vy_abs",
                                           "diverged", "reward/agreement", "reward/dodge", "reward/collision",
-                                          "reward/hop_timing")}
+                                          "reward/hop_timing", "reward/a_dist_steady")}
     return base.State(data, self._obs(info, rel, vel), jnp.zeros(()), jnp.zeros(()), metrics, info)
 
   def observed_ball(self, data, noise_key):
@@ -451,7 +461,8 @@ class Dodge(base.CassieEnv):
     timing = jnp.where(started, hop_timing_score(
         jnp.dot(rel0, info["ball_dir"]), jnp.dot(robot.ball_vel(lay, state.pipeline_state), info["ball_dir"]),
         self.t_mid, cfg.hop_timing_width), 0.0)
-    terms = reward_terms(a_ref, d, a_dist, newly_passed, hit, timing)
+    steady = jnp.where(info["crossed"] > 0, jnp.abs(a_dist - info["a_dist_cross"]), 0.0)
+    terms = reward_terms(a_ref, d, a_dist, newly_passed, hit, timing, steady)
     reward = total_reward(terms, cfg)
     t = info["t"] + 1
     roll = (t % HIST_EVERY) == 0
@@ -465,6 +476,7 @@ class Dodge(base.CassieEnv):
                 h_ref=push(info["h_ref"], a_ref), h_ball=push(info["h_ball"], seen_rel),
                 h_dist=push(info["h_dist"], a_dist / cfg.a_dist_scale),
                 crossed=jnp.maximum(info["crossed"], first_cross.astype(jnp.float32)),
+                a_dist_cross=jnp.where(first_cross, a_dist, info["a_dist_cross"]),
                 passed=jnp.where(info["passed"] > 0, info["passed"] + 1.0, newly_passed.astype(jnp.float32)))
     metrics = {
         "dodged": newly_passed.astype(jnp.float32),
