@@ -20,6 +20,7 @@ config written back (``to_dict``) states every field.
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import pathlib
 import re
 import types
@@ -188,11 +189,33 @@ def merge(base: dict, over: dict) -> dict:
   return out
 
 
+def shipped_configs() -> pathlib.Path:
+  """The folder of the shipped configs: the repository's ``configs/``,
+  installed as the package data ``cassie_mjx.configs``."""
+  return pathlib.Path(str(importlib.resources.files("cassie_mjx.configs")))
+
+
+def config_file(name: str | pathlib.Path) -> pathlib.Path:
+  """A config given as a path (``configs/low_level.yaml``, ``my.yaml``) or
+  by the name of a shipped one (``low_level`` or ``low_level.yaml``), so a
+  wheel install finds its configs without knowing where they are."""
+  path = pathlib.Path(name)
+  if path.is_file():
+    return path
+  shipped = shipped_configs()
+  candidate = shipped / (path.name if path.suffix == ".yaml" else path.name + ".yaml")
+  if path.parent == pathlib.Path(".") or path.parent.name == "configs":
+    if candidate.is_file():
+      return candidate
+  names = ", ".join(sorted(f.stem for f in shipped.glob("*.yaml")))
+  raise ConfigError(f"config file not found: {name} (neither a file nor a shipped config; shipped: {names})")
+
+
 def load_yaml(path: str | pathlib.Path, _seen: tuple = ()) -> dict:
   """A YAML config as a mapping. A top-level ``base: other.yaml`` (relative
   to this file) loads that file first and merges this one on top of it
   (:func:`merge`), so that related configs state only what differs."""
-  path = pathlib.Path(path)
+  path = config_file(path) if not _seen else pathlib.Path(path)  # a shipped config by name too
   if not path.is_file():
     where = f" (the base of {_seen[-1]})" if _seen else ""
     raise ConfigError(f"config file not found: {path}{where}")

@@ -48,7 +48,7 @@ from cassie_mjx import policy as policy_io
 from cassie_mjx import randomize, robot
 from cassie_mjx.envs import dodge
 
-CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "configs"
+CONFIGS = cfgmod.shipped_configs()
 SETUP_FILES = {1: "dodge_setup1.yaml", 2: "dodge_setup2.yaml", 3: "dodge_setup3.yaml"}
 CONTROLLERS = ("learned", "scripted", "never")
 BASELINES = CONTROLLERS[1:]

@@ -56,7 +56,7 @@ from cassie_mjx import compat
 from cassie_mjx import config as cfgmod
 from cassie_mjx import envs
 
-DEFAULT_CONFIG = pathlib.Path(__file__).resolve().parent.parent / "configs" / "quickstart_cpu.yaml"
+DEFAULT_CONFIG = cfgmod.shipped_configs() / "quickstart_cpu.yaml"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -626,7 +626,7 @@ def _maybe_init_distributed() -> None:
 def main(argv=None) -> None:
   ap = argparse.ArgumentParser(prog="train.py", description="Train a cassie-mjx policy with Brax PPO.")
   ap.add_argument("config", nargs="?", default=str(DEFAULT_CONFIG),
-                  help=f"YAML config (default: {DEFAULT_CONFIG.relative_to(DEFAULT_CONFIG.parent.parent)})")
+                  help="YAML config: a path or a shipped config's name (default: quickstart_cpu)")
   ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                   help="override a config value, e.g. --set ppo.num_envs=64 (repeatable)")
   ap.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
@@ -664,6 +664,7 @@ def main(argv=None) -> None:
       else:
         data = cfgmod.apply_overrides(cfgmod.load_yaml(run_dir / "config.yaml"), args.overrides)
     else:
+      args.config = str(cfgmod.config_file(args.config))  # a shipped config's name: its file
       data = cfgmod.load_yaml(args.config)
       if curriculum.is_curriculum(data):
         name, stages = curriculum.resolve(data, pathlib.Path(args.config).resolve().parent, args.overrides)

@@ -1,6 +1,7 @@
 """Config loading: every bad input stops with an error naming the key."""
 
 import dataclasses
+import pathlib
 
 import pytest
 
@@ -221,3 +222,19 @@ def test_registry_load_builds_a_task_from_its_default_or_given_config():
     envs.load("dodge", config=pd_stand.PDStandConfig())
   with pytest.raises(ValueError, match="unknown task 'jump'"):
     envs.load("jump")
+
+
+def test_a_config_is_found_by_path_or_by_the_name_of_a_shipped_one(tmp_path, monkeypatch):
+  shipped = config.shipped_configs()
+  assert (shipped / "quickstart_cpu.yaml").is_file()
+  assert config.config_file("quickstart_cpu") == shipped / "quickstart_cpu.yaml"
+  assert config.config_file("quickstart_cpu.yaml") == shipped / "quickstart_cpu.yaml"
+  monkeypatch.chdir(tmp_path)  # outside the repository: configs/NAME still names the shipped one
+  assert config.config_file("configs/low_level_pendulum.yaml") == shipped / "low_level_pendulum.yaml"
+  own = tmp_path / "mine.yaml"
+  own.write_text("task: dodge\n")
+  assert config.config_file(own) == own and config.config_file("mine.yaml") == pathlib.Path("mine.yaml")
+  with pytest.raises(config.ConfigError, match="config file not found: nope .*shipped: .*quickstart_cpu"):
+    config.config_file("nope")
+  with pytest.raises(config.ConfigError, match="config file not found: elsewhere/quickstart_cpu.yaml"):
+    config.config_file("elsewhere/quickstart_cpu.yaml")
