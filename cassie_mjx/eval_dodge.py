@@ -45,7 +45,7 @@ import numpy as np
 
 from cassie_mjx import config as cfgmod
 from cassie_mjx import policy as policy_io
-from cassie_mjx import randomize, robot
+from cassie_mjx import randomize, robot, shipped
 from cassie_mjx.envs import dodge
 
 CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "configs"
@@ -83,12 +83,16 @@ def trained_with_overrides(policy_dir) -> list[str]:
   missing there is the default (the file was written before the field
   existed); [] without a task.yaml."""
   from cassie_mjx import training  # pylint: disable=import-outside-toplevel
-  task = pathlib.Path(policy_dir) / training.TASK_FILE
+  task = policy_io.folder(policy_dir) / training.TASK_FILE
   if not task.is_file():
     return []
   env = (cfgmod.load_yaml(task) or {}).get("env") or {}
   default = dodge.DodgeConfig.__dataclass_fields__
-  return [f"env.{k}={json.dumps(env.get(k, default[k].default))}" for k in TRAINED_WITH]
+  return [f"env.{k}={json.dumps(env[k] if k in env else _default(default[k]))}" for k in TRAINED_WITH]
+
+
+def _default(field: dataclasses.Field):
+  return field.default_factory() if field.default_factory is not dataclasses.MISSING else field.default
 
 
 def setup_of(cfg: dodge.DodgeConfig) -> int:
@@ -118,8 +122,8 @@ SIDES = ("away", "left", "right", "preferred")
 PREFERRED_HOP_DEG = -22.5
 
 # toward=SETUP12_TOWARD: in setups 1-2 (v_y fixed to 0) the scripted π_H
-# hops toward the ball at half of π_L's command range; the shipped
-# dodge_setup{1,2}_pendulum_clone were cloned from it (distill --toward).
+# hops toward the ball at half of π_L's command range; the shipped π_H of
+# setups 1 and 2 were cloned from it (their manifest teacher, distill --toward).
 # In place, the pendulum π_L's soles come down on a 1.75 m/s ball (0 % of
 # setup 1's balls); hopping toward it, the ball passes under them sooner
 # (98-100 % of 64-128 CPU balls per seed; 0.25: 57 %, 0.75: 92 %, 1.0:
@@ -127,32 +131,23 @@ PREFERRED_HOP_DEG = -22.5
 # gives 39-91 % (docs/high_level.md, session 36).
 SETUP12_TOWARD = 0.5
 
-# The best π_H that ships for each setup (policy folders under
-# cassie_mjx/assets/policies/; docs/high_level.md, status table), and the
-# scripted π_H options of the teacher each was cloned from: what the
-# notebook evaluates by default. All three are the stages of one run of
-# configs/curriculum_clone.yaml (session 41, 18.5 min on an H200): Brax PPO
-# fine-tuning a DAgger clone of that teacher, 100 %, 95.7 % and 98.0 % of
-# 1000 H200 balls. They tie with session 38's separate runs
-# (dodge_setup1_pendulum_ppo 100 %, dodge_setup2_fast_ppo 95.6 %) and the
-# setup-3 clone (98.0 %) within the sampling error, and a rerun of that one
-# command reproduces them.
-BEST_PI_HIGH = {1: "dodge_setup1_curriculum", 2: "dodge_setup2_curriculum", 3: "dodge_setup3_curriculum"}
-BEST_SCRIPTED = {1: {"scripted_toward": SETUP12_TOWARD}, 2: {"scripted_toward": SETUP12_TOWARD},
-                 3: {"scripted_side": "preferred"}}
-# The π_L that BEST_SCRIPTED was tuned over (sessions 35-37). Over another
-# π_L the scripted π_H keeps its plain rule: hop in place, away from the ball.
-SCRIPTED_TUNED_FOR = frozenset({"shipped:low_level_pendulum", "shipped:low_level_pendulum_fast"})
+
+def teacher_options(setup: int) -> dict:
+  """The scripted π_H options (``scripted_side``, ``scripted_toward``) of the
+  teacher the setup's shipped π_H was cloned from (its manifest entry's
+  ``teacher``: cassie_mjx/assets/policies/manifest.yaml)."""
+  return {f"scripted_{k}": v for k, v in shipped.teacher(setup).items()}
 
 
 def scripted_options(setup: int, low_level_policy, side: str | None = None,
                      toward: float | None = None) -> dict:
   """``{"scripted_side", "scripted_toward"}`` for the scripted baseline: the
-  ones given, the rest :data:`BEST_SCRIPTED` for the setup when
-  ``low_level_policy`` is one it was tuned over (:data:`SCRIPTED_TUNED_FOR`),
+  ones given, the rest :func:`teacher_options` for the setup when
+  ``low_level_policy`` is a shipped π_L (the teachers were tuned over them),
   else side ``away`` and ``toward`` 0 (in place). So a shipped π_H is
   compared with the teacher it was cloned from unless a flag says otherwise."""
-  best = BEST_SCRIPTED.get(setup, {}) if policy_io.portable_name(low_level_policy) in SCRIPTED_TUNED_FOR else {}
+  tuned = policy_io.portable_name(low_level_policy) in shipped.low_levels()
+  best = teacher_options(setup) if tuned and setup in shipped.SETUPS else {}
   out = {"scripted_side": "away", "scripted_toward": 0.0, **best}
   if side is not None:
     out["scripted_side"] = side

@@ -32,31 +32,45 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
+from cassie_mjx import shipped
+
 ACTIVATIONS: dict[str, Callable] = {"swish": nn.swish, "silu": nn.swish, "relu": nn.relu,
                                     "tanh": jnp.tanh, "elu": nn.elu}
 
 
-ASSETS = pathlib.Path(__file__).resolve().parent / "assets" / "policies"
-# A policy folder shipped in the package is named "shipped:<folder>" in
-# configs, so that a run's config.yaml and an exported task.yaml read the
-# same on every machine (not the absolute path of one checkout).
-SHIPPED = "shipped:"
+ASSETS = shipped.ASSETS
+# A policy folder shipped in the package is named by its manifest key
+# (cassie_mjx/assets/policies/manifest.yaml, cassie_mjx.shipped) in configs
+# and on the command line, so that a run's config.yaml and an exported
+# task.yaml read the same on every machine (not the absolute path of one
+# checkout). "shipped:<key>" is accepted as the same name.
+SHIPPED = shipped.PREFIX
 
 
 def folder(name) -> pathlib.Path:
-  """The folder a policy name (e.g. a ``low_level_policy`` value) names:
-  ``"shipped:<name>"`` is ``cassie_mjx/assets/policies/<name>``; anything
-  else is a path."""
+  """The folder a policy name (e.g. a ``low_level_policy`` value) names: a
+  shipped policy's key (or ``"shipped:<key>"``) is
+  ``cassie_mjx/assets/policies/<key>``, whether or not a folder of that name
+  exists where you are (write ``./<key>`` for that one); anything else is a
+  path."""
   name = str(name)
-  return ASSETS / name[len(SHIPPED):] if name.startswith(SHIPPED) else pathlib.Path(name)
+  if name.startswith(SHIPPED):
+    return ASSETS / name[len(SHIPPED):]
+  if shipped.is_shipped(name):
+    return ASSETS / name
+  return pathlib.Path(name)
 
 
 def portable_name(name) -> str:
-  """``name`` as configs store it: a folder inside the package's shipped
-  policies becomes ``"shipped:<name>"``. So does the absolute path of a
+  """``name`` as configs store it: a shipped policy (its key, ``"shipped:<key>"``
+  or its folder in this checkout) is its key. So is the absolute path of a
   shipped folder in another checkout (a config.yaml written on another
-  machine, e.g. the GPU one) when that path no longer exists here."""
+  machine, e.g. the GPU one) when that path no longer exists here. Anything
+  else stays as given (a ``"shipped:<name>"`` the manifest does not list
+  included, so that an error names it as written)."""
   name = str(name)
+  if shipped.is_shipped(name):
+    return shipped.bare(name)
   if name.startswith(SHIPPED):
     return name
   path = pathlib.Path(name)
@@ -64,12 +78,12 @@ def portable_name(name) -> str:
     rel = path.resolve().relative_to(ASSETS)
   except ValueError:
     rel = None
-  if rel is not None and len(rel.parts) == 1:
-    return SHIPPED + rel.parts[0]
+  if rel is not None and len(rel.parts) == 1 and shipped.is_shipped(rel.parts[0]):
+    return rel.parts[0]
   parts = path.parts
   if (not path.exists() and len(parts) >= 4 and parts[-4:-1] == ("cassie_mjx", "assets", "policies")
-      and (ASSETS / parts[-1] / "network.json").is_file()):
-    return SHIPPED + parts[-1]
+      and shipped.is_shipped(parts[-1])):
+    return parts[-1]
   return name
 
 
@@ -220,8 +234,9 @@ def save(path, spec: PolicySpec, bundle: dict) -> pathlib.Path:
 
 
 def load(path) -> tuple[PolicySpec, dict]:
-  """Reads a policy folder; errors name the missing or broken file."""
-  path = pathlib.Path(path)
+  """Reads a policy folder (a path or a shipped policy's name: :func:`folder`);
+  errors name the missing or broken file."""
+  path = folder(path)
   net, prm = path / "network.json", path / "params.msgpack"
   for f in (net, prm):
     if not f.is_file():

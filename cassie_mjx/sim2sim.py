@@ -3,12 +3,13 @@
     python -m cassie_mjx.sim2sim [POLICY] [--episodes 32] [--seconds 10]
 
 A policy trained in MJX may exploit MJX's solver; C MuJoCo (``mujoco.MjData``,
-the same compiled ``MjModel``, the same 16 substeps per 30 Hz control step)
-is the reference it should transfer to. The task logic (commands, latch,
+the same compiled ``MjModel``, the same physics steps per 30 Hz control step:
+π_L's own, from its folder's ``task.yaml``) is the reference it should
+transfer to. The task logic (commands, latch,
 reference, observation, reward, termination) is the env's own jitted code
 (:meth:`LowLevel.plan_step` / :meth:`LowLevel.complete_step`); only the
-physics of each control period differs: ``mjx.step`` x 16 against
-``mujoco.mj_step`` x 16 (the C state is handed back to the task code through
+physics of each control period differs: ``mjx.step`` against
+``mujoco.mj_step``, as many times each (the C state is handed back to the task code through
 ``mjx.put_data``).
 
 The report: for each engine, the share of episodes that stand for the whole
@@ -40,13 +41,20 @@ import numpy as np
 from mujoco import mjx
 
 from cassie_mjx import policy as policy_io
-from cassie_mjx import randomize, robot
+from cassie_mjx import randomize, robot, shipped
 from cassie_mjx.envs import dodge, low_level
 
 
-def _env():
-  return low_level.LowLevel(low_level.LowLevelConfig(randomization=randomize.DomainRandomization(enabled=False),
-                                                     push_prob=0.0))
+def _env(policy_dir=None):
+  """π_L's env: the defaults with what its actions mean (``MEANING_KEYS``:
+  reference, physics) from its folder's ``task.yaml``, as
+  ``eval_low_level`` builds it; domain randomisation and pushes off."""
+  import dataclasses  # pylint: disable=import-outside-toplevel
+  cfg = low_level.LowLevelConfig(randomization=randomize.DomainRandomization(enabled=False), push_prob=0.0)
+  trained = low_level.trained_config(policy_dir) if policy_dir is not None else None
+  if trained is not None:
+    cfg = dataclasses.replace(cfg, **{k: getattr(trained, k) for k in low_level.MEANING_KEYS})
+  return low_level.LowLevel(cfg)
 
 
 def _c_data(m: mujoco.MjModel, data) -> mujoco.MjData:
@@ -79,8 +87,9 @@ def _c_period(env, d: mujoco.MjData, plan: dict, watch=None) -> bool:
 
 
 def run(policy_dir, episodes: int = 32, seconds: float = 10.0, seed: int = 0) -> dict:
-  """Stands for ``seconds`` in both engines; returns per-engine figures."""
-  env = _env()
+  """Stands for ``seconds`` in both engines, on π_L's own physics; returns
+  per-engine figures."""
+  env = _env(policy_dir)
   act = policy_io.load_frozen(policy_dir, observation_size=env.observation_size)
   T = int(round(seconds / env.dt))
   keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
@@ -223,7 +232,8 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
 
 def main(argv=None):
   ap = argparse.ArgumentParser(prog="python -m cassie_mjx.sim2sim", description=__doc__.split("\n\n")[0])
-  ap.add_argument("policy", nargs="?", default=str(dodge.DEFAULT_LOW_LEVEL), help="π_L policy folder")
+  ap.add_argument("policy", nargs="?", default=None,
+                  help="π_L: a policy folder or a shipped policy's name (default: the manifest's default π_L)")
   ap.add_argument("--episodes", type=int, default=32)
   ap.add_argument("--seconds", type=float, default=10.0)
   ap.add_argument("--seed", type=int, default=0)
@@ -239,6 +249,8 @@ def main(argv=None):
                        "π_L's command range in [-1, 1] (default: eval_dodge.scripted_options)")
   ap.add_argument("--json", default=None, help="also write the figures here")
   args = ap.parse_args(argv)
+  if args.policy is None:
+    args.policy = shipped.default_low_level()
   if args.episodes < 1 or not args.seconds > 0:
     ap.error("--episodes must be >= 1 and --seconds > 0")
   if args.setup is not None and args.setup not in (1, 2, 3):

@@ -10,8 +10,8 @@ side by side: π_H's env step time, and the shipped π_H's episodes.
 from the same state, in one process: a machine whose speed drifts between
 runs (a shared VM) still compares the two. Prints the medians and minima.
 
-``outcomes``: for each setup, the shipped best π_H
-(``eval_dodge.BEST_PI_HIGH``) on the same ``--balls`` balls and seeds with
+``outcomes``: for each setup, the shipped π_H
+(``cassie_mjx.shipped.high_level``) on the same ``--balls`` balls and seeds with
 either touch (the report's protocol, nominal model): dodged, collision and
 fall per episode, whether they are the same, and the largest qpos
 difference while both episodes run (docs/model.md, "Touches by geometry").
@@ -40,11 +40,12 @@ def speed(config: str, n: int, rounds: int) -> dict:
 
 
 def outcomes(n: int, T: int, seed: int) -> dict:
-  from cassie_mjx import eval_dodge, policy as policy_io  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import eval_dodge, shipped, policy as policy_io  # pylint: disable=import-outside-toplevel
   from cassie_mjx.envs import dodge  # pylint: disable=import-outside-toplevel
   out = {}
-  for setup, name in sorted(eval_dodge.BEST_PI_HIGH.items()):
-    pol = policy_io.folder(f"shipped:{name}")
+  for setup in shipped.SETUPS:
+    name = shipped.high_level(setup)
+    pol = policy_io.folder(name)
     res = {}
     for touch in TOUCHES:
       cfg = eval_dodge.report_protocol(eval_dodge.setup_config(
@@ -71,7 +72,7 @@ def outcomes(n: int, T: int, seed: int) -> dict:
 def main(argv=None) -> None:
   ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   ap.add_argument("--part", choices=("speed", "outcomes", "both"), default="both")
-  ap.add_argument("--config", default="configs/dodge_setup1_pendulum.yaml", help="speed: the dodging config")
+  ap.add_argument("--config", default="configs/dodge_setup1_ball_path.yaml", help="speed: the dodging config")
   ap.add_argument("--envs", type=int, default=32, help="speed: batch size")
   ap.add_argument("--rounds", type=int, default=12, help="speed: timing rounds (5 calls of each step a round)")
   ap.add_argument("--balls", type=int, default=32, help="outcomes: episodes a setup and touch")

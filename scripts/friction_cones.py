@@ -1,14 +1,14 @@
-"""Friction cones: why the shipped π_L falls while standing on high-friction floors.
+"""Friction cones: how the floor's friction coefficient softens the contact, and a π_L standing on it.
 
-    python scripts/friction_cones.py [--envs 16] [--dr-envs 256] [--c-episodes 4] [--json docs/friction_cones_cpu.json]
+    python scripts/friction_cones.py [--policy PI_L] [--envs 16] [--dr-envs 256] [--c-episodes 4]
+                                     [--json docs/friction_cones_cpu.json]
 
-Over 1000 GPU episodes the shipped π_L stands 10 s in 96.4 %, against the
-issue's 99 %. Its falls all come from the top of the randomised foot-floor
-friction, [0.3, 3.0] (CASSIE_FACTS), and they come from MuJoCo's pyramidal
-friction cones: there a contact's regulariser R grows with its friction
-coefficient, so the same floor is stiff at 0.3 and soft at 3.0. Elliptic
-cones keep the normal softness whatever the friction. Measured, for each
-cone (``scene.cone``):
+The randomised foot-floor friction spans [0.3, 3.0] (CASSIE_FACTS). Under
+MuJoCo's pyramidal friction cones a contact's regulariser R grows with its
+friction coefficient, so the same floor is stiff at 0.3 and soft at 3.0;
+elliptic cones keep the normal softness whatever the friction. Measured,
+for each cone (``scene.cone``), with ``--policy`` (a π_L folder or shipped
+name; default: the manifest's default π_L) where a π_L stands:
 
 1. ``R``: MuJoCo's regulariser of a foot-floor contact row at the home pose,
    per friction coefficient (C MuJoCo).
@@ -17,7 +17,7 @@ cone (``scene.cone``):
    (mm), per friction coefficient; not Cassie, the floor alone.
 3. ``pd_hold_z``: the pelvis height after 0.5 s of joint PD holding the home
    pose (C MuJoCo), per friction coefficient.
-4. ``stand``: the shipped π_L standing 10 s in MJX, domain randomisation and
+4. ``stand``: π_L standing 10 s in MJX, domain randomisation and
    pushes off, ``--envs`` episodes per friction coefficient.
 5. ``stand_c``: the same in C MuJoCo (``sim2sim``'s task code around
    ``mj_step``), ``--c-episodes`` per friction coefficient, the time of each
@@ -26,8 +26,9 @@ cone (``scene.cone``):
    and pushes on, as ``eval_low_level``), ``--dr-envs`` episodes, with the
    randomised friction of every episode that fell.
 
-The shipped π_L was trained on pyramidal cones; ``eval_low_level --scene
-cone=elliptic`` measures all its figures on elliptic ones.
+The shipped π_L train on elliptic cones (configs/low_level_pendulum.yaml);
+``eval_low_level --scene cone=pyramidal`` measures a π_L's figures on
+pyramidal ones.
 """
 
 from __future__ import annotations
@@ -47,9 +48,10 @@ import numpy as np
 
 from cassie_mjx import eval_low_level, randomize, scene
 from cassie_mjx import policy as policy_io
+from cassie_mjx import shipped
 from cassie_mjx.envs import low_level
 
-POLICY = "cassie_mjx/assets/policies/low_level"
+POLICY = shipped.default_low_level()  # --policy
 FRICTIONS = (0.3, 1.0, 2.0, 2.8, 3.0)
 
 
@@ -172,12 +174,15 @@ def stand_dr(cone: str, n: int, seed: int = 0) -> dict:
 
 def main(argv=None):
   ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  ap.add_argument("--policy", default=None, help="the π_L: a folder or a shipped name (default: the manifest's)")
   ap.add_argument("--envs", type=int, default=16, help="episodes per friction coefficient (no DR)")
   ap.add_argument("--dr-envs", type=int, default=256, help="episodes of the randomised standing protocol (0: skip)")
   ap.add_argument("--c-episodes", type=int, default=4, help="C MuJoCo episodes per friction coefficient (0: skip)")
   ap.add_argument("--cones", default="pyramidal,elliptic")
   ap.add_argument("--json", default=None)
   args = ap.parse_args(argv)
+  global POLICY  # pylint: disable=global-statement  (read by the measurements above)
+  POLICY = args.policy or POLICY
   res = {"policy": POLICY, "device": str(jax.devices()[0]), "frictions": list(FRICTIONS), "cones": {}}
   for cone in args.cones.split(","):
     t = time.time()

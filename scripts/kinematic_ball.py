@@ -9,8 +9,9 @@ moved at its spawn velocity; MJX's collision still finds its touches of
 Cassie. The setup configs roll the ball without rolling friction, so before
 a touch both move alike, and the dodging episode ends at the first touch.
 
-For the shipped π_H of a setup (``cassie_mjx/assets/policies/``:
-``dodge_setup1``, ``dodge_setup2``, ``dodge_setup3_clone``; or ``--policy``) this runs the same ``--episodes`` balls and seeds with each
+For the shipped π_H of a setup (``cassie_mjx.shipped.high_level``, over
+the π_L and with the observation its ``task.yaml`` records; or
+``--policy``) this runs the same ``--episodes`` balls and seeds with each
 ball (the report's protocol: episodes run ``--steps`` control steps, no
 ending after the pass) and prints, per ball, the dodge, collision and fall
 rates; then the share of episodes whose outcome (dodged, hit, fell) is the
@@ -22,10 +23,10 @@ amplify it). Speed is the bench's to measure (``python -m cassie_mjx.bench
 the rollout's compilation.
 
 ``--compare reduced`` asks the same of the physics instead of the ball:
-the kinematic ball on the full model (the shipped π_L's physics) against
-the reduced model at timestep 1/240 s (π_L's training physics since
-session 25, docs/model.md), which the shipped π_L was not trained on
-(``env.low_level_physics=own``).
+the kinematic ball on the full model against the reduced model at
+timestep 1/240 s (docs/model.md), both as the setup config's scene sets
+them (``env.low_level_physics=own``; the shipped π_L train on the reduced
+model).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ import cassie_mjx  # noqa: F401  (XLA flags, compat)
 import jax
 import numpy as np
 
-from cassie_mjx import eval_dodge
+from cassie_mjx import eval_dodge, shipped
 from cassie_mjx import policy as policy_io
 from cassie_mjx.envs import dodge
 
@@ -48,21 +49,20 @@ SCENE = "env.low_level.core.scene."
 # Each comparison: two (name, config overrides) runs on the same balls and seeds.
 COMPARE = {
     "ball": (("free", [KINEMATIC + "false"]), ("kinematic", [KINEMATIC + "true"])),
-    "reduced": (("full", [KINEMATIC + "true"]),
+    "reduced": (("full", [KINEMATIC + "true", "env.low_level_physics=own", SCENE + "preset=full"]),
                 ("reduced", [KINEMATIC + "true", "env.low_level_physics=own", SCENE + "preset=reduced"])),
 }
-# The shipped π_H of each setup (setup 3's is the distilled clone).
-SHIPPED = {1: "dodge_setup1", 2: "dodge_setup2", 3: "dodge_setup3_clone"}
 
 
 def run(setup: int = 1, episodes: int = 64, steps: int = 200, seed: int = 0, policy=None,
         compare: str = "ball") -> dict:
-  policy = policy or str(policy_io.ASSETS / SHIPPED[setup])
+  policy = policy or shipped.high_level(setup)
+  own = eval_dodge.trained_with_overrides(policy)  # its π_L and observation
   out = {"setup": setup, "episodes": episodes, "steps": steps, "seed": seed, "compare": compare,
          "policy": policy_io.portable_name(policy), "device": str(jax.devices()[0])}
   trajs, balls = {}, None
   for name, over in COMPARE[compare]:
-    env = dodge.Dodge(eval_dodge.report_protocol(eval_dodge.setup_config(setup, over)))
+    env = dodge.Dodge(eval_dodge.report_protocol(eval_dodge.setup_config(setup, own + over)))
     dt = env.dt  # the same control period for both
     if balls is None:  # the same balls for both
       keys = jax.random.split(jax.random.PRNGKey(seed + 1), episodes)
@@ -118,7 +118,7 @@ def main(argv=None) -> dict:
   ap.add_argument("--episodes", type=int, default=64)
   ap.add_argument("--steps", type=int, default=200, help="control steps per episode (30 Hz)")
   ap.add_argument("--seed", type=int, default=0)
-  ap.add_argument("--policy", default=None, help="a π_H policy folder (default: the setup's shipped one)")
+  ap.add_argument("--policy", default=None, help="a π_H policy folder or shipped name (default: the setup's shipped one)")
   ap.add_argument("--compare", default="ball", choices=sorted(COMPARE),
                   help="ball: free vs kinematic; reduced: the full model vs the reduced one at 1/240 s")
   ap.add_argument("--json", default=None)

@@ -14,7 +14,8 @@ solver instead, e.g. ``cg16:6``). For each one, on this machine:
   ``tests/test_physics.py`` (targets ``0.2 sin(0.7 i + 0.3 k)``), the MJX
   side run with the variant. The shipped settings give 0.12 mm
   (docs/model.md).
-* ``hop_gap_mm``: the shipped π_L standing 0.5 s, one commanded hop
+* ``hop_gap_mm``: the shipped π_L (the manifest's default, on its own
+  reference and the variant's scene) standing 0.5 s, one commanded hop
   (vx, vy) per env, then standing again, 3 s in all, MJX with the variant
   against MJX with the shipped settings (same seeds): the largest pelvis
   gap over the run, its median over the envs, and the envs that fell.
@@ -41,6 +42,7 @@ env of the batch has converged (or ``iterations``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -54,8 +56,8 @@ from mujoco import mjx
 
 from cassie_mjx import config
 from cassie_mjx import policy as policy_io
-from cassie_mjx import randomize, robot, scene
-from cassie_mjx.envs import base, low_level
+from cassie_mjx import randomize, robot, scene, shipped
+from cassie_mjx.envs import low_level
 
 SHIPPED = (4, 6, 1e-8, "newton")
 SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}
@@ -139,14 +141,16 @@ def hop_rollout(variant, n_envs: int, seconds: float = 3.0, scene_kw=None):
   0.5 s, one hop at a per-env command, stand; MJX with the variant."""
   it, ls, tol, solver = variant
   sc = scene.SceneConfig(iterations=it, ls_iterations=ls, **(scene_kw or {}))
-  cfg = low_level.LowLevelConfig(core=base.CoreConfig(scene=sc),
-                                 randomization=randomize.DomainRandomization(enabled=False), push_prob=0.0)
+  pi_low = shipped.default_low_level()
+  trained = low_level.trained_config(pi_low) or low_level.LowLevelConfig()
+  cfg = dataclasses.replace(trained, core=dataclasses.replace(trained.core, scene=sc),
+                            randomization=randomize.DomainRandomization(enabled=False), push_prob=0.0)
   env = low_level.LowLevel(cfg)
   if (tol, solver) != SHIPPED[2:]:
     env.mj_model.opt.tolerance = tol
     env.mj_model.opt.solver = SOLVERS[solver]
     env.sys = mjx.put_model(env.mj_model)
-  act = policy_io.load_frozen(policy_io.folder("shipped:low_level"), observation_size=env.observation_size)
+  act = policy_io.load_frozen(pi_low, observation_size=env.observation_size)
   T, hop_at = int(round(seconds / env.dt)), int(round(0.5 / env.dt))
   vs = jax.random.uniform(jax.random.PRNGKey(7), (n_envs, 2), minval=-1.0, maxval=1.0)
 

@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from cassie_mjx import config, eval_dodge, policy, robot, scene
+from cassie_mjx import config, eval_dodge, policy, reference, robot, scene, shipped
 from cassie_mjx.envs import dodge, low_level
 
 
@@ -279,28 +279,34 @@ def test_config_errors_name_the_key(pi_low):
 
 
 def test_shipped_low_level_policy_is_named_portably(pi_low):
-  """Configs name the package's π_L "shipped:low_level", never the absolute
-  path of one checkout, so a run's config.yaml reads the same elsewhere."""
-  shipped = policy.ASSETS / "low_level"
-  assert policy.portable_name(str(shipped)) == "shipped:low_level"
-  assert dodge.DodgeConfig(low_level_policy=str(shipped)).low_level_policy == "shipped:low_level"
+  """Configs name a shipped π_L by its manifest name ("low_level_pendulum"),
+  never the absolute path of one checkout, so a run's config.yaml reads the
+  same elsewhere; "shipped:<name>" is the same name. The default π_L is the
+  manifest's."""
+  folder = policy.ASSETS / "low_level_pendulum"
+  for name in (str(folder), "shipped:low_level_pendulum", "low_level_pendulum"):
+    assert policy.portable_name(name) == "low_level_pendulum"
+    assert dodge.DodgeConfig(low_level_policy=name).low_level_policy == "low_level_pendulum"
+    assert policy.folder(name) == folder
   # The absolute path written on another machine (a GPU run's config.yaml).
-  assert policy.portable_name("/elsewhere/repo/cassie_mjx/assets/policies/low_level") == "shipped:low_level"
+  assert policy.portable_name("/elsewhere/repo/cassie_mjx/assets/policies/low_level_pendulum") == \
+      "low_level_pendulum"
   assert policy.portable_name(pi_low) == pi_low  # a user's folder stays a path
-  assert policy.folder("shipped:low_level") == shipped
-  with pytest.raises(ValueError, match="no policy folder .* at shipped:nothing"):
+  assert policy.portable_name("shipped:nothing") == "shipped:nothing"  # not in the manifest: as written
+  with pytest.raises(ValueError, match="no policy folder .* at shipped:nothing; the package ships the π_L "
+                                       "low_level_pendulum, low_level_pendulum_fast"):
     dodge.DodgeConfig(low_level_policy="shipped:nothing")
+  assert dodge.DodgeConfig().low_level_policy == shipped.default_low_level() == "low_level_pendulum"
 
 
 def test_every_shipped_pi_low_loads_and_the_dodging_env_adopts_its_reference():
-  """Each shipped π_L folder (low_level*) is a frozen MLP of its own
-  low-level env's observation size, and a dodging config that names it
+  """Each shipped π_L (a manifest low_level entry) is a frozen MLP of its
+  own low-level env's observation size, and a dodging config that names it
   takes over what its actions mean from its task.yaml: the pendulum π_L
   brings its pendulum launch and feed-forwards with it."""
-  folders = sorted(policy.ASSETS.glob("low_level*"))
-  assert {f.name for f in folders} >= {"low_level", "low_level_pendulum"}
-  for folder in folders:
-    name = policy.SHIPPED + folder.name
+  assert shipped.low_levels() == ["low_level_pendulum", "low_level_pendulum_fast"]
+  for name in shipped.low_levels():
+    folder = policy.folder(name)
     trained = low_level.trained_config(name)
     n_obs = low_level.LowLevel(trained).observation_size
     a = policy.load_frozen(folder, observation_size=n_obs)(jnp.zeros(n_obs))
@@ -309,9 +315,11 @@ def test_every_shipped_pi_low_loads_and_the_dodging_env_adopts_its_reference():
     for key in low_level.MEANING_KEYS:
       if key != "core":  # the physics: π_L's own, with this task's ball (low_level_physics)
         assert getattr(cfg.low_level, key) == getattr(trained, key), (folder.name, key)
-  pendulum = dodge.DodgeConfig(low_level_policy="shipped:low_level_pendulum").low_level.jump
+  pendulum = dodge.DodgeConfig(low_level_policy="low_level_pendulum").low_level.jump
   assert pendulum.launch == "pendulum" and pendulum.toe_feedforward == 1.0 and pendulum.load_shift == 1.0
-  assert dodge.DodgeConfig().low_level.jump.launch != "pendulum"
+  assert pendulum != reference.JumpConfig()  # taken from the folder, not the defaults
+  fast = dodge.DodgeConfig(low_level_policy="low_level_pendulum_fast").low_level.jump
+  assert (fast.crouch_height, fast.crouch_time) == (0.86, 0.2) and fast.launch == "pendulum"
 
 
 def test_low_level_trained_with_other_action_scale_is_refused(pi_low, tmp_path):
@@ -355,7 +363,7 @@ def test_a_dodging_task_may_use_another_ball_than_pi_low_trained_beside(pi_low, 
   cfg = dodge.DodgeConfig(low_level_policy=str(pol))
   assert cfg.low_level.core.scene.timestep == 0.002
   # A π_L trained without the ball in its scene (scene.with_ball: false,
-  # configs/low_level.yaml) drives a dodging task that has one ...
+  # configs/low_level_pendulum.yaml) drives a dodging task that has one ...
   (pol / "task.yaml").write_text(yaml.safe_dump(
       {"task": "low_level", "env": {"core": {"scene": {"cone": "elliptic", "with_ball": False}}}}))
   cfg = dodge.DodgeConfig(low_level_policy=str(pol))
@@ -496,7 +504,7 @@ def test_scratch_configs_train_from_random_initialisation(pi_low):
   from cassie_mjx import curriculum, training
   import pathlib
   root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
-  name, stages = curriculum.resolve(config.load_yaml(root / "dodge_curriculum.yaml"), root)
+  name, stages = curriculum.resolve(config.load_yaml(root / "dodge_scratch_curriculum.yaml"), root)
   assert [eval_dodge.setup_of(training.resolve(s["config"])[1]) for s in stages] == [1, 2, 3]
   for st in stages:
     assert "clone" not in st

@@ -1,5 +1,5 @@
 """notebooks/evaluate.ipynb runs top to bottom (tiny sizes, CPU), so it
-cannot rot: the best shipped setup-1 π_H over the π_L its task.yaml names,
+cannot rot: the shipped setup-1 π_H over the π_L its task.yaml names,
 beside the baselines, 2 balls of 12 steps."""
 
 import os
@@ -20,8 +20,9 @@ def test_evaluation_notebook_executes(monkeypatch):
                                    resources={"metadata": {"path": str(ROOT / "notebooks")}})
   client.execute()
   text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
-  from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
-  assert f"π_H: {eval_dodge.BEST_PI_HIGH[1]} | π_L: shipped:low_level_pendulum" in text  # the best, its π_L
+  from cassie_mjx import shipped  # pylint: disable=import-outside-toplevel
+  entry = shipped.get(shipped.high_level(1))
+  assert f"π_H: {entry.name} | π_L: {entry.low_level}" in text  # the shipped setup-1 π_H, its π_L
   for name in ("learned", "scripted", "never"):
     assert f"{name} " in text and "dodged" in text
   images = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]

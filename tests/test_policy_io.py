@@ -72,3 +72,69 @@ def test_warm_start_std_sets_the_sampled_std_and_keeps_the_mean():
     ppo.with_constant_std(params, 0.05, 4)
   with pytest.raises(ValueError, match=r"ppo.warm_start_std must be 0 .* or in \[0.01, 10\], got -1"):
     training.PPOConfig(warm_start_std=-1.0)
+
+
+def test_the_manifest_names_every_shipped_folder_and_its_role():
+  """cassie_mjx/assets/policies/manifest.yaml (read through
+  importlib.resources) lists exactly the folders that ship; each folder
+  is a policy of its entry's role with a README that gives its figure,
+  the card that measured it and the command that measures it."""
+  import yaml  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import shipped  # pylint: disable=import-outside-toplevel
+  folders = {p.name for p in policy_io.ASSETS.iterdir() if p.is_dir()}
+  assert folders == set(shipped.names())
+  assert shipped.default_low_level() == "low_level_pendulum"
+  assert [shipped.high_level(s) for s in shipped.SETUPS] == ["dodge_setup1", "dodge_setup2", "dodge_setup3"]
+  for name, entry in shipped.policies().items():
+    folder = policy_io.folder(name)
+    assert folder == policy_io.ASSETS / name == shipped.folder(name)
+    spec, _ = policy_io.load(name)
+    task = yaml.safe_load((folder / "task.yaml").read_text())["task"]
+    assert task == {"low_level": "low_level", "high_level": "dodge"}[entry.role], name
+    assert spec.action_size == (10 if entry.role == "low_level" else 4), name
+    readme = (folder / "README.md").read_text()
+    assert readme.startswith(f"# {name}: "), name
+    assert entry.evaluate in readme and entry.device in readme and entry.record in readme, name
+    assert "session" not in readme.lower(), name
+  with pytest.raises(ValueError, match="'low_level' is not a shipped policy; the package ships low_level_pendulum, "):
+    shipped.get("low_level")
+
+
+def test_a_shipped_name_is_the_shipped_folder_and_a_path_is_a_path(tmp_path, monkeypatch):
+  """A manifest name (or shipped:<name>) is the package's folder even where
+  a folder of that name exists; ./<name> is that folder."""
+  import pathlib  # pylint: disable=import-outside-toplevel
+  monkeypatch.chdir(tmp_path)
+  (tmp_path / "dodge_setup3").mkdir()
+  assert policy_io.folder("dodge_setup3") == policy_io.folder("shipped:dodge_setup3") == policy_io.ASSETS / "dodge_setup3"
+  assert policy_io.folder("./dodge_setup3") == pathlib.Path("./dodge_setup3")
+  assert policy_io.portable_name("./dodge_setup3") == "./dodge_setup3"
+  with pytest.raises(FileNotFoundError, match="policy folder dodge_setup9 has no network.json"):
+    policy_io.load("dodge_setup9")
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda m: m.pop("default_low_level"), "expected the keys default_low_level and policies"),
+    (lambda m: m["policies"]["dodge_setup1"].update(role="pi_high"),
+     "policies.dodge_setup1.role must be one of low_level, high_level, got 'pi_high'"),
+    (lambda m: m["policies"]["dodge_setup2"].pop("figure"), "policies.dodge_setup2: missing figure"),
+    (lambda m: m["policies"]["low_level_pendulum"].update(colour="red"), "policies.low_level_pendulum: unknown key colour"),
+    (lambda m: m["policies"]["dodge_setup3"].update(setup=4), "policies.dodge_setup3.setup must be 1, 2 or 3, got 4"),
+    (lambda m: m["policies"]["dodge_setup3"].update(setup=1), "setup 1 needs exactly one high_level policy"),
+    (lambda m: m["policies"]["dodge_setup1"].update(low_level="dodge_setup2"),
+     "policies.dodge_setup1.low_level: 'dodge_setup2' is not a low_level entry"),
+    (lambda m: m["policies"]["dodge_setup1"].update(teacher={"lead": 0.3}), "policies.dodge_setup1.teacher must map"),
+    (lambda m: m.update(default_low_level="dodge_setup1"), "default_low_level 'dodge_setup1' is not a low_level entry"),
+])
+def test_a_broken_manifest_is_refused_naming_the_entry(edit, message):
+  import copy  # pylint: disable=import-outside-toplevel
+  import importlib.resources  # pylint: disable=import-outside-toplevel
+  import yaml  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import shipped  # pylint: disable=import-outside-toplevel
+  data = yaml.safe_load(importlib.resources.files("cassie_mjx").joinpath("assets", "policies", shipped.MANIFEST)
+                        .read_text("utf-8"))
+  shipped.parse(copy.deepcopy(data))  # the shipped one is valid
+  edit(data)
+  with pytest.raises(ValueError) as e:
+    shipped.parse(data)
+  assert message in str(e.value)

@@ -50,13 +50,13 @@ def test_bench_refuses_bad_arguments(args, message, capsys):
 
 def test_bench_config_rows_are_the_configs_env_and_ppo():
   """``--config``: the rows of a train.py config's task, built as train.py
-  builds them (here the setup-1 pendulum config with an edit: the touches
+  builds them (here the setup-1 ball-path config with an edit: the touches
   by geometry and no floor-pelvis pair leave 4 pairs; π_L's physics at 8
   physics steps a control period; the config's networks and ppo settings)."""
-  task, (env, substeps, dt), ppo_row = bench.config_rows(str(training.DEFAULT_CONFIG.parent / "dodge_setup1_pendulum.yaml"),
+  task, (env, substeps, dt), ppo_row = bench.config_rows(str(training.DEFAULT_CONFIG.parent / "dodge_setup1_ball_path.yaml"),
                                                          ["ppo.fresh_resets=false"])
   assert task == "dodge" and env.mj_model.npair == 4 and substeps == 8 and dt == pytest.approx(1 / 30)
-  assert env.config.low_level_policy == "shipped:low_level_pendulum"
+  assert env.config.low_level_policy == "low_level_pendulum"
   assert ppo_row[:3] == (env, substeps, dt) and ppo_row[3:5] == ((128, 128), (256, 256))
   assert ppo_row[5].fresh_resets is False and ppo_row[5].obs_clip == 5.0 and ppo_row[6] is env.config
 
@@ -119,13 +119,18 @@ def test_bench_prepares_side_by_side_then_yields_in_order():
 
 def test_bench_compile_only_rows_are_the_config_s_env():
   """``--compile-only`` with ``--config`` compiles the config's env (the
-  pendulum setup-1 config: π_L's physics at 8 physics steps a control
-  period; the default dodge row has 16) and names the config."""
-  res = bench.main(["--config", str(training.DEFAULT_CONFIG.parent / "dodge_setup1_pendulum.yaml"), "--tasks", "dodge",
+  setup-1 ball-path config over low_level_pendulum_fast: π_L's physics at 8
+  physics steps a control period, its reference) and names the config; the
+  default dodge row runs the manifest's default π_L on its physics."""
+  from cassie_mjx import shipped  # pylint: disable=import-outside-toplevel
+  res = bench.main(["--config", str(training.DEFAULT_CONFIG.parent / "dodge_setup1_ball_path.yaml"), "--tasks", "dodge",
+                    "--set", "env.low_level_policy=low_level_pendulum_fast",
                     "--compile-only", "--envs", "1", "--steps", "1"])
   (row,) = res["rows"]
-  assert row["env"] == "dodge" and row["substeps"] == 8 and res["config"].endswith("dodge_setup1_pendulum.yaml")
-  assert bench.dodge_env()[1] == 16
+  assert row["env"] == "dodge" and row["substeps"] == 8 and res["config"].endswith("dodge_setup1_ball_path.yaml")
+  env, substeps, _ = bench.dodge_env()
+  assert env.config.low_level_policy == shipped.default_low_level() and substeps == 8
+  assert env.config.low_level.core.scene.timestep == 1 / 240 and env.config.low_level.jump.launch == "pendulum"
 
 
 def test_bench_scene_settings_reach_the_rows_physics():
@@ -143,15 +148,16 @@ def test_bench_ball_option_reaches_the_dodge_rows():
   tasks, ppo_tasks = bench.task_tables("kinematic")
   assert ppo_tasks["ppo_dodge"][0] is tasks["dodge"] and ppo_tasks["ppo_dodge"][1:] == bench.PPO_TASKS["ppo_dodge"][1:]
   kin = tasks["dodge"]()[0]
-  assert kin.layout.kinematic_ball and kin.mj_model.nv == 32
-  assert not bench.task_tables()[0]["dodge"]()[0].layout.kinematic_ball
+  assert kin.layout.kinematic_ball and kin.mj_model.nv == 22  # the shipped π_L's reduced robot, no ball DoFs
+  free = bench.task_tables()[0]["dodge"]()[0]
+  assert not free.layout.kinematic_ball and free.mj_model.nv == 22 + 6
   assert bench.TASKS["dodge"] is bench.dodge_env  # the module's tables stay as they were
 
 
 def test_bench_scene_reaches_the_dodge_rows():
   """``--scene`` gives the dodge rows that physics, on which the shipped π_L
-  runs (``low_level_physics: own``): here π_L's training physics since
-  session 25, the reduced model at 8 physics steps a control period, with
+  runs (``low_level_physics: own``): here the reduced model at 8 physics
+  steps a control period, with
   the kinematic ball of ``--ball``; the shipped π_L's PD gains stay."""
   from cassie_mjx import scene
   sc = scene.SceneConfig(**scene.parse_overrides(["preset=reduced"]))
@@ -180,8 +186,8 @@ def test_dodging_in_c_mujoco_sees_the_same_collisions():
   """The shipped π_L, standing still (never-jump π_H), a ball at 1.5 m
   rolling at 4 m/s: both engines end both episodes on the contact, read
   after every physics step (C MuJoCo's contact list in the C loop)."""
-  from cassie_mjx.envs import dodge
-  res = sim2sim.run_dodge(dodge.DEFAULT_LOW_LEVEL, setup=1, high_level="never", episodes=2, seconds=0.67,
+  from cassie_mjx import shipped
+  res = sim2sim.run_dodge(shipped.default_low_level(), setup=1, high_level="never", episodes=2, seconds=0.67,
                           overrides=["env.ball_setup.distance=[1.5,1.5]", "env.ball_setup.speed=[4.0,4.0]"])
   for engine in ("mjx", "c_mujoco"):
     assert res[engine] == {"dodge_rate": 0.0, "collision_rate": 1.0, "fall_rate": 0.0}, res
@@ -190,16 +196,14 @@ def test_dodging_in_c_mujoco_sees_the_same_collisions():
 
 def test_a_pi_high_folder_brings_its_observation_not_its_pi_low():
   """A π_H folder's task.yaml sets the observation (the shipped setup-3
-  pendulum clone has the ball-path inputs); π_L is the one given."""
-  import pathlib
-  from cassie_mjx import eval_dodge
-  from cassie_mjx.envs import dodge
-  clone = pathlib.Path(eval_dodge.__file__).parent / "assets" / "policies" / "dodge_setup3_pendulum_clone"
-  cfg = sim2sim.dodge_config(dodge.DEFAULT_LOW_LEVEL, 3, str(clone))
+  π_H has the ball-path inputs); π_L is the one given. Both by name."""
+  from cassie_mjx import shipped
+  assert shipped.get("dodge_setup3").low_level == "low_level_pendulum"
+  cfg = sim2sim.dodge_config("low_level_pendulum_fast", 3, "dodge_setup3")
   assert cfg.ball_path_obs and not cfg.fix_vy
-  assert cfg.low_level_policy == dodge.DodgeConfig().low_level_policy  # the given π_L, not the clone's
+  assert cfg.low_level_policy == "low_level_pendulum_fast"  # the given π_L, not the π_H's
   assert not cfg.low_level.randomization.enabled and cfg.low_level.push_prob == 0.0
-  assert not sim2sim.dodge_config(dodge.DEFAULT_LOW_LEVEL, 3, "scripted").ball_path_obs
+  assert not sim2sim.dodge_config("low_level_pendulum", 3, "scripted").ball_path_obs
 
 
 def test_sim2sim_cli_refuses_a_bad_setup(capsys):

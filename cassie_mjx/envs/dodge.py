@@ -46,10 +46,9 @@ import numpy as np
 
 from cassie_mjx import policy as policy_io
 from cassie_mjx import robot
-from cassie_mjx import scene
+from cassie_mjx import scene, shipped
 from cassie_mjx.envs import base, low_level, pd_stand
 
-DEFAULT_LOW_LEVEL = policy_io.ASSETS / "low_level"
 HIST = 10
 HIST_EVERY = 3
 # The action a delayed episode applies at its first step: no hop, no velocity.
@@ -78,7 +77,9 @@ class BallSetup:
 @dataclasses.dataclass(frozen=True)
 class DodgeConfig:
   low_level: low_level.LowLevelConfig = dataclasses.field(default_factory=low_level.LowLevelConfig)
-  low_level_policy: str = policy_io.SHIPPED + DEFAULT_LOW_LEVEL.name  # a folder, or "shipped:<name>"
+  # A folder, or a shipped policy's name; default: the manifest's π_L
+  # (cassie_mjx.shipped.default_low_level).
+  low_level_policy: str = dataclasses.field(default_factory=shipped.default_low_level)
   # Whose physics the scene is. "trained": π_L's own, from its folder's
   # task.yaml (cone, solver, timestep, model reduction; the ball is this
   # task's); a different setting in low_level.core.scene is refused.
@@ -144,8 +145,8 @@ class DodgeConfig:
     object.__setattr__(self, "low_level_policy", policy_io.portable_name(self.low_level_policy))
     if not (policy_io.folder(self.low_level_policy) / "network.json").is_file():
       raise ValueError(f"low_level_policy: no policy folder (network.json) at {self.low_level_policy}; "
-                       "the package ships one in cassie_mjx/assets/policies/low_level, or train one "
-                       "with configs/low_level.yaml (docs/low_level.md)")
+                       f"the package ships the π_L {', '.join(shipped.low_levels())}, or train one "
+                       "with configs/low_level_pendulum.yaml")
     if self.low_level_physics not in LOW_LEVEL_PHYSICS:
       raise ValueError(f"low_level_physics must be one of {list(LOW_LEVEL_PHYSICS)}, got {self.low_level_physics!r}")
     trained = low_level.trained_config(self.low_level_policy)  # read once

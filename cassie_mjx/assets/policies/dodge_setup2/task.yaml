@@ -3,9 +3,10 @@ env:
   low_level:
     core:
       scene:
-        timestep: 0.0020833333333333333
+        timestep: 0.004166666666666667
         iterations: 4
-        ls_iterations: 6
+        ls_iterations: 4
+        cone: elliptic
         floor_friction: 1.0
         kp:
         - 400.0
@@ -31,23 +32,36 @@ env:
           - 0.95
           - 0.2
           - 1.0
+          kinematic: true
+          touch: geometry
         ball_park:
         - 20.0
         - 0.0
+        with_ball: true
+        plantar_linkage: lumped
+        achilles_rod: distance
+        loop_timeconst: 0.0084
+        integrator: euler
+        pelvis_floor: false
       ctrl_dt: 0.03333333333333333
     jump:
       ctrl_dt: 0.03333333333333333
       stand_height: 0.98
-      crouch_height: 0.82
+      crouch_height: 0.86
       takeoff_height: 0.98
-      crouch_time: 0.3
-      push_time: 0.2
+      crouch_time: 0.2
+      push_time: 0.167
       flight_time: 0.4
       absorb_time: 0.2
-      recover_time: 0.3
+      recover_time: 0.45
       foot_peak: 0.4
       stance_half_width: 0.1
       landing_speed_fraction: 0.3
+      foot_placement: 1.0
+      launch: pendulum
+      toe_feedforward: 1.0
+      load_shift: 1.0
+      landing_feedforward: 0.0
     reward:
       motor_pos: 0.3
       pelvis_height: 0.2
@@ -92,7 +106,8 @@ env:
     obs_noise: 0.01
     fall_height: 0.55
     start_mid_hop: 0.0
-  low_level_policy: shipped:low_level
+  low_level_policy: low_level_pendulum_fast
+  low_level_physics: trained
   ball_setup:
     distance:
     - 3.5
@@ -116,3 +131,4 @@ env:
   step_reward: agreement
   hop_timing: 10.0
   hop_timing_width: 0.15
+  ball_path_obs: true

@@ -33,6 +33,7 @@ env:
           - 0.2
           - 1.0
           kinematic: true
+          touch: geometry
         ball_park:
         - 20.0
         - 0.0
@@ -41,6 +42,7 @@ env:
         achilles_rod: distance
         loop_timeconst: 0.0084
         integrator: euler
+        pelvis_floor: false
       ctrl_dt: 0.03333333333333333
     jump:
       ctrl_dt: 0.03333333333333333
@@ -74,7 +76,7 @@ env:
       action_rate: -0.02
       impact: -0.05
     randomization:
-      enabled: true
+      enabled: false
       mass:
       - 0.8
       - 1.2
@@ -104,7 +106,7 @@ env:
     obs_noise: 0.01
     fall_height: 0.55
     start_mid_hop: 0.0
-  low_level_policy: shipped:low_level_pendulum
+  low_level_policy: low_level_pendulum
   low_level_physics: trained
   ball_setup:
     distance:
@@ -113,11 +115,11 @@ env:
     speed:
     - 1.75
     - 10.0
-    speed_up_to_distance: false
+    speed_up_to_distance: true
     angle:
     - 0.0
-    - 0.0
-  fix_vy: true
+    - 6.283185307179586
+  fix_vy: false
   a_dist_scale: 10.0
   a_dist_min: 1.0
   squared_distance: false
