@@ -250,7 +250,7 @@ def scene_overrides(items) -> dict:
 
 TASKS = {"cassie": cassie_env, "low_level": low_level_env, "dodge": dodge_env}
 # PPO training rows: (env, hidden sizes of the policy and value networks as
-# in configs/low_level.yaml and configs/dodge_setup*.yaml)
+# in configs/low_level_pendulum.yaml and configs/dodge_setup*.yaml)
 PPO_TASKS = {"ppo_low_level": (low_level_env, (256, 256, 128), (256, 256, 256)),
              "ppo_dodge": (dodge_env, (128, 128), (256, 256))}
 PPO_ANCHOR_HIDDEN = ((128, 128), (256, 256))

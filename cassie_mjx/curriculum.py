@@ -1,9 +1,9 @@
 """Curricula: training stages in sequence, each warm-started from the last.
 
-A curriculum file (``configs/curriculum.yaml``) lists stages; each stage is an
+A curriculum file (``configs/dodge_report_curriculum.yaml``) lists stages; each stage is an
 ordinary run config plus optional overrides and a stop rule::
 
-    run_name: curriculum
+    run_name: dodge_report_curriculum
     stages:
       - config: dodge_setup1.yaml          # relative to the curriculum file
         stop: {metric: dodged, at_least: 0.98}
@@ -11,7 +11,7 @@ ordinary run config plus optional overrides and a stop rule::
         set: [ppo.num_timesteps=20_000_000]
         stop: {metric: dodged, at_least: 0.95}
 
-``python train.py configs/curriculum.yaml`` validates every stage before
+``python train.py configs/dodge_report_curriculum.yaml`` validates every stage before
 anything compiles, then trains stage 1, stage 2 from stage 1's last
 checkpoint (normaliser, policy and value function), and so on. Each stage is
 a normal run directory inside the curriculum's directory
@@ -26,8 +26,8 @@ A stage with ``clone:`` (dodging stages; beyond the report) starts instead
 from a DAgger clone of the scripted π_H, made first into
 ``DIR/<stage>_clone/`` by :func:`cassie_mjx.distill.distill` with the
 options under ``clone:`` (:class:`cassie_mjx.distill.Options`), so that PPO
-fine-tunes a policy that already dodges (``configs/curriculum_clone.yaml``;
-docs/high_level.md, session 38). A finished clone is kept across resumes.
+fine-tunes a policy that already dodges (``configs/dodge_clone_curriculum.yaml``;
+docs/high_level.md). A finished clone is kept across resumes.
 
 Every invocation appends the seconds each stage's clone and training took
 to ``DIR/timing.json`` (:func:`timing`), so the wall time of a curriculum

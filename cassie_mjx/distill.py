@@ -35,14 +35,16 @@ cannot fit; ``--side preferred`` hops to the side nearer the direction the
 π_L hops best (``eval_dodge.PREFERRED_HOP_DEG``), the sign of a linear
 function of the ball's velocity; ``--ramp M`` grades the a_ref label by the
 distance to the hop trigger over M metres (the same hops), so that every
-state tells the clone where the trigger is. With ``env.ball_path_obs`` they
-took the setup-3 clone over the pendulum π_L from 55 % to 82 % ("left") and
-92–99 % ("preferred") of 128 CPU balls (``configs/dodge_setup3_pendulum.yaml``;
-docs/high_level.md, sessions 34 and 35). For setups 1-2, where π_H may
-not command v_y, ``--toward 0.5`` has the teacher hop toward the ball
-along its path (``eval_dodge.SETUP12_TOWARD``): over the pendulum π_L the
-clones dodge 99–100 % of 1000 setup-1 balls and 86–88 % of setup-2 balls
-(``configs/dodge_setup{1,2}_pendulum.yaml``; docs/high_level.md, session 36).
+state tells the clone where the trigger is. With ``env.ball_path_obs``,
+``--side preferred`` makes a setup-3 clone over the pendulum π_L that
+dodges 92–99 % of 128 CPU balls ("left": 82 %;
+``configs/dodge_setup3_ball_path.yaml``; docs/high_level.md). For setups
+1-2, where π_H may not command v_y, ``--toward 0.5`` has the teacher hop
+toward the ball along its path (``eval_dodge.SETUP12_TOWARD``): over the
+pendulum π_L such clones dodge 99–100 % of 1000 setup-1 balls and 86–88 %
+of setup-2 balls (``configs/dodge_setup1_ball_path.yaml``; docs/high_level.md).
+The shipped π_H start from clones made so (their manifest entry's
+``teacher``; ``configs/dodge_clone_curriculum.yaml``).
 
 The output is a run directory that ``--init-from`` and ``eval.py`` read: a
 Brax-format checkpoint (the run's ``ppo.policy_hidden``/``value_hidden``

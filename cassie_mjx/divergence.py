@@ -2,10 +2,10 @@
 
     python -m cassie_mjx.divergence                                  # CPU-sized
     python -m cassie_mjx.divergence --envs 8192 --steps 1221 --json out.json   # >= 1e7 env steps
-    python -m cassie_mjx.divergence --policy cassie_mjx/assets/policies/low_level
+    python -m cassie_mjx.divergence --policy low_level_pendulum
 
 The env is the low-level task of ``--config`` (default
-``configs/low_level.yaml``: its domain randomisation, pushes and episode
+``configs/low_level_pendulum.yaml``: its domain randomisation, pushes and episode
 length), wrapped exactly as for training (Brax's vmap/episode/auto-reset
 wrappers with the randomisation function), so an env that diverges is reset
 the way a training run would reset it. Actions are uniform in [-1, 1] per
@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-DEFAULT_CONFIG = ROOT / "configs" / "low_level.yaml"
+DEFAULT_CONFIG = ROOT / "configs" / "low_level_pendulum.yaml"
 
 
 def make_env(config_path, n_envs: int, overrides=(), seed: int = 0):
@@ -144,7 +144,8 @@ def main(argv=None) -> dict:
                               description=__doc__.split("\n\n")[0])
   p.add_argument("--config", default=str(DEFAULT_CONFIG), help="low-level training config (env, DR, episode length)")
   p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-  p.add_argument("--policy", default="random", help="'random' (default) or a policy folder")
+  p.add_argument("--policy", default="random",
+                 help="'random' (default), a policy folder or a shipped policy's name")
   p.add_argument("--envs", type=int, default=8)
   p.add_argument("--steps", type=int, default=20, help="control steps per env")
   p.add_argument("--chunk", type=int, default=50, help="control steps per jitted call")

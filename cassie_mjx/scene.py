@@ -125,7 +125,7 @@ REDUCTIONS = {"plantar_linkage": "lumped", "achilles_rod": "distance"}
 # The reduced model at twice the timestep (docs/model.md, "A larger
 # timestep"): π_L's training physics since session 25, with ``cone:
 # elliptic``, ``ls_iterations: 4`` and ``with_ball: false`` beside it in
-# configs/low_level.yaml; 8 physics steps a 30 Hz control period instead of 16.
+# configs/low_level_pendulum.yaml; 8 physics steps a 30 Hz control period instead of 16.
 REDUCED = {**REDUCTIONS, "timestep": 1.0 / 240.0, "loop_timeconst": 0.0084}
 
 

@@ -1,20 +1,24 @@
 # Ball setup 1 (PAPER.md): ball on the +x axis at r_0 ~ U[3.5, 10] m,
-# rolling at Cassie at 1.75 m/s; v_y fixed to 0.
-# dodge_setup2.yaml and dodge_setup3.yaml start from this file (`base:`)
-# and state only what differs.
+# rolling at Cassie at 1.75 m/s; v_y fixed to 0. π_H sees the report's
+# observation; Brax PPO from a random initialisation. With
+# dodge_setup2.yaml and dodge_setup3.yaml it is the report's baseline
+# recipe (configs/dodge_report_curriculum.yaml), and every dodging config
+# starts from this file (`base:`) and states only what differs. eval.py
+# evaluates a π_H policy folder on these three files' balls.
 task: dodge
 run_name: dodge_setup1
 env:
+  low_level_policy: low_level_pendulum   # the shipped π_L (cassie_mjx/assets/policies/manifest.yaml)
   ball_setup: {distance: [3.5, 10.0], speed: [1.75, 1.75], angle: [0.0, 0.0]}
   fix_vy: true
   # The report's ball keeps its speed ("constant speed"; MuJoCo's default
   # contact has no rolling resistance): the scene's ball minus its rolling
   # friction. With the scene's 0.002 m a ball from 10 m arrives at 1.3 m/s,
-  # too slow for π_L's hop in place to clear (docs/high_level.md, session 10).
+  # too slow for π_L's hop in place to clear (docs/high_level.md).
   # kinematic: the ball is a mocap body moved at that constant speed, which
   # takes its 6 degrees of freedom and its floor contact out of every
   # physics step; MJX still detects its touches (docs/model.md, "A
-  # kinematic ball"; false: the free, rolling ball the shipped π_H trained on).
+  # kinematic ball"; false: the free, rolling ball).
   # touch: geometry finds its touches of Cassie in closed form instead of
   # through 9 contact pairs, which leave every physics step's collision and
   # solver: π_H's env step 1.5x as fast on the 2-core CPU, the same touches
@@ -24,10 +28,9 @@ env:
                    # no floor-pelvis pair: it only holds up a robot that has fallen,
                    # after the episode's end (scene.SceneConfig.pelvis_floor)
                    pelvis_floor: false}}
-  # Beyond the report's reward (docs/high_level.md, sessions 9-10): the
-  # recipe the shipped π_H policies were trained with. Set all four to 0
-  # for the report's reward alone (0 % dodged after 24.6 M env steps on an
-  # H100, session 9).
+  # Beyond the report's reward (docs/high_level.md): the recipe the
+  # shipped π_H policies were trained with. Set all four to 0 for the
+  # report's reward alone.
   hop_timing: 10.0        # a bonus for a hop timed to have the ball under the soles at mid-flight
   hop_timing_width: 0.15  # s
   dodge_bonus: 33.0       # once, when the ball has passed untouched (~ 1 / (1 - discounting))

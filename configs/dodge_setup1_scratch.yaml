@@ -5,8 +5,8 @@
 # action delay in a share of the episodes (env.ball_obs_noise,
 # env.action_delay). Sized for one GPU (32768 envs):
 #   python train.py configs/dodge_setup1_scratch.yaml
-# configs/dodge_curriculum.yaml trains this, then setups 2 and 3, in one command.
-base: dodge_setup1_pendulum.yaml
+# configs/dodge_scratch_curriculum.yaml trains this, then setups 2 and 3, in one command.
+base: dodge_setup1_ball_path.yaml   # π_L low_level_pendulum, the ball-path observation
 run_name: dodge_setup1_scratch
 env:
   ball_obs_noise: 0.02   # m and m/s, on the ball's position and velocity

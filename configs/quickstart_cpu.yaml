@@ -3,26 +3,21 @@
 # on ball setup 1 while the shipped, frozen π_L runs inside every env step.
 # Minutes on 2 cores (most of it JIT compilation); the progress bar and
 # progress.csv show the 0/1 reward of the report rising. Not a dodging
-# controller: that takes the GPU configs (configs/curriculum.yaml).
+# controller: that takes the GPU configs (configs/dodge_clone_curriculum.yaml).
 task: dodge
 run_name: quickstart_cpu
 env:
   ball_setup: {distance: [3.5, 6.0], speed: [1.75, 1.75], angle: [0.0, 0.0]}
   fix_vy: true
-  # The pendulum π_L, the shipped one that meets all of π_L's targets
-  # (docs/low_level.md). It simulates 8 physics steps of 1/240 s a control
-  # step where the default low_level/ simulates 16 of 1/480 s, so this run
-  # trains 2-3x as fast on 2 cores (session 42: 577-979 training/sps over
-  # three cold runs, against 274-354 with low_level/; 114-126 s from the
-  # start to the last epoch with an empty cache, against 167 s) and its
-  # return still rises (42.4 -> 64.6 of 150, the same curve in every run).
-  low_level_policy: shipped:low_level_pendulum
+  # The shipped π_L (cassie_mjx/assets/policies/manifest.yaml). It
+  # simulates 8 physics steps of 1/240 s a control step (the reduced
+  # model), which keeps this run to about 2 minutes on 2 cores.
+  low_level_policy: low_level_pendulum
   low_level:
     randomization: {enabled: false}
     # The ball's touches of Cassie in closed form, not through 9 contact
     # pairs (scene.BallConfig.touch; docs/model.md): the same learning
-    # curve, 9 % more env steps/s here (session 39: 419-438 against
-    # 378-402, 135 against 142 s for the whole run, cache off).
+    # curve, 9 % more env steps/s here.
     # No floor-pelvis pair: it only holds up a fallen robot, after the
     # episode's end (scene.SceneConfig.pelvis_floor).
     core: {scene: {ball: {touch: geometry}, pelvis_floor: false}}

@@ -7,7 +7,7 @@ run_name: quickstart_low_level_cpu
 env:
   randomization: {enabled: false}
   core:
-    scene:                # as configs/low_level.yaml, but pyramidal cones (faster on a CPU):
+    scene:                # as configs/low_level_pendulum.yaml, but pyramidal cones (faster on a CPU):
       with_ball: false    # no ball in π_L's task, and the reduced model at
       preset: reduced     # 1/240 s: 8 physics steps a control period
       pelvis_floor: false # no floor-pelvis pair (it only acts after a fall)

@@ -5,7 +5,7 @@
 #
 #   bash scripts/device_train.sh CONFIG SECONDS [SEED_TGZ] [-- extra train.py args]
 #
-# CONFIG     e.g. configs/low_level.yaml
+# CONFIG     e.g. configs/low_level_pendulum.yaml
 # SECONDS    wall-clock budget for train.py (--time-budget: it stops after the
 #            last checkpoint that fits and exports it; a hard timeout 45 s
 #            later guards against a hang)

@@ -2,7 +2,7 @@
 
     python scripts/step_ab.py configs/low_level_pendulum.yaml \
         --a env.core.scene.pelvis_floor=true --b env.core.scene.pelvis_floor=false
-    python scripts/step_ab.py configs/dodge_setup1_pendulum.yaml --envs 32 --rounds 24 \
+    python scripts/step_ab.py configs/dodge_setup1_ball_path.yaml --envs 32 --rounds 24 \
         --a env.low_level.core.scene.pelvis_floor=true --b env.low_level.core.scene.pelvis_floor=false
 
 The config's task env is built twice (``--a`` and ``--b``: ``--set``-style

@@ -112,7 +112,7 @@ def test_scene_preset_fills_fields_and_stated_keys_win(tmp_path):
   # The resolved config states the values, not the preset's name.
   written = config.to_dict(reduced)
   assert "preset" not in written and config.from_dict(scene.SceneConfig, written) == reduced
-  # Nested, as in configs/low_level.yaml, with a base file under it.
+  # Nested, as in configs/low_level_pendulum.yaml, with a base file under it.
   (tmp_path / "a.yaml").write_text("core: {scene: {preset: reduced}}\n")
   (tmp_path / "b.yaml").write_text("base: a.yaml\ncore: {scene: {timestep: 0.003}}\n")
   cfg = config.from_dict(pd_stand.PDStandConfig, config.load_yaml(tmp_path / "b.yaml"))
@@ -178,32 +178,74 @@ def test_fuzzed_run_configs_fail_only_with_config_errors(edits):
     assert str(e)  # names what is wrong
 
 
-def test_every_shipped_config_resolves_and_the_pendulum_setups_keep_their_balls():
+def test_every_shipped_config_resolves_and_the_ball_path_setups_keep_their_balls():
   """Each file in configs/ validates (a run config or a curriculum) without
-  compiling anything; each ``dodge_setupN_pendulum.yaml`` is setup N's
-  ball over the pendulum π_L with the ball-path inputs."""
+  compiling anything; every dodging config (every stage of a curriculum
+  too) names its π_L, in the file or a base it inherits, and that π_L
+  ships; each ``dodge_setupN_ball_path*.yaml`` is setup N's ball with the
+  ball-path inputs (``_fast``: over the quicker-hop π_L)."""
   import pathlib  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import curriculum, eval_dodge, training  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import curriculum, eval_dodge, shipped, training  # pylint: disable=import-outside-toplevel
   root = pathlib.Path(training.DEFAULT_CONFIG).parent
   files = sorted(root.glob("*.yaml"))
   assert len(files) >= 11
+
+  def check_pi_low(data, where):
+    cfg, env_cfg = training.resolve(data)
+    if cfg.task == "dodge":
+      assert "low_level_policy" in data["env"], where  # stated, not the code's default
+      assert env_cfg.low_level_policy in shipped.low_levels(), where
+    return cfg, env_cfg
+
   for path in files:
     data = config.load_yaml(path)
     if curriculum.is_curriculum(data):
-      assert curriculum.resolve(data, root)[1], path.name
+      stages = curriculum.resolve(data, root)[1]
+      assert stages, path.name
+      for st in stages:
+        check_pi_low(st["config"], f"{path.name}: {st['name']}")
       continue
-    cfg, env_cfg = training.resolve(data)
+    cfg, env_cfg = check_pi_low(data, path.name)
     assert cfg.task in ("dodge", "low_level"), path.name
     if path.name.startswith("dodge_setup"):
       setup = int(path.name[len("dodge_setup")])
       assert eval_dodge.setup_of(env_cfg) == setup, path.name
       assert env_cfg.fix_vy == (setup < 3), path.name
-      if path.stem.endswith("_pendulum"):
-        assert env_cfg.low_level_policy == "shipped:low_level_pendulum" and env_cfg.ball_path_obs, path.name
-        plain = training.resolve(config.load_yaml(root / f"dodge_setup{setup}.yaml"))[1]
-        assert env_cfg.ball_setup == plain.ball_setup, path.name
-      if path.stem.endswith("_fast"):  # the quicker-hop π_L, the rest as the _pendulum config
-        assert env_cfg.low_level_policy == "shipped:low_level_pendulum_fast", path.name
-        pend = training.resolve(config.load_yaml(root / f"dodge_setup{setup}_pendulum.yaml"))[1]
-        assert dataclasses.replace(env_cfg, low_level_policy=pend.low_level_policy, low_level=pend.low_level) == pend
-        assert env_cfg.low_level.jump.crouch_time < pend.low_level.jump.crouch_time, path.name
+      plain = training.resolve(config.load_yaml(root / f"dodge_setup{setup}.yaml"))[1]
+      assert plain.low_level_policy == "low_level_pendulum" and not plain.ball_path_obs
+      if "_ball_path" in path.stem:
+        assert env_cfg.ball_path_obs and env_cfg.ball_setup == plain.ball_setup, path.name
+        fast = path.stem.endswith("_fast")
+        assert env_cfg.low_level_policy == ("low_level_pendulum_fast" if fast else "low_level_pendulum"), path.name
+        assert dataclasses.replace(env_cfg, low_level_policy=plain.low_level_policy, low_level=plain.low_level,
+                                   ball_path_obs=False) == plain, path.name
+        if fast:
+          assert env_cfg.low_level.jump.crouch_time < plain.low_level.jump.crouch_time, path.name
+
+
+def test_each_shipped_policy_names_a_config_that_trains_it():
+  """The manifest's config of every shipped policy exists and resolves to
+  its task; a π_H's stage of that curriculum trains its setup over the π_L
+  its manifest entry (and task.yaml) names, with the ball-path inputs,
+  from a clone of the teacher the manifest records."""
+  import pathlib  # pylint: disable=import-outside-toplevel
+  import yaml  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import curriculum, eval_dodge, policy, shipped, training  # pylint: disable=import-outside-toplevel
+  repo = pathlib.Path(training.DEFAULT_CONFIG).parent.parent
+  for entry in shipped.policies().values():
+    path = repo / entry.config
+    assert path.is_file() and entry.config.startswith("configs/"), entry.name
+    assert entry.config in entry.train and (repo / entry.record).is_file(), entry.name
+    data = config.load_yaml(path)
+    task = yaml.safe_load((policy.folder(entry.name) / training.TASK_FILE).read_text())
+    if entry.role == "low_level":
+      assert not curriculum.is_curriculum(data) and training.resolve(data)[0].task == "low_level", entry.name
+      assert task["task"] == "low_level", entry.name
+      continue
+    stage = curriculum.resolve(data, path.parent)[1][entry.stage - 1]
+    env_cfg = training.resolve(stage["config"])[1]
+    assert eval_dodge.setup_of(env_cfg) == entry.setup, entry.name
+    assert env_cfg.low_level_policy == entry.low_level == task["env"]["low_level_policy"], entry.name
+    assert env_cfg.ball_path_obs and task["env"]["ball_path_obs"], entry.name
+    assert {k: stage["clone"][k] for k in entry.teacher} == entry.teacher, entry.name
+    assert entry.evaluate == f"python eval.py {entry.name}", entry.name

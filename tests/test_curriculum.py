@@ -13,9 +13,10 @@ from cassie_mjx import config, curriculum, policy, training
 
 CONFIGS = training.DEFAULT_CONFIG.parent
 
-def test_the_shipped_curriculum_is_the_reports(pi_low):
-  data = config.load_yaml(CONFIGS / "curriculum.yaml")
+def test_the_report_curriculum_is_the_reports(pi_low):
+  data = config.load_yaml(CONFIGS / "dodge_report_curriculum.yaml")
   name, stages = curriculum.resolve(data, CONFIGS, [f"env.low_level_policy={pi_low}"])
+  assert name == "dodge_report_curriculum"
   assert [s["name"] for s in stages] == ["1_dodge_setup1", "2_dodge_setup2", "3_dodge_setup3"]
   setups = [s["config"]["env"]["ball_setup"] for s in stages]
   assert setups[0]["speed"] == [1.75, 1.75] and setups[1]["speed"] == [1.75, 10.0]
@@ -25,14 +26,14 @@ def test_the_shipped_curriculum_is_the_reports(pi_low):
 
 
 def test_the_clone_curriculum_fine_tunes_each_setups_clone(pi_low):
-  """configs/curriculum_clone.yaml: the three setups over the pendulum π_L
+  """configs/dodge_clone_curriculum.yaml: the three setups over the pendulum π_L
   (setup 2 over its quicker hop), each stage a DAgger clone of the scripted
-  π_H with the shipped clones' teachers, then PPO with the normaliser held,
+  π_H with the shipped π_H's teachers, then PPO with the normaliser held,
   no randomisation and no entropy bonus, to the issue's targets."""
-  data = config.load_yaml(CONFIGS / "curriculum_clone.yaml")
+  data = config.load_yaml(CONFIGS / "dodge_clone_curriculum.yaml")
   _, stages = curriculum.resolve(data, CONFIGS)
   assert [s["config"]["env"]["low_level_policy"] for s in stages] == [
-      "shipped:low_level_pendulum", "shipped:low_level_pendulum_fast", "shipped:low_level_pendulum"]
+      "low_level_pendulum", "low_level_pendulum_fast", "low_level_pendulum"]
   assert [s["config"]["env"]["fix_vy"] for s in stages] == [True, True, False]
   assert [(s["clone"]["toward"], s["clone"]["side"], s["clone"]["ramp"]) for s in stages] == [
       (0.5, "away", 1.0), (0.5, "away", 1.0), (0.0, "preferred", 1.0)]
@@ -43,13 +44,13 @@ def test_the_clone_curriculum_fine_tunes_each_setups_clone(pi_low):
     assert s["config"]["env"]["low_level"]["randomization"]["enabled"] is False
   assert [s["config"]["stop"]["at_least"] for s in stages] == [0.98, 0.95, 0.93]
   assert all(s["config"]["stop"]["confirm"] for s in stages)  # each stop waits for an evaluation
-  assert "clone" not in curriculum.resolve(config.load_yaml(CONFIGS / "curriculum.yaml"), CONFIGS,
+  assert "clone" not in curriculum.resolve(config.load_yaml(CONFIGS / "dodge_report_curriculum.yaml"), CONFIGS,
                                            [f"env.low_level_policy={pi_low}"])[1][0]
 
 
 @pytest.mark.parametrize("name", ["dodge_setup1.yaml", "dodge_setup2.yaml", "dodge_setup3.yaml",
-                                  "dodge_setup1_pendulum.yaml", "dodge_setup2_fast.yaml",
-                                  "dodge_setup3_pendulum.yaml"])
+                                  "dodge_setup1_ball_path.yaml", "dodge_setup2_ball_path_fast.yaml",
+                                  "dodge_setup3_ball_path.yaml"])
 def test_the_setups_evaluations_last_until_every_episode_is_decided(name, pi_low):
   """``ppo.eval_episode_length``: a stop's evaluation counts each env's
   first episode as far as it got, so it must outlast the slowest ball of

@@ -104,7 +104,7 @@ def test_distill_refuses_a_non_dodging_config(tmp_path, capsys):
 
 
 def test_a_curriculum_clone_stage_makes_its_clone_once(pi_low, tmp_path):
-  """A curriculum stage with ``clone:`` (configs/curriculum_clone.yaml)
+  """A curriculum stage with ``clone:`` (configs/dodge_clone_curriculum.yaml)
   starts PPO from a real DAgger clone made into DIR/<stage>_clone/, kept
   across resumes (only a clone cut off before its distill.json is made
   again); DIR/timing.json counts each clone's seconds. The same sizes as

@@ -140,21 +140,30 @@ def test_pendulum_launch_is_a_pendulum_over_planted_feet(pendulum_ref, placed_re
 
 
 def test_pendulum_config_resolves_to_the_pendulum_reference():
-  """configs/low_level_pendulum.yaml is configs/low_level.yaml with the
-  pendulum reference, planted feet, the slower recovery, and the toe
-  feed-forward and the load shift at launch only."""
+  """configs/low_level_pendulum.yaml: the pendulum reference, planted feet,
+  the slower recovery, and the toe feed-forward and the load shift at
+  launch only. It and low_level_pendulum_fast.yaml resolve to the env
+  config their shipped π_L's task.yaml records (reference, reward, physics),
+  but for the floor-pelvis contact pair, which acts only after a fall
+  (scene.SceneConfig.pelvis_floor)."""
   import pathlib  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import config, training  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import config, shipped, training  # pylint: disable=import-outside-toplevel
   root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
   cfg, env_cfg = training.resolve(config.load_yaml(root / "low_level_pendulum.yaml"))
-  base_cfg, base_env = training.resolve(config.load_yaml(root / "low_level.yaml"))
-  assert cfg.task == "low_level" and cfg.run_name == "low_level_pendulum" and cfg.ppo == base_cfg.ppo
+  assert cfg.task == "low_level" and cfg.run_name == "low_level_pendulum"
   assert (env_cfg.jump.launch, env_cfg.jump.foot_placement, env_cfg.jump.recover_time,
           env_cfg.jump.toe_feedforward, env_cfg.jump.load_shift,
           env_cfg.jump.landing_feedforward) == ("pendulum", 1.0, 0.45, 1.0, 1.0, 0.0)
-  assert env_cfg.core == base_env.core and env_cfg.reward.pelvis_vel == 0.6
+  assert env_cfg.reward.pelvis_vel == 0.6 and env_cfg.core.scene.timestep == 1 / 240
   _, _, (_, p0) = reference._pendulum_speed(env_cfg.jump, reference._segments(env_cfg.jump))  # pylint: disable=protected-access
   assert 0 < p0 < reference.FOOT_HALF_LENGTH
+  for name in shipped.low_levels():
+    entry = shipped.get(name)
+    cfg, env_cfg = training.resolve(config.load_yaml(root.parent / entry.config))
+    assert cfg.run_name == name
+    trained = low_level.trained_config(name)
+    scene_cfg = dataclasses.replace(env_cfg.core.scene, pelvis_floor=trained.core.scene.pelvis_floor)
+    assert dataclasses.replace(env_cfg, core=dataclasses.replace(env_cfg.core, scene=scene_cfg)) == trained, name
 
 
 def test_fast_pendulum_config_leaves_the_floor_sooner_with_the_centre_of_pressure_in_the_sole():
