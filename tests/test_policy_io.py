@@ -106,7 +106,8 @@ def test_a_shipped_name_is_the_shipped_folder_and_a_path_is_a_path(tmp_path, mon
   import pathlib  # pylint: disable=import-outside-toplevel
   monkeypatch.chdir(tmp_path)
   (tmp_path / "dodge_setup3").mkdir()
-  assert policy_io.folder("dodge_setup3") == policy_io.folder("shipped:dodge_setup3") == policy_io.ASSETS / "dodge_setup3"
+  shipped_folder = policy_io.ASSETS / "dodge_setup3"
+  assert policy_io.folder("dodge_setup3") == policy_io.folder("shipped:dodge_setup3") == shipped_folder
   assert policy_io.folder("./dodge_setup3") == pathlib.Path("./dodge_setup3")
   assert policy_io.portable_name("./dodge_setup3") == "./dodge_setup3"
   with pytest.raises(FileNotFoundError, match="policy folder dodge_setup9 has no network.json"):
@@ -118,7 +119,8 @@ def test_a_shipped_name_is_the_shipped_folder_and_a_path_is_a_path(tmp_path, mon
     (lambda m: m["policies"]["dodge_setup1"].update(role="pi_high"),
      "policies.dodge_setup1.role must be one of low_level, high_level, got 'pi_high'"),
     (lambda m: m["policies"]["dodge_setup2"].pop("figure"), "policies.dodge_setup2: missing figure"),
-    (lambda m: m["policies"]["low_level_pendulum"].update(colour="red"), "policies.low_level_pendulum: unknown key colour"),
+    (lambda m: m["policies"]["low_level_pendulum"].update(colour="red"),
+     "policies.low_level_pendulum: unknown key colour"),
     (lambda m: m["policies"]["dodge_setup3"].update(setup=4), "policies.dodge_setup3.setup must be 1, 2 or 3, got 4"),
     (lambda m: m["policies"]["dodge_setup3"].update(setup=1), "setup 1 needs exactly one high_level policy"),
     (lambda m: m["policies"]["dodge_setup1"].update(low_level="dodge_setup2"),
