@@ -177,6 +177,12 @@ class PPO:
     return ((self.optimizer.init(net), net, norm), jax.random.split(k_loop, len(self.devices)),
             self._reset_keys(k_reset))
 
+  def fresh_params(self):
+    """(normaliser, policy, value) of a fresh start, as Brax's checkpoints
+    hold them (unreplicated)."""
+    (_, net, norm), _, _ = self._start()
+    return norm, net.policy, net.value
+
   def _check_fits(self, params) -> None:
     """Raises a ValueError naming the first entry of ``params`` (normaliser,
     policy, value) whose shape differs from this run's networks."""

@@ -20,10 +20,14 @@ order its reductions differently); with ``train_state.npz`` alone (say
 the optimiser continues and the episodes start afresh; from a checkpoint
 of Brax's own ``ppo.train`` (parameters only) Adam starts afresh too.
 
-``--init-from RUN_DIR_OR_CHECKPOINT`` starts a new run from another run's
-parameters and normaliser (its newest complete checkpoint, or the named
-checkpoint folder), with a fresh optimiser: fine-tuning with other reward
-weights, say. The networks must be the same sizes.
+``--init-from RUN_DIR_OR_CHECKPOINT_OR_POLICY`` starts a new run from another
+run's parameters and normaliser (its newest complete checkpoint, or the
+named checkpoint folder), with a fresh optimiser: fine-tuning with other
+reward weights, say. The networks must be the same sizes. It also takes a
+policy folder or a shipped policy's name (``--init-from
+low_level_pendulum``): its policy network and observation normaliser, with
+an untrained value network (a policy folder holds none;
+:func:`policy_warm_start`).
 
 ``--time-budget SECONDS`` stops a run cleanly after the last checkpoint that
 fits in the budget (and exports that policy): the way to use machines lent for
@@ -240,17 +244,57 @@ def latest_checkpoint(run_dir: pathlib.Path) -> pathlib.Path | None:
   return max(done, key=lambda p: int(p.name)) if done else None
 
 
-def init_checkpoint(path: pathlib.Path) -> pathlib.Path:
-  """The checkpoint folder ``--init-from`` names: the folder itself, or a run
-  directory's newest complete checkpoint."""
-  path = pathlib.Path(path)
+def init_checkpoint(path) -> pathlib.Path:
+  """The folder ``--init-from`` names: a checkpoint folder itself, a run
+  directory's newest complete checkpoint, or a policy folder (a path or a
+  shipped policy's name: ``cassie_mjx.policy.folder``)."""
+  from cassie_mjx import shipped  # pylint: disable=import-outside-toplevel
+  name = str(path)
+  path = shipped.folder(name) if shipped.is_shipped(name) else pathlib.Path(name)
   if is_checkpoint(path):
     return path
   found = latest_checkpoint(path) if path.is_dir() else None
+  if found is None and (path / "network.json").is_file():
+    return path
   if found is None:
-    raise cfgmod.ConfigError(f"--init-from {path}: neither a checkpoint folder (ppo_network_config.json) "
-                             "nor a run directory with a complete checkpoint")
+    raise cfgmod.ConfigError(f"--init-from {name}: neither a checkpoint folder (ppo_network_config.json), "
+                             "a run directory with a complete checkpoint, a policy folder (network.json) "
+                             f"nor a shipped policy ({', '.join(shipped.names())})")
   return found
+
+
+# A policy folder stores its normaliser's mean and std, not how many
+# observations they summarise; a warm start from one counts them as this
+# many, so that ppo.update_normalizer moves them as it would a long run's.
+WARM_START_COUNT = 10**8
+
+
+def policy_warm_start(folder, fresh, obs_clip: float = 0.0):
+  """(normaliser, policy, value) as Brax's checkpoints hold them, from a
+  policy folder: its normaliser (counted as :data:`WARM_START_COUNT`
+  observations) and policy network, and ``fresh``'s value network (the
+  ``(normaliser, policy, value)`` of a fresh start: a policy folder holds
+  no value network). ``obs_clip``: the run's ``ppo.obs_clip``, which must
+  be the policy's. Raises ValueError naming what does not fit."""
+  from cassie_mjx import policy as policy_io  # pylint: disable=import-outside-toplevel
+  spec, bundle = policy_io.load(folder)
+  if (spec.kind, spec.output, spec.activation) != ("mlp", "tanh_normal", "swish"):
+    raise ValueError(f"{folder}: a warm start needs a Brax PPO policy (an mlp with tanh_normal output and "
+                     f"swish activation), this one is {spec.kind}, {spec.output}, {spec.activation}")
+  if spec.obs_clip != float(obs_clip):
+    raise ValueError(f"{folder}: the policy clips normalised observations at {spec.obs_clip:g}, "
+                     f"ppo.obs_clip is {float(obs_clip):g} (set ppo.obs_clip={spec.obs_clip:g})")
+  norm, _, value = fresh
+  dtype = jnp.asarray(norm.mean).dtype
+  mean = jnp.asarray(bundle["normalizer"]["mean"], dtype)
+  std = jnp.asarray(bundle["normalizer"]["std"], dtype)
+  if mean.shape != jnp.shape(norm.mean):
+    raise ValueError(f"{folder}: the policy observes {mean.shape[-1]} numbers, this run's env "
+                     f"{jnp.shape(norm.mean)[-1]}")
+  count = (type(norm.count)(hi=0, lo=WARM_START_COUNT) if hasattr(norm.count, "hi")
+           else jnp.asarray(WARM_START_COUNT, jnp.asarray(norm.count).dtype))
+  norm = norm.replace(count=count, mean=mean, std=std, summed_variance=jnp.square(std) * WARM_START_COUNT)
+  return norm, {"params": jax.tree.map(jnp.asarray, bundle["params"])}, value
 
 
 def devices_used(p: PPOConfig) -> int:
@@ -542,7 +586,10 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
             + (" and the optimiser" if held == "parameters" else "") + " start afresh")
   elif source is not None:
     try:
-      params = compat.load_ppo_params(source)
+      if is_checkpoint(source):
+        params = compat.load_ppo_params(source)
+      else:  # a policy folder
+        params = policy_warm_start(source, trainer.fresh_params(), p.obs_clip)
       if p.warm_start_std > 0:
         params = ppo.with_constant_std(params, p.warm_start_std, env.action_size)
         print(f"warm start's action std set to {p.warm_start_std} (ppo.warm_start_std)")
@@ -632,8 +679,9 @@ def main(argv=None) -> None:
                   help="override a config value, e.g. --set ppo.num_envs=64 (repeatable)")
   ap.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
   ap.add_argument("--run-dir", metavar="DIR", help="where to write the run (default runs/<name>-<time>)")
-  ap.add_argument("--init-from", metavar="RUN_OR_CHECKPOINT",
-                  help="start from another run's parameters and normaliser (fresh optimiser)")
+  ap.add_argument("--init-from", metavar="RUN_OR_POLICY",
+                  help="start from another run's parameters and normaliser (fresh optimiser), or from a "
+                       "policy folder or a shipped policy's name (e.g. low_level_pendulum; fresh value network)")
   ap.add_argument("--time-budget", type=float, metavar="SECONDS",
                   help="stop cleanly after the last checkpoint that fits in this wall time (then resume)")
   args = ap.parse_args(argv)
@@ -647,7 +695,7 @@ def main(argv=None) -> None:
   init_from = None
   if args.init_from:
     try:
-      init_from = init_checkpoint(pathlib.Path(args.init_from))
+      init_from = init_checkpoint(args.init_from)
     except cfgmod.ConfigError as e:
       ap.exit(2, f"train.py: error: {e}\n")
     if args.resume:
@@ -684,6 +732,12 @@ def main(argv=None) -> None:
   if init_from is not None and stages is not None:
     ap.exit(2, "train.py: error: --init-from takes a single-stage config (a curriculum warm-starts "
             "each stage from the one before, or from its clone:)\n")
+  if init_from is not None and not is_checkpoint(init_from):
+    task_file = init_from / TASK_FILE
+    init_task = (yaml.safe_load(task_file.read_text()) or {}).get("task") if task_file.is_file() else None
+    if init_task is not None and init_task != cfg.task:
+      ap.exit(2, f"train.py: error: --init-from {args.init_from}: a policy of task {init_task!r}; "
+                 f"this config trains task {cfg.task!r}\n")
   if not args.resume:
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = pathlib.Path(args.run_dir) if args.run_dir else pathlib.Path("runs") / f"{name}-{stamp}"

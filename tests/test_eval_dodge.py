@@ -3,39 +3,30 @@ the learned policy and both baselines, Table 1, plots, index page; and the
 baselines' behaviour on a ball that is certain to arrive."""
 
 import json
-import pathlib
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cassie_mjx import eval_dodge, policy
+from cassie_mjx import eval_dodge, policy, shipped
 from cassie_mjx.envs import dodge
+
+SHIPPED_PI_HIGH = policy.folder(shipped.high_level(1))
 
 
 @pytest.fixture(scope="module")
 def cfg():
-  """Setup 1 with the shipped π_L (as the notebook uses it: same compiled
-  rollout, so the notebook test finds it in the compilation cache)."""
-  return eval_dodge.setup_config(1, ["env.low_level.randomization.enabled=false"])
-
-
-SHIPPED_PI_HIGH = pathlib.Path(eval_dodge.__file__).parent / "assets" / "policies" / "dodge_setup1"
+  """Setup 1 over the π_L and with the observation of the shipped setup-1
+  π_H, as the notebook builds it: the same compiled rollout, so the
+  notebook test finds it in the compilation cache."""
+  return eval_dodge.setup_config(1, eval_dodge.trained_with_overrides(SHIPPED_PI_HIGH)
+                                 + ["env.low_level.randomization.enabled=false"])
 
 
 @pytest.fixture(scope="module")
-def pi_high(cfg, tmp_path_factory):
-  """The shipped setup-1 π_H (the notebook evaluates it too: one compiled
-  rollout for both), or a small untrained one where none ships."""
-  if (SHIPPED_PI_HIGH / "network.json").exists():
-    return SHIPPED_PI_HIGH
-  env = dodge.Dodge(cfg)
-  spec = policy.PolicySpec(observation_size=env.observation_size, action_size=4, hidden=(16,))
-  params = policy.make_module(spec).init(jax.random.PRNGKey(1), np.zeros(spec.observation_size))["params"]
-  n = spec.observation_size
-  return policy.save(tmp_path_factory.mktemp("pih") / "pi_high", spec,
-                     {"normalizer": {"mean": np.zeros(n), "std": np.ones(n)}, "params": params})
+def pi_high():
+  """The shipped setup-1 π_H (the notebook evaluates it too)."""
+  return SHIPPED_PI_HIGH
 
 
 def test_tiny_evaluation_writes_every_artifact(cfg, pi_high, tmp_path):
@@ -172,17 +163,19 @@ def test_scripted_hop_toward_the_ball(cfg):
 def test_a_bare_policy_folder_says_what_it_was_trained_with(tmp_path):
   assert eval_dodge.trained_with_overrides(tmp_path) == []  # no task.yaml: nothing known
   (tmp_path / "task.yaml").write_text(
-      "task: dodge\nenv: {ball_path_obs: true, fix_vy: false, low_level_policy: shipped:low_level_pendulum}\n")
+      "task: dodge\nenv: {ball_path_obs: true, fix_vy: false, low_level_policy: low_level_pendulum_fast}\n")
   over = eval_dodge.trained_with_overrides(tmp_path)
-  assert over == ['env.low_level_policy="shipped:low_level_pendulum"', "env.ball_path_obs=true"]
+  assert over == ['env.low_level_policy="low_level_pendulum_fast"', "env.ball_path_obs=true",
+                  "env.ball_obs_noise=0.0", "env.action_delay=0.0"]
   cfg = eval_dodge.setup_config(3, over)
-  assert cfg.ball_path_obs and cfg.low_level_policy == "shipped:low_level_pendulum"
-  # --low-level comes after these and wins.
-  assert eval_dodge.setup_config(3, over + ["env.low_level_policy=shipped:low_level"]).low_level_policy == \
-      "shipped:low_level"
+  assert cfg.ball_path_obs and cfg.low_level_policy == "low_level_pendulum_fast"
+  # --low-level comes after these and wins; "shipped:NAME" is the same name.
+  assert eval_dodge.setup_config(3, over + ["env.low_level_policy=shipped:low_level_pendulum"]).low_level_policy == \
+      "low_level_pendulum"
   (tmp_path / "task.yaml").write_text("task: dodge\nenv: {fix_vy: false}\n")  # written before the fields
-  assert eval_dodge.trained_with_overrides(tmp_path) == ['env.low_level_policy="shipped:low_level"',
-                                                         "env.ball_path_obs=false"]
+  assert eval_dodge.trained_with_overrides(tmp_path) == ['env.low_level_policy="low_level_pendulum"',
+                                                         "env.ball_path_obs=false", "env.ball_obs_noise=0.0",
+                                                         "env.action_delay=0.0"]
 
 
 def test_bad_setup_is_refused():
@@ -199,55 +192,82 @@ def _eval_cli():
   return mod
 
 
+@pytest.fixture(scope="module")
+def unshipped_pi_high(tmp_path_factory):
+  """A copy of the shipped setup-1 π_H outside the package: a bare folder
+  that the manifest does not know."""
+  import shutil  # pylint: disable=import-outside-toplevel
+  return shutil.copytree(SHIPPED_PI_HIGH, tmp_path_factory.mktemp("pih") / "pi_high")
+
+
+def test_eval_cli_needs_the_setup_of_an_unshipped_dodging_policy(unshipped_pi_high, capsys):
+  with pytest.raises(SystemExit) as e:
+    _eval_cli().main([str(unshipped_pi_high)])
+  assert e.value.code == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert len(err) == 1 and "a dodging policy outside the manifest needs --setup 1, 2 or 3" in err[0]
+
+
 @pytest.mark.parametrize("extra, message", [
-    ([], "a bare dodging policy needs --setup 1, 2 or 3"),
     (["--setup", "4"], "--setup must be 1, 2 or 3, got 4"),
     (["--setup", "1", "--episodes", "0"], "--episodes must be >= 1"),
     (["--setup", "1", "--baselines", "scripted,always"], "unknown baseline(s) 'always'"),
     (["--setup", "3", "--scripted-side", "up"], "scripted side must be one of away, left, right, preferred"),
     (["--setup", "1", "--scripted-toward", "2"], "scripted toward must be in [-1, 1]"),
+    (["--video"], "--video applies to a low-level policy (π_L); dodge_setup1 is a dodging policy (π_H)"),
+    (["--low-level", "dodge_setup3"], "--low-level dodge_setup3: a dodging policy (π_H), not a π_L"),
+    (["--low-level", "no_such_policy"], "low_level_policy: no policy folder (network.json) at no_such_policy"),
 ])
 def test_eval_cli_errors_for_dodging_policies(pi_high, extra, message, capsys):
   with pytest.raises(SystemExit) as e:
-    _eval_cli().main([str(pi_high)] + extra)
+    _eval_cli().main([shipped.high_level(1)] + extra)
   assert e.value.code == 2
   err = capsys.readouterr().err.strip().splitlines()
   assert len(err) == 1 and message in err[0]
 
 
 def test_scripted_options_follow_the_pi_l_they_were_tuned_over():
-  """The scripted baseline's default options: BEST_SCRIPTED over the
-  pendulum π_L (either name form), the plain in-place rule over any other
-  π_L; a given option always wins."""
-  pendulum = pathlib.Path(policy.__file__).parent / "assets" / "policies" / "low_level_pendulum"
-  assert eval_dodge.scripted_options(1, "shipped:low_level_pendulum") == {"scripted_side": "away",
-                                                                         "scripted_toward": 0.5}
-  assert eval_dodge.scripted_options(1, str(pendulum)) == eval_dodge.scripted_options(1, "shipped:low_level_pendulum")
-  assert eval_dodge.scripted_options(3, "shipped:low_level_pendulum_fast") == {"scripted_side": "preferred",
-                                                                              "scripted_toward": 0.0}
-  assert eval_dodge.scripted_options(2, "shipped:low_level") == {"scripted_side": "away", "scripted_toward": 0.0}
-  assert eval_dodge.scripted_options(1, "shipped:low_level_pendulum", toward=0.0)["scripted_toward"] == 0.0
-  assert eval_dodge.scripted_options(3, "shipped:low_level_pendulum", side="left")["scripted_side"] == "left"
+  """The scripted baseline's default options: the shipped π_H's teacher
+  (manifest) over a shipped π_L (any name form), the plain in-place rule
+  over any other π_L; a given option always wins."""
+  pendulum = policy.ASSETS / "low_level_pendulum"
+  assert eval_dodge.scripted_options(1, "low_level_pendulum") == {"scripted_side": "away", "scripted_toward": 0.5}
+  for name in (str(pendulum), "shipped:low_level_pendulum"):
+    assert eval_dodge.scripted_options(1, name) == eval_dodge.scripted_options(1, "low_level_pendulum")
+  assert eval_dodge.scripted_options(3, "low_level_pendulum_fast") == {"scripted_side": "preferred",
+                                                                       "scripted_toward": 0.0}
+  assert eval_dodge.scripted_options(2, "/elsewhere/pi_low") == {"scripted_side": "away", "scripted_toward": 0.0}
+  assert eval_dodge.scripted_options(1, "low_level_pendulum", toward=0.0)["scripted_toward"] == 0.0
+  assert eval_dodge.scripted_options(3, "low_level_pendulum", side="left")["scripted_side"] == "left"
 
 
-@pytest.mark.parametrize("folder, setup, extra, expected", [
-    ("dodge_setup1_pendulum_ppo", "1", [], ("away", 0.5)),
-    ("dodge_setup3_pendulum_ppo", "3", [], ("preferred", 0.0)),
-    ("dodge_setup3_pendulum_ppo", "3", ["--scripted-side", "away", "--scripted-toward", "0.25"], ("away", 0.25)),
-    ("dodge_setup1", "1", [], ("away", 0.0)),  # over the default π_L
+@pytest.fixture(scope="module")
+def unshipped_pi_low(tmp_path_factory):
+  """A copy of the shipped π_L outside the package (not in the manifest)."""
+  import shutil  # pylint: disable=import-outside-toplevel
+  return shutil.copytree(policy.ASSETS / "low_level_pendulum", tmp_path_factory.mktemp("pil") / "pi_low")
+
+
+@pytest.mark.parametrize("target, extra, expected", [
+    ("dodge_setup1", [], (1, "away", 0.5)),  # its setup and teacher from the manifest
+    ("shipped:dodge_setup1", [], (1, "away", 0.5)),
+    ("dodge_setup3", [], (3, "preferred", 0.0)),
+    ("dodge_setup3", ["--setup", "3", "--scripted-side", "away", "--scripted-toward", "0.25"], (3, "away", 0.25)),
+    ("dodge_setup1", ["--low-level", "UNSHIPPED"], (1, "away", 0.0)),  # over a π_L the teacher was not tuned on
 ])
-def test_eval_cli_passes_the_scripted_options_for_the_policy_s_pi_l(folder, setup, extra, expected, monkeypatch,
-                                                                     tmp_path, capsys):
-  """eval.py's wiring alone (the evaluation itself is tested above): the
-  options that reach eval_dodge.evaluate, and the line that names them."""
-  pol = pathlib.Path(eval_dodge.__file__).parent / "assets" / "policies" / folder
-  if not (pol / "network.json").exists():
-    pytest.skip(f"{folder} does not ship")
+def test_eval_cli_passes_the_scripted_options_for_the_policy_s_pi_l(target, extra, expected, unshipped_pi_low,
+                                                                     monkeypatch, tmp_path, capsys):
+  """eval.py's wiring alone (the evaluation itself is tested above): a
+  shipped π_H by its manifest name, the setup and options that reach
+  eval_dodge.evaluate, and the line that names them."""
   seen = {}
-  monkeypatch.setattr(eval_dodge, "evaluate", lambda *a, **kw: seen.update(kw) or {})
-  _eval_cli().main([str(pol), "--setup", setup, "--episodes", "1", "--out", str(tmp_path)] + extra)
-  assert (seen["scripted_side"], seen["scripted_toward"]) == expected
-  assert f"scripted π_H: side {expected[0]}, toward {expected[1]:g}" in capsys.readouterr().out
+  monkeypatch.setattr(eval_dodge, "evaluate", lambda *a, **kw: seen.update(kw, setup=a[1]) or {})
+  extra = [str(unshipped_pi_low) if x == "UNSHIPPED" else x for x in extra]
+  _eval_cli().main([target, "--episodes", "1", "--out", str(tmp_path)] + extra)
+  assert (seen["setup"], seen["scripted_side"], seen["scripted_toward"]) == expected
+  assert seen["env_config"].low_level_policy == (str(unshipped_pi_low) if "--low-level" in extra
+                                                 else shipped.get(target).low_level)
+  assert f"scripted π_H: side {expected[1]}, toward {expected[2]:g}" in capsys.readouterr().out
 
 
 def test_a_group_without_a_crossing_is_written_as_none_not_nan(tmp_path):
@@ -268,32 +288,25 @@ def test_a_group_without_a_crossing_is_written_as_none_not_nan(tmp_path):
 
 
 def test_every_shipped_pi_high_loads_for_its_setup():
-  """Each shipped π_H folder (dodge_setup<N>[_<variant>]) is a frozen MLP of
-  the observation size of the dodging env its task.yaml describes (π_L and
-  observation: what eval.py adopts for a bare folder), was trained for
-  setup N (its task.yaml's ball), and its task names a shipped π_L."""
+  """Each shipped π_H (a manifest high_level entry) is a frozen MLP of the
+  observation size of the dodging env its task.yaml describes (π_L and
+  observation: what eval.py adopts for a bare folder), was trained for its
+  manifest setup over the π_L its manifest entry names, and its teacher's
+  options are valid scripted π_H options."""
   import yaml  # pylint: disable=import-outside-toplevel
   from cassie_mjx import training  # pylint: disable=import-outside-toplevel
-  folders = sorted(SHIPPED_PI_HIGH.parent.glob("dodge_setup*"))
-  assert {f.name for f in folders} >= {"dodge_setup1", "dodge_setup2", "dodge_setup2_clone", "dodge_setup3_clone",
-                                       "dodge_setup1_pendulum_clone", "dodge_setup2_pendulum_clone",
-                                       "dodge_setup3_pendulum_clone", "dodge_setup2_fast_clone",
-                                       "dodge_setup1_pendulum_ppo", "dodge_setup2_fast_ppo", "dodge_setup3_pendulum_ppo",
-                                       "dodge_setup1_curriculum", "dodge_setup2_curriculum", "dodge_setup3_curriculum"}
-  for folder in folders:
+  for setup in shipped.SETUPS:
+    entry = shipped.get(shipped.high_level(setup))
+    folder = policy.folder(entry.name)
     _, env_cfg = training.resolve(yaml.safe_load((folder / training.TASK_FILE).read_text()))
-    setup = int(folder.name[len("dodge_setup")])
-    assert eval_dodge.setup_of(env_cfg) == setup, folder.name
-    assert env_cfg.low_level_policy.startswith(policy.SHIPPED), folder.name
+    assert eval_dodge.setup_of(env_cfg) == setup == entry.setup, entry.name
+    assert env_cfg.low_level_policy == entry.low_level and env_cfg.ball_path_obs, entry.name
     adopted = eval_dodge.setup_config(setup, eval_dodge.trained_with_overrides(folder))
     assert (adopted.low_level_policy, adopted.ball_path_obs) == (env_cfg.low_level_policy, env_cfg.ball_path_obs)
     n_obs = dodge.Dodge(adopted).observation_size
-    act = policy.load_frozen(folder, observation_size=n_obs)
-    assert np.all(np.isfinite(np.asarray(act(jnp.zeros(n_obs))))), folder.name
-  assert yaml.safe_load((SHIPPED_PI_HIGH.parent / "dodge_setup3_pendulum_clone" / training.TASK_FILE).read_text())[
-      "env"]["ball_path_obs"] is True
-  for setup, name in eval_dodge.BEST_PI_HIGH.items():  # the best per setup ships, for its setup
-    assert (SHIPPED_PI_HIGH.parent / name / "network.json").is_file() and name.startswith(f"dodge_setup{setup}")
-    eval_dodge.check_scripted(**{k[len("scripted_"):]: v for k, v in eval_dodge.BEST_SCRIPTED[setup].items()})
-  fast = yaml.safe_load((SHIPPED_PI_HIGH.parent / "dodge_setup2_fast_clone" / training.TASK_FILE).read_text())["env"]
-  assert fast["low_level_policy"] == "shipped:low_level_pendulum_fast" and fast["ball_path_obs"] is True
+    act = policy.load_frozen(entry.name, observation_size=n_obs)
+    assert np.all(np.isfinite(np.asarray(act(jnp.zeros(n_obs))))), entry.name
+    eval_dodge.check_scripted(**entry.teacher)
+  assert eval_dodge.teacher_options(1) == eval_dodge.teacher_options(2) == {
+      "scripted_toward": eval_dodge.SETUP12_TOWARD}
+  assert eval_dodge.teacher_options(3) == {"scripted_side": "preferred"}

@@ -135,8 +135,57 @@ def test_init_from_names_a_checkpoint_and_refuses_other_networks(run, tmp_path, 
     training.main(["--resume", str(run), "--init-from", str(run)])
   assert e.value.code == 2 and "use one of them" in capsys.readouterr().err
   with pytest.raises(SystemExit) as e:
-    training.main([str(training.DEFAULT_CONFIG.parent / "curriculum.yaml"), "--init-from", str(run)])
+    training.main([str(training.DEFAULT_CONFIG.parent / "dodge_report_curriculum.yaml"), "--init-from", str(run)])
   assert e.value.code == 2 and "--init-from takes a single-stage config" in capsys.readouterr().err
+
+
+def test_init_from_takes_a_policy_folder_or_a_shipped_name(tmp_path, capsys):
+  """--init-from also takes a policy folder, by path or by its shipped name
+  (either form); a policy of another task stops the run with one line
+  that names the flag, before anything is built; anything else is named
+  with what --init-from takes."""
+  pendulum = policy.ASSETS / "low_level_pendulum"
+  for name in ("low_level_pendulum", "shipped:low_level_pendulum", str(pendulum)):
+    assert training.init_checkpoint(name) == pendulum
+  with pytest.raises(config.ConfigError, match="--init-from nothing_here: neither a checkpoint folder .* "
+                                               "nor a shipped policy \\(low_level_pendulum, "):
+    training.init_checkpoint("nothing_here")
+  with pytest.raises(SystemExit) as e:
+    training.main([str(training.DEFAULT_CONFIG), "--run-dir", str(tmp_path / "new"), "--init-from",
+                   "low_level_pendulum"])
+  assert e.value.code == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert err == ["train.py: error: --init-from low_level_pendulum: a policy of task 'low_level'; "
+                 "this config trains task 'dodge'"], err
+  assert not (tmp_path / "new").exists()
+
+
+def test_a_policy_warm_start_holds_the_folder_s_policy_and_normaliser():
+  """policy_warm_start: Brax's (normaliser, policy, value) from a shipped
+  policy folder; exported again (what train.py writes at a run's end) it
+  is the same policy, the normaliser counts WARM_START_COUNT observations
+  and normalises as the folder's does, and the value network is the fresh
+  one given. A clip or observation size that differs is refused, naming it."""
+  from brax.training.acme import running_statistics, specs  # pylint: disable=import-outside-toplevel
+  from conftest import normalizer_count  # pylint: disable=import-outside-toplevel
+  spec, bundle = policy.load("low_level_pendulum")
+  n = spec.observation_size
+  fresh_norm = running_statistics.init_state(specs.Array((n,), np.dtype("float32")))
+  value = {"params": {"hidden_0": {"kernel": np.ones((n, 4), np.float32)}}}
+  params = training.policy_warm_start("low_level_pendulum", (fresh_norm, None, value), obs_clip=spec.obs_clip)
+  assert params[2] is value and normalizer_count(params[0]) == training.WARM_START_COUNT
+  spec2, bundle2 = policy.from_brax(params, n, spec.action_size, spec.hidden, obs_clip=spec.obs_clip)
+  assert spec2 == spec
+  for a, b in zip(jax.tree.leaves(bundle2), jax.tree.leaves(bundle)):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  x = np.random.default_rng(0).normal(size=(3, n)).astype(np.float32)
+  np.testing.assert_allclose(np.asarray(running_statistics.normalize(x, params[0])),
+                             (x - bundle["normalizer"]["mean"]) / bundle["normalizer"]["std"], rtol=1e-5, atol=1e-5)
+  with pytest.raises(ValueError, match="ppo.obs_clip is 5"):
+    training.policy_warm_start("low_level_pendulum", (fresh_norm, None, value), obs_clip=5.0)
+  small = running_statistics.init_state(specs.Array((n - 1,), np.dtype("float32")))
+  with pytest.raises(ValueError, match=f"the policy observes {n} numbers, this run's env {n - 1}"):
+    training.policy_warm_start("low_level_pendulum", (small, None, value), obs_clip=spec.obs_clip)
 
 
 def test_truncated_policy_file_is_reported(run, tmp_path):
@@ -260,23 +309,26 @@ def test_eval_clis_take_a_checkpoint(cli, run, tmp_path, monkeypatch, capsys):
   assert "policy exported to" in "".join(capsys.readouterr())
 
 
-def test_eval_cli_puts_another_pi_low_under_a_dodging_policy(run, monkeypatch, capsys):
+def test_eval_cli_puts_another_pi_low_under_a_dodging_policy(monkeypatch, capsys):
   """--low-level sets the π_L of the dodging evaluation (its reference
-  adopted from the folder); a π_L policy itself refuses the option. The
-  evaluation is replaced (test_eval_dodge.py runs it); the config is real."""
-  from cassie_mjx import eval_dodge, policy as policy_io  # pylint: disable=import-outside-toplevel
+  adopted from the folder), by name like the target; a π_L refuses the
+  dodging flags, naming the flag. The evaluation is replaced
+  (test_eval_dodge.py runs it); the config is real."""
+  from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
   seen = {}
   monkeypatch.setattr(eval_dodge, "evaluate",
                       lambda pol, setup, *a, env_config=None, **k: seen.update(setup=setup, cfg=env_config) or {})
-  clone = str(policy_io.ASSETS / "dodge_setup3_clone")
-  _eval_cli().main([clone, "--setup", "3", "--episodes", "1", "--low-level", "shipped:low_level_pendulum"])
-  assert seen["setup"] == 3 and seen["cfg"].low_level_policy == "shipped:low_level_pendulum"
-  assert seen["cfg"].low_level.jump.launch == "pendulum" and eval_dodge.setup_of(seen["cfg"]) == 3
+  _eval_cli().main(["dodge_setup3", "--episodes", "1", "--low-level", "low_level_pendulum_fast"])
+  assert seen["setup"] == 3 and seen["cfg"].low_level_policy == "low_level_pendulum_fast"
+  assert seen["cfg"].low_level.jump.crouch_height == 0.86 and eval_dodge.setup_of(seen["cfg"]) == 3
+  for extra in (["--low-level", "low_level_pendulum_fast"], ["--setup", "2"], ["--randomize"]):
+    with pytest.raises(SystemExit) as e:
+      _eval_cli().main(["low_level_pendulum"] + extra)
+    assert e.value.code == 2
+    assert capsys.readouterr().err.strip() == (f"eval.py: error: {extra[0]} applies to a dodging policy (π_H); "
+                                               "low_level_pendulum is a low-level policy (π_L)")
   with pytest.raises(SystemExit) as e:
-    _eval_cli().main([str(run), "--low-level", "shipped:low_level_pendulum"])
-  assert e.value.code == 2 and "--low-level is for dodging policies" in capsys.readouterr().err
-  with pytest.raises(SystemExit) as e:
-    _eval_cli().main([clone, "--setup", "3", "--low-level", "/no/such/pi_low"])
+    _eval_cli().main(["dodge_setup3", "--low-level", "/no/such/pi_low"])
   assert e.value.code == 2 and "no policy folder" in capsys.readouterr().err
 
 
@@ -340,9 +392,13 @@ def test_logger_stops_at_target_and_budget(tmp_path):
 
 
 def test_default_quickstart_uses_the_shipped_pendulum_low_level_policy():
-  cfg, env_cfg = training.resolve(config.load_yaml(training.DEFAULT_CONFIG))
+  """`python train.py` with no argument trains configs/quickstart_cpu.yaml,
+  over the manifest's default π_L."""
+  from cassie_mjx import shipped  # pylint: disable=import-outside-toplevel
   from cassie_mjx.envs import dodge
-  assert cfg.task == "dodge" and env_cfg.low_level_policy == "shipped:low_level_pendulum"
+  assert training.DEFAULT_CONFIG.name == "quickstart_cpu.yaml" and training.DEFAULT_CONFIG.is_file()
+  cfg, env_cfg = training.resolve(config.load_yaml(training.DEFAULT_CONFIG))
+  assert cfg.task == "dodge" and env_cfg.low_level_policy == "low_level_pendulum" == shipped.default_low_level()
   assert policy.folder(env_cfg.low_level_policy) == \
       pathlib.Path(training.__file__).resolve().parent / "assets" / "policies" / "low_level_pendulum"
   dodge.check_low_level_match(env_cfg)  # the shipped π_L was trained with these settings
@@ -550,7 +606,7 @@ def test_stops_that_process_0_decides_alone_are_refused_with_several_processes(m
     training.check_multi_process(None, training.StopConfig(metric="dodged", at_least=0.9))
   training.check_multi_process(None, training.StopConfig())  # step budget only: fine
   with pytest.raises(SystemExit):
-    training.main(["configs/curriculum.yaml"])  # its stages stop at success targets
+    training.main(["configs/dodge_report_curriculum.yaml"])  # its stages stop at success targets
   assert "stop.metric ('dodged') needs a single process" in capsys.readouterr().err
 
 
