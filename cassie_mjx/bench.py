@@ -493,7 +493,7 @@ def main(argv=None) -> dict:
                       "ls_iterations=3 (repeatable; the anchor is unchanged; the dodge rows then run the "
                       "shipped π_L on that physics)")
   p.add_argument("--ball", choices=BALLS, default="physics",
-                 help="the dodge rows' ball: the free one that rolls (the shipped π_H's) or the kinematic one")
+                 help="the dodge rows' ball: the free one that rolls or the kinematic one (the shipped π_H's)")
   p.add_argument("--config", default=None, metavar="FILE",
                  help="rows of a train.py config's task (its env and ppo settings) instead of the defaults")
   p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

@@ -18,8 +18,8 @@ inverse kinematics of Cassie's leg with MuJoCo for the motor angles.
 * Commanded hop velocity (vx, vy) shapes the reference through a profile
   ``s(t)`` in [0, 1] (0 while crouching, rising during push-off, 1 in flight,
   back to 0 during landing): reference pelvis velocity ``v s(t)`` and
-  displacement ``v integral(s)``. With ``foot_placement`` 0 (the default,
-  and the shipped π_L's reference) the motor reference is the same for every
+  displacement ``v integral(s)``. With ``foot_placement`` 0 (the default)
+  the motor reference is the same for every
   velocity and the policy's residual action has to add the lean a moving
   hop needs. With ``foot_placement`` g > 0 the feet are placed as a moving
   hop places them: planted on the floor in stance while the pelvis travels
@@ -27,14 +27,15 @@ inverse kinematics of Cassie's leg with MuJoCo for the motor angles.
   between the two in flight; the offsets per m/s are scaled by g. The IK is
   solved at +-1 m/s along x and along y, and the env interpolates the motor
   angles piecewise linearly in (vx, vy) (``JumpReference.motor_delta``).
-* How ``s(t)`` rises and falls (``jump.launch``). ``ramp`` (the default, the
-  shipped π_L's): 0 through the crouch, a cosine from 0 to 1 during
+* How ``s(t)`` rises and falls (``jump.launch``). ``ramp`` (the default):
+  0 through the crouch, a cosine from 0 to 1 during
   push-off, a cosine down to ``landing_speed_fraction`` during absorption and
   to 0 during recovery. That is kinematics only: an upright Cassie whose
   feet stay planted can only accelerate its pelvis sideways by putting its
   centre of pressure behind it, and at 1 m/s the ramp needs the centre of
   pressure 0.31 m behind the foot, where the foot reaches 0.08 m
-  (``launch_cop``, docs/low_level.md, session 27). ``pendulum``: the pelvis
+  (``launch_cop``, docs/low_level.md, session 27). ``pendulum`` (the shipped
+  π_L's, configs/low_level_pendulum.yaml): the pelvis
   moves as a point mass on massless legs over planted feet (the linear
   inverted pendulum with the height profile above, ``x'' = (x - p)(z'' + g)
   / (z - h)``). At launch the centre of pressure ``p`` sits a fixed

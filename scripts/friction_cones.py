@@ -26,7 +26,7 @@ name; default: the manifest's default π_L) where a π_L stands:
    and pushes on, as ``eval_low_level``), ``--dr-envs`` episodes, with the
    randomised friction of every episode that fell.
 
-The shipped π_L train on elliptic cones (configs/low_level_pendulum.yaml);
+Both shipped π_L train on elliptic cones (configs/low_level_pendulum.yaml);
 ``eval_low_level --scene cone=pyramidal`` measures a π_L's figures on
 pyramidal ones.
 """

@@ -120,7 +120,7 @@ def main(argv=None):
   p.add_argument("--alphas", type=float, nargs="+", default=[1.0, 0.0])
   p.add_argument("--episodes", type=int, default=16)
   p.add_argument("--recover-time", type=float, default=None,
-                 help="jump.recover_time of the replays (default: the policy's own, 0.3 s for the shipped π_L)")
+                 help="jump.recover_time of the replays (default: the policy's own, 0.45 s for the shipped π_L)")
   p.add_argument("--runs", nargs="+", default=["ramp:0:0", "pendulum:0:0", "pendulum:1:0"],
                  metavar="LAUNCH:TOE:SHIFT[:LANDING]",
                  help="references to replay: jump.launch, jump.toe_feedforward, jump.load_shift "

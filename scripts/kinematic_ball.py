@@ -25,7 +25,7 @@ the rollout's compilation.
 ``--compare reduced`` asks the same of the physics instead of the ball:
 the kinematic ball on the full model against the reduced model at
 timestep 1/240 s (docs/model.md), both as the setup config's scene sets
-them (``env.low_level_physics=own``; the shipped π_L train on the reduced
+them (``env.low_level_physics=own``; both shipped π_L train on the reduced
 model).
 """
 

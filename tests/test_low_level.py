@@ -94,7 +94,7 @@ def test_foot_placement_keeps_the_feet_planted_in_stance(placed_ref):
 
 
 def test_ramp_launch_needs_a_centre_of_pressure_beyond_the_foot(placed_ref):
-  """The kinematic ramp (the shipped π_L's reference) starts the pelvis
+  """The kinematic ramp (the default reference, jump.launch: ramp) starts the pelvis
   moving only at push-off: at 1 m/s an upright pelvis over planted feet
   would need its centre of pressure about 0.3 m behind the foot site, four
   times as far as the sole reaches (docs/low_level.md, session 27)."""

@@ -144,7 +144,7 @@ def test_bench_scene_settings_reach_the_rows_physics():
 
 def test_bench_ball_option_reaches_the_dodge_rows():
   """``--ball kinematic`` gives the dodge and ppo_dodge rows the kinematic
-  ball (6 fewer degrees of freedom), the default the shipped π_H's free one."""
+  ball (6 fewer degrees of freedom, the shipped π_H's), the default the free one."""
   tasks, ppo_tasks = bench.task_tables("kinematic")
   assert ppo_tasks["ppo_dodge"][0] is tasks["dodge"] and ppo_tasks["ppo_dodge"][1:] == bench.PPO_TASKS["ppo_dodge"][1:]
   kin = tasks["dodge"]()[0]
