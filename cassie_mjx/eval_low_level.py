@@ -254,7 +254,8 @@ def _plot(env, traj, v_cmd, v_ach, path, sps):
 
 def main(argv=None):
   ap = argparse.ArgumentParser(prog="python -m cassie_mjx.eval_low_level", description=__doc__.split("\n\n")[0])
-  ap.add_argument("policy", help="policy folder (network.json + params.msgpack), or one checkpoint of a "
+  ap.add_argument("policy", help="policy folder (network.json + params.msgpack), a shipped π_L's name "
+                                 "(e.g. low_level_pendulum), or one checkpoint of a "
                                  "run (RUN/checkpoints/STEP: its policy is exported to OUT/policy first, "
                                  "or to a printed temporary folder without --out)")
   ap.add_argument("--episodes", type=int, default=100)
