@@ -249,7 +249,7 @@ def scene_overrides(items) -> dict:
 
 TASKS = {"cassie": cassie_env, "low_level": low_level_env, "dodge": dodge_env}
 # PPO training rows: (env, hidden sizes of the policy and value networks as
-# in configs/low_level.yaml and configs/dodge_setup*.yaml)
+# in configs/low_level_pendulum.yaml and configs/dodge_setup*.yaml)
 PPO_TASKS = {"ppo_low_level": (low_level_env, (256, 256, 128), (256, 256, 256)),
              "ppo_dodge": (dodge_env, (128, 128), (256, 256))}
 PPO_ANCHOR_HIDDEN = ((128, 128), (256, 256))
@@ -492,7 +492,7 @@ def main(argv=None) -> dict:
                       "ls_iterations=3 (repeatable; the anchor is unchanged; the dodge rows then run the "
                       "shipped π_L on that physics)")
   p.add_argument("--ball", choices=BALLS, default="physics",
-                 help="the dodge rows' ball: the free one that rolls (the shipped π_H's) or the kinematic one")
+                 help="the dodge rows' ball: the free one that rolls or the kinematic one (the shipped π_H's)")
   p.add_argument("--config", default=None, metavar="FILE",
                  help="rows of a train.py config's task (its env and ppo settings) instead of the defaults")
   p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

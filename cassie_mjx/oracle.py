@@ -43,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cassie_mjx import compat, randomize
+from cassie_mjx import compat, randomize, shipped
 from cassie_mjx import policy as policy_io
 from cassie_mjx import eval_dodge
 from cassie_mjx.envs import dodge
@@ -137,10 +137,8 @@ def _pi_high_dir(setup: int, policy) -> pathlib.Path:
   a shipped name), else the shipped π_H of ``setup``."""
   if setup not in eval_dodge.SETUP_FILES:
     raise ValueError(f"--setup must be 1, 2 or 3, got {setup}")
-  name = policy if policy is not None else eval_dodge.BEST_PI_HIGH[setup]
-  path = pathlib.Path(name)
-  if not path.is_dir():
-    path = policy_io.ASSETS / str(name)
+  name = policy if policy is not None else shipped.high_level(setup)
+  path = policy_io.folder(name)
   if not path.is_dir():
     raise FileNotFoundError(f"--policy {name!r} is neither a folder nor a shipped policy")
   return path
