@@ -1,12 +1,11 @@
 #!/usr/bin/env python
-"""Train a cassie-mjx policy: ``python train.py [CONFIG.yaml] [--set k=v] [--resume RUN_DIR]``.
+"""Train a cassie-mjx policy: ``python train.py [CONFIG] [--set k=v] [--resume RUN_DIR]``.
 
-With no config it trains ``configs/quickstart_cpu.yaml``. See cassie_mjx/training.py.
+With no config it trains ``configs/quickstart_cpu.yaml``. CONFIG is a path or
+a shipped config's name. The CLI is cassie_mjx/training.py, installed as
+``cassie-train`` too.
 """
-from cassie_mjx import cache, compat
-from cassie_mjx.training import main
+from cassie_mjx.training import cli
 
 if __name__ == "__main__":
-  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
-  cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
-  main()
+  cli()

@@ -208,6 +208,7 @@ def oracle(setup: int, policy=None, balls: int = 1000, seed: int = 0, randomizat
 
 
 def main(argv=None) -> int:
+  compat.install()  # before any jax computation (cassie_mjx/compat.py)
   ap = argparse.ArgumentParser(prog="python -m cassie_mjx.oracle", description=__doc__.split("\n\n")[0])
   ap.add_argument("--setup", type=int, required=True, help="ball setup 1, 2 or 3")
   ap.add_argument("--policy", default=None, help="π_H folder or shipped name whose π_L the hops run on "
@@ -222,7 +223,6 @@ def main(argv=None) -> int:
   ap.add_argument("--episode-length", type=int, default=None, help="control steps (default: until every ball passed)")
   ap.add_argument("--out", default=None, help="folder for oracle.json")
   args = ap.parse_args(argv)
-  compat.install()
   try:
     res = oracle(args.setup, args.policy, args.balls, args.seed, args.randomize, args.leads, args.toward,
                  args.lateral, args.chunk, args.episode_length)

@@ -56,7 +56,7 @@ import jax.numpy as jnp
 import numpy as np
 import yaml
 
-from cassie_mjx import compat
+from cassie_mjx import cache, compat
 from cassie_mjx import config as cfgmod
 from cassie_mjx import envs
 
@@ -649,6 +649,13 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   return trainer.make_policy, params, reason is not None
 
 
+def cli() -> None:
+  """``train.py`` and ``cassie-train``: the workarounds, the compilation cache, :func:`main`."""
+  compat.install()  # before any jax computation (cassie_mjx/compat.py)
+  cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
+  main()
+
+
 def _maybe_init_distributed() -> None:
   """Multi-host runs: ``jax.distributed.initialize`` when the coordinator is
   given in the environment (JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES,
@@ -753,7 +760,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-  compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
-  from cassie_mjx import cache
-  cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
-  main()
+  cli()

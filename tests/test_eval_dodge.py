@@ -184,12 +184,9 @@ def test_bad_setup_is_refused():
 
 
 def _eval_cli():
-  import importlib.util
-  from cassie_mjx import training
-  spec = importlib.util.spec_from_file_location("eval_cli", training.DEFAULT_CONFIG.parent.parent / "eval.py")
-  mod = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(mod)
-  return mod
+  """eval.py's CLI (eval.py is a thin wrapper of cassie_mjx.evaluate)."""
+  from cassie_mjx import evaluate  # pylint: disable=import-outside-toplevel
+  return evaluate
 
 
 @pytest.fixture(scope="module")

@@ -251,11 +251,9 @@ def test_eval_cli_refuses_a_non_policy_folder(tmp_path, capsys):
 
 
 def _eval_cli():
-  import importlib.util
-  spec = importlib.util.spec_from_file_location("eval_cli", training.DEFAULT_CONFIG.parent.parent / "eval.py")
-  mod = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(mod)
-  return mod
+  """eval.py's CLI (eval.py is a thin wrapper of cassie_mjx.evaluate)."""
+  from cassie_mjx import evaluate  # pylint: disable=import-outside-toplevel
+  return evaluate
 
 
 def _actions(folder, obs):
