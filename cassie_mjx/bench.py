@@ -23,8 +23,7 @@ with their configs' networks, laid out as the GPU configs are (one
 ``--steps``-long unroll of every env per update, 32 minibatches or one per
 env if fewer), after a first epoch that compiles; ``compile s`` is the
 epoch's compilation alone (``training/compile_s``: ``cassie_mjx.ppo``
-compiles it ahead of its first call; until session 14 it was the first
-epoch's time less a timed one).
+compiles it ahead of its first call).
 The anchor is Brax's MJX ``humanoid`` (27 DoF, 17 actuators, 5 physics steps
 per env step), run the same way in the same process (``ppo_humanoid`` for
 the training rows, with π_H's networks); ``ratio`` is Cassie's physics

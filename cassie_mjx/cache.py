@@ -1,9 +1,11 @@
 """JAX's persistent compilation cache, for the command-line tools.
 
 Compiling the MJX programs is a large part of a short run: the CPU
-quickstart (``python train.py``) took 3 min 1 s cold and 1 min 59 s with
-the cache warm on a 2-core AMD EPYC (session 21, docs/performance.md), and
-a GPU training epoch compiles in 43 s on an H200 (session 19). The commands ``train.py``, ``eval.py`` and
+quickstart (``python train.py``) takes 2 min 0 s with the cache off and
+1 min 23 s with it warm on a 2-core AMD EPYC (docs/performance.md, "The
+quickstart over the pendulum π_L"), and a π_H training epoch at 32768 envs
+compiles in 43.9 s on an H100 (docs/performance.md, "Compile time and the
+compilation cache"). The commands ``train.py``, ``eval.py`` and
 ``python -m cassie_mjx.{eval_low_level, distill, sim2sim, divergence}`` call
 :func:`enable` first, so the second run of the same program on the same
 machine loads it from disk instead (JAX keys each entry on the program, the

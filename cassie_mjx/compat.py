@@ -93,7 +93,8 @@ brax 0.14.2's evaluator, compiled ahead
    first ``run_evaluation`` compiles the rollout (``_generate_eval_unroll``,
    jitted with the env state donated), while training waits. On an H200
    that was 70-113 s for each stage of the clone curriculum, almost all of
-   a stop's confirming evaluation (docs/performance.md, session 41).
+   a stop's confirming evaluation (docs/performance.md, "Compile time and
+   the compilation cache").
    :func:`compile_evaluator` builds the evaluator and compiles its rollout
    ahead (``lower(...).compile()``), so that ``ppo.PPO`` can do both in a
    background thread while the first epochs train
@@ -111,7 +112,8 @@ MJX 3.17's constraint solver on a GPU
    the next can be launched: 800 round trips in a PPO epoch of 20 control
    steps x 8 physics steps x 5 checks, and the GPU idle for 15 % of the
    epoch (H200, π_H's PPO at 16384 envs: 207 ms of gaps in 1371 ms, 32 ms
-   of them right after those copies; docs/performance.md, session 43). In
+   of them right after those copies; docs/performance.md, "Where an
+   epoch's device time goes"). In
    float32 the loop runs to its limit anyway (the tolerance never stops it:
    docs/performance.md, "Solver variants"). :func:`install_solver_loop`
    makes ``solve`` run the same loop as a ``lax.scan`` of

@@ -27,7 +27,7 @@ from a DAgger clone of the scripted π_H, made first into
 ``DIR/<stage>_clone/`` by :func:`cassie_mjx.distill.distill` with the
 options under ``clone:`` (:class:`cassie_mjx.distill.Options`), so that PPO
 fine-tunes a policy that already dodges (``configs/dodge_clone_curriculum.yaml``;
-docs/high_level.md). A finished clone is kept across resumes.
+docs/training.md, "Starting from a clone (`distill`)"). A finished clone is kept across resumes.
 
 Every invocation appends the seconds each stage's clone and training took
 to ``DIR/timing.json`` (:func:`timing`), so the wall time of a curriculum

@@ -7,7 +7,7 @@
 Beyond the report, which trains π_H by PPO from scratch. The scripted π_H
 of :mod:`cassie_mjx.eval_dodge` (a hop timed from the ball's distance and
 closing speed) dodges far more balls than PPO finds on a small budget
-(setup 2 on the CPU: 84 % against 43 %, docs/high_level.md). Cloning it
+(setup 2 on the CPU: 84 % against 43 %). Cloning it
 gives PPO a start that already dodges, and PPO's own reward then refines it.
 
 The cloning is DAgger (Ross et al., 2011): iteration 0 rolls out the
@@ -38,11 +38,13 @@ distance to the hop trigger over M metres (the same hops), so that every
 state tells the clone where the trigger is. With ``env.ball_path_obs``,
 ``--side preferred`` makes a setup-3 clone over the pendulum π_L that
 dodges 92–99 % of 128 CPU balls ("left": 82 %;
-``configs/dodge_setup3_ball_path.yaml``; docs/high_level.md). For setups
+``configs/dodge_setup3_ball_path.yaml``; docs/training.md, "Starting from
+a clone (`distill`)"). For setups
 1-2, where π_H may not command v_y, ``--toward 0.5`` has the teacher hop
 toward the ball along its path (``eval_dodge.SETUP12_TOWARD``): over the
 pendulum π_L such clones dodge 99–100 % of 1000 setup-1 balls and 86–88 %
-of setup-2 balls (``configs/dodge_setup1_ball_path.yaml``; docs/high_level.md).
+of setup-2 balls (``configs/dodge_setup1_ball_path.yaml``; docs/training.md,
+"Starting from a clone (`distill`)").
 The shipped π_H start from clones made so (their manifest entry's
 ``teacher``; ``configs/dodge_clone_curriculum.yaml``).
 

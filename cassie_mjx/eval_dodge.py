@@ -118,7 +118,7 @@ SIDES = ("away", "left", "right", "preferred")
 # right and worst toward +y and backwards; per 45° sector of ball direction
 # "right" was best for balls from 180-315° and "left" elsewhere. A preferred
 # direction of -22.5° switches near there, at 157.5° and 337.5°
-# (docs/high_level.md, session 35).
+# (docs/dodging.md, "The scripted π_H").
 PREFERRED_HOP_DEG = -22.5
 
 # toward=SETUP12_TOWARD: in setups 1-2 (v_y fixed to 0) the scripted π_H
@@ -128,7 +128,7 @@ PREFERRED_HOP_DEG = -22.5
 # setup 1's balls); hopping toward it, the ball passes under them sooner
 # (98-100 % of 64-128 CPU balls per seed; 0.25: 57 %, 0.75: 92 %, 1.0:
 # 89 %). The window is narrow: a lead 0.05 m either side of SCRIPTED_LEAD
-# gives 39-91 % (docs/high_level.md, session 36).
+# gives 39-91 % (docs/dodging.md, "The scripted π_H").
 SETUP12_TOWARD = 0.5
 
 

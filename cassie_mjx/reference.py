@@ -34,7 +34,8 @@ inverse kinematics of Cassie's leg with MuJoCo for the motor angles.
   feet stay planted can only accelerate its pelvis sideways by putting its
   centre of pressure behind it, and at 1 m/s the ramp needs the centre of
   pressure 0.31 m behind the foot, where the foot reaches 0.08 m
-  (``launch_cop``, docs/low_level.md, session 27). ``pendulum`` (the shipped
+  (``launch_cop``; docs/low_level.md, "Dynamics of the horizontal motion").
+  ``pendulum`` (the shipped
   π_L's, configs/low_level_pendulum.yaml): the pelvis
   moves as a point mass on massless legs over planted feet (the linear
   inverted pendulum with the height profile above, ``x'' = (x - p)(z'' + g)

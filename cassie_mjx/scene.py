@@ -61,13 +61,14 @@ BALL_TOUCH = ("contacts", "geometry")
 class BallConfig:
   """The ball Cassie has to dodge.
 
-  Default: a 0.28 m, 0.6 kg playground ball. A football (0.22 m) was the
-  first choice, but measured in the dodging env it rolls *between* Cassie's
-  feet when aimed at the pelvis (3 mm clearance: the inner edges of the foot
-  capsules are 0.23 m apart), so standing still would dodge it. At 0.28 m it
-  cannot pass between the feet of the home stance (a wider stance lets it
-  through: docs/high_level.md), and Cassie must lift its soles above 0.33 m
-  (ball + 5 cm) or step out of its path.
+  Default: a 0.28 m, 0.6 kg playground ball. A football (0.22 m), measured
+  in the dodging env, rolls *between* Cassie's feet when aimed at the pelvis
+  (3 mm clearance: the inner edges of the foot capsules are 0.23 m apart),
+  so standing still would dodge it (docs/model.md, "The ball
+  (`scene.BallConfig`)"). At 0.28 m it cannot pass between the feet of the
+  home stance (a wider stance lets it through: docs/low_level.md,
+  "Reference motion (`cassie_mjx/reference.py`)"), and Cassie must lift its
+  soles above 0.33 m (ball + 5 cm) or step out of its path.
   """
   radius: float = 0.14
   mass: float = 0.6
@@ -92,7 +93,7 @@ class BallConfig:
   # (robot.ball_clearances), so the pairs' 9 contacts (27 constraint rows
   # with elliptic cones) leave the collision and the solver of every
   # physics step: π_H's env step takes 28.6 ms instead of 53.8 ms (32
-  # envs, 2-core CPU, session 39). The ball then never pushes Cassie; the
+  # envs, 2-core CPU). The ball then never pushes Cassie; the
   # dodging episode ends at the first touch either way.
   touch: str = "contacts"
 
@@ -123,7 +124,7 @@ INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco
 # 32 degrees of freedom (docs/model.md, "A reduced model").
 REDUCTIONS = {"plantar_linkage": "lumped", "achilles_rod": "distance"}
 # The reduced model at twice the timestep (docs/model.md, "A larger
-# timestep"): π_L's training physics since session 25, with ``cone:
+# timestep"): π_L's training physics, with ``cone:
 # elliptic``, ``ls_iterations: 4`` and ``with_ball: false`` beside it in
 # configs/low_level_pendulum.yaml; 8 physics steps a 30 Hz control period instead of 16.
 REDUCED = {**REDUCTIONS, "timestep": 1.0 / 240.0, "loop_timeconst": 0.0084}
@@ -199,7 +200,7 @@ class SceneConfig:
   # False: no floor-pelvis pair. It only holds a fallen robot up (its sphere
   # reaches the floor with the pelvis far below a task's fall height), so in
   # training, where a fall ends the episode, it is one more contact in every
-  # physics step for nothing (docs/performance.md, session 40).
+  # physics step for nothing (docs/performance.md, "The levers at a glance").
   pelvis_floor: bool = True
 
   def __post_init__(self):

@@ -84,8 +84,9 @@ class PPOConfig:
   # start's, from --init-from or a curriculum stage), instead of taking
   # every batch. PPO's first update at 8192 envs merges 164 k states into
   # it; for the setup-3 clone, whose normaliser had seen 39 k states of
-  # other episodes, that alone took it from 57.8 % to 0 % dodged
-  # (docs/high_level.md, session 13). Keep it true where the run meets
+  # other episodes, that alone took it from 57.8 % to 0 % dodged (CPU, 64
+  # balls, scripts/training_episodes.py normalizer; docs/training.md,
+  # "Starting from a clone (`distill`)"). Keep it true where the run meets
   # states its warm start has not seen (a curriculum's next setup).
   update_normalizer: bool = True
   # > 0: a warm start's (--init-from, a curriculum stage's) action std
@@ -93,13 +94,14 @@ class PPOConfig:
   # of the policy's last layer: weights 0, bias to match); 0 keeps the
   # warm start's. PPO optimises the sampled policy; a clone whose std is
   # large beside its a_ref margin dodges far less sampled than
-  # deterministic (setup 3: 30.5 % against 60.2 %), and PPO's first epoch
-  # took its deterministic rate from 57.8 % to 34.4 % (docs/high_level.md,
-  # session 14). Not applied on --resume.
+  # deterministic (setup 3: 30.5 % against 60.2 % of 128 CPU balls), and
+  # PPO's first epoch (3.11 M env steps, H100) took its deterministic rate
+  # from 57.8 % to 34.4 % of 64 CPU balls (scripts/training_episodes.py
+  # sampled). Not applied on --resume.
   warm_start_std: float = 0.0
   # > 0: the normalised observation is clipped to [-obs_clip, obs_clip]
   # before the networks (0 = Brax's default, no clip). Protects the first
-  # updates from inputs whose running std is still ~0 (docs/high_level.md).
+  # updates from inputs whose running std is still ~0 (docs/training.md, "PPO").
   obs_clip: float = 0.0
   reward_scaling: float = 1.0
   clipping_epsilon: float = 0.2
@@ -134,12 +136,13 @@ class PPOConfig:
   # Brax's evaluator is built and its rollout compiled in a background
   # thread from the start, beside the first epoch's compilation and the
   # first epochs, instead of when the first evaluation is due (a stop's
-  # confirmation waited 70-113 s for it on an H200, session 41; compat item
-  # 7). False: compiled on first use, as Brax does; on a machine of few
+  # confirmation waits 70-113 s for it on an H200; compat item 7;
+  # docs/performance.md, "Compile time and the compilation cache"). False:
+  # compiled on first use, as Brax does; on a machine of few
   # cores the two compilations share them, and a run that never needs the
   # evaluator waits at its end for the compilation to finish: a tiny
   # low-level run on the 2-core CPU with a stop it never reached took 112 s
-  # against 77 s with False (session 45, empty cache).
+  # against 77 s with False (empty cache).
   compile_eval_early: bool = True
 
   @property
@@ -185,8 +188,9 @@ class StopConfig:
   ``confirm`` (with ``run_evals: false``): the training episodes only
   nominate a checkpoint. Their actions are sampled, and they were played by
   the parameters of the epoch's updates, not by the ones the run would
-  export after it (session 40: a setup-3 stage stopped at 90.3 % of its
-  training episodes, and the exported policy dodged 75.3 % of 1000 balls).
+  export after it (a setup-3 stage stopped at 90.3 % of its training
+  episodes, and the exported policy dodged 75.3 % of 1000 balls;
+  docs/training.md, "Curricula").
   So when they reach ``at_least``, Brax's evaluator plays the checkpoint's
   own parameters, deterministically, for ``ppo.num_eval_envs`` episodes;
   its ``eval/`` columns join that progress row, and the run stops only if

@@ -6,7 +6,8 @@
 # its clone first (DIR/<stage>_clone/; `clone:` holds
 # cassie_mjx.distill.Options, the teacher of each shipped π_H), then trains
 # PPO from it with the clone's observation normaliser held, no domain
-# randomisation and no entropy bonus (docs/high_level.md), and ends at its
+# randomisation and no entropy bonus (docs/training.md, "Starting from a
+# clone (`distill`)"), and ends at its
 # step budget or at the dodge target: reached by its training episodes,
 # then confirmed by a deterministic evaluation of that checkpoint
 # (stop.confirm). DIR/timing.json adds up the wall time. One NVIDIA H200

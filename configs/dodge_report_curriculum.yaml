@@ -5,7 +5,7 @@
 # (ppo.num_timesteps of its config) or as soon as its dodge rate reaches the
 # target (each stage checks its training episodes once per epoch; once they
 # reach it, a deterministic evaluation of that checkpoint must reach it too:
-# stop.confirm, docs/high_level.md).
+# stop.confirm, docs/training.md, "Curricula").
 #   python train.py configs/dodge_report_curriculum.yaml      (resume: --resume runs/<dir>)
 run_name: dodge_report_curriculum
 stages:

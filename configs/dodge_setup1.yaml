@@ -14,7 +14,8 @@ env:
   # The report's ball keeps its speed ("constant speed"; MuJoCo's default
   # contact has no rolling resistance): the scene's ball minus its rolling
   # friction. With the scene's 0.002 m a ball from 10 m arrives at 1.3 m/s,
-  # too slow for π_L's hop in place to clear (docs/high_level.md).
+  # too slow for π_L's hop in place to clear (docs/dodging.md, "The scene
+  # and π_L inside the step").
   # kinematic: the ball is a mocap body moved at that constant speed, which
   # takes its 6 degrees of freedom and its floor contact out of every
   # physics step; MJX still detects its touches (docs/model.md, "A
@@ -28,7 +29,7 @@ env:
                    # no floor-pelvis pair: it only holds up a robot that has fallen,
                    # after the episode's end (scene.SceneConfig.pelvis_floor)
                    pelvis_floor: false}}
-  # Beyond the report's reward (docs/high_level.md): the recipe the
+  # Beyond the report's reward (docs/dodging.md, "Reward"): the recipe the
   # shipped π_H policies were trained with. Set all four to 0 for the
   # report's reward alone.
   hop_timing: 10.0        # a bonus for a hop timed to have the ball under the soles at mid-flight
@@ -36,7 +37,7 @@ env:
   dodge_bonus: 33.0       # once, when the ball has passed untouched (~ 1 / (1 - discounting))
   end_after_pass: 0.5     # s after a pass, the episode ends
 ppo:
-  obs_clip: 5.0          # normalised observations clipped to [-5, 5] (docs/high_level.md)
+  obs_clip: 5.0          # normalised observations clipped to [-5, 5] (docs/training.md, "PPO")
   num_timesteps: 30_000_000
   num_envs: 8192
   episode_length: 1000

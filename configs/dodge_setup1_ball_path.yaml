@@ -3,7 +3,7 @@
 # beyond the report), over the pendulum π_L. v_y stays fixed to 0, so
 # Cassie hops over the ball; the scripted π_H does that with a hop toward
 # the ball (eval_dodge.SETUP12_TOWARD; in place, the pendulum π_L's soles
-# come down on the ball: docs/high_level.md). Stage 1 of
+# come down on the ball: docs/dodging.md, "The scripted π_H"). Stage 1 of
 # configs/dodge_clone_curriculum.yaml, which trains the shipped
 # dodge_setup1 from a DAgger clone on it; the base of the from-scratch
 # configs (dodge_setup{1,2,3}_scratch.yaml). The clone alone:

@@ -22,7 +22,7 @@ env:
     # episode's end (scene.SceneConfig.pelvis_floor).
     core: {scene: {ball: {touch: geometry}, pelvis_floor: false}}
 ppo:
-  obs_clip: 5.0          # normalised observations clipped to [-5, 5] (docs/high_level.md)
+  obs_clip: 5.0          # normalised observations clipped to [-5, 5] (docs/training.md, "PPO")
   num_timesteps: 30_720
   num_envs: 32
   episode_length: 150

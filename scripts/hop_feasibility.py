@@ -20,8 +20,8 @@ bare reference under PD), and prints the displacement slopes per phase as
 ``scripts/hop_velocity.py`` does, for each ``--runs`` entry (``jump.launch``,
 ``jump.toe_feedforward``, ``jump.load_shift`` and optionally
 ``jump.landing_feedforward``, 1 when left out), with the fall rate of the
-hops whose |vx| or |vy| exceeds 0.5 m/s. docs/low_level.md (sessions
-27 and 28) quotes both.
+hops whose |vx| or |vy| exceeds 0.5 m/s. docs/low_level.md ("Dynamics of
+the horizontal motion") quotes both.
 """
 import argparse
 import dataclasses

@@ -8,10 +8,10 @@ scripted π_H (``eval_dodge.scripted_policy`` with ``--side``), how many of
 the 8 balls were dodged, the control step at which the first hop started
 and the ball's distance then. The scripted π_H starts at the same step from
 every direction; a clone whose steps spread over several control steps
-has not learnt the hop's timing (docs/high_level.md, session 34). The
+has not learnt the hop's timing. The
 dodging env is the one the policy folder's task.yaml records (its π_L and
 observation); 200-step episodes, the nominal model. 72 s on a 2-core CPU
-(session 34, compilation cache warm).
+(compilation cache warm).
 """
 import argparse
 import json

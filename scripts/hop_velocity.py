@@ -9,8 +9,8 @@ prints, besides the velocity error and landing success, the least-squares
 slope of the pelvis displacement over the command in each phase of the hop
 (push-off, flight, landing + recovery) next to the reference's displacement
 per m/s in that phase. A π_L that follows the command has slopes near the
-reference's; one that hops on the spot has slopes near 0. docs/low_level.md
-(session 15) quotes its output. About 4 min per value on a 2-core CPU
+reference's; one that hops on the spot has slopes near 0. About 4 min per
+value on a 2-core CPU
 (compilation), seconds on a GPU.
 """
 import argparse

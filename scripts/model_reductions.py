@@ -24,7 +24,7 @@ import numpy as np
 
 from cassie_mjx import robot, scene
 
-# (timestep, loop time constant, integrator); the last rows since session 26
+# (timestep, loop time constant, integrator)
 STEPS = ((1 / 480, 0.005, "euler"), (1 / 480, 0.0084, "euler"), (1 / 360, 0.0084, "euler"),
          (1 / 240, 0.0084, "euler"), (1 / 240, 0.012, "euler"), (1 / 240, 0.0084, "implicitfast"),
          (1 / 180, 0.0112, "euler"), (1 / 180, 0.0112, "implicitfast"), (1 / 150, 0.0134, "euler"),

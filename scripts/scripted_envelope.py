@@ -8,8 +8,8 @@ the scripted π_H's dodge rate beside the ball's speed when the hop starts.
 ``friction``: setup-1 balls (U[3.5, 10] m, 1.75 m/s) with the floor-ball
 rolling friction at 0.002 m (the scene's default), 0.0005 m and 0 (the
 report's constant speed). Both use the shipped π_L, the setup-1 config's
-domain randomisation, and ``eval_dodge.scripted_policy``; docs/high_level.md
-(session 10) quotes their output. A few minutes on a 2-core CPU.
+domain randomisation, and ``eval_dodge.scripted_policy``. A few minutes on
+a 2-core CPU.
 """
 import argparse
 import json

@@ -30,7 +30,8 @@ some PPO updates) with their weights and observation normalisers crossed:
 the deterministic dodge rate of each of the four pairs on the evaluation's
 balls, which tells whether a change in the rate came with the new weights
 or with the new normaliser.
-docs/high_level.md (sessions 12 and 13) quotes their output. Minutes on a 2-core CPU.
+docs/training.md ("Starting from a clone (`distill`)") quotes ``normalizer``'s
+figure for the setup-3 clone. Minutes on a 2-core CPU.
 """
 import argparse
 import functools

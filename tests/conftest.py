@@ -125,10 +125,10 @@ SHARED_GROUPS = {"test_train": "tiny_run", "test_compat": "tiny_run", "test_curr
 
 
 # The groups in the order the workers take them: the longest first (wall
-# seconds in a cold run on 2 cores, session 38, in the comments), so that the
+# seconds in a cold run on 2 cores in the comments), so that the
 # last ones handed out are short and the two workers finish together. In
-# collection order (alphabetical) test_notebook came last, onto the worker
-# that finished 96 s after the other. test_notebook comes after
+# collection order (alphabetical) test_notebook comes last, onto a worker
+# that then finishes 96 s after the other. test_notebook comes after
 # test_eval_dodge, whose compiled rollout it loads from the cache. Groups
 # not listed run after these, in collection order.
 LONGEST_FIRST = ("test_physics",         # 480

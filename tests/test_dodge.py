@@ -433,9 +433,9 @@ def test_setup_configs_validate(pi_low):
 
 def test_step_carries_the_metrics_it_does_not_write(env):
   """Brax's evaluator adds ``reward`` to the metrics at its reset and then
-  scans the step, whose carry must keep its keys: until session 40 the
-  dodging step dropped it, and a deterministic evaluation of a dodging run
-  (``ppo.run_evals``, the stop's confirmation) failed to trace. Shapes
+  scans the step, whose carry must keep its keys: a dodging step that drops
+  it makes a deterministic evaluation of a dodging run (``ppo.run_evals``,
+  the stop's confirmation) fail to trace. Shapes
   only (jax.eval_shape: traced, not compiled)."""
   s = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
   s = s.replace(metrics={**s.metrics, "reward": s.reward})

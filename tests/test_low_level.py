@@ -97,7 +97,8 @@ def test_ramp_launch_needs_a_centre_of_pressure_beyond_the_foot(placed_ref):
   """The kinematic ramp (the default reference, jump.launch: ramp) starts the pelvis
   moving only at push-off: at 1 m/s an upright pelvis over planted feet
   would need its centre of pressure about 0.3 m behind the foot site, four
-  times as far as the sole reaches (docs/low_level.md, session 27)."""
+  times as far as the sole reaches (docs/low_level.md, "Dynamics of the
+  horizontal motion")."""
   assert placed_ref.launch_cop.min() < -3 * reference.FOOT_HALF_LENGTH
   assert placed_ref.landing_cop.max() > 2 * reference.FOOT_HALF_LENGTH
   assert not placed_ref.launch_cop[:6].any()  # no motion, no shift, in the first crouch steps

@@ -45,7 +45,8 @@ def test_mjx_matches_c_mujoco_over_one_second(env, batched):
 
 def test_no_nan_256_envs_two_seconds_random_targets(env, batched):
   """Random targets for 2 s on 256 envs, run as four batches of 64 (the size
-  that used to hang XLA on 2 CPU cores; the module's compiled step): no NaN,
+  at which XLA's concurrency-optimised CPU scheduler hangs on 2 cores unless
+  compat.install() turns it off; the module's compiled step): no NaN,
   no divergence flagged by the guard."""
   n, batches = N, 4
   steps = int(round(2.0 / env.dt))

@@ -181,9 +181,9 @@ def test_fuzzed_actions_give_finite_learner_inputs_at_batch_16(wrapped, data):
 def test_each_randomised_wrapper_swaps_sys_on_a_copy_of_its_own(env, monkeypatch):
   """Brax's DR wrapper sets ``sys`` on the env it wraps while it traces.
   Two wrappers of one env traced at once in two threads (the evaluator
-  compiled beside the first epoch, ``bench --compile-threads``) met each
-  other's tracers there (UnexpectedTracerError on the GPU, session 45):
-  each wrapper now swaps ``sys`` on a copy, and the env's own stays put."""
+  compiled beside the first epoch, ``bench --compile-threads``) would meet
+  each other's tracers there (UnexpectedTracerError on the GPU): each
+  wrapper swaps ``sys`` on a copy, and the env's own stays put."""
   fn = randomize.make_randomization_fn(randomize.DomainRandomization(), env.mj_model)
   w = base.wrap_for_training(env, episode_length=5,
                              randomization_fn=functools.partial(fn, rng=jax.random.split(jax.random.PRNGKey(1), 2)))
@@ -205,8 +205,8 @@ def test_each_randomised_wrapper_swaps_sys_on_a_copy_of_its_own(env, monkeypatch
 def test_two_randomised_wrappers_of_one_env_trace_side_by_side(env):
   """What the GPU sweep and ``train.py`` with a confirmed stop do: two
   threads trace a step of two randomised wrappers of one env at once (no
-  compilation: ``jax.eval_shape``). Before each wrapper had its own copy,
-  this raised UnexpectedTracerError."""
+  compilation: ``jax.eval_shape``). With one ``sys`` shared by both
+  wrappers this raises UnexpectedTracerError."""
   import concurrent.futures
 
   fn = randomize.make_randomization_fn(randomize.DomainRandomization(), env.mj_model)

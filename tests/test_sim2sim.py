@@ -224,7 +224,8 @@ def test_sim2sim_cli_names_a_bad_scripted_option(extra, message, capsys):
 
 def test_bench_from_json_prints_the_table_and_redraws_the_plot(tmp_path, capsys):
   """``--from-json`` measures nothing: a results file the bench wrote (the
-  session-45 H200 sweep) comes back as a Markdown table, one line per row in
+  H200 batch-size sweep; docs/performance.md, "One H200: the training
+  configs' batch-size curves") comes back as a Markdown table, one line per row in
   the order measured, and ``--plot`` draws it again with both panels
   (speed, memory); a ``--compile-only`` file has memory alone; several
   files make one table and one figure; a file of another kind is refused

@@ -234,15 +234,16 @@ class AutoResetWrapper(brax_training.AutoResetWrapper):
   reference origin and sensor history; the dodging task's π_L state, ball
   histories and pass flags -- so without this a new episode started from
   the first physics state with the last episode's phase, timers and flags
-  (measured before the fix: after its first dodge an env never counted
-  another, as its ``passed`` flag stayed set). The first info is kept in
+  (after its first dodge an env would never count another, as its
+  ``passed`` flag stays set; ``test_auto_reset_restores_the_task_info``).
+  The first info is kept in
   ``info["first_info"]`` and restored with the physics (random keys go on).
 
   ``fresh=True`` (``ppo.fresh_resets``): an env whose episode ended starts
   a new one from the task's ``reset`` with a new key (a new ball, a new
   command schedule) instead of replaying its first episode's start. Brax's
   replay means a run of N envs sees only N starts for its whole training:
-  32 balls in the CPU configs (docs/high_level.md, session 12). The reset
+  32 balls in the CPU configs (32 envs; docs/training.md, "PPO"). The reset
   is computed for the whole batch in a ``lax.cond`` that runs only at
   steps where some episode ended, and its state is kept only where one
   did; each env keeps its own domain-randomised model. Of the new start's
@@ -250,7 +251,7 @@ class AutoResetWrapper(brax_training.AutoResetWrapper):
   rest (body poses, contacts) the next step recomputes from them, and
   leaving it out lets XLA drop the reset's collision pass and most of its
   outputs: a 4-step rollout with fresh resets compiled in 35.1 s instead
-  of 39.2 s (8 envs, 2-core CPU, session 39).
+  of 39.2 s (8 envs, 2-core CPU).
   """
 
   def __init__(self, env: brax_base.Env, fresh: bool = False):

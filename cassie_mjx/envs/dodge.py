@@ -84,8 +84,9 @@ class DodgeConfig:
   # task.yaml (cone, solver, timestep, model reduction; the ball is this
   # task's); a different setting in low_level.core.scene is refused.
   # "own": low_level.core.scene as this config sets it, so π_L runs on
-  # physics it was not trained on (sim-to-sim; measure it first:
-  # docs/low_level.md, session 25). Only the PD gains (scene.kp, kd), which
+  # physics it was not trained on (sim-to-sim; measure it first with
+  # eval_low_level --scene: docs/low_level.md, "Evaluation"). Only the PD
+  # gains (scene.kp, kd), which
   # change what π_L's actions do, must still match.
   low_level_physics: str = "trained"
   ball_setup: BallSetup = dataclasses.field(default_factory=BallSetup)
@@ -123,8 +124,9 @@ class DodgeConfig:
   # hop's start to the middle of its flight (mid_flight_time). So a hop that
   # would have the ball under the soles at mid-flight earns the weight, one
   # a few control steps early or late part of it. Neither the report's table
-  # nor the contact tells a hop 0.3 s late from one 1 s late; on the GPU
-  # (session 9, docs/high_level.md) PPO settled on hops 0.46 s late.
+  # nor the contact tells a hop 0.3 s late from one 1 s late; on an H100
+  # PPO on the table alone settles on hops 0.46 s late (docs/dodging.md,
+  # "Reward").
   hop_timing: float = 0.0
   hop_timing_width: float = 0.3  # s
   # Beyond the report (0 = off): weight of a penalty on |a_dist - a_dist at
@@ -139,8 +141,8 @@ class DodgeConfig:
   # offset from the ball's line of travel. The scripted π_H's hop time is
   # linear in the first two and its sideways side is the third's sign; in
   # world coordinates an MLP has to build both from products of inputs, and
-  # a clone of it hops several control steps early or late (session 34,
-  # docs/high_level.md).
+  # a clone of it hops several control steps early or late
+  # (scripts/hop_timing.py measures the spread).
   ball_path_obs: bool = False
   # Randomisation of π_H's own loop (0 = off), beside π_L's model ranges,
   # sensor noise and pushes (low_level.randomization, obs_noise, push_*).
@@ -273,7 +275,8 @@ def reward_terms(a_ref, d, a_dist, passed, hit, timing=0.0, steady=0.0) -> dict:
 # centre this far (m) in front of the pelvis. Swept with the 69.6 M-step π_L
 # on setup 1 through the scripted baseline (12 balls at 3.5-6 m per value,
 # CPU): 0.28 m ball 0.05/0.10/0.15/0.20/0.25 m -> 17/92/75/17/0 % dodged; a
-# 0.22 m ball -0.20/0.00/0.15/0.34 m -> 0/67/100/0 % (docs/high_level.md).
+# 0.22 m ball -0.20/0.00/0.15/0.34 m -> 0/67/100/0 % (docs/dodging.md,
+# "The scripted π_H").
 # π_L's flight comes a little later than the reference's, hence a lead above 0.
 HOP_LEAD = 0.10
 
