@@ -196,8 +196,8 @@ def shipped_configs() -> pathlib.Path:
 
 
 def config_file(name: str | pathlib.Path) -> pathlib.Path:
-  """A config given as a path (``configs/low_level.yaml``, ``my.yaml``) or
-  by the name of a shipped one (``low_level`` or ``low_level.yaml``), so a
+  """A config given as a path (``configs/low_level_pendulum.yaml``, ``my.yaml``) or
+  by the name of a shipped one (``low_level_pendulum`` or ``low_level_pendulum.yaml``), so a
   wheel install finds its configs without knowing where they are."""
   path = pathlib.Path(name)
   if path.is_file():

@@ -316,10 +316,11 @@ def episode_stats(traj: dict, idx) -> dict:
 # -- the whole evaluation -----------------------------------------------------------
 def report_protocol(cfg: dodge.DodgeConfig) -> dodge.DodgeConfig:
   """``cfg`` with the report's reward and episodes: every term beyond the
-  report off (``dodge_bonus``, ``collision_penalty``, ``hop_timing``), the
+  report off (``dodge_bonus``, ``collision_penalty``, ``hop_timing``,
+  ``a_dist_steady``), the
   0/1 agreement step reward, and episodes that run to their length
   (``end_after_pass`` 0). The ball, π_L and the action's meaning stay."""
-  return dataclasses.replace(cfg, dodge_bonus=0.0, collision_penalty=0.0, hop_timing=0.0,
+  return dataclasses.replace(cfg, dodge_bonus=0.0, collision_penalty=0.0, hop_timing=0.0, a_dist_steady=0.0,
                              step_reward="agreement", end_after_pass=0.0)
 
 

@@ -57,7 +57,7 @@ def _kind(target: pathlib.Path, pol: pathlib.Path):
 # The flags that apply to one kind of policy only (argparse dest names; each
 # defaults to None or False, so that a given one is seen).
 DODGE_FLAGS = ("setup", "low_level", "episode_length", "no_render", "baselines", "scripted_side",
-               "scripted_toward", "randomize")
+               "scripted_toward", "randomize", "overrides")
 LOW_LEVEL_FLAGS = ("video",)
 
 
@@ -67,7 +67,7 @@ def _misplaced_flag(args, task: str):
   mine = DODGE_FLAGS if task == "low_level" else LOW_LEVEL_FLAGS
   for dest in mine:
     if getattr(args, dest) not in (None, False):
-      return "--" + dest.replace("_", "-")
+      return "--set" if dest == "overrides" else "--" + dest.replace("_", "-")
   return None
 
 
@@ -109,6 +109,9 @@ def main(argv=None):
                   help="dodging policies: the scripted π_H's hop velocity toward the ball along its path, "
                        "a fraction of π_L's command range in [-1, 1] (default: eval_dodge.scripted_options, "
                        "setups 1-2 over the pendulum π_L 0.5, else 0: in place)")
+  ap.add_argument("--set", dest="overrides", action="append", default=None, metavar="KEY=VALUE",
+                  help="dodging policies: change the env's config, e.g. --set env.adversary.a_max=4 "
+                       "(repeatable; after the policy's own settings)")
   ap.add_argument("--randomize", action="store_true",
                   help="dodging policies: every episode on its own domain-randomised model, drawn as "
                        "in training (default: the nominal model)")
@@ -166,7 +169,7 @@ def main(argv=None):
       setup = args.setup
       if setup is None and entry is not None:
         setup = entry.setup
-      low = [f"env.low_level_policy={args.low_level}"] if args.low_level else []
+      low = ([f"env.low_level_policy={args.low_level}"] if args.low_level else []) + list(args.overrides or [])
       if run_cfg is not None and setup is None:
         _, env_cfg = training.resolve(cfgmod.apply_overrides(run_cfg, low))
         setup = eval_dodge.setup_of(env_cfg)

@@ -527,3 +527,36 @@ def test_a_dist_steady_measures_a_dist_from_its_first_crossing_on(env, fns, pi_l
   assert float(dodge.total_reward(terms, steady)) == pytest.approx(0.5)
   with pytest.raises(ValueError, match="a_dist_steady must be >= 0"):
     dodge.DodgeConfig(low_level_policy=pi_low, a_dist_steady=-0.1)
+
+
+def test_an_adversarial_ball_turns_toward_the_pelvis_within_its_lateral_acceleration(env, pi_low):
+  dt = 1.0 / 30.0
+  ball, vel = jnp.array([5.0, 0.0, 0.14]), jnp.array([-2.0, 0.0, 0.0])
+  # The pelvis 90 degrees off the ball's heading: a turn of a_max * dt / speed.
+  v = dodge.steer_ball(vel, ball, jnp.array([5.0, 3.0, 1.0]), dt, a_max=3.0)
+  assert float(jnp.linalg.norm(v[:2])) == pytest.approx(2.0)
+  assert float(jnp.arctan2(v[1], -v[0])) == pytest.approx(3.0 * dt / 2.0, rel=1e-5)  # turned toward +y
+  # A target within reach is aimed at exactly; speed_up adds speed_up * dt.
+  v = dodge.steer_ball(vel, ball, jnp.array([0.0, 0.05, 1.0]), dt, a_max=100.0, speed_up=6.0)
+  aim = jnp.array([-5.0, 0.05]) / jnp.linalg.norm(jnp.array([-5.0, 0.05]))
+  np.testing.assert_allclose(np.asarray(v[:2]), np.asarray(aim * 2.2), rtol=1e-5)
+  # In the env: a kinematic ball aimed 0.6 m beside Cassie is turned toward the pelvis until it passes.
+  kb = scene.BallConfig(friction=(0.8, 0.005, 0.0), kinematic=True, touch="geometry")
+  cfg = dataclasses.replace(env.config, adversary=dodge.Adversary(a_max=4.0), low_level=dataclasses.replace(
+      env.config.low_level, core=dataclasses.replace(env.config.low_level.core, scene=dataclasses.replace(
+          env.config.low_level.core.scene, ball=kb))))
+  adv = dodge.Dodge(cfg)
+  s = adv.reset(jax.random.PRNGKey(0))
+  lay = adv.layout
+  ball = robot.ball_pos(lay, s.pipeline_state)
+  s = s.replace(pipeline_state=robot.set_ball(lay, s.pipeline_state, ball + jnp.array([0.0, 0.6, 0.0]),
+                                              robot.ball_vel(lay, s.pipeline_state)))
+  before = robot.ball_vel(lay, s.pipeline_state)
+  after = robot.ball_vel(lay, adv.steered(s))
+  assert float(jnp.linalg.norm(after[:2] - before[:2])) == pytest.approx(4.0 * adv.dt, rel=1e-3)
+  passed = s.replace(info=dict(s.info, passed=jnp.ones(())))
+  np.testing.assert_allclose(np.asarray(robot.ball_vel(lay, adv.steered(passed))), np.asarray(before))
+  with pytest.raises(ValueError, match="a steering ball needs low_level.core.scene.ball.kinematic: true"):
+    dodge.DodgeConfig(low_level_policy=pi_low, adversary=dodge.Adversary(a_max=1.0))
+  with pytest.raises(ValueError, match="adversary.a_max must be >= 0"):
+    dodge.Adversary(a_max=-1.0)

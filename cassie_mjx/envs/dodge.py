@@ -75,6 +75,45 @@ class BallSetup:
 
 
 @dataclasses.dataclass(frozen=True)
+class Adversary:
+  """A ball that keeps aiming at Cassie (beyond the report; all 0: its
+  straight ball). Each control step, until the ball has passed, its heading
+  turns toward the pelvis (``predict`` > 0: where the pelvis will be that
+  many seconds on, at its current velocity) by at most what a lateral
+  acceleration ``a_max`` gives, and its speed grows by ``speed_up``. Needs
+  the kinematic ball (``scene.ball.kinematic``), whose velocity is state."""
+  a_max: float = 0.0  # m/s^2, the largest lateral acceleration of the steering
+  speed_up: float = 0.0  # m/s^2 along the heading
+  predict: float = 0.0  # s ahead that the aim point is extrapolated from the pelvis velocity
+
+  def __post_init__(self):
+    for name in ("a_max", "speed_up", "predict"):
+      if not getattr(self, name) >= 0:
+        raise ValueError(f"adversary.{name} must be >= 0, got {getattr(self, name)}")
+
+  @property
+  def active(self) -> bool:
+    return self.a_max > 0 or self.speed_up > 0
+
+
+def steer_ball(vel, ball, target, dt: float, a_max: float, speed_up: float = 0.0):
+  """The ball's velocity ``vel`` (3,) one control step of ``dt`` later:
+  its horizontal heading turned toward ``target`` by at most
+  ``a_max * dt / speed`` radians (a lateral acceleration of at most
+  ``a_max``), its speed raised by ``speed_up * dt``."""
+  v = vel[:2]
+  speed = jnp.linalg.norm(v)
+  heading = v / jnp.maximum(speed, 1e-6)
+  to = target[:2] - ball[:2]
+  aim = to / jnp.maximum(jnp.linalg.norm(to), 1e-6)
+  angle = jnp.arctan2(heading[0] * aim[1] - heading[1] * aim[0], heading @ aim)
+  turn = jnp.clip(angle, -a_max * dt / jnp.maximum(speed, 1e-3), a_max * dt / jnp.maximum(speed, 1e-3))
+  c, s = jnp.cos(turn), jnp.sin(turn)
+  new = jnp.array([c * heading[0] - s * heading[1], s * heading[0] + c * heading[1]]) * (speed + speed_up * dt)
+  return jnp.concatenate([new, vel[2:]])
+
+
+@dataclasses.dataclass(frozen=True)
 class DodgeConfig:
   low_level: low_level.LowLevelConfig = dataclasses.field(default_factory=low_level.LowLevelConfig)
   # A folder, or a shipped policy's name; default: the manifest's π_L
@@ -90,6 +129,7 @@ class DodgeConfig:
   # change what π_L's actions do, must still match.
   low_level_physics: str = "trained"
   ball_setup: BallSetup = dataclasses.field(default_factory=BallSetup)
+  adversary: Adversary = dataclasses.field(default_factory=Adversary)  # a ball that re-aims at Cassie
   fix_vy: bool = True
   a_dist_scale: float = 10.0
   a_dist_min: float = 1.0
@@ -178,6 +218,8 @@ class DodgeConfig:
     if self.hop_timing < 0 or not self.hop_timing_width > 0:
       raise ValueError(f"need hop_timing >= 0 and hop_timing_width > 0 (s), got "
                        f"{self.hop_timing}, {self.hop_timing_width}")
+    if self.adversary.active and not self.low_level.core.scene.ball.kinematic:
+      raise ValueError("adversary: a steering ball needs low_level.core.scene.ball.kinematic: true")
     if self.ball_obs_noise < 0:
       raise ValueError(f"ball_obs_noise must be >= 0 (m, m/s), got {self.ball_obs_noise}")
     if not 0 <= self.action_delay <= 1:
@@ -423,9 +465,20 @@ class Dodge(base.CassieEnv):
 
   def step(self, state: base.State, action: jax.Array) -> base.State:
     plan = self.plan_step(state, action)
-    data, hit = self.ll.physics_step_watching(state.pipeline_state, plan["ll"]["targets"], plan["ll"]["push"],
+    data = self.steered(state) if self.config.adversary.active else state.pipeline_state
+    data, hit = self.ll.physics_step_watching(data, plan["ll"]["targets"], plan["ll"]["push"],
                                               watch=self.ball_touch)
     return self.complete_step(state, plan, data, hit)
+
+  def steered(self, state: base.State):
+    """``state``'s physics with the adversarial ball's velocity turned
+    toward the pelvis (:class:`Adversary`, :func:`steer_ball`) until it has
+    passed."""
+    lay, adv, data = self.layout, self.config.adversary, state.pipeline_state
+    ball, vel = robot.ball_pos(lay, data), robot.ball_vel(lay, data)
+    target = robot.pelvis_pos(lay, data) + adv.predict * data.qvel[0:3]
+    new = steer_ball(vel, ball, target, self.dt, adv.a_max, adv.speed_up)
+    return robot.set_ball(lay, data, ball, jnp.where(state.info["passed"] > 0, vel, new))
 
   def plan_step(self, state: base.State, action: jax.Array) -> dict:
     """The part of :meth:`step` before the physics: π_H's action decoded,
