@@ -83,10 +83,16 @@ def test_bench_times_a_config_s_ppo_row(tmp_path):
   assert saved["config"] == QUICKSTART and saved["rows"][0]["env"] == "ppo_dodge"
   assert saved["rows"][0]["profile"]["wall_s"] > 0 and saved["rows"][0]["profile"]["trace"]
   with gzip.open(tmp_path / "prof" / "ppo_dodge_2" / "program.hlo.txt.gz", "rt") as f:
-    parts = {profiling.part_of(*m) for m in profiling.op_metadata(f.read()).values()}
-  assert {"physics: solver", "physics: collision", "physics: position stage, rest (kinematics, inertia, mass matrix)",
-          "π_L network", "policy sampling", "normalizer", "sgd: gradient and optimiser",
-          "task code (cassie_mjx)"} <= parts
+    meta = profiling.op_metadata(f.read())
+  parts = {profiling.part_of(*m) for m in meta.values()}
+  want = {"physics: solver", "physics: position stage, rest (kinematics, inertia, mass matrix)",
+          "π_L network", "policy sampling", "normalizer", "sgd: gradient and optimiser", "task code (cassie_mjx)"}
+  # The collision stage is told apart by MJX's own source frames; where jax
+  # leaves them out of the program's metadata, its ops count as the
+  # position stage (the fwd_position scope) instead.
+  if any("mujoco/mjx" in src for _, src in meta.values()):
+    want.add("physics: collision")
+  assert want <= parts
 
 
 def test_bench_prepares_side_by_side_then_yields_in_order():
