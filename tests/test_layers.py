@@ -1,0 +1,202 @@
+"""The package's modules form four layers that depend one way only.
+
+simulation (the robot, the world, configs as data, the frozen policy
+format) <- tasks (the envs) <- learning (PPO, training runs, curricula,
+cloning) <- tools (the commands: evaluation, benchmarks, conversions,
+rendering). A module imports its own layer or the ones below it, the
+imports between the package's modules form no cycle, and every import of
+the package's own modules is at the top of its module, where a reader sees
+what the module depends on, except those in :data:`DEFERRED`.
+
+The modules are read with ``ast``, not imported, so that the imports inside
+functions count too.
+"""
+
+import ast
+import pathlib
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+PACKAGE = ROOT / "cassie_mjx"
+
+# Lowest first; a module may import modules of its own layer and the
+# layers before it.
+LAYERS = {
+    "simulation": ("cassie_mjx", "cassie_mjx.model", "cassie_mjx.model.build_cassie", "cassie_mjx.config",
+                   "cassie_mjx.scene", "cassie_mjx.robot", "cassie_mjx.randomize", "cassie_mjx.reference",
+                   "cassie_mjx.policy", "cassie_mjx.shipped", "cassie_mjx.compat", "cassie_mjx.cache"),
+    "tasks": ("cassie_mjx.envs", "cassie_mjx.envs.base", "cassie_mjx.envs.pd_stand", "cassie_mjx.envs.low_level",
+              "cassie_mjx.envs.dodge", "cassie_mjx.envs.scripted"),
+    "learning": ("cassie_mjx.ppo", "cassie_mjx.training", "cassie_mjx.distill", "cassie_mjx.curriculum",
+                 "cassie_mjx.curves"),
+    "tools": ("cassie_mjx.train", "cassie_mjx.evaluate", "cassie_mjx.eval_dodge", "cassie_mjx.eval_low_level",
+              "cassie_mjx.bench", "cassie_mjx.profiling", "cassie_mjx.sim2sim", "cassie_mjx.divergence",
+              "cassie_mjx.oracle", "cassie_mjx.foreign", "cassie_mjx.convert_torch", "cassie_mjx.render"),
+}
+
+# Imports of the package's own modules inside a function: (importer,
+# imported) -> why. Only for a module whose import needs a heavy optional
+# dependency (OpenGL, matplotlib, torch) that the importer's other uses do
+# without. None does: render, curves and convert_torch import theirs
+# inside their own functions, so importing them costs nothing.
+DEFERRED: dict[tuple[str, str], str] = {}
+
+
+def _modules() -> dict[str, pathlib.Path]:
+  """Every module of the package: dotted name -> file."""
+  out = {}
+  for path in sorted(PACKAGE.rglob("*.py")):
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    if parts[-1] == "__init__":
+      parts = parts[:-1]
+    out[".".join(parts)] = path
+  return out
+
+
+MODULES = _modules()
+
+
+def _is_package(name: str) -> bool:
+  return MODULES[name].name == "__init__.py"
+
+
+def _targets(importer: str, node: ast.Import | ast.ImportFrom) -> set[str]:
+  """The package's modules that running ``node`` in module ``importer``
+  imports: the named module, the named submodules of a ``from`` import,
+  and the packages above them that ``importer`` is not inside (Python
+  runs a package's ``__init__`` before its submodules)."""
+  if isinstance(node, ast.Import):
+    named = [alias.name for alias in node.names]
+  else:
+    base = node.module or ""
+    if node.level:
+      package = importer if _is_package(importer) else importer.rpartition(".")[0]
+      for _ in range(node.level - 1):
+        package = package.rpartition(".")[0]
+      base = f"{package}.{base}" if base else package
+    named = [f"{base}.{a.name}" if f"{base}.{a.name}" in MODULES else base for a in node.names]
+  out = set()
+  for name in named:
+    if name.split(".")[0] != "cassie_mjx":
+      continue
+    parts = name.split(".")
+    for i in range(1, len(parts) + 1):
+      above = ".".join(parts[:i])
+      if above in MODULES and above != importer and not importer.startswith(above + "."):
+        out.add(above)
+  return out
+
+
+def _imports_of(importer: str, source: str) -> list[tuple[str, str, int, bool]]:
+  """(importer, imported, line, inside a function) for each import of the
+  package's own modules in ``source``, the text of module ``importer``."""
+  found = []
+
+  def visit(node, in_function):
+    for child in ast.iter_child_nodes(node):
+      if isinstance(child, (ast.Import, ast.ImportFrom)):
+        for target in sorted(_targets(importer, child)):
+          found.append((importer, target, child.lineno, in_function))
+      visit(child, in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)))
+
+  visit(ast.parse(source), False)
+  return found
+
+
+IMPORTS = [i for m, path in MODULES.items() for i in _imports_of(m, path.read_text())]
+LAYER_OF = {m: i for i, (_, mods) in enumerate(LAYERS.items()) for m in mods}
+NAMES = list(LAYERS)
+
+
+def _where(importer: str, line: int) -> str:
+  return f"{MODULES[importer].relative_to(ROOT)}:{line}"
+
+
+def test_every_module_has_one_layer():
+  listed = [m for mods in LAYERS.values() for m in mods]
+  assert len(listed) == len(set(listed)), "a module is in two layers"
+  assert not set(MODULES) - set(listed), f"put these modules into a layer of LAYERS: {sorted(set(MODULES) - set(listed))}"
+  assert not set(listed) - set(MODULES), f"LAYERS names modules that do not exist: {sorted(set(listed) - set(MODULES))}"
+
+
+def test_imports_go_down_the_layers():
+  upward = [f"{_where(a, line)}: {a} ({NAMES[LAYER_OF[a]]}) imports {b} ({NAMES[LAYER_OF[b]]})"
+            for a, b, line, _ in IMPORTS if a in LAYER_OF and b in LAYER_OF and LAYER_OF[b] > LAYER_OF[a]]
+  assert not upward, "imports of a higher layer:\n" + "\n".join(upward)
+
+
+def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+  """The strongly connected components of more than one module (Tarjan),
+  and the modules that import themselves."""
+  index, low, stack, on_stack, out = {}, {}, [], set(), []
+
+  def connect(v):
+    index[v] = low[v] = len(index)
+    stack.append(v)
+    on_stack.add(v)
+    for w in sorted(edges.get(v, ())):
+      if w not in index:
+        connect(w)
+        low[v] = min(low[v], low[w])
+      elif w in on_stack:
+        low[v] = min(low[v], index[w])
+    if low[v] == index[v]:
+      component = []
+      while True:
+        w = stack.pop()
+        on_stack.discard(w)
+        component.append(w)
+        if w == v:
+          break
+      if len(component) > 1 or v in edges.get(v, ()):
+        out.append(sorted(component))
+
+  for v in sorted(edges):
+    if v not in index:
+      connect(v)
+  return out
+
+
+def test_no_import_cycles():
+  edges: dict[str, set[str]] = {}
+  for a, b, _, _ in IMPORTS:
+    edges.setdefault(a, set()).add(b)
+  cycles = _cycles(edges)
+  assert not cycles, "modules that import each other (directly or through others): " + "; ".join(
+      " <-> ".join(c) for c in cycles)
+
+
+def test_own_modules_are_imported_at_the_top():
+  inside = [(a, b, line) for a, b, line, in_function in IMPORTS if in_function]
+  hidden = [f"{_where(a, line)}: {a} imports {b} inside a function" for a, b, line in inside
+            if (a, b) not in DEFERRED]
+  assert not hidden, ("import these at the top of the module (or, to defer a heavy optional dependency, "
+                      "add them to DEFERRED with the reason):\n" + "\n".join(hidden))
+  stale = sorted(set(DEFERRED) - {(a, b) for a, b, _ in inside})
+  assert not stale, f"DEFERRED lists imports that are not inside a function: {stale}"
+
+
+def test_the_reader_finds_every_kind_of_import():
+  """What the checks above rest on: top-level, ``from`` and relative
+  imports, imports inside functions and methods, and the package whose
+  ``__init__`` an import of its submodule runs (not for a module inside it)."""
+  source = """
+import numpy
+import cassie_mjx.scene
+from cassie_mjx import config as cfgmod, envs
+from cassie_mjx.envs import base
+from . import low_level
+if __name__ == "__main__":
+  from cassie_mjx import cache
+def f():
+  from cassie_mjx import policy
+class C:
+  def g(self):
+    import cassie_mjx.robot
+"""
+  got = {(b, line, f) for _, b, line, f in _imports_of("cassie_mjx.envs.dodge", source)}
+  assert got == {("cassie_mjx.scene", 3, False), ("cassie_mjx.config", 4, False), ("cassie_mjx.envs.base", 5, False),
+                 ("cassie_mjx.envs.low_level", 6, False), ("cassie_mjx.cache", 8, False),
+                 ("cassie_mjx.policy", 10, True), ("cassie_mjx.robot", 13, True)}
+  # From outside cassie_mjx.envs, importing one of its modules runs cassie_mjx/envs/__init__.py too.
+  got = {b for _, b, _, _ in _imports_of("cassie_mjx.training", "from cassie_mjx.envs import base\n")}
+  assert got == {"cassie_mjx.envs", "cassie_mjx.envs.base"}
