@@ -104,7 +104,10 @@ def _convert(tp, value, path: str):
 
 PRESET_KEY = "preset"
 # {the key a preset-taking dataclass sits under in a config: its PRESETS};
-# filled by the modules that define them (scene.py: "scene").
+# each module that defines one registers it when it is imported (scene.py:
+# "scene"). Every module that builds a config holding such a dataclass
+# imports the module that defines it, so the key is registered wherever
+# overrides of such a config are applied.
 _PRESETS_BY_KEY: dict[str, Mapping[str, Mapping[str, Any]]] = {}
 
 
@@ -114,8 +117,6 @@ def register_presets(key: str, presets: Mapping[str, Mapping[str, Any]]) -> None
 
 
 def _presets_under(key: str):
-  if not _PRESETS_BY_KEY:
-    import cassie_mjx.scene  # noqa: F401  pylint: disable=import-outside-toplevel  (registers "scene")
   return _PRESETS_BY_KEY.get(key)
 
 

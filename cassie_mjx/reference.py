@@ -61,7 +61,7 @@ import functools
 import mujoco
 import numpy as np
 
-from cassie_mjx import robot
+from cassie_mjx import robot, scene
 
 G = 9.81
 LAUNCHES = ("ramp", "pendulum")  # JumpConfig.launch
@@ -505,7 +505,6 @@ def reference_model() -> mujoco.MjModel:
   """The model whose qpos/qvel layout the reference's poses use: the
   default scene's (full linkage, free ball). Compiled once and shared:
   read it, do not change it."""
-  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
   return scene.make_model()
 
 

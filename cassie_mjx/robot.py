@@ -130,6 +130,27 @@ def home_hold(model: mujoco.MjModel) -> mujoco.MjData:
   return d
 
 
+def home_hold_on(cone: str, foot_friction: float) -> tuple[mujoco.MjModel, mujoco.MjData]:
+  """The C MuJoCo scene with friction cone ``cone`` and the foot-floor
+  friction set, and its data at the home pose held by joint PD
+  (:func:`home_hold`)."""
+  m = scene.make_model(scene.SceneConfig(cone=cone))
+  scene.set_foot_friction(m, foot_friction)
+  return m, home_hold(m)
+
+
+def foot_contact_R(cone: str, mu: float) -> float:
+  """MuJoCo's regulariser R of the first constraint row of a foot-floor
+  contact (a pyramid edge, or the elliptic cone's normal row) at the home
+  pose, the foot-floor friction set to ``mu``: how soft the floor is. With
+  pyramidal cones it grows with ``mu`` (docs/model.md, "Friction cones")."""
+  m, d = home_hold_on(cone, mu)
+  rows = scene.foot_contact_rows(m, d)
+  if not rows.size:
+    raise RuntimeError("no foot touches the floor at the home pose")
+  return float(d.efc_R[rows[0]])
+
+
 def state_index(src: mujoco.MjModel, dst: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
   """Index arrays ``(iq, iv)`` such that ``qpos[..., iq]`` and ``qvel[...,
   iv]`` of model ``src`` are the same joints' coordinates in model ``dst``,

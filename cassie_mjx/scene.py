@@ -480,28 +480,6 @@ def foot_contact_rows(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
                   dtype=int)
 
 
-def home_hold_on(cone: str, foot_friction: float) -> tuple[mujoco.MjModel, mujoco.MjData]:
-  """The C MuJoCo scene with friction cone ``cone`` and the foot-floor
-  friction set, and its data at the home pose held by joint PD
-  (:func:`cassie_mjx.robot.home_hold`)."""
-  from cassie_mjx import robot  # pylint: disable=import-outside-toplevel
-  m = make_model(SceneConfig(cone=cone))
-  set_foot_friction(m, foot_friction)
-  return m, robot.home_hold(m)
-
-
-def foot_contact_R(cone: str, mu: float) -> float:
-  """MuJoCo's regulariser R of the first constraint row of a foot-floor
-  contact (a pyramid edge, or the elliptic cone's normal row) at the home
-  pose, the foot-floor friction set to ``mu``: how soft the floor is. With
-  pyramidal cones it grows with ``mu`` (docs/model.md, "Friction cones")."""
-  m, d = home_hold_on(cone, mu)
-  rows = foot_contact_rows(m, d)
-  if not rows.size:
-    raise RuntimeError("no foot touches the floor at the home pose")
-  return float(d.efc_R[rows[0]])
-
-
 def ball_contact_pair_ids(model: mujoco.MjModel) -> np.ndarray:
   """Indices (into model.pair_*) of the ball-Cassie pairs."""
   ball = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ball")

@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from cassie_mjx import eval_low_level, randomize, scene
+from cassie_mjx import eval_low_level, randomize, robot, scene
 from cassie_mjx import policy as policy_io
 from cassie_mjx import shipped
 from cassie_mjx.envs import low_level
@@ -73,7 +73,7 @@ def drop(cone: str, mu: float) -> dict:
 
 
 def pd_hold_z(cone: str, mu: float, seconds: float = 0.5) -> float:
-  m, d = scene.home_hold_on(cone, mu)
+  m, d = robot.home_hold_on(cone, mu)
   for _ in range(int(round(seconds / m.opt.timestep))):
     mujoco.mj_step(m, d)
   return float(d.qpos[2])
@@ -185,7 +185,7 @@ def main(argv=None):
   res = {"policy": POLICY, "device": str(jax.devices()[0]), "frictions": list(FRICTIONS), "cones": {}}
   for cone in args.cones.split(","):
     t = time.time()
-    r = {"R": {str(mu): scene.foot_contact_R(cone, mu) for mu in FRICTIONS},
+    r = {"R": {str(mu): robot.foot_contact_R(cone, mu) for mu in FRICTIONS},
          "drop": {str(mu): drop(cone, mu) for mu in FRICTIONS},
          "pd_hold_z": {str(mu): pd_hold_z(cone, mu) for mu in FRICTIONS}}
     print(cone, "R", {k: round(v, 4) for k, v in r["R"].items()}, flush=True)

@@ -132,9 +132,9 @@ def test_pyramidal_cones_soften_the_feet_with_friction_elliptic_ones_do_not():
   foot-floor contact goes from stiff to soft (measured: R 0.033, 0.67 and
   30 at 0.3, 1 and 3); with elliptic cones its normal row keeps one
   softness whatever the friction."""
-  pyr = {mu: scene.foot_contact_R("pyramidal", mu) for mu in (0.3, 1.0, 3.0)}
+  pyr = {mu: robot.foot_contact_R("pyramidal", mu) for mu in (0.3, 1.0, 3.0)}
   assert pyr[3.0] / pyr[1.0] > 20 and pyr[1.0] / pyr[0.3] > 10, pyr
-  ell = {mu: scene.foot_contact_R("elliptic", mu) for mu in (0.3, 1.0, 3.0)}
+  ell = {mu: robot.foot_contact_R("elliptic", mu) for mu in (0.3, 1.0, 3.0)}
   assert ell[0.3] == pytest.approx(ell[1.0], rel=1e-9) and ell[3.0] == pytest.approx(ell[1.0], rel=1e-9), ell
 
 

@@ -226,7 +226,7 @@ def test_mjx_elliptic_cones_match_c_mujoco_where_pyramidal_ones_sink():
   0.2 mm). Under pyramidal cones the same hold sinks: at friction 3 the
   softened foot contact lets the pelvis down by more than 10 cm in 0.5 s
   (measured: 0.70 m against 0.97 m; docs/model.md, "Friction cones")."""
-  m, d = scene.home_hold_on("elliptic", 3.0)
+  m, d = robot.home_hold_on("elliptic", 3.0)
   mx = mjx.put_model(m)
   dx = mjx.put_data(m, d)
   n = int(0.5 / m.opt.timestep)
@@ -237,7 +237,7 @@ def test_mjx_elliptic_cones_match_c_mujoco_where_pyramidal_ones_sink():
     errs.append(np.abs(np.asarray(dx.qpos[:3]) - d.qpos[:3]).max())
   assert int((np.asarray(dx.contact.dist) < 0).sum()) >= 4, "both feet on the floor"
   assert max(errs) < 1e-3, f"MJX drifted {max(errs) * 1e3:.2f} mm from C MuJoCo"
-  mp, dp = scene.home_hold_on("pyramidal", 3.0)
+  mp, dp = robot.home_hold_on("pyramidal", 3.0)
   for _ in range(n):
     mujoco.mj_step(mp, dp)
   assert dp.qpos[2] < d.qpos[2] - 0.1, (dp.qpos[2], d.qpos[2])
