@@ -5,7 +5,7 @@
     python eval.py runs/distill_setup2 --episodes 128      # the cloned policy itself
 
 Beyond the report, which trains π_H by PPO from scratch. The scripted π_H
-of :mod:`cassie_mjx.eval_dodge` (a hop timed from the ball's distance and
+of :mod:`cassie_mjx.envs.scripted` (a hop timed from the ball's distance and
 closing speed) dodges far more balls than PPO finds on a small budget
 (setup 2 on the CPU: 84 % against 43 %). Cloning it
 gives PPO a start that already dodges, and PPO's own reward then refines it.
@@ -27,12 +27,12 @@ After each iteration the clone is fitted to all data gathered so far:
 The rollouts run to ``--steps`` whatever ``env.end_after_pass`` says, so
 the states after a pass are labelled too.
 
-Two options shape the labels (``eval_dodge.scripted_policy``), for setup 3
+Two options shape the labels (``envs.scripted.scripted_policy``), for setup 3
 above all: ``--side left`` (or ``right``) has the teacher hop always to one
 side of the ball's heading, a continuous function of the observation,
 instead of away from the ball's small lateral offset, whose sign a clone
 cannot fit; ``--side preferred`` hops to the side nearer the direction the
-π_L hops best (``eval_dodge.PREFERRED_HOP_DEG``), the sign of a linear
+π_L hops best (``envs.scripted.PREFERRED_HOP_DEG``), the sign of a linear
 function of the ball's velocity; ``--ramp M`` grades the a_ref label by the
 distance to the hop trigger over M metres (the same hops), so that every
 state tells the clone where the trigger is. With ``env.ball_path_obs``,
@@ -41,7 +41,7 @@ dodges 92–99 % of 128 CPU balls ("left": 82 %;
 ``configs/dodge_setup3_ball_path.yaml``; docs/training.md, "Starting from
 a clone (`distill`)"). For setups
 1-2, where π_H may not command v_y, ``--toward 0.5`` has the teacher hop
-toward the ball along its path (``eval_dodge.SETUP12_TOWARD``): over the
+toward the ball along its path (``envs.scripted.SETUP12_TOWARD``): over the
 pendulum π_L such clones dodge 99–100 % of 1000 setup-1 balls and 86–88 %
 of setup-2 balls (``configs/dodge_setup1_ball_path.yaml``; docs/training.md,
 "Starting from a clone (`distill`)").
@@ -69,11 +69,11 @@ import numpy as np
 import optax
 import yaml
 
-from cassie_mjx import compat
+from cassie_mjx import cache, compat
 from cassie_mjx import config as cfgmod
-from cassie_mjx import eval_dodge, training
 from cassie_mjx import policy as policy_io
-from cassie_mjx.envs import dodge
+from cassie_mjx import training
+from cassie_mjx.envs import dodge, scripted
 
 
 def _networks(env, p):
@@ -91,8 +91,8 @@ def make_collect(env: dodge.Dodge, net, n_envs: int, T: int, side: str = "away",
   (its deterministic action). Balls come from the env's setup ranges.
   Returns per-step arrays (n, T, ...): ``obs``, ``expert`` (the label),
   ``reward``, ``alive`` (1 until the episode ends) and ``dodged``.
-  ``side``, ``ramp``, ``toward``: the scripted controller's (``eval_dodge.scripted_policy``)."""
-  expert = eval_dodge.scripted_policy(env, side=side, ramp=ramp, toward=toward)
+  ``side``, ``ramp``, ``toward``: the scripted controller's (``envs.scripted.scripted_policy``)."""
+  expert = scripted.scripted_policy(env, side=side, ramp=ramp, toward=toward)
 
   def clone_action(params, obs):
     out = net.policy_network.apply(params[0], params[1], obs)
@@ -195,7 +195,7 @@ def check_options(o: dict, flag=lambda name: f"--{name.replace('_', '-')}") -> N
     raise ValueError(f"{flag('std')} must be > 0, got {o['std']}")
   if not o["lr"] > 0.0:
     raise ValueError(f"{flag('lr')} must be > 0, got {o['lr']}")
-  eval_dodge.check_scripted(o["side"], o["ramp"], o["toward"],
+  scripted.check_scripted(o["side"], o["ramp"], o["toward"],
                             names={k: flag(k) for k in ("side", "ramp", "toward")})
 
 
@@ -305,15 +305,15 @@ def main(argv=None) -> dict:
   ap.add_argument("--fit-steps", type=int, default=1500, help="Adam steps after each iteration")
   ap.add_argument("--std", type=float, default=0.3, help="the clone's action std (before tanh) for PPO")
   ap.add_argument("--seed", type=int, default=0)
-  ap.add_argument("--side", default="away", choices=eval_dodge.SIDES,
+  ap.add_argument("--side", default="away", choices=scripted.SIDES,
                   help="which way the scripted π_H hops off the ball's path (setup 3; see "
-                       "eval_dodge.scripted_policy)")
+                       "envs.scripted.scripted_policy)")
   ap.add_argument("--ramp", type=float, default=0.0, metavar="M",
                   help="> 0: label a_ref graded by the distance to the hop trigger over M metres "
                        "(the same hops; 0 = labels of ±1)")
   ap.add_argument("--toward", type=float, default=0.0, metavar="U",
                   help="the teacher's hop velocity toward the ball along its path, a fraction of π_L's "
-                       "command range in [-1, 1] (setups 1-2: see eval_dodge.SETUP12_TOWARD)")
+                       "command range in [-1, 1] (setups 1-2: see envs.scripted.SETUP12_TOWARD)")
   args = ap.parse_args(argv)
   try:
     data = cfgmod.apply_overrides(cfgmod.load_yaml(args.config), args.overrides)
@@ -327,6 +327,5 @@ def main(argv=None) -> dict:
 
 if __name__ == "__main__":
   compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
-  from cassie_mjx import cache
   cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
   main(sys.argv[1:])

@@ -45,8 +45,12 @@ import numpy as np
 
 from cassie_mjx import config as cfgmod
 from cassie_mjx import policy as policy_io
-from cassie_mjx import randomize, robot, shipped
+from cassie_mjx import randomize, render, robot, shipped, training
 from cassie_mjx.envs import dodge
+# The baselines: the task's scripted π_H and never-jump controller, which
+# are eval_dodge's names too.
+from cassie_mjx.envs.scripted import (PREFERRED_HOP_DEG, SCRIPTED_LEAD, SETUP12_TOWARD, SIDES,  # noqa: F401
+                                      check_scripted, never_policy, scripted_policy)
 
 CONFIGS = cfgmod.shipped_configs()
 SETUP_FILES = {1: "dodge_setup1.yaml", 2: "dodge_setup2.yaml", 3: "dodge_setup3.yaml"}
@@ -62,7 +66,6 @@ def setup_config(setup: int, overrides=()) -> dodge.DodgeConfig:
   """The DodgeConfig of ball setup 1, 2 or 3 (``configs/dodge_setupN.yaml``)."""
   if setup not in SETUP_FILES:
     raise ValueError(f"--setup must be 1, 2 or 3, got {setup}")
-  from cassie_mjx import training  # pylint: disable=import-outside-toplevel
   data = cfgmod.apply_overrides(cfgmod.load_yaml(CONFIGS / SETUP_FILES[setup]), list(overrides))
   _, env_cfg = training.resolve(data)
   return env_cfg
@@ -82,7 +85,6 @@ def trained_with_overrides(policy_dir) -> list[str]:
   (``--low-level``, given after these, still replaces the π_L). A field
   missing there is the default (the file was written before the field
   existed); [] without a task.yaml."""
-  from cassie_mjx import training  # pylint: disable=import-outside-toplevel
   task = policy_io.folder(policy_dir) / training.TASK_FILE
   if not task.is_file():
     return []
@@ -105,33 +107,6 @@ def setup_of(cfg: dodge.DodgeConfig) -> int:
 
 
 # -- controllers -----------------------------------------------------------------
-# Where the scripted hop wants the ball at the middle of the reference's
-# flight (m in front of the pelvis): the lead the optional hop_timing reward
-# term uses too, swept in dodge.py.
-SCRIPTED_LEAD = dodge.HOP_LEAD
-
-
-SIDES = ("away", "left", "right", "preferred")
-# side="preferred": hop to the side of the ball's path whose perpendicular
-# points most along this direction (deg in the world frame, 0 = +x, Cassie's
-# heading at reset). The shipped pendulum π_L hops best forward and to its
-# right and worst toward +y and backwards; per 45° sector of ball direction
-# "right" was best for balls from 180-315° and "left" elsewhere. A preferred
-# direction of -22.5° switches near there, at 157.5° and 337.5°
-# (docs/dodging.md, "The scripted π_H").
-PREFERRED_HOP_DEG = -22.5
-
-# toward=SETUP12_TOWARD: in setups 1-2 (v_y fixed to 0) the scripted π_H
-# hops toward the ball at half of π_L's command range; the shipped π_H of
-# setups 1 and 2 were cloned from it (their manifest teacher, distill --toward).
-# In place, the pendulum π_L's soles come down on a 1.75 m/s ball (0 % of
-# setup 1's balls); hopping toward it, the ball passes under them sooner
-# (98-100 % of 64-128 CPU balls per seed; 0.25: 57 %, 0.75: 92 %, 1.0:
-# 89 %). The window is narrow: a lead 0.05 m either side of SCRIPTED_LEAD
-# gives 39-91 % (docs/dodging.md, "The scripted π_H").
-SETUP12_TOWARD = 0.5
-
-
 def teacher_options(setup: int) -> dict:
   """The scripted π_H options (``scripted_side``, ``scripted_toward``) of the
   teacher the setup's shipped π_H was cloned from (its manifest entry's
@@ -154,83 +129,6 @@ def scripted_options(setup: int, low_level_policy, side: str | None = None,
   if toward is not None:
     out["scripted_toward"] = float(toward)
   return out
-
-
-def check_scripted(side: str = "away", ramp: float = 0.0, toward: float = 0.0, names=None) -> None:
-  """Raises ValueError if an option of :func:`scripted_policy` is out of
-  range. ``names`` maps an option to what the message calls it (a CLI
-  flag, e.g. ``{"side": "--side"}``); the default is the option's name."""
-  name = {"side": "side", "ramp": "ramp", "toward": "toward", **(names or {})}
-  if side not in SIDES:
-    raise ValueError(f"{name['side']} must be one of {', '.join(SIDES)}, got {side!r}")
-  if not ramp >= 0:
-    raise ValueError(f"{name['ramp']} must be >= 0 (metres; 0 = a_ref of ±1), got {ramp}")
-  if not -1.0 <= toward <= 1.0:
-    raise ValueError(f"{name['toward']} must be in [-1, 1] (a fraction of π_L's command range), got {toward}")
-
-
-def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "away", ramp: float = 0.0,
-                    preferred_deg: float = PREFERRED_HOP_DEG, toward: float = 0.0):
-  """Hops so that the ball reaches Cassie at the middle of the hop's flight.
-
-  From the observed relative ball position p and velocity v: closing speed
-  c = -v.p/|p|, time until the ball is ``lead`` metres from the pelvis
-  t = (|p| - lead) / c. The hop starts when t <= t_mid (hop start to
-  mid-flight, from the reference). Its a_dist is set to the trigger
-  distance, so that its reward agrees with the table. Without ``fix_vy`` it
-  hops at full speed perpendicular to the ball's path: ``side`` "away" from
-  the side the ball is offset to, or always to the "left" or the "right"
-  of the ball's heading (continuous functions of the observation, which a
-  clone can fit; the sign of a small offset is not), or to the
-  "preferred" side: the perpendicular with the larger component along
-  ``preferred_deg`` (world frame, 0 = +x). That is the sign of a linear
-  function of the ball's velocity, and it switches only for balls that
-  roll along that direction.
-
-  ``ramp`` (m): 0 gives a_ref = ±1; > 0 grades it by the distance to the
-  trigger, a_ref = clip((trigger - |p|) / ramp, -1, 1). The sign, hence
-  every hop, is the same; a clone fitted to the graded labels learns where
-  the trigger is from every state, not only from the few at the switch.
-
-  ``toward`` (a fraction of π_L's command range, in [-1, 1]): a hop
-  velocity along the ball's path, toward the ball (< 0: away from it),
-  added to the sideways one; the env clips each component to the range.
-  With ``fix_vy`` (setups 1-2, the ball on the x axis) it is the only
-  velocity: a hop toward the ball raises the speed at which the ball
-  passes under the soles (:data:`SETUP12_TOWARD`).
-  """
-  check_scripted(side, ramp, toward)
-  t_mid = env.t_mid
-  reach = float(lead)
-  preferred = jnp.array([np.cos(np.radians(preferred_deg)), np.sin(np.radians(preferred_deg))])
-  cfg = env.config
-
-  def act(obs):
-    p, v = obs[0:2], obs[3:5]
-    dist, closing, lateral = dodge.ball_path_features(p, v)
-    trigger = reach + closing * t_mid
-    if ramp > 0:
-      a_ref = jnp.clip((trigger - dist) / ramp, -1.0, 1.0)
-    else:
-      a_ref = jnp.where(dist <= trigger, 1.0, -1.0)
-    a_dist = jnp.clip(trigger / cfg.a_dist_scale, 0.0, 1.0)
-    heading = v / (jnp.linalg.norm(v) + 1e-6)
-    left = jnp.array([-heading[1], heading[0]])  # perpendicular to the path
-    if side == "away":  # away from the ball's lateral offset (> 0: the pelvis is to the path's left)
-      left = jnp.where(lateral < 0, -left, left)
-    elif side == "right":
-      left = -left
-    elif side == "preferred":
-      left = jnp.where(left @ preferred >= 0, 1.0, -1.0) * left
-    vel = -toward * heading + (0.0 if cfg.fix_vy else left)
-    return jnp.concatenate([a_ref[None], vel, a_dist[None]])
-
-  return act
-
-
-def never_policy(_env):
-  """Stands still: a_ref < 0 always, a_dist at its minimum."""
-  return lambda obs: jnp.array([-1.0, 0.0, 0.0, 0.0])
 
 
 # -- rollout -----------------------------------------------------------------------
@@ -546,7 +444,6 @@ def _first_hop(traj, i) -> int:
 
 
 def _render(env, traj, groups, setup, out: pathlib.Path) -> list[str]:
-  from cassie_mjx import render  # pylint: disable=import-outside-toplevel
   files = []
   try:
     i = groups["learned"][0]

@@ -39,6 +39,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from cassie_mjx import cache, compat, eval_dodge
 from cassie_mjx import policy as policy_io
 from cassie_mjx import randomize, robot, shipped
 from cassie_mjx.envs import dodge, low_level
@@ -154,7 +155,6 @@ def dodge_config(policy_dir, setup: int, high_level: str = "scripted", overrides
   π_H folder's observation settings from its ``task.yaml``, no domain
   randomisation or pushes, the evaluation's protocol (episodes run on
   after a pass, as in eval.py), then ``overrides``."""
-  from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
   own = [] if high_level in ("scripted", "never") else [
       o for o in eval_dodge.trained_with_overrides(high_level) if not o.startswith("env.low_level_policy=")]
   cfg = eval_dodge.setup_config(setup, [*own, f"env.low_level_policy={policy_dir}",
@@ -172,7 +172,6 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
   arrive from 10 m; ``overrides``: ``--set``-style edits of the setup's run
   config; ``scripted_side``, ``scripted_toward``: the scripted π_H's side
   rule in setup 3 and its hop toward the ball (``eval_dodge.scripted_policy``)."""
-  from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
   eval_dodge.check_scripted(scripted_side, toward=scripted_toward,
                             names={"side": "--scripted-side", "toward": "--scripted-toward"})
   env = dodge.Dodge(dodge_config(policy_dir, setup, high_level, overrides))
@@ -258,7 +257,6 @@ def main(argv=None):
     if args.setup is None:
       res = run(args.policy, args.episodes, args.seconds, args.seed)
     else:
-      from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
       scripted = eval_dodge.scripted_options(args.setup, args.policy, args.scripted_side, args.scripted_toward)
       res = run_dodge(args.policy, args.setup, args.high_level, args.episodes, args.seconds, args.seed,
                       **scripted)
@@ -271,7 +269,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-  from cassie_mjx import cache, compat
   compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
   main(sys.argv[1:])

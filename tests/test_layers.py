@@ -5,8 +5,9 @@ format) <- tasks (the envs) <- learning (PPO, training runs, curricula,
 cloning) <- tools (the commands: evaluation, benchmarks, conversions,
 rendering). A module imports its own layer or the ones below it, the
 imports between the package's modules form no cycle, and every import of
-the package's own modules is at the top of its module, where a reader sees
-what the module depends on, except those in :data:`DEFERRED`.
+the package's own modules is a statement of the module itself, at its top,
+where a reader sees what the module depends on (none inside a function or
+the ``__main__`` block), except those in :data:`DEFERRED`.
 
 The modules are read with ``ast``, not imported, so that the imports inside
 functions count too.
@@ -33,8 +34,8 @@ LAYERS = {
               "cassie_mjx.oracle", "cassie_mjx.foreign", "cassie_mjx.convert_torch", "cassie_mjx.render"),
 }
 
-# Imports of the package's own modules inside a function: (importer,
-# imported) -> why. Only for a module whose import needs a heavy optional
+# Imports of the package's own modules below the top of a module (inside
+# a function, say): (importer, imported) -> why. Only for a module whose import needs a heavy optional
 # dependency (OpenGL, matplotlib, torch) that the importer's other uses do
 # without. None does: render, curves and convert_torch import theirs
 # inside their own functions, so importing them costs nothing.
@@ -87,18 +88,17 @@ def _targets(importer: str, node: ast.Import | ast.ImportFrom) -> set[str]:
 
 
 def _imports_of(importer: str, source: str) -> list[tuple[str, str, int, bool]]:
-  """(importer, imported, line, inside a function) for each import of the
-  package's own modules in ``source``, the text of module ``importer``."""
+  """(importer, imported, line, below the top) for each import of the
+  package's own modules in ``source``, the text of module ``importer``;
+  below the top: inside a function, a class, or an ``if``, ``try`` or
+  ``with`` block (the ``__main__`` block too), not a statement of the
+  module itself."""
   found = []
-
-  def visit(node, in_function):
-    for child in ast.iter_child_nodes(node):
-      if isinstance(child, (ast.Import, ast.ImportFrom)):
-        for target in sorted(_targets(importer, child)):
-          found.append((importer, target, child.lineno, in_function))
-      visit(child, in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)))
-
-  visit(ast.parse(source), False)
+  tree = ast.parse(source)
+  for node in ast.walk(tree):
+    if isinstance(node, (ast.Import, ast.ImportFrom)):
+      for target in sorted(_targets(importer, node)):
+        found.append((importer, target, node.lineno, node not in tree.body))
   return found
 
 
@@ -166,19 +166,20 @@ def test_no_import_cycles():
 
 
 def test_own_modules_are_imported_at_the_top():
-  inside = [(a, b, line) for a, b, line, in_function in IMPORTS if in_function]
-  hidden = [f"{_where(a, line)}: {a} imports {b} inside a function" for a, b, line in inside
+  inside = [(a, b, line) for a, b, line, below in IMPORTS if below]
+  hidden = [f"{_where(a, line)}: {a} imports {b} below the top of the module" for a, b, line in sorted(inside)
             if (a, b) not in DEFERRED]
   assert not hidden, ("import these at the top of the module (or, to defer a heavy optional dependency, "
                       "add them to DEFERRED with the reason):\n" + "\n".join(hidden))
   stale = sorted(set(DEFERRED) - {(a, b) for a, b, _ in inside})
-  assert not stale, f"DEFERRED lists imports that are not inside a function: {stale}"
+  assert not stale, f"DEFERRED lists imports that are not below the top of a module: {stale}"
 
 
 def test_the_reader_finds_every_kind_of_import():
-  """What the checks above rest on: top-level, ``from`` and relative
-  imports, imports inside functions and methods, and the package whose
-  ``__init__`` an import of its submodule runs (not for a module inside it)."""
+  """What the checks above rest on: plain, ``from`` and relative imports,
+  imports below the top (the ``__main__`` block, functions, methods), and
+  the package whose ``__init__`` an import of its submodule runs (not for
+  a module inside it)."""
   source = """
 import numpy
 import cassie_mjx.scene
@@ -195,7 +196,7 @@ class C:
 """
   got = {(b, line, f) for _, b, line, f in _imports_of("cassie_mjx.envs.dodge", source)}
   assert got == {("cassie_mjx.scene", 3, False), ("cassie_mjx.config", 4, False), ("cassie_mjx.envs.base", 5, False),
-                 ("cassie_mjx.envs.low_level", 6, False), ("cassie_mjx.cache", 8, False),
+                 ("cassie_mjx.envs.low_level", 6, False), ("cassie_mjx.cache", 8, True),
                  ("cassie_mjx.policy", 10, True), ("cassie_mjx.robot", 13, True)}
   # From outside cassie_mjx.envs, importing one of its modules runs cassie_mjx/envs/__init__.py too.
   got = {b for _, b, _, _ in _imports_of("cassie_mjx.training", "from cassie_mjx.envs import base\n")}

@@ -5,6 +5,8 @@ Each task lives in its own module with its config dataclass beside it::
     env = envs.load("dodge")                                  # the default config
     env = envs.load("dodge", overrides={"action_delay": 0.0})  # fields replaced
     cfg = envs.default_config("dodge")                        # the config alone
+
+``cassie_mjx.envs.scripted`` holds the dodging task's scripted π_H.
 """
 
 import dataclasses

@@ -36,6 +36,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cassie_mjx import config as cfgmod
+from cassie_mjx import policy as policy_io
 from cassie_mjx import randomize, reference, robot
 from cassie_mjx.envs import base
 
@@ -120,8 +122,6 @@ def trained_config(policy) -> LowLevelConfig | None:
   trained with (its ``task.yaml``, written by train.py), or None for a
   folder without one."""
   import yaml  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import config as cfgmod  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import policy as policy_io  # pylint: disable=import-outside-toplevel
   task_file = policy_io.folder(policy) / "task.yaml"
   if not task_file.is_file():
     return None
