@@ -55,6 +55,9 @@ import numpy as np
 import optax
 
 from cassie_mjx import compat
+from cassie_mjx import config as cfgmod
+from cassie_mjx import policy as policy_io
+from cassie_mjx.envs import base
 
 AXIS = compat.PMAP_AXIS
 TRAIN_STATE = "train_state.npz"  # optimiser, parameters, normaliser, keys: small
@@ -84,6 +87,22 @@ def local_devices(p) -> list:
   return jax.local_devices()[:local_device_count(p)]
 
 
+def devices_used(p) -> int:
+  """How many devices PPO will train on for a PPOConfig (all local ones,
+  or at most ``ppo.max_devices_per_host``), times the number of
+  processes; raises a ``ConfigError`` when ``ppo.num_envs`` (or
+  ``num_eval_envs``) does not split evenly over them."""
+  n = local_device_count(p)
+  total = n * jax.process_count()
+  for name in ("num_envs", "num_eval_envs"):
+    v = getattr(p, name)
+    if v % total:
+      raise cfgmod.ConfigError(f"ppo.{name} ({v}) must be a multiple of the {total} devices training uses "
+                               f"({jax.process_count()} process(es) x {n}); set ppo.{name} or "
+                               "ppo.max_devices_per_host")
+  return total
+
+
 def epoch_updates(p) -> int:
   """Updates per epoch for a PPOConfig (Brax's count for its num_evals)."""
   per_update = p.batch_size * p.unroll_length * p.num_minibatches
@@ -107,9 +126,8 @@ class PPO:
     self.p = p
     self.raw_env = env
     self.randomization_fn = randomization_fn
-    from cassie_mjx import training  # pylint: disable=import-outside-toplevel
     self.devices = local_devices(p)
-    self.local_envs = p.num_envs // training.devices_used(p)  # raises if the envs do not split
+    self.local_envs = p.num_envs // devices_used(p)  # raises if the envs do not split
     self.unrolls = p.batch_size * p.num_minibatches // p.num_envs
     self.steps_per_update = p.batch_size * p.unroll_length * p.num_minibatches
     self.updates_per_epoch = epoch_updates(p)
@@ -145,7 +163,6 @@ class PPO:
 
   # -- the env ---------------------------------------------------------------
   def _wrap(self, n_envs: int, key):
-    from cassie_mjx.envs import base  # pylint: disable=import-outside-toplevel
     rand = None
     if self.randomization_fn is not None:  # the same models on every device
       rand = functools.partial(self.randomization_fn, rng=jax.random.split(key, n_envs))
@@ -455,7 +472,6 @@ def with_constant_std(params, std: float, action_size: int):
   layer's outputs gets zero weights and the bias that Brax's tanh-normal
   (softplus + 0.001) maps to ``std``. The mean half, the normaliser and
   the value network are unchanged (``ppo.warm_start_std``)."""
-  from cassie_mjx import policy as policy_io  # pylint: disable=import-outside-toplevel
   norm, pol, value = params
   layers = pol["params"]
   last = policy_io.output_layer(layers)

@@ -39,10 +39,8 @@ that has room for more. An interrupted run (crash, kill) loses at most one epoch
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
-import datetime
 import functools
 import json
 import pathlib
@@ -56,9 +54,11 @@ import jax.numpy as jnp
 import numpy as np
 import yaml
 
-from cassie_mjx import cache, compat
+from cassie_mjx import compat
 from cassie_mjx import config as cfgmod
-from cassie_mjx import envs
+from cassie_mjx import curves, envs
+from cassie_mjx import policy as policy_io
+from cassie_mjx import ppo, randomize, shipped
 
 DEFAULT_CONFIG = cfgmod.shipped_configs() / "quickstart_cpu.yaml"
 
@@ -225,7 +225,7 @@ def resolve(data: dict) -> tuple[TrainConfig, Any]:
   _, env_cfg_cls = envs.get(cfg.task)
   env_cfg = cfgmod.from_dict(env_cfg_cls, cfg.env, path="env")
   cfg = dataclasses.replace(cfg, env=cfgmod.to_dict(env_cfg))
-  devices_used(cfg.ppo)
+  ppo.devices_used(cfg.ppo)
   return cfg, env_cfg
 
 
@@ -236,7 +236,6 @@ def latest_checkpoint(run_dir: pathlib.Path) -> pathlib.Path | None:
   writing a checkpoint's parameters and its training state resumes exactly
   from the one before. (Checkpoints of Brax's own ``ppo.train`` hold
   parameters only.)"""
-  from cassie_mjx import ppo  # pylint: disable=import-outside-toplevel
   root = pathlib.Path(run_dir) / "checkpoints"
   if not root.is_dir():
     return None
@@ -251,7 +250,6 @@ def init_checkpoint(path) -> pathlib.Path:
   """The folder ``--init-from`` names: a checkpoint folder itself, a run
   directory's newest complete checkpoint, or a policy folder (a path or a
   shipped policy's name: ``cassie_mjx.policy.folder``)."""
-  from cassie_mjx import shipped  # pylint: disable=import-outside-toplevel
   name = str(path)
   path = shipped.folder(name) if shipped.is_shipped(name) else pathlib.Path(name)
   if is_checkpoint(path):
@@ -279,7 +277,6 @@ def policy_warm_start(folder, fresh, obs_clip: float = 0.0):
   ``(normaliser, policy, value)`` of a fresh start: a policy folder holds
   no value network). ``obs_clip``: the run's ``ppo.obs_clip``, which must
   be the policy's. Raises ValueError naming what does not fit."""
-  from cassie_mjx import policy as policy_io  # pylint: disable=import-outside-toplevel
   spec, bundle = policy_io.load(folder)
   if (spec.kind, spec.output, spec.activation) != ("mlp", "tanh_normal", "swish"):
     raise ValueError(f"{folder}: a warm start needs a Brax PPO policy (an mlp with tanh_normal output and "
@@ -298,23 +295,6 @@ def policy_warm_start(folder, fresh, obs_clip: float = 0.0):
            else jnp.asarray(WARM_START_COUNT, jnp.asarray(norm.count).dtype))
   norm = norm.replace(count=count, mean=mean, std=std, summed_variance=jnp.square(std) * WARM_START_COUNT)
   return norm, {"params": jax.tree.map(jnp.asarray, bundle["params"])}, value
-
-
-def devices_used(p: PPOConfig) -> int:
-  """How many devices PPO will train on (all local ones, or at most
-  ``ppo.max_devices_per_host``), times the number of processes; raises a
-  ``ConfigError`` when ``ppo.num_envs`` (or ``num_eval_envs``) does not split
-  evenly over them."""
-  from cassie_mjx import ppo  # pylint: disable=import-outside-toplevel
-  n = ppo.local_device_count(p)
-  total = n * jax.process_count()
-  for name in ("num_envs", "num_eval_envs"):
-    v = getattr(p, name)
-    if v % total:
-      raise cfgmod.ConfigError(f"ppo.{name} ({v}) must be a multiple of the {total} devices training uses "
-                               f"({jax.process_count()} process(es) x {n}); set ppo.{name} or "
-                               "ppo.max_devices_per_host")
-  return total
 
 
 def checkpoint_config(env, ppo_cfg: PPOConfig):
@@ -469,7 +449,6 @@ def export_policy(run_dir: pathlib.Path, params, env, cfg: TrainConfig) -> pathl
   """Writes the final policy as a ``cassie_mjx.policy`` folder
   (``run_dir/policy``), with the task and env config it was trained on
   (``task.yaml``: what its actions mean)."""
-  from cassie_mjx import policy as policy_io
   spec, bundle = policy_io.from_brax(params, env.observation_size, env.action_size,
                                      cfg.ppo.policy_hidden, obs_clip=cfg.ppo.obs_clip)
   out = policy_io.save(run_dir / "policy", spec, bundle)
@@ -530,7 +509,6 @@ def make_trainer(env, env_cfg, p: PPOConfig):
   """The PPO trainer of ``env`` as train.py runs it: ``p``'s networks and the
   domain randomisation of the task's own ``randomization`` section, or its
   low level's (dodge). The benchmark's ``--config`` rows use it too."""
-  from cassie_mjx import ppo, randomize  # pylint: disable=import-outside-toplevel
   rand_cfg = getattr(env_cfg, "randomization", None)
   if rand_cfg is None and hasattr(env_cfg, "low_level"):
     rand_cfg = env_cfg.low_level.randomization
@@ -546,8 +524,6 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
 
   Returns ``(make_policy, params, finished)``; ``finished`` is False when the
   time budget stopped the run (resume it later)."""
-  from cassie_mjx import ppo
-
   t_start = time.time()
   p = cfg.ppo
   check_multi_process(time_budget, cfg.stop)
@@ -646,122 +622,7 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   if main_process:
     out = export_policy(run_dir, params, env, cfg)
     print(f"policy exported to {out}")
-    from cassie_mjx import curves  # pylint: disable=import-outside-toplevel
     curves.plot_if_possible(run_dir)
     if reason is not None:
       (run_dir / FINISHED).write_text(json.dumps({"reason": reason, "step": logger.last}) + "\n")
   return trainer.make_policy, params, reason is not None
-
-
-def cli() -> None:
-  """``train.py`` and ``cassie-train``: the workarounds, the compilation cache, :func:`main`."""
-  compat.install()  # before any jax computation (cassie_mjx/compat.py)
-  cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
-  main()
-
-
-def _maybe_init_distributed() -> None:
-  """Multi-host runs: ``jax.distributed.initialize`` when the coordinator is
-  given in the environment (JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES,
-  JAX_PROCESS_ID; see docs/performance.md). jax itself reads only the
-  address, so the other two are passed on here; left unset, jax's cluster
-  auto-detection (SLURM, Open MPI, ...) fills them in."""
-  import os  # pylint: disable=import-outside-toplevel
-  addr = os.environ.get("JAX_COORDINATOR_ADDRESS")
-  if not addr:
-    return
-  ids = {}
-  for name, arg in (("JAX_NUM_PROCESSES", "num_processes"), ("JAX_PROCESS_ID", "process_id")):
-    v = os.environ.get(name)
-    if v is not None:
-      try:
-        ids[arg] = int(v)
-      except ValueError:
-        raise cfgmod.ConfigError(f"{name} must be an integer, got {v!r}") from None
-  jax.distributed.initialize(addr, **ids)
-
-
-def main(argv=None) -> None:
-  ap = argparse.ArgumentParser(prog="train.py", description="Train a cassie-mjx policy with Brax PPO.")
-  ap.add_argument("config", nargs="?", default=str(DEFAULT_CONFIG),
-                  help="YAML config: a path or a shipped config's name (default: quickstart_cpu)")
-  ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                  help="override a config value, e.g. --set ppo.num_envs=64 (repeatable)")
-  ap.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
-  ap.add_argument("--run-dir", metavar="DIR", help="where to write the run (default runs/<name>-<time>)")
-  ap.add_argument("--init-from", metavar="RUN_OR_POLICY",
-                  help="start from another run's parameters and normaliser (fresh optimiser), or from a "
-                       "policy folder or a shipped policy's name (e.g. low_level_pendulum; fresh value network)")
-  ap.add_argument("--time-budget", type=float, metavar="SECONDS",
-                  help="stop cleanly after the last checkpoint that fits in this wall time (then resume)")
-  args = ap.parse_args(argv)
-  try:
-    _maybe_init_distributed()
-  except cfgmod.ConfigError as e:
-    ap.exit(2, f"train.py: error: {e}\n")
-
-  if args.time_budget is not None and not args.time_budget > 0:
-    ap.exit(2, f"train.py: error: --time-budget must be > 0 seconds, got {args.time_budget}\n")
-  init_from = None
-  if args.init_from:
-    try:
-      init_from = init_checkpoint(args.init_from)
-    except cfgmod.ConfigError as e:
-      ap.exit(2, f"train.py: error: {e}\n")
-    if args.resume:
-      ap.exit(2, "train.py: error: --init-from starts a new run; --resume continues one (use one of them)\n")
-  from cassie_mjx import curriculum
-
-  stages = None
-  try:
-    if args.resume:
-      run_dir = pathlib.Path(args.resume)
-      if (run_dir / curriculum.CURRICULUM_FILE).is_file():
-        stages = curriculum.load_stages(run_dir, args.overrides)
-      elif not (run_dir / "config.yaml").is_file():
-        raise cfgmod.ConfigError(f"--resume {run_dir}: not a run directory (no config.yaml)")
-      else:
-        data = cfgmod.apply_overrides(cfgmod.load_yaml(run_dir / "config.yaml"), args.overrides)
-    else:
-      args.config = str(cfgmod.config_file(args.config))  # a shipped config's name: its file
-      data = cfgmod.load_yaml(args.config)
-      if curriculum.is_curriculum(data):
-        name, stages = curriculum.resolve(data, pathlib.Path(args.config).resolve().parent, args.overrides)
-      else:
-        data = cfgmod.apply_overrides(data, args.overrides)
-        name = None
-    if stages is None:
-      cfg, env_cfg = resolve(data)
-      if not args.resume:
-        name = cfg.run_name or pathlib.Path(args.config).stem
-      check_multi_process(args.time_budget, cfg.stop)
-    elif jax.process_count() > 1:  # refuse before stage 1 trains, not when a later stage starts
-      for st in stages:
-        check_multi_process(args.time_budget, resolve(st["config"])[0].stop)
-  except cfgmod.ConfigError as e:
-    ap.exit(2, f"train.py: error: {e}\n")
-  if init_from is not None and stages is not None:
-    ap.exit(2, "train.py: error: --init-from takes a single-stage config (a curriculum warm-starts "
-            "each stage from the one before, or from its clone:)\n")
-  if init_from is not None and not is_checkpoint(init_from):
-    task_file = init_from / TASK_FILE
-    init_task = (yaml.safe_load(task_file.read_text()) or {}).get("task") if task_file.is_file() else None
-    if init_task is not None and init_task != cfg.task:
-      ap.exit(2, f"train.py: error: --init-from {args.init_from}: a policy of task {init_task!r}; "
-                 f"this config trains task {cfg.task!r}\n")
-  if not args.resume:
-    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-    run_dir = pathlib.Path(args.run_dir) if args.run_dir else pathlib.Path("runs") / f"{name}-{stamp}"
-  print(f"run directory: {run_dir}  (devices: {jax.devices()})")
-  try:
-    if stages is not None:
-      curriculum.run(run_dir, stages, resume=bool(args.resume), time_budget=args.time_budget)
-    else:
-      train(cfg, env_cfg, run_dir, resume=bool(args.resume), time_budget=args.time_budget,
-            init_from=init_from)
-  except cfgmod.ConfigError as e:  # e.g. a checkpoint that does not fit the run's networks
-    ap.exit(2, f"train.py: error: {e}\n")
-
-
-if __name__ == "__main__":
-  cli()

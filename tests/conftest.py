@@ -198,9 +198,9 @@ def tiny_run(tmp_path_factory):
   """One real train.py run (low-level quickstart, tiny sizes: two epochs of
   640 env steps), shared by the training and compatibility tests: run
   directory with checkpoints."""
-  from cassie_mjx import training
+  from cassie_mjx import train
   run_dir = tmp_path_factory.mktemp("runs") / "tiny"
-  training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN)
+  train.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN)
   return run_dir
 
 

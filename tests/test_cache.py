@@ -55,7 +55,7 @@ def test_the_benchmark_compiles_cold_whatever_the_environment_says(tmp_path):
   assert not _entries(named)
 
 
-COMMANDS = ("train.py", "eval.py", "cassie_mjx/training.py", "cassie_mjx/eval_low_level.py", "cassie_mjx/distill.py",
+COMMANDS = ("train.py", "eval.py", "cassie_mjx/train.py", "cassie_mjx/eval_low_level.py", "cassie_mjx/distill.py",
             "cassie_mjx/sim2sim.py", "cassie_mjx/divergence.py")
 
 

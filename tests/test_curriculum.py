@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from cassie_mjx import config, curriculum, policy, training
+from cassie_mjx import config, curriculum, policy, train, training
 
 CONFIGS = training.DEFAULT_CONFIG.parent
 
@@ -111,7 +111,7 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
                                                            dict(stage, name="c", set=["ppo.update_normalizer=false",
                                                                                      "ppo.warm_start_std=0.2"])]}))
   one_epoch = ["--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2"]
-  training.main([str(cur), "--run-dir", str(run)] + TINY_TRAIN + one_epoch)
+  train.main([str(cur), "--run-dir", str(run)] + TINY_TRAIN + one_epoch)
   a, b, c = run / "a", run / "b", run / "c"
   for r in (b, c):
     assert training.is_finished(r) and "all steps" in (r / training.FINISHED).read_text()
@@ -148,6 +148,6 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   assert set(spent["stages"]) == {"b", "c"} and spent["clone_s"] == 0.0
   assert all(v["train_s"] > 0 for v in spent["stages"].values())
   assert spent["total_s"] == pytest.approx(sum(v["train_s"] for v in spent["stages"].values()))
-  training.main(["--resume", str(run)])
+  train.main(["--resume", str(run)])
   assert int(training.latest_checkpoint(b).name) == 640 and int(training.latest_checkpoint(c).name) == 640
   assert curriculum.timing(run) == spent

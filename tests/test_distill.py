@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cassie_mjx import config, curriculum, distill, policy, training
+from cassie_mjx import config, curriculum, distill, policy, train, training
 
 ROOT = pathlib.Path(training.__file__).resolve().parent.parent
 
@@ -168,7 +168,7 @@ def test_a_clone_curriculum_trains_ppo_from_its_clone(pi_low, tmp_path):
       "clone": {"envs": 2, "steps": 6, "iterations": 2, "fit_steps": 300, "minibatch": 64, "side": "left",
                 "ramp": 1.0, "toward": 0.25}}]}))
   run = tmp_path / "run"
-  training.main([str(cur), "--run-dir", str(run)])
+  train.main([str(cur), "--run-dir", str(run)])
   stage, clone = run / "s1", run / "s1_clone"
   assert training.is_finished(stage) and int(training.latest_checkpoint(stage).name) == 640
   (n0, p0, _), (n1, p1, _) = (ppo_ckpt.load(str(training.latest_checkpoint(r))) for r in (clone, stage))
@@ -179,5 +179,5 @@ def test_a_clone_curriculum_trains_ppo_from_its_clone(pi_low, tmp_path):
   assert spent["stages"]["s1"]["clone_s"] > 0 and spent["stages"]["s1"]["train_s"] > 0
   stored = yaml.safe_load((run / curriculum.CURRICULUM_FILE).read_text())["stages"][0]
   assert stored["clone"]["side"] == "left" and stored["clone"]["envs"] == 2
-  training.main(["--resume", str(run)])
+  train.main(["--resume", str(run)])
   assert curriculum.timing(run) == spent and int(training.latest_checkpoint(stage).name) == 640

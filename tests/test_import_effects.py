@@ -143,7 +143,7 @@ def test_every_command_installs_the_workarounds_before_it_runs():
   runs jax call compat.install() before their ``main`` (run with --help,
   which returns from ``main`` before any computation)."""
   programs = _programs()
-  assert {"train.py", "eval.py", "cassie_mjx/training.py", "cassie_mjx/bench.py"} <= set(programs)
+  assert {"train.py", "eval.py", "cassie_mjx/train.py", "cassie_mjx/bench.py"} <= set(programs)
   assert NO_JAX <= set(programs), NO_JAX - set(programs)  # a program left the list: update it
   run = [p for p in programs if p not in NO_JAX]
   got = _child(f"PROGRAMS = {run!r}\n" + _RUN_EACH)

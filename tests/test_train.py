@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from cassie_mjx import config, policy, training
+from cassie_mjx import config, policy, ppo, train, training
 
 @pytest.fixture(scope="module")
 def run(tiny_run):
@@ -106,7 +106,7 @@ def test_resume_with_other_networks_is_a_one_line_error(run, tmp_path, capsys):
   shutil.copytree(run, copy)
   (copy / training.FINISHED).unlink(missing_ok=True)
   with pytest.raises(SystemExit) as e:
-    training.main(["--resume", str(copy), "--set", "ppo.policy_hidden=[16]"])
+    train.main(["--resume", str(copy), "--set", "ppo.policy_hidden=[16]"])
   assert e.value.code == 2
   err = capsys.readouterr().err.strip().splitlines()
   assert len(err) == 1 and "saved for another training setup" in err[0] and "--resume" in err[0], err
@@ -124,7 +124,7 @@ def test_init_from_names_a_checkpoint_and_refuses_other_networks(run, tmp_path, 
     training.init_checkpoint(tmp_path)
   new = tmp_path / "new"
   with pytest.raises(SystemExit) as e:
-    training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(new), "--init-from", str(run)] + TINY_TRAIN
+    train.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(new), "--init-from", str(run)] + TINY_TRAIN
                   + ["--set", "ppo.policy_hidden=[16, 16]"])
   assert e.value.code == 2
   err = capsys.readouterr().err.strip().splitlines()
@@ -132,10 +132,10 @@ def test_init_from_names_a_checkpoint_and_refuses_other_networks(run, tmp_path, 
   assert "policy['params']['hidden_0']" in err[0] and "(32,), this run's networks need (16,)" in err[0], err
   assert not (new / "checkpoints").exists()  # stopped before anything trained
   with pytest.raises(SystemExit) as e:
-    training.main(["--resume", str(run), "--init-from", str(run)])
+    train.main(["--resume", str(run), "--init-from", str(run)])
   assert e.value.code == 2 and "use one of them" in capsys.readouterr().err
   with pytest.raises(SystemExit) as e:
-    training.main([str(training.DEFAULT_CONFIG.parent / "dodge_report_curriculum.yaml"), "--init-from", str(run)])
+    train.main([str(training.DEFAULT_CONFIG.parent / "dodge_report_curriculum.yaml"), "--init-from", str(run)])
   assert e.value.code == 2 and "--init-from takes a single-stage config" in capsys.readouterr().err
 
 
@@ -151,7 +151,7 @@ def test_init_from_takes_a_policy_folder_or_a_shipped_name(tmp_path, capsys):
                                                "nor a shipped policy \\(low_level_pendulum, "):
     training.init_checkpoint("nothing_here")
   with pytest.raises(SystemExit) as e:
-    training.main([str(training.DEFAULT_CONFIG), "--run-dir", str(tmp_path / "new"), "--init-from",
+    train.main([str(training.DEFAULT_CONFIG), "--run-dir", str(tmp_path / "new"), "--init-from",
                    "low_level_pendulum"])
   assert e.value.code == 2
   err = capsys.readouterr().err.strip().splitlines()
@@ -222,7 +222,7 @@ def test_truncated_policy_file_is_reported(run, tmp_path):
 def test_cli_errors_are_one_line(args, message, capsys, monkeypatch):
   monkeypatch.chdir(training.DEFAULT_CONFIG.parent.parent)
   with pytest.raises(SystemExit) as e:
-    training.main(args)
+    train.main(args)
   assert e.value.code == 2
   err = capsys.readouterr().err.strip().splitlines()
   assert len(err) == 1 and message in err[0], err
@@ -232,7 +232,7 @@ def test_malformed_yaml_is_reported_with_its_line(tmp_path, capsys):
   bad = tmp_path / "bad.yaml"
   bad.write_text("task: low_level\nppo: {num_envs: 8\n")
   with pytest.raises(SystemExit) as e:
-    training.main([str(bad)])
+    train.main([str(bad)])
   assert e.value.code == 2
   err = capsys.readouterr().err.strip().splitlines()
   assert len(err) == 1 and "malformed YAML (line" in err[0]
@@ -404,12 +404,12 @@ def test_default_quickstart_uses_the_shipped_pendulum_low_level_policy():
 
 def test_num_envs_must_split_over_the_devices(monkeypatch):
   p = training.PPOConfig(num_envs=32, num_eval_envs=32, batch_size=32)
-  assert training.devices_used(p) == 1  # this CPU
+  assert ppo.devices_used(p) == 1  # this CPU
   import jax
   monkeypatch.setattr(jax, "local_device_count", lambda: 3)
   with pytest.raises(config.ConfigError, match=r"ppo.num_envs \(32\) must be a multiple of the 3 devices"):
-    training.devices_used(p)
-  assert training.devices_used(training.PPOConfig(num_envs=32, num_eval_envs=32, batch_size=32,
+    ppo.devices_used(p)
+  assert ppo.devices_used(training.PPOConfig(num_envs=32, num_eval_envs=32, batch_size=32,
                                                   max_devices_per_host=2)) == 2
 
 
@@ -444,7 +444,7 @@ def test_run_evals_logs_evaluations_whose_reward_is_the_weighted_terms(tiny_run,
 
   run_dir = tmp_path / "evals"
   with _eval_unroll_traces() as traced:
-    training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
+    train.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
                   + ["--set", "ppo.run_evals=true", "--set", "ppo.num_timesteps=640", "--set", "ppo.num_evals=2",
                      "--set", "ppo.compile_eval_early=false", "--set", "ppo.eval_episode_length=6"])
   assert len(traced) == 1, "the evaluation rollout was traced (and compiled) again for the second evaluation"
@@ -486,7 +486,7 @@ def test_a_stop_on_training_episodes_waits_for_an_evaluation(tiny_run, tmp_path)
 
   run_dir = tmp_path / "stop"
   with _eval_unroll_traces() as traced:
-    training.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
+    train.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN
                   + ["--set", "stop.metric=reward/motor_pos", "--set", "stop.at_least=-1e9",
                      "--set", "ppo.eval_episode_length=6"])
   assert len(traced) == 1 and traced[0].startswith("cassie-eval-compile"), traced
@@ -560,7 +560,7 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
   for step, d in by_step(run_dir).items():
     if step > 640:
       shutil.rmtree(d)
-  training.main(["--resume", str(run_dir), "--set", "ppo.keep_checkpoints=1", "--time-budget", "1"])
+  train.main(["--resume", str(run_dir), "--set", "ppo.keep_checkpoints=1", "--time-budget", "1"])
   after = training.latest_checkpoint(run_dir)
   assert not training.is_finished(run_dir)  # stopped by the budget: resumable
   assert int(after.name) == 1280
@@ -604,7 +604,7 @@ def test_stops_that_process_0_decides_alone_are_refused_with_several_processes(m
     training.check_multi_process(None, training.StopConfig(metric="dodged", at_least=0.9))
   training.check_multi_process(None, training.StopConfig())  # step budget only: fine
   with pytest.raises(SystemExit):
-    training.main(["configs/dodge_report_curriculum.yaml"])  # its stages stop at success targets
+    train.main(["configs/dodge_report_curriculum.yaml"])  # its stages stop at success targets
   assert "stop.metric ('dodged') needs a single process" in capsys.readouterr().err
 
 
@@ -615,16 +615,16 @@ def test_multi_host_environment_is_passed_to_jax_distributed(monkeypatch, capsys
   seen = []
   monkeypatch.setattr(jax.distributed, "initialize", lambda *a, **k: seen.append((a, k)))
   monkeypatch.delenv("JAX_COORDINATOR_ADDRESS", raising=False)
-  training._maybe_init_distributed()
+  train._maybe_init_distributed()
   assert seen == []  # single host: nothing to start
   monkeypatch.setenv("JAX_COORDINATOR_ADDRESS", "10.0.0.1:1234")
   monkeypatch.setenv("JAX_NUM_PROCESSES", "2")
   monkeypatch.setenv("JAX_PROCESS_ID", "1")
-  training._maybe_init_distributed()
+  train._maybe_init_distributed()
   assert seen == [(("10.0.0.1:1234",), {"num_processes": 2, "process_id": 1})]
   monkeypatch.setenv("JAX_PROCESS_ID", "first")
   with pytest.raises(SystemExit):
-    training.main(["configs/quickstart_low_level_cpu.yaml"])
+    train.main(["configs/quickstart_low_level_cpu.yaml"])
   assert "JAX_PROCESS_ID must be an integer, got 'first'" in capsys.readouterr().err
 
 
