@@ -88,6 +88,12 @@ import time
 import jax
 import jax.numpy as jnp
 
+from cassie_mjx import cache, compat
+from cassie_mjx import config as cfgmod
+from cassie_mjx import envs as registry
+from cassie_mjx import profiling, scene, training
+from cassie_mjx.envs import base, dodge, low_level, pd_stand
+
 
 def _rollout_fn(env, n_envs: int, n_steps: int):
   reset = jax.vmap(env.reset)
@@ -198,18 +204,15 @@ def _peak_memory():
 
 
 def _core(scene_cfg):
-  from cassie_mjx.envs import base  # pylint: disable=import-outside-toplevel
   return base.CoreConfig() if scene_cfg is None else base.CoreConfig(scene=scene_cfg)
 
 
 def cassie_env(scene_cfg=None):
-  from cassie_mjx.envs import pd_stand
   env = pd_stand.PDStand(pd_stand.PDStandConfig(core=_core(scene_cfg)))
   return env, env.n_substeps, env.dt
 
 
 def low_level_env(scene_cfg=None):
-  from cassie_mjx.envs import low_level
   env = low_level.LowLevel(low_level.LowLevelConfig(core=_core(scene_cfg)))
   return env, env.n_substeps, env.dt
 
@@ -222,8 +225,6 @@ BALLS = ("physics", "kinematic")
 def dodge_env(scene_cfg=None, ball: str = "physics"):
   # The shipped π_L's physics, or with --scene that scene's
   # (DodgeConfig.low_level_physics: own; the PD gains stay π_L's).
-  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
-  from cassie_mjx.envs import base, dodge, low_level  # pylint: disable=import-outside-toplevel
   kb = scene.BallConfig()
   if ball == "kinematic":
     kb = scene.BallConfig(friction=scene.BallConfig().friction[:2] + (0.0,), kinematic=True)
@@ -238,11 +239,10 @@ def scene_overrides(items) -> dict:
   """``--scene KEY=VALUE`` items as SceneConfig fields
   (:func:`cassie_mjx.scene.parse_overrides`), the ball's keys refused:
   these rows park it. Raises ``config.ConfigError`` naming the bad item."""
-  from cassie_mjx import config, scene  # pylint: disable=import-outside-toplevel
   for item in items:
     key = item.split("=", 1)[0].strip()
     if "=" in item and key.split(".")[0] in ("ball", "ball_park"):
-      raise config.ConfigError(f"--scene {key}: the ball is not a setting of these rows (they park it)")
+      raise cfgmod.ConfigError(f"--scene {key}: the ball is not a setting of these rows (they park it)")
   return scene.parse_overrides(items)
 
 
@@ -265,9 +265,8 @@ def config_rows(path, overrides=()) -> tuple[str, tuple, tuple]:
   train.py builds them (``training.resolve``, the task's env class); the
   PPO row carries the config's ``ppo`` settings and its env config (for the
   domain randomisation). Raises ``config.ConfigError`` naming a bad key."""
-  from cassie_mjx import config as cfgmod, envs, training  # pylint: disable=import-outside-toplevel
   cfg, env_cfg = training.resolve(cfgmod.apply_overrides(cfgmod.load_yaml(path), list(overrides)))
-  env = envs.get(cfg.task)[0](env_cfg)
+  env = registry.get(cfg.task)[0](env_cfg)
   row = (env, env.n_substeps, env.dt)
   return cfg.task, row, row + (tuple(cfg.ppo.policy_hidden), tuple(cfg.ppo.value_hidden), cfg.ppo, env_cfg)
 
@@ -277,7 +276,6 @@ def _prepare_ppo(env, n_envs, n_steps, hidden, label="", base_ppo=None, env_cfg=
   ``compile_s``, ``training/compile_s``). ``base_ppo``, ``env_cfg``
   (``--config``): that config's ppo settings and domain randomisation,
   resized to the row's layout."""
-  from cassie_mjx import training  # pylint: disable=import-outside-toplevel
   mb = min(32, n_envs)
   while n_envs % mb:
     mb -= 1
@@ -322,7 +320,6 @@ def _run_ppo(prepared, n_envs, n_steps, repeats, substeps, ctrl_dt, label="", pr
       "minibatches": mb, "updates_per_batch": trainer.p.num_updates_per_batch, "program_bytes": memory,
   }
   if profile_dir is not None:  # one more epoch (it consumes the state, which nothing needs after it)
-    from cassie_mjx import profiling  # pylint: disable=import-outside-toplevel
     row["profile"] = profiling.profile(lambda: trainer.epoch(state)[0], profile_dir, trainer.epoch_program.as_text())
     print(profiling.format_summary(row["profile"]), flush=True)
   return row
@@ -529,7 +526,6 @@ def main(argv=None) -> dict:
   if args.config:
     if args.scene or args.ball != "physics":
       p.error("--config sets the rows' scene and ball; edit the config or use --set instead of --scene/--ball")
-    from cassie_mjx import config as cfgmod  # pylint: disable=import-outside-toplevel
     try:
       config_task, config_env, config_ppo = config_rows(args.config, args.overrides)
     except (cfgmod.ConfigError, ValueError, OSError) as e:
@@ -561,7 +557,6 @@ def main(argv=None) -> dict:
     p.error(f"--ball {args.ball} applies to the dodge and ppo_dodge rows; --tasks has neither")
   scene_cfg = None
   if overrides:
-    from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
     scene_cfg = scene.SceneConfig(**overrides)
   task_fns, ppo_fns = task_tables(args.ball)
   envs = {t: config_env if t == config_task else task_fns[t](scene_cfg) for t in tasks if t in task_fns}
@@ -643,7 +638,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-  from cassie_mjx import cache, compat
   compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   cache.disable()  # the compile columns are cold compilations (cassie_mjx/cache.py)
   main(sys.argv[1:])

@@ -35,6 +35,12 @@ import time
 import jax
 import jax.numpy as jnp
 
+from cassie_mjx import bench, cache, compat
+from cassie_mjx import config as cfgmod
+from cassie_mjx import policy as policy_io
+from cassie_mjx import randomize, training
+from cassie_mjx.envs import base, low_level
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = ROOT / "configs" / "low_level_pendulum.yaml"
 
@@ -42,10 +48,6 @@ DEFAULT_CONFIG = ROOT / "configs" / "low_level_pendulum.yaml"
 def make_env(config_path, n_envs: int, overrides=(), seed: int = 0):
   """(task env, wrapped env) of a low-level training config: ``n_envs``
   randomised models, as Brax PPO builds them."""
-  from cassie_mjx import config as cfgmod
-  from cassie_mjx import randomize, training
-  from cassie_mjx.envs import base, low_level
-
   data = cfgmod.apply_overrides(cfgmod.load_yaml(config_path), list(overrides))
   cfg, env_cfg = training.resolve(data)
   if cfg.task != "low_level":
@@ -86,7 +88,6 @@ def random_actions(obs, keys, size):
 
 
 def policy_actions(policy_dir, observation_size):
-  from cassie_mjx import policy as policy_io
   act = policy_io.load_frozen(policy_dir, observation_size=observation_size)
   return lambda obs, keys, size: jax.vmap(act)(obs)
 
@@ -153,8 +154,6 @@ def main(argv=None) -> dict:
   args = p.parse_args(argv)
   if args.envs < 1 or args.steps < 1 or args.chunk < 1:
     p.error(f"--envs, --steps and --chunk must be >= 1, got {args.envs}, {args.steps}, {args.chunk}")
-  from cassie_mjx import bench  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import config as cfgmod
   try:
     env, wrapped = make_env(args.config, args.envs, args.overrides, args.seed)
   except (cfgmod.ConfigError, FileNotFoundError) as e:
@@ -183,7 +182,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-  from cassie_mjx import cache, compat
   compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
   sys.exit(0 if main() else 1)

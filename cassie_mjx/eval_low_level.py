@@ -50,8 +50,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cassie_mjx import cache, compat
 from cassie_mjx import policy as policy_io
-from cassie_mjx import randomize, reference, robot
+from cassie_mjx import randomize, reference, render, robot, scene, training
 from cassie_mjx.envs import low_level
 
 TARGETS = {"stand_success": 0.99, "landing_success": 0.95, "five_success": 0.90, "velocity_error": 0.25}
@@ -216,7 +217,6 @@ def evaluate(policy_dir, episodes: int = 100, seed: int = 0, out=None, env_confi
     else:
       _plot(env, tr_hop, v_cmd, v_ach, out / "hop.png", sps)
     if video:
-      from cassie_mjx import render  # pylint: disable=import-outside-toplevel
       render.render_video(env.mj_model, tr_hop["qpos"][0], out / "hop.gif", fps=sps, height=240, width=320)
       start = int(sps)
       idx = [start, start + 10, start + 16, start + 21, start + 30]
@@ -237,7 +237,6 @@ def _plot(env, traj, v_cmd, v_ach, path, sps):
   ax[0].plot(t, traj["feet"][0, :, 1], label="right sole")
   ax[0].plot(ref_t, env.ref.pelvis_z, "k--", lw=1, label="reference pelvis")
   ax[0].plot(ref_t, env.ref.foot_z - reference.FOOT_SITE_REST, "k:", lw=1, label="reference sole")
-  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
   ax[0].axhline(2 * scene.BallConfig().radius + 0.05, color="r", lw=0.8, label="ball + 5 cm")
   ax[0].set_xlabel("time (s)"); ax[0].set_ylabel("height (m)"); ax[0].legend(fontsize=7)
   ax[0].set_title("one hop (episode 0)")
@@ -267,14 +266,12 @@ def main(argv=None):
   args = ap.parse_args(argv)
   if args.episodes < 1:
     ap.error(f"--episodes must be >= 1, got {args.episodes}")
-  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
   try:
     overrides = scene.parse_overrides(args.scene)
   except ValueError as e:
     ap.error(str(e))
   try:
     policy_dir, checkpoint = args.policy, None
-    from cassie_mjx import training  # pylint: disable=import-outside-toplevel
     if training.is_checkpoint(args.policy):
       checkpoint = args.policy
       root = pathlib.Path(args.out) if args.out else pathlib.Path(tempfile.mkdtemp(prefix="eval_low_level_"))
@@ -288,7 +285,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-  from cassie_mjx import cache, compat
   compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   cache.enable()  # compiled programs kept on disk for the next run (cassie_mjx/cache.py)
   main(sys.argv[1:])

@@ -33,6 +33,9 @@ import pathlib
 import sys
 
 from cassie_mjx import cache, compat
+from cassie_mjx import config as cfgmod
+from cassie_mjx import curriculum, eval_dodge, eval_low_level, shipped, training
+from cassie_mjx.envs import low_level
 
 
 def _kind(target: pathlib.Path, pol: pathlib.Path):
@@ -40,7 +43,6 @@ def _kind(target: pathlib.Path, pol: pathlib.Path):
   folder: from the run's ``config.yaml``, else the policy's ``task.yaml``
   (written by train.py), else the policy's observation size."""
   import yaml  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import training  # pylint: disable=import-outside-toplevel
   cfg_file = target / "config.yaml"
   if cfg_file.exists():
     data = yaml.safe_load(cfg_file.read_text()) or {}
@@ -49,7 +51,6 @@ def _kind(target: pathlib.Path, pol: pathlib.Path):
   if task_file.exists():
     return (yaml.safe_load(task_file.read_text()) or {}).get("task"), None
   spec = json.loads((pol / "network.json").read_text())
-  from cassie_mjx.envs import low_level  # pylint: disable=import-outside-toplevel
   n_low = low_level.LowLevel().observation_size
   return ("low_level" if spec.get("observation_size") == n_low else "dodge"), None
 
@@ -117,20 +118,17 @@ def main(argv=None):
     ap.exit(2, f"eval.py: error: --episodes must be >= 1, got {args.episodes}\n")
   if args.setup is not None and args.setup not in (1, 2, 3):
     ap.exit(2, f"eval.py: error: --setup must be 1, 2 or 3, got {args.setup}\n")
-  from cassie_mjx import shipped  # pylint: disable=import-outside-toplevel
   entry = shipped.get(args.target) if shipped.is_shipped(args.target) else None
   target = shipped.folder(entry.name) if entry is not None else pathlib.Path(args.target)
   if args.low_level and shipped.is_shipped(args.low_level) and shipped.get(args.low_level).role != "low_level":
     ap.exit(2, f"eval.py: error: --low-level {args.low_level}: a dodging policy (π_H), not a π_L "
                f"(the shipped π_L: {', '.join(shipped.low_levels())})\n")
-  from cassie_mjx import curriculum  # pylint: disable=import-outside-toplevel
   if (target / curriculum.CURRICULUM_FILE).is_file():  # a curriculum: its last stage with a policy
     done = [d for d in curriculum.stage_dirs(target) if (d / "policy" / "network.json").exists()]
     if not done:
       ap.exit(2, f"eval.py: error: curriculum {target} has no stage with an exported policy yet\n")
     target = done[-1]
     print(f"evaluating the curriculum's last trained stage: {target}")
-  from cassie_mjx import training  # pylint: disable=import-outside-toplevel
   checkpoint = None
   if training.is_checkpoint(target):  # one checkpoint: exported, then evaluated as its run's policy
     checkpoint, target = target, target.parent.parent
@@ -157,11 +155,8 @@ def main(argv=None):
     ap.exit(2, f"eval.py: error: {flag} applies to {kinds[other]}; {args.target} is {kinds[task]}\n")
   try:
     if task == "low_level":
-      from cassie_mjx import eval_low_level  # pylint: disable=import-outside-toplevel
       res = eval_low_level.evaluate(pol, episodes, args.seed, out, video=args.video, checkpoint=checkpoint)
     elif task == "dodge":
-      from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
-      from cassie_mjx import config as cfgmod  # pylint: disable=import-outside-toplevel
       env_cfg = None
       setup = args.setup
       if setup is None and entry is not None:

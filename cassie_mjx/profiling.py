@@ -37,6 +37,8 @@ from typing import Callable
 
 import jax
 
+from cassie_mjx import compat
+
 # (part, test on (op_name, source_file)), first match wins. The scopes are
 # set in cassie_mjx.ppo and the envs; source files are MJX 3.17's modules.
 PARTS: tuple[tuple[str, Callable[[str, str], bool]], ...] = (
@@ -350,6 +352,5 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-  from cassie_mjx import compat
   compat.install()  # the workarounds, before any jax computation (cassie_mjx/compat.py)
   main()
