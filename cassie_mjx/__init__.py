@@ -12,6 +12,27 @@ Layout (one concept, one place):
 * ``cassie_mjx.bench``              -- the benchmark command
 * ``cassie_mjx.profiling``          -- where a PPO epoch's device time goes (``bench --profile``)
 
+The modules form four layers. A module imports modules of its own layer and
+of the layers below it only, with no import cycles, and imports the
+package's modules at its top (``tests/test_layers.py`` holds the exact
+assignment and checks it):
+
+* simulation -- the robot and its world (``model``, ``scene``, ``robot``,
+  ``reference``, ``randomize``), configs as data (``config``), the frozen
+  policy format and the shipped policies (``policy``, ``shipped``), the
+  workarounds and the compilation cache (``compat``, ``cache``);
+* tasks -- the envs (``envs``: the registry, ``base``, ``pd_stand``,
+  ``low_level``, ``dodge``) and the dodging task's scripted π_H
+  (``envs.scripted``);
+* learning -- PPO (``ppo``), one training run (``training``), behaviour
+  cloning (``distill``), curricula (``curriculum``), learning curves
+  (``curves``);
+* tools -- the commands and what only they use: training (``train``),
+  evaluation (``evaluate``, ``eval_dodge``, ``eval_low_level``), benchmarks
+  and checks (``bench``, ``profiling``, ``sim2sim``, ``divergence``,
+  ``oracle``), foreign policies (``foreign``, ``convert_torch``) and
+  rendering (``render``).
+
 Importing the package or any of its modules changes no global state
 (``XLA_FLAGS``, the ``jax`` namespace, MJX's functions). The workarounds that
 do are installed by one call, first thing, before any jax computation::
