@@ -35,6 +35,10 @@ a fixed time. The budget counts from the start of the run; the next epoch is
 estimated from the last one's time less its compilation
 (``training/compile_s``), so the first epoch's compile does not stop a run
 that has room for more. An interrupted run (crash, kill) loses at most one epoch.
+
+The command with these flags (``train.py``, ``cassie-train``) is
+:mod:`cassie_mjx.train`; it runs a curriculum's stages through
+:mod:`cassie_mjx.curriculum`.
 """
 
 from __future__ import annotations

@@ -114,8 +114,9 @@ def _where(importer: str, line: int) -> str:
 def test_every_module_has_one_layer():
   listed = [m for mods in LAYERS.values() for m in mods]
   assert len(listed) == len(set(listed)), "a module is in two layers"
-  assert not set(MODULES) - set(listed), f"put these modules into a layer of LAYERS: {sorted(set(MODULES) - set(listed))}"
-  assert not set(listed) - set(MODULES), f"LAYERS names modules that do not exist: {sorted(set(listed) - set(MODULES))}"
+  unplaced, unknown = sorted(set(MODULES) - set(listed)), sorted(set(listed) - set(MODULES))
+  assert not unplaced, f"put these modules into a layer of LAYERS: {unplaced}"
+  assert not unknown, f"LAYERS names modules that do not exist: {unknown}"
 
 
 def test_imports_go_down_the_layers():
