@@ -48,13 +48,15 @@ brax 0.14.2 on jax >= 0.10
    process 0 in a gloo all-reduce, process 1 in an all-gather, both
    asleep); orbax also refuses to write process-local ``jax.Array`` s there.
    :func:`save_ppo_checkpoint` saves host copies with orbax limited to the
-   calling process; with one process it is ``ppo.checkpoint.save``.
+   calling process (:func:`process_local_orbax_options`); with one process
+   it is ``ppo.checkpoint.save``. ``cassie_mjx.ppo`` writes and reads the
+   training state the same way.
 5. Brax's checkpoint ``save`` and ``load`` hand the path to orbax, which
    refuses a relative one (``ValueError: Checkpoint path should be
    absolute``), so ``--init-from runs/<run>`` failed where
    ``--init-from /abs/runs/<run>`` worked. :func:`load_ppo_params`,
    :func:`load_ppo_policy` and :func:`save_ppo_checkpoint` resolve the path
-   first.
+   first, and so does ``cassie_mjx.ppo`` for the training state.
 
 XLA's CPU backend on small machines
 -----------------------------------
@@ -366,8 +368,7 @@ def save_ppo_checkpoint(path, step: int, params, config) -> None:
     ppo_ckpt.save(path, step, params, config)
     return
   import orbax.checkpoint as ocp  # pylint: disable=import-outside-toplevel
-  me = jax.process_index()
-  opts = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+  opts = process_local_orbax_options()
 
   class _Local:  # brax's module namespace for orbax, with a checkpointer of this process only
     def __getattr__(self, name):
@@ -385,6 +386,15 @@ def save_ppo_checkpoint(path, step: int, params, config) -> None:
     ppo_ckpt.save(path, step, params, config)
   finally:
     brax_ckpt.ocp = real
+
+
+def process_local_orbax_options():
+  """orbax ``MultiprocessingOptions`` of this process alone (item 4 of the
+  module doc): a checkpointer built with them neither waits for nor
+  synchronises with the other processes of a multi-host run."""
+  import orbax.checkpoint as ocp  # pylint: disable=import-outside-toplevel
+  me = jax.process_index()
+  return ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
 
 
 class AheadOfTime:

@@ -12,9 +12,10 @@ observation statistics (``acme.running_statistics``), the training
 wrappers (domain-randomised vmap, episodes, auto-reset, composed by
 ``envs.base.wrap_for_training``) and the evaluator (``acting.Evaluator``) -- around
 :class:`LoopState`, which holds everything the rest of a run depends on.
-:meth:`PPO.save_state` writes it beside each Brax-format checkpoint and
-:meth:`PPO.restore` reads it back, so a resumed run is bit-identical to an
-uninterrupted one on the CPU (``tests/test_train.py``).
+:meth:`PPO.save_state` writes it into each Brax-format checkpoint folder as
+an orbax checkpoint of its own (``training_state/``) and :meth:`PPO.restore`
+reads it back, so a resumed run is bit-identical to an uninterrupted one on
+the CPU (``tests/test_train.py``).
 
 One update: ``batch_size * num_minibatches / num_envs`` unrolls of
 ``unroll_length`` steps of every env; the normaliser takes the batch (unless
@@ -39,10 +40,7 @@ start afresh (process 0 writes the run directory and sees only its own).
 from __future__ import annotations
 
 import functools
-import io
-import json
 import math
-import os
 import pathlib
 import sys
 import time
@@ -57,8 +55,13 @@ import optax
 from cassie_mjx import compat
 
 AXIS = compat.PMAP_AXIS
-TRAIN_STATE = "train_state.npz"  # optimiser, parameters, normaliser, keys: small
-ENV_STATE = "env_state.npz"      # every env's state: large on a GPU (not carried between machines)
+# A checkpoint folder's training state: one orbax checkpoint (a composite of
+# the two items below), written after Brax's parameters; it counts once
+# orbax has finalised it (:func:`state_saved`).
+STATE_DIR = "training_state"
+TRAIN_ITEM = "train"  # optimiser, parameters, normaliser (device 0's copy): small
+ENVS_ITEM = "envs"    # each device's key and every env's state: large on a GPU (not carried between machines)
+NPZ_STATE = "train_state.npz"  # a training state in the npz format, which restore refuses by name
 _EXTRAS = ("truncation", "episode_metrics", "episode_done")
 
 
@@ -229,35 +232,42 @@ class PPO:
     return first(state.normalizer_params), first(state.params.policy), first(state.params.value)
 
   def save_state(self, folder: pathlib.Path, state: LoopState) -> None:
-    """Writes the training state into a checkpoint folder (process 0):
-    with one process and ``ppo.save_env_state``, ``env_state.npz`` (keys
-    and envs), then
-    ``train_state.npz`` (optimiser, parameters, normaliser); each through a
-    temporary file and a rename, so a kill leaves the old file or the new
-    one, never half of one, and a folder with ``train_state.npz`` is whole."""
-    folder = pathlib.Path(folder)
+    """Writes the training state into a checkpoint folder (process 0) as one
+    orbax checkpoint, ``STATE_DIR``: item ``train`` (optimiser, parameters,
+    normaliser) and, with one process and ``ppo.save_env_state``, item
+    ``envs`` (keys and every env's state). Orbax writes it into a temporary
+    folder and renames that into place once complete, so a kill leaves the
+    whole training state or none of it."""
+    items = {TRAIN_ITEM: jax.tree.map(lambda x: x[0], _train_part(state))}
     if jax.process_count() == 1 and self.p.save_env_state:
-      _save_tree(folder / ENV_STATE, {"key": state.key, "env_state": state.env_state})
-    _save_tree(folder / TRAIN_STATE, _train_part(state))  # last: it marks the checkpoint whole
+      items[ENVS_ITEM] = {"key": state.key, "env_state": state.env_state}
+    write_state(pathlib.Path(folder) / STATE_DIR, items)
 
   def restore(self, folder: pathlib.Path) -> tuple[LoopState, str]:
     """The state saved in a checkpoint folder; returns it and what it holds:
     ``"exact"`` (all of it), ``"optimizer"`` (training state; envs and keys
     start afresh) or ``"parameters"`` (Brax's parameters only, read with
-    Brax's loader: also a fresh optimiser)."""
+    Brax's loader: also a fresh optimiser). A training state in the npz
+    format is a :class:`CheckpointFormatError`; one that does not fit this
+    run, a ValueError naming the entry."""
     folder = pathlib.Path(folder)
     step = int(folder.name) if folder.name.isdigit() else 1
-    if not (folder / TRAIN_STATE).is_file():
+    if not state_saved(folder):
+      if (folder / NPZ_STATE).exists():
+        raise CheckpointFormatError(
+            f"{folder / NPZ_STATE}: a training state written in the npz format, which this version "
+            f"does not read (it reads {STATE_DIR}/, an orbax checkpoint); start a new run, or "
+            f"--init-from {folder} to start one from its parameters")
       return self.init(compat.load_ppo_params(folder), step=step), "parameters"
-    fresh_env = not (folder / ENV_STATE).is_file() or jax.process_count() > 1
+    path = folder / STATE_DIR
+    fresh_env = not (path / ENVS_ITEM).is_dir() or jax.process_count() > 1
     template = self._template()
-    n = len(self.devices)
-    train = _load_tree(folder / TRAIN_STATE, _train_part(template), leading=None)
-    train = compat.device_put_replicated(jax.tree.map(lambda x: x[0], train), self.devices)
+    train = read_state(path, TRAIN_ITEM, jax.eval_shape(lambda t: jax.tree.map(lambda x: x[0], t),
+                                                        _train_part(template)))
+    train = compat.device_put_replicated(train, self.devices)
     if not fresh_env:
       try:
-        rest = _load_tree(folder / ENV_STATE, {"key": template.key, "env_state": template.env_state},
-                          leading=n)
+        rest = read_state(path, ENVS_ITEM, {"key": template.key, "env_state": template.env_state})
       except ValueError as e:
         print(f"{e}; the envs start afresh")
         fresh_env = True
@@ -488,44 +498,107 @@ def _train_part(state) -> dict:
           "normalizer_params": state.normalizer_params}
 
 
-def _paths(tree) -> tuple[list[str], list[Any]]:
-  flat, _ = jax.tree_util.tree_flatten_with_path(tree)
-  return [jax.tree_util.keystr(k) for k, _ in flat], [v for _, v in flat]
+class CheckpointFormatError(ValueError):
+  """A checkpoint whose training state is in a format this version does not read."""
 
 
-def _save_tree(path: pathlib.Path, tree) -> None:
-  names, leaves = _paths(tree)
-  arrays = {f"a{i}": np.asarray(jax.device_get(x)) for i, x in enumerate(leaves)}
-  buf = io.BytesIO()
-  np.savez(buf, __paths__=np.asarray(json.dumps(names)), **arrays)
-  tmp = path.with_name(path.name + ".tmp")
-  with open(tmp, "wb") as f:
-    f.write(buf.getbuffer())
-    f.flush()
-    os.fsync(f.fileno())
-  os.replace(tmp, path)
+def state_saved(folder) -> bool:
+  """Whether a checkpoint folder holds a training state that orbax has
+  finalised (written whole and moved into place)."""
+  import orbax.checkpoint as ocp  # pylint: disable=import-outside-toplevel
+  path = pathlib.Path(folder) / STATE_DIR
+  return path.is_dir() and ocp.step.is_path_finalized(path)
 
 
-def _load_tree(path: pathlib.Path, template, leading: int | None):
-  """Reads a tree written by :func:`_save_tree` into ``template``'s
-  structure; a file for another structure or other shapes (another network,
-  observation size or number of envs) is a ValueError naming the entry.
-  ``leading``: the device-axis length the arrays must have (None: any)."""
-  names, shapes = _paths(template)
+def _checkpointer(items=(TRAIN_ITEM, ENVS_ITEM)):
+  """An orbax checkpointer of a composite of ``items`` (PyTree items) that
+  this process alone reads and writes (compat item 4)."""
+  import orbax.checkpoint as ocp  # pylint: disable=import-outside-toplevel
+  opts = compat.process_local_orbax_options()
+  handler = ocp.CompositeCheckpointHandler(
+      composite_options=ocp.CompositeOptions(multiprocessing_options=opts),
+      **{name: ocp.PyTreeCheckpointHandler(multiprocessing_options=opts) for name in items})
+  return ocp.Checkpointer(handler, multiprocessing_options=opts)
+
+
+def _names(path) -> tuple[str, ...]:
+  """A tree path as names: field, key or index of each level."""
+  out = []
+  for k in path:
+    for attr in ("name", "key", "idx"):  # GetAttrKey, DictKey / FlattenedIndexKey, SequenceKey
+      if hasattr(k, attr):
+        out.append(str(getattr(k, attr)))
+        break
+    else:
+      out.append(str(k))
+  return tuple(out)
+
+
+def _flat(tree) -> dict[tuple[str, ...], Any]:
+  """The leaves of ``tree`` by the names of their paths."""
+  flat = {_names(path): leaf for path, leaf in jax.tree_util.tree_flatten_with_path(tree)[0]}
+  if len(flat) != len(jax.tree.leaves(tree)):
+    raise ValueError("two leaves of the training state have the same path names")
+  return flat
+
+
+def _nested(flat: dict[tuple[str, ...], Any]) -> dict:
+  """Nested dicts with ``flat``'s leaves (names -> leaf) at their names."""
+  out: dict = {}
+  for names, leaf in flat.items():
+    level = out
+    for n in names[:-1]:
+      level = level.setdefault(n, {})
+    level[names[-1]] = leaf
+  return out
+
+
+def write_state(path: pathlib.Path, items: dict[str, Any]) -> None:
+  """Writes ``items`` (name -> tree) as one orbax checkpoint at ``path``:
+  each tree as nested dicts of host arrays, keyed by its path names. Arrays
+  of size 0 are left out (orbax refuses them; :func:`read_state` makes them
+  from the template)."""
+  import orbax.checkpoint as ocp  # pylint: disable=import-outside-toplevel
+  path = pathlib.Path(path).absolute()
+  trees = {name: _nested({k: np.asarray(jax.device_get(v)) for k, v in _flat(tree).items() if np.size(v)})
+           for name, tree in items.items()}
+  _checkpointer(trees).save(path, ocp.args.Composite(**{n: ocp.args.PyTreeSave(t) for n, t in trees.items()}),
+                            force=True)
+
+
+def read_arrays(path: pathlib.Path, item: str) -> dict[str, np.ndarray]:
+  """Every array of item ``item`` of the training state at ``path``, by its
+  path names joined with ``/``; a damaged or missing item is a ValueError
+  naming it."""
+  import orbax.checkpoint as ocp  # pylint: disable=import-outside-toplevel
+  path = pathlib.Path(path).absolute()
   try:
-    with np.load(path, allow_pickle=False) as z:
-      saved = json.loads(str(z["__paths__"]))
-      arrays = [z[f"a{i}"] for i in range(len(saved))]
-  except Exception as e:  # truncated, not a zip, missing entries
-    raise ValueError(f"{path}: unreadable training state ({type(e).__name__}: {e})") from None
-  if saved != names:
-    extra = sorted(set(saved) ^ set(names))
-    raise ValueError(f"{path}: saved for another training setup (entries differ: {extra[:3]})")
-  for name, want, got in zip(names, shapes, arrays):
-    if tuple(got.shape[1:]) != tuple(want.shape[1:]) or (leading is not None and got.shape[0] != leading):
-      raise ValueError(f"{path}: {name} has shape {got.shape}, this run needs "
-                       f"{(leading or got.shape[0],) + tuple(want.shape[1:])}")
-  return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(template),
-                                      [a.astype(w.dtype) for a, w in zip(arrays, shapes)])
+    ckpt = _checkpointer()
+    saved = ckpt.metadata(path).item_metadata[item]
+    saved = getattr(saved, "tree", saved)
+    args = jax.tree.map(lambda _: ocp.RestoreArgs(restore_type=np.ndarray), saved)
+    tree = ckpt.restore(path, ocp.args.Composite(**{item: ocp.args.PyTreeRestore(restore_args=args)}))[item]
+    return {"/".join(k): np.asarray(v) for k, v in _flat(tree).items()}
+  except Exception as e:  # truncated, missing files, not an orbax checkpoint
+    why = " ".join(str(e).split())  # one line: tensorstore's messages span several
+    raise ValueError(f"{path / item}: unreadable training state ({type(e).__name__}: {why})") from None
 
 
+def read_state(path: pathlib.Path, item: str, template):
+  """Item ``item`` of the training state at ``path`` in ``template``'s
+  structure and dtypes; one for another structure or other shapes (another
+  network, observation size, number of envs or devices) is a ValueError
+  naming the entry."""
+  want = {"/".join(k): v for k, v in _flat(template).items()}
+  got = read_arrays(path, item)
+  where = pathlib.Path(path).absolute() / item
+  saved = {name for name, w in want.items() if math.prod(w.shape)}  # write_state leaves out size 0
+  if set(got) != saved:
+    differ = sorted(set(got) ^ saved)
+    raise ValueError(f"{where}: saved for another training setup (entries differ: {differ[:3]})")
+  for name in saved:
+    if tuple(got[name].shape) != tuple(want[name].shape):
+      raise ValueError(f"{where}: {name} has shape {got[name].shape}, this run needs {tuple(want[name].shape)}")
+  return jax.tree_util.tree_unflatten(
+      jax.tree_util.tree_structure(template),
+      [got[name].astype(w.dtype) if name in saved else np.zeros(w.shape, w.dtype) for name, w in want.items()])

@@ -4,21 +4,23 @@ A run directory holds::
 
     config.yaml          the resolved config (defaults filled in)
     checkpoints/NNNN/    one per epoch: Brax PPO parameters (orbax; what
-                         Brax's loaders read) + train_state.npz (optimiser,
-                         parameters, normaliser) + env_state.npz (every
-                         env's state and the random keys)
+                         Brax's loaders read) + training_state/ (orbax:
+                         item train, the optimiser, parameters and
+                         normaliser; item envs, every env's state and the
+                         random keys)
     progress.csv         one row per epoch (steps, wall time, metrics)
     tb/                  TensorBoard events
     policy/              the final policy, exported (params + network config)
     curves.png           the learning curves, drawn at the end
 
 ``--resume RUN_DIR`` restores the newest complete checkpoint and trains for
-the remaining steps in epochs of the same size: with both state files the
-run continues bit for bit as if it had not stopped (on the CPU; a GPU may
-order its reductions differently); with ``train_state.npz`` alone (say
-``env_state.npz``, large at GPU scale, was not carried to another machine)
-the optimiser continues and the episodes start afresh; from a checkpoint
-of Brax's own ``ppo.train`` (parameters only) Adam starts afresh too.
+the remaining steps in epochs of the same size: with both items of
+``training_state/`` the run continues bit for bit as if it had not stopped
+(on the CPU; a GPU may order its reductions differently); with the
+``train`` item alone (say the ``envs`` item, large at GPU scale, was not
+carried to another machine) the optimiser continues and the episodes start
+afresh; from a checkpoint of Brax's own ``ppo.train`` (parameters only)
+Adam starts afresh too.
 
 ``--init-from RUN_DIR_OR_CHECKPOINT_OR_POLICY`` starts a new run from another
 run's parameters and normaliser (its newest complete checkpoint, or the
@@ -109,7 +111,7 @@ class PPOConfig:
   max_grad_norm: float = 1.0
   init_noise_std: float = 1.0  # the policy's initial action std (before tanh)
   keep_checkpoints: int = 3  # newest checkpoints kept in the run directory
-  # Also checkpoint every env's state (env_state.npz; about 0.1 MB an env):
+  # Also checkpoint every env's state (training_state/envs; about 0.1 MB an env):
   # a resume then continues bit for bit. Off at GPU scale, where it would be
   # ~0.8 GB an epoch; a resume then keeps the optimiser and restarts episodes.
   save_env_state: bool = True
@@ -230,19 +232,20 @@ def resolve(data: dict) -> tuple[TrainConfig, Any]:
 
 
 def latest_checkpoint(run_dir: pathlib.Path) -> pathlib.Path | None:
-  """Newest *complete* checkpoint: orbax's commit marker, the network config
-  and, once any checkpoint of the run holds a training state
-  (``ppo.TRAIN_STATE``, written last), that too -- so a run killed between
-  writing a checkpoint's parameters and its training state resumes exactly
-  from the one before. (Checkpoints of Brax's own ``ppo.train`` hold
-  parameters only.)"""
+  """Newest *complete* checkpoint: Brax's parameters finalised by orbax, the
+  network config and, once any checkpoint of the run holds a finalised
+  training state (``ppo.STATE_DIR``, written last), that too -- so a run
+  killed between writing a checkpoint's parameters and its training state
+  resumes exactly from the one before. (Checkpoints of Brax's own
+  ``ppo.train`` hold parameters only.)"""
+  import orbax.checkpoint as ocp  # pylint: disable=import-outside-toplevel
   from cassie_mjx import ppo  # pylint: disable=import-outside-toplevel
   root = pathlib.Path(run_dir) / "checkpoints"
   if not root.is_dir():
     return None
   done = [p for p in root.iterdir() if p.is_dir() and p.name.isdigit() and is_checkpoint(p)
-          and ((p / "commit_success.txt").exists() or (p / "_CHECKPOINT_METADATA").exists())]
-  whole = [p for p in done if (p / ppo.TRAIN_STATE).is_file()]
+          and ocp.step.is_path_finalized(p)]
+  whole = [p for p in done if ppo.state_saved(p)]
   done = whole or done
   return max(done, key=lambda p: int(p.name)) if done else None
 
@@ -582,6 +585,8 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   if restore is not None:
     try:
       state, held = trainer.restore(restore)
+    except ppo.CheckpointFormatError as e:
+      raise cfgmod.ConfigError(f"--resume {run_dir}: {e}") from None
     except ValueError as e:
       raise cfgmod.ConfigError(f"--resume {run_dir}: {e} (resume with the run's own ppo settings)") from None
     if held != "exact":
@@ -605,8 +610,9 @@ def train(cfg: TrainConfig, env_cfg, run_dir: pathlib.Path, resume: bool = False
   logger = _Logger(run_dir, p.num_timesteps, start, time_budget, cfg.stop, t0=t_start) if main_process else None
 
   def checkpoint(step, state):
-    """Brax-format parameters (orbax, atomic) plus the whole training
-    state (ppo.PPO.save_state), then the oldest beyond keep_checkpoints go."""
+    """Brax-format parameters (orbax, atomic), then the whole training
+    state in the same folder (ppo.PPO.save_state: orbax, atomic), then the
+    oldest beyond keep_checkpoints go."""
     params = trainer.params(state)
     if main_process:
       compat.save_ppo_checkpoint(str(ckpt_dir), step, params, ckpt_config)

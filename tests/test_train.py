@@ -29,7 +29,9 @@ def test_run_directory_contents(run):
   assert "episode/reward/motor_pos" in rows[0]  # every reward term is logged
   assert "episode/jumps" in rows[0] and "training/policy_loss" in rows[0]
   newest = training.latest_checkpoint(run)
-  assert int(newest.name) == 1280 and (newest / "train_state.npz").is_file() and (newest / "env_state.npz").is_file()
+  from cassie_mjx import ppo
+  assert int(newest.name) == 1280 and ppo.state_saved(newest)
+  assert sorted(p.name for p in (newest / ppo.STATE_DIR).iterdir() if p.is_dir()) == [ppo.ENVS_ITEM, ppo.TRAIN_ITEM]
   assert list((run / "tb").iterdir())
   assert (run / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # drawn at the end of the run
 
@@ -65,39 +67,85 @@ def test_exported_policy_loads_frozen(run):
 
 def test_a_checkpoint_counts_once_its_training_state_is_written(run, tmp_path):
   """A run killed after orbax committed a checkpoint's parameters but before
-  its training state landed resumes from the checkpoint before (exactly);
-  a run whose checkpoints hold parameters only (Brax's ppo.train, older
-  runs) resumes from the newest."""
+  orbax finalised its training state (none yet, or orbax's temporary folder)
+  resumes from the checkpoint before (exactly); a run whose checkpoints hold
+  parameters only (Brax's ppo.train) resumes from the newest."""
   import shutil
   from cassie_mjx import ppo
   copy = tmp_path / "run"
   shutil.copytree(run, copy)
   newest = training.latest_checkpoint(copy)
-  (newest / ppo.TRAIN_STATE).unlink()
+  state = newest / ppo.STATE_DIR
+  state.rename(newest / (ppo.STATE_DIR + ".orbax-checkpoint-tmp-1"))  # as a kill in orbax's write leaves it
+  assert not ppo.state_saved(newest) and int(training.latest_checkpoint(copy).name) == 640
+  shutil.rmtree(newest / (ppo.STATE_DIR + ".orbax-checkpoint-tmp-1"))
   assert int(training.latest_checkpoint(copy).name) == 640
   for d in (copy / "checkpoints").iterdir():
-    (d / ppo.TRAIN_STATE).unlink(missing_ok=True)
+    shutil.rmtree(d / ppo.STATE_DIR, ignore_errors=True)
   assert training.latest_checkpoint(copy) == newest
 
 
 def test_a_damaged_training_state_is_reported(run, tmp_path):
-  """A truncated training-state file, or one of another network, is an
-  error that names the file (the trainer then says what it restores)."""
+  """A training state with truncated files, or one of another network or of
+  other shapes, is an error that names its item's folder (the trainer then
+  says what it restores); orbax leaves no temporary folder behind."""
+  import shutil
+
   import jax
   import jax.numpy as jnp
   from cassie_mjx import ppo
-  src = training.latest_checkpoint(run) / ppo.TRAIN_STATE
-  bad = tmp_path / ppo.TRAIN_STATE
-  bad.write_bytes(src.read_bytes()[:1000])
+  src = training.latest_checkpoint(run) / ppo.STATE_DIR
+  bad = tmp_path / "bad" / ppo.STATE_DIR
+  shutil.copytree(src, bad)
+  for f in (bad / ppo.TRAIN_ITEM / "d").iterdir():
+    f.write_bytes(f.read_bytes()[:10])
   template = {"w": jax.ShapeDtypeStruct((1, 3), jnp.float32)}
-  with pytest.raises(ValueError, match="train_state.npz: unreadable training state"):
-    ppo._load_tree(bad, template, leading=None)
-  with pytest.raises(ValueError, match="saved for another training setup"):
-    ppo._load_tree(src, template, leading=None)
-  ppo._save_tree(bad, {"w": jnp.zeros((1, 4))})
-  with pytest.raises(ValueError, match=r"\['w'\] has shape \(1, 4\), this run needs \(1, 3\)"):
-    ppo._load_tree(bad, template, leading=None)
-  assert not list(tmp_path.glob("*.tmp"))  # written through a temporary file, renamed
+  with pytest.raises(ValueError, match=f"{ppo.STATE_DIR}/train: unreadable training state"):
+    ppo.read_state(bad, ppo.TRAIN_ITEM, template)
+  with pytest.raises(ValueError, match=f"{ppo.STATE_DIR}/train: saved for another training setup"):
+    ppo.read_state(src, ppo.TRAIN_ITEM, template)
+  other = tmp_path / "other" / ppo.STATE_DIR
+  ppo.write_state(other, {ppo.TRAIN_ITEM: {"w": jnp.zeros((1, 4))}})
+  assert ppo.state_saved(other.parent)
+  with pytest.raises(ValueError, match=r"train: w has shape \(1, 4\), this run needs \(1, 3\)"):
+    ppo.read_state(other, ppo.TRAIN_ITEM, template)
+  assert [p.name for p in other.parent.iterdir()] == [ppo.STATE_DIR]  # orbax's temporary folder renamed
+
+
+def test_resume_from_a_training_state_in_the_npz_format_names_the_file(run, tmp_path, capsys):
+  """A checkpoint whose training state is an npz file (the format before
+  orbax) is refused with one line that names the file and its format."""
+  import shutil
+  from cassie_mjx import ppo
+  copy = tmp_path / "run"
+  shutil.copytree(run, copy)
+  (copy / training.FINISHED).unlink(missing_ok=True)
+  for d in (copy / "checkpoints").iterdir():
+    shutil.rmtree(d / ppo.STATE_DIR)
+    (d / ppo.NPZ_STATE).write_bytes(b"PK")
+  with pytest.raises(SystemExit) as e:
+    training.main(["--resume", str(copy)])
+  assert e.value.code == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  npz = training.latest_checkpoint(copy) / ppo.NPZ_STATE
+  assert len(err) == 1 and f"{npz}: a training state written in the npz format" in err[0], err
+
+
+def test_a_training_state_checkpoint_of_one_process_among_several(run, tmp_path, monkeypatch):
+  """Process 0 of a multi-host run writes the training state alone (orbax
+  limited to that process, compat item 4): it reads back unchanged."""
+  import jax
+  from cassie_mjx import ppo
+  src = training.latest_checkpoint(run) / ppo.STATE_DIR
+  saved = ppo.read_arrays(src, ppo.TRAIN_ITEM)
+  monkeypatch.setattr(jax, "process_count", lambda: 2)
+  out = tmp_path / ppo.STATE_DIR
+  ppo.write_state(out, {ppo.TRAIN_ITEM: saved})  # names with "/" read back as the same names
+  back = ppo.read_arrays(out, ppo.TRAIN_ITEM)
+  monkeypatch.undo()
+  assert sorted(back) == sorted(saved)
+  for k, v in saved.items():
+    assert back[k].dtype == v.dtype and back[k].tobytes() == v.tobytes(), k
 
 
 def test_resume_with_other_networks_is_a_one_line_error(run, tmp_path, capsys):
@@ -531,9 +579,9 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
                           stderr=subprocess.PIPE)
   try:
     deadline = time.time() + 600
-    def first_whole():  # the first checkpoint with its training state written (the file that lands last)
+    def first_whole():  # the first checkpoint with its training state finalised (it lands last)
       c = training.latest_checkpoint(run_dir)
-      return c is not None and (c / ppo.TRAIN_STATE).is_file()
+      return c is not None and ppo.state_saved(c)
 
     while not first_whole() and proc.poll() is None and time.time() < deadline:
       time.sleep(0.2)
@@ -566,11 +614,11 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
   assert int(after.name) == 1280
   assert list(by_step(run_dir)) == [1280]  # keep_checkpoints=1
   ref = by_step(tiny_run)[1280]
-  for name in (ppo.TRAIN_STATE, ppo.ENV_STATE):
-    with np.load(after / name) as a, np.load(ref / name) as b:
-      assert a.files == b.files
-      for k in a.files:
-        assert a[k].tobytes() == b[k].tobytes(), (name, k)
+  for item in (ppo.TRAIN_ITEM, ppo.ENVS_ITEM):
+    a, b = ppo.read_arrays(after / ppo.STATE_DIR, item), ppo.read_arrays(ref / ppo.STATE_DIR, item)
+    assert sorted(a) == sorted(b) and len(a) > 10, item
+    for k in a:
+      assert a[k].dtype == b[k].dtype and a[k].tobytes() == b[k].tobytes(), (item, k)
   rows = list(csv.DictReader(open(run_dir / "progress.csv")))
   assert [int(r["step"]) for r in rows] == [640, 1280]  # no epoch logged twice
   tiny_rows = {int(r["step"]): r for r in csv.DictReader(open(tiny_run / "progress.csv"))}
