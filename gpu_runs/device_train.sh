@@ -63,7 +63,7 @@ pack_run() {
       [ -e "$c" ] && [ "$c" != "$newest" ] && ex+=(--exclude="$NAME/${c#"$RUN"/}")
     done
   done
-  tar czf "$OUT/$NAME.part.tgz" -C /tmp/runs "${ex[@]}" --exclude=env_state.npz "$NAME" \
+  tar czf "$OUT/$NAME.part.tgz" -C /tmp/runs "${ex[@]}" --exclude=training_state/envs "$NAME" \
     && mv "$OUT/$NAME.part.tgz" "$OUT/$NAME.tgz"
 }
 # While training runs, pack the run after each new checkpoint too: a command
@@ -75,8 +75,9 @@ STOP=/tmp/runs/.$NAME.stop; rm -f "$STOP"
   while [ ! -e "$STOP" ]; do
     sleep 2
     new=$(ls -dt "$RUN"/checkpoints/[0-9]* "$RUN"/*/checkpoints/[0-9]* 2>/dev/null | head -1)  # the newest written
-    if [ -n "$new" ] && [ "$new" != "$last" ] && { [ -e "$new/commit_success.txt" ] || [ -e "$new/_CHECKPOINT_METADATA" ]; }; then
-      sleep 5; pack_run && last=$new  # 5 s: train_state.npz is written after the Brax checkpoint
+    # training_state/ is written last, and orbax moves it into place once complete
+    if [ -n "$new" ] && [ "$new" != "$last" ] && [ -d "$new/training_state" ]; then
+      pack_run && last=$new
     fi
   done ) &
 WATCH=$!
