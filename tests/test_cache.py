@@ -55,7 +55,7 @@ def test_the_benchmark_compiles_cold_whatever_the_environment_says(tmp_path):
   assert not _entries(named)
 
 
-COMMANDS = ("train.py", "eval.py", "cassie_mjx/train.py", "cassie_mjx/eval_low_level.py", "cassie_mjx/distill.py",
+COMMANDS = ("train.py", "eval.py", "cassie_mjx/train.py", "cassie_mjx/evaluate.py", "cassie_mjx/eval_low_level.py", "cassie_mjx/distill.py",
             "cassie_mjx/sim2sim.py", "cassie_mjx/divergence.py")
 
 
@@ -63,7 +63,16 @@ def test_every_command_enables_the_cache_and_the_benchmark_disables_it():
   from conftest import ROOT
 
   def main_block(path):
-    return (ROOT / path).read_text().split('if __name__ == "__main__":', 1)[1]
+    """The command's __main__ block, or the body of the cli() it calls
+    (train.py, eval.py and the train/eval modules start through cli())."""
+    src = (ROOT / path).read_text()
+    block = src.split('if __name__ == "__main__":', 1)[1]
+    if "cli()" in block and "def cli(" not in src:  # a wrapper: cli comes from the package
+      module = src.split("from cassie_mjx.", 1)[1].split(" import cli", 1)[0]
+      src = (ROOT / "cassie_mjx" / f"{module}.py").read_text()
+    if "cli()" in block:
+      block = src.split("def cli(", 1)[1].split("\ndef ", 1)[0]
+    return block
 
   assert [c for c in COMMANDS if "cache.enable()" not in main_block(c)] == []
   bench = main_block("cassie_mjx/bench.py")
