@@ -124,7 +124,7 @@ def test_resume_from_a_training_state_in_the_npz_format_names_the_file(run, tmp_
     shutil.rmtree(d / ppo.STATE_DIR)
     (d / ppo.NPZ_STATE).write_bytes(b"PK")
   with pytest.raises(SystemExit) as e:
-    training.main(["--resume", str(copy)])
+    train.main(["--resume", str(copy)])
   assert e.value.code == 2
   err = capsys.readouterr().err.strip().splitlines()
   npz = training.latest_checkpoint(copy) / ppo.NPZ_STATE
