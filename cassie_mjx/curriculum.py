@@ -56,17 +56,19 @@ TIMING_FILE = "timing.json"
 
 @dataclasses.dataclass(frozen=True)
 class Stage:
-  config: str
-  set: tuple[str, ...] = ()
-  stop: training.StopConfig | None = None
-  name: str = ""
+  """One stage of a curriculum (module docstring)."""
+  config: str  # the stage's run config, a path (relative: to the curriculum file's folder)
+  set: tuple[str, ...] = ()  # KEY=VALUE overrides of that config, as train.py's --set
+  stop: training.StopConfig | None = None  # the stage's stop rule (None: its config's)
+  name: str = ""  # its run directory inside the curriculum's ("" = <k>_<config stem>)
   clone: distill.Options | None = None  # warm start from a DAgger clone, not the previous stage
 
 
 @dataclasses.dataclass(frozen=True)
 class Curriculum:
-  stages: tuple[Stage, ...]
-  run_name: str = "curriculum"
+  """A curriculum file."""
+  stages: tuple[Stage, ...]  # trained in order, each from the one before
+  run_name: str = "curriculum"  # the curriculum's run directory, runs/<run_name>-<time>
 
   def __post_init__(self):
     if not self.stages:

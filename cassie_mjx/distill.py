@@ -203,19 +203,19 @@ def check_options(o: dict, flag=lambda name: f"--{name.replace('_', '-')}") -> N
 class Options:
   """:func:`distill`'s options as data: a curriculum stage's ``clone:``
   (``cassie_mjx.curriculum``). The defaults are the CLI's."""
-  envs: int = 64
-  steps: int = 200
-  iterations: int = 4
-  beta: float = 0.5
-  fit_steps: int = 1500
-  minibatch: int = 512
-  std: float = 0.3
-  target_clip: float = 0.95
-  lr: float = 1e-3
-  seed: int = 0
-  side: str = "away"
-  ramp: float = 0.0
-  toward: float = 0.0
+  envs: int = 64  # episodes per DAgger iteration
+  steps: int = 200  # control steps per episode (200 = 6.7 s)
+  iterations: int = 4  # DAgger iterations
+  beta: float = 0.5  # iteration i acts as the scripted π_H with probability beta**i
+  fit_steps: int = 1500  # Adam steps after each iteration
+  minibatch: int = 512  # labelled states per Adam step
+  std: float = 0.3  # the clone's action std (before tanh) for PPO
+  target_clip: float = 0.95  # labels clipped to [-target_clip, target_clip] for the tanh-mean to fit
+  lr: float = 1e-3  # Adam's learning rate
+  seed: int = 0  # random seed of the networks' initialisation, the rollouts and the minibatches
+  side: str = "away"  # which way the scripted π_H hops off the ball's path (setup 3; envs.scripted.SIDES)
+  ramp: float = 0.0  # m, > 0: a_ref labels graded by the distance to the hop trigger over this (0 = labels of +-1)
+  toward: float = 0.0  # the teacher's hop velocity toward the ball, a fraction of π_L's command range in [-1, 1]
 
   def __post_init__(self):
     check_options(dataclasses.asdict(self), flag=lambda name: name)

@@ -91,11 +91,12 @@ def portable_name(name) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class PolicySpec:
-  observation_size: int
-  action_size: int
-  hidden: tuple[int, ...]
+  """A policy network's shape and output (a policy folder's network.json)."""
+  observation_size: int  # inputs
+  action_size: int  # actions
+  hidden: tuple[int, ...]  # hidden layer sizes (the LSTM layers' with kind lstm)
   kind: str = "mlp"  # mlp | lstm
-  activation: str = "swish"
+  activation: str = "swish"  # of the hidden layers (ACTIVATIONS)
   output: str = "tanh_normal"  # tanh_normal | linear | tanh
   obs_clip: float = 0.0  # > 0: normalised observations clipped to [-obs_clip, obs_clip]
   output_scale: float = 1.0  # linear/tanh outputs: the action is the output times this

@@ -34,13 +34,14 @@ from cassie_mjx import scene
 
 @dataclasses.dataclass(frozen=True)
 class DomainRandomization:
-  enabled: bool = True
-  mass: tuple[float, float] = (0.8, 1.2)
-  friction: tuple[float, float] = (0.3, 3.0)
-  damping: tuple[float, float] = (0.7, 4.0)
-  stiffness: tuple[float, float] = (0.8, 1.2)
-  kp: tuple[float, float] = (0.7, 1.3)
-  kd: tuple[float, float] = (0.7, 1.3)
+  """Ranges [low, high] of the per-env draws (module docstring; docs/model.md)."""
+  enabled: bool = True  # False: every env runs on the nominal model
+  mass: tuple[float, float] = (0.8, 1.2)  # factor on every robot body's mass and inertia
+  friction: tuple[float, float] = (0.3, 3.0)  # sliding friction of the foot-floor pairs (absolute)
+  damping: tuple[float, float] = (0.7, 4.0)  # factor on every robot joint's damping
+  stiffness: tuple[float, float] = (0.8, 1.2)  # factor on the shin and heel spring stiffness
+  kp: tuple[float, float] = (0.7, 1.3)  # factor on each servo's PD stiffness
+  kd: tuple[float, float] = (0.7, 1.3)  # factor on each servo's PD damping
 
   def __post_init__(self):
     for f in dataclasses.fields(self):

@@ -71,40 +71,23 @@ FOOT_HALF_LENGTH = 0.08  # m: the sole capsule reaches this far either side of t
 @dataclasses.dataclass(frozen=True)
 class JumpConfig:
   """Timing (s) and geometry (m) of the reference hop; 30 Hz control steps."""
-  ctrl_dt: float = 1.0 / 30.0
-  stand_height: float = 0.98
-  crouch_height: float = 0.82
-  takeoff_height: float = 0.98
-  crouch_time: float = 0.3
-  push_time: float = 0.2
-  flight_time: float = 0.4
-  absorb_time: float = 0.2
-  recover_time: float = 0.3
-  foot_peak: float = 0.40
-  # Feet this far either side of the pelvis centre line (m): a ball rolling at
-  # the pelvis then meets a foot instead of passing between the feet.
-  stance_half_width: float = 0.10
+  ctrl_dt: float = 1.0 / 30.0  # s, one reference row; the low-level env sets it to its control period
+  stand_height: float = 0.98  # pelvis height standing
+  crouch_height: float = 0.82  # pelvis height at the bottom of the crouch and of the landing absorption
+  takeoff_height: float = 0.98  # pelvis height at take-off and touchdown
+  crouch_time: float = 0.3  # stand -> crouch (cosine)
+  push_time: float = 0.2  # push-off: crouch -> take-off
+  flight_time: float = 0.4  # ballistic flight
+  absorb_time: float = 0.2  # landing absorption: touchdown -> crouch
+  recover_time: float = 0.3  # crouch -> standing (cosine)
+  foot_peak: float = 0.40  # foot-site height at mid-flight (the sole 2 cm lower)
+  stance_half_width: float = 0.10  # foot sites this far either side of the pelvis centre line
   landing_speed_fraction: float = 0.3  # s(t) at the end of absorption
-  # Gain on the planted-foot offsets of a moving hop (module docstring):
-  # 0 = feet under the hips whatever the command, 1 = feet planted in stance.
-  foot_placement: float = 0.0
-  # How the reference pelvis speeds up and slows down (module docstring):
-  # "ramp" (kinematic cosines) or "pendulum" (a linear inverted pendulum over
-  # the planted feet, with the centre of pressure inside the foot).
-  launch: str = "ramp"
-  # Gain on a toe-motor feed-forward that holds the centre of pressure where
-  # the launch and landing need it (``JumpReference.toe_torque``): added to
-  # the PD targets of the foot motors only, as torque / Kp, in proportion to
-  # the commanded vx. 0 = off (the residual alone has to supply it).
-  toe_feedforward: float = 0.0
-  # Gain on a leg-thrust feed-forward that moves the vertical load from one
-  # foot to the other where a sideways launch and landing need it
-  # (``JumpReference.leg_torque``): added to the hip roll, hip pitch and knee
-  # PD targets as torque / Kp, in proportion to the commanded vy. 0 = off.
-  load_shift: float = 0.0
-  # Gain on both feed-forwards from touchdown on (1 = as at launch, 0 = the
-  # launch only: the residual brakes the landing on its own).
-  landing_feedforward: float = 1.0
+  foot_placement: float = 0.0  # gain on a moving hop's planted-foot offsets: 0 = feet under the hips, 1 = planted
+  launch: str = "ramp"  # how s(t) rises and falls: "ramp" (kinematic cosines) or "pendulum" (module docstring)
+  toe_feedforward: float = 0.0  # gain on the toe-motor feed-forward (JumpReference.toe_torque) x vx; 0 = off
+  load_shift: float = 0.0  # gain on the leg-thrust feed-forward (JumpReference.leg_torque) x vy; 0 = off
+  landing_feedforward: float = 1.0  # gain on both feed-forwards from touchdown on (0 = the launch only)
 
   def __post_init__(self):
     for f in dataclasses.fields(self):

@@ -59,42 +59,15 @@ BALL_TOUCH = ("contacts", "geometry")
 
 @dataclasses.dataclass(frozen=True)
 class BallConfig:
-  """The ball Cassie has to dodge.
-
-  Default: a 0.28 m, 0.6 kg playground ball. A football (0.22 m), measured
-  in the dodging env, rolls *between* Cassie's feet when aimed at the pelvis
-  (3 mm clearance: the inner edges of the foot capsules are 0.23 m apart),
-  so standing still would dodge it (docs/model.md, "The ball
-  (`scene.BallConfig`)"). At 0.28 m it cannot pass between the feet of the
-  home stance (a wider stance lets it through: docs/low_level.md,
-  "Reference motion (`cassie_mjx/reference.py`)"), and Cassie must lift its
-  soles above 0.33 m (ball + 5 cm) or step out of its path.
-  """
-  radius: float = 0.14
-  mass: float = 0.6
-  # Floor-ball friction: sliding, torsional, rolling (m). The rolling term
-  # decelerates a rolling hollow ball by g * rolling / (radius * 5/3)
-  # (0.084 m/s^2 at r = 0.14 m), a ball on a hard floor.
-  friction: tuple[float, float, float] = (0.8, 0.005, 0.002)
-  rgba: tuple[float, float, float, float] = (0.95, 0.95, 0.2, 1.0)
-  # True: the ball is a mocap body moved at constant velocity along the
-  # floor (the report's "constant speed"), not a free body rolling on it.
-  # Before it touches anything the two move alike when the rolling friction
-  # is 0 (the setup configs'), and the dodging episode ends at the first
-  # touch, which MJX's collision detects either way. The kinematic ball
-  # takes 6 degrees of freedom and the condim-6 floor contact out of every
-  # physics step (docs/model.md, "A kinematic ball"). Its velocity is kept
-  # in ``data.userdata[0:3]``.
-  kinematic: bool = False
-  # How a touch of Cassie is found. "contacts": MJX's collision, through a
-  # contact pair per Cassie geom (8 leg capsules and the pelvis sphere).
-  # "geometry": no such pairs; the touch is the closed-form distance of
-  # the ball's sphere to those capsules and that sphere
-  # (robot.ball_clearances), so the pairs' 9 contacts (27 constraint rows
-  # with elliptic cones) leave the collision and the solver of every
-  # physics step: π_H's env step takes 28.6 ms instead of 53.8 ms (32
-  # envs, 2-core CPU). The ball then never pushes Cassie; the
-  # dodging episode ends at the first touch either way.
+  """The ball Cassie has to dodge. Default: a 0.28 m, 0.6 kg playground ball, too wide to roll between the feet
+  of the home stance, so Cassie must lift its soles above 0.33 m (ball + 5 cm) or step out of its path
+  (docs/model.md, "The ball (`scene.BallConfig`)")."""
+  radius: float = 0.14  # m
+  mass: float = 0.6  # kg, hollow-sphere inertia
+  friction: tuple[float, float, float] = (0.8, 0.005, 0.002)  # floor-ball friction: sliding, torsional, rolling (m)
+  rgba: tuple[float, float, float, float] = (0.95, 0.95, 0.2, 1.0)  # colour in renders
+  kinematic: bool = False  # True: a mocap body moved at constant velocity (docs/model.md, "A kinematic ball")
+  # "contacts" (MJX's contact pairs) or "geometry" (closed-form distances) (docs/model.md, "Touches by geometry")
   touch: str = "contacts"
 
   def __post_init__(self):
@@ -143,64 +116,26 @@ class SceneConfig:
   """
   PRESETS: typing.ClassVar[dict[str, dict]] = {}  # filled below the class
 
-  timestep: float = 1.0 / 480.0
-  iterations: int = 4
-  ls_iterations: int = 6
-  # Friction cone of every contact. "pyramidal" is MuJoCo's default and what
-  # the shipped policies were trained with; there MuJoCo's regulariser of a
-  # contact grows with its friction coefficient, so that the foot-floor
-  # contact is about 45x softer at the randomised friction 3.0 than at 1.0
-  # (900x across [0.3, 3.0]). "elliptic" keeps the normal softness whatever
-  # the friction (docs/model.md, "Friction cones"). MJX has no elliptic
-  # condim-1 contact, so with "elliptic" the ball-Cassie pairs are condim 3.
-  cone: str = "pyramidal"
-  floor_friction: float = 1.0
-  # Joint PD gains per leg [hip roll, hip yaw, hip pitch, knee, foot],
-  # output side; the right leg uses the same numbers.
+  timestep: float = 1.0 / 480.0  # s, one physics step (16 a 30 Hz control period)
+  iterations: int = 4  # Newton solver iterations (docs/model.md, "Solver choices")
+  ls_iterations: int = 6  # line-search iterations of each Newton iteration
+  cone: str = "pyramidal"  # friction cone: "pyramidal" (MuJoCo's) or "elliptic" (docs/model.md, "Friction cones")
+  floor_friction: float = 1.0  # sliding friction of the foot-floor and pelvis-floor pairs
+  # Joint PD stiffness per leg [hip roll, hip yaw, hip pitch, knee, foot], output side; both legs alike.
   kp: tuple[float, ...] = build_cassie.DEFAULT_KP
-  kd: tuple[float, ...] = build_cassie.DEFAULT_KD
-  ball: BallConfig = dataclasses.field(default_factory=BallConfig)
-  # Where the ball rests when no task places it (x, y), metres.
-  ball_park: tuple[float, float] = (20.0, 0.0)
-  # False: the model has no ball at all (no body, joint or contact pairs).
-  # For tasks that never use it, π_L's training: a parked ball still costs
-  # 6 degrees of freedom in every physics step (docs/performance.md, "A
-  # scene without the ball"). The ball is the model's last body, so the
-  # robot's qpos/qvel indices are the same either way.
-  with_ball: bool = True
-  # The foot's parallelogram linkage (foot crank + plantar rod, closed by a
-  # `connect` equality). "closed": the full model. "lumped": the two small
-  # bodies (0.24 kg a leg) are welded to the tarsus at their home pose and
-  # their motion is folded into the foot joint: the crank's inertia about
-  # its axis plus the rod's translation (it moves on a 55 mm circle without
-  # turning) as armature, the crank's damping as damping. Takes 4 degrees
-  # of freedom and 6 equality rows out of every physics step
-  # (docs/model.md, "A reduced model").
+  kd: tuple[float, ...] = build_cassie.DEFAULT_KD  # joint PD damping, in kp's order
+  ball: BallConfig = dataclasses.field(default_factory=BallConfig)  # the ball to dodge
+  ball_park: tuple[float, float] = (20.0, 0.0)  # (x, y) m, where the ball rests when no task places it
+  with_ball: bool = True  # False: no ball at all (docs/model.md, "A scene without the ball")
+  # The foot's crank and plantar rod: "closed" (full model) or "lumped" (docs/model.md, "A reduced model").
   plantar_linkage: str = "closed"
-  # The achilles rod (a 0.50 m rod on ball joints between the hip and the
-  # heel spring). "body": the full model, a body on a ball joint whose far
-  # end a `connect` equality holds to the heel spring. "distance": no body;
-  # a fixed-length spatial tendon between the rod's two ends keeps their
-  # distance (one equality row), and the rod's 0.16 kg sits half at each
-  # end. Takes 6 degrees of freedom and 4 equality rows out of every
-  # physics step (docs/model.md, "A reduced model").
+  # The achilles rod: "body" (full model) or "distance" (a tendon) (docs/model.md, "A reduced model").
   achilles_rod: str = "body"
-  # Time constant (s) of the loop-closure equalities' softness (MuJoCo's
-  # solref[0]). Below 2 x timestep the integrator cannot resolve it, so a
-  # larger timestep needs a larger one: 0.005 is 2.4 x the default step
-  # (docs/model.md, "Solver choices"; "A larger timestep").
+  # s, softness of the loop equalities (solref[0]), >= 2 x timestep (docs/model.md, "The closed loops").
   loop_timeconst: float = 0.005
-  # "euler": semi-implicit Euler with implicit joint damping (MuJoCo's
-  # default, eulerdamp on). "implicitfast": also implicit in the PD servos'
-  # velocity term and the tendon damping, which keeps a larger timestep
-  # stable, but MJX 3.17 and C MuJoCo part once a motor saturates, so no
-  # config uses it (docs/model.md, "Beyond 1/240 s, and the implicitfast
-  # integrator").
+  # "euler" or "implicitfast" (no config uses it) (docs/model.md, "Beyond 1/240 s, and the implicitfast integrator").
   integrator: str = "euler"
-  # False: no floor-pelvis pair. It only holds a fallen robot up (its sphere
-  # reaches the floor with the pelvis far below a task's fall height), so in
-  # training, where a fall ends the episode, it is one more contact in every
-  # physics step for nothing (docs/performance.md, "The levers at a glance").
+  # False: no floor-pelvis pair, which only holds a fallen robot up (docs/model.md, "Contacts").
   pelvis_floor: bool = True
 
   def __post_init__(self):

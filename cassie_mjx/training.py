@@ -73,83 +73,41 @@ DEFAULT_CONFIG = cfgmod.shipped_configs() / "quickstart_cpu.yaml"
 class PPOConfig:
   """PPO hyper-parameters (names and meanings as in ``brax...ppo.train``;
   ``cassie_mjx.ppo`` runs them)."""
-  num_timesteps: int = 100_000
-  num_envs: int = 32
-  episode_length: int = 300
-  num_evals: int = 5
-  num_eval_envs: int = 32
-  learning_rate: float = 3e-4
-  entropy_cost: float = 1e-3
-  discounting: float = 0.97
-  unroll_length: int = 20
-  batch_size: int = 32
-  num_minibatches: int = 4
-  num_updates_per_batch: int = 4
-  normalize_observations: bool = True
-  # False: the observation normaliser stays as the run started (a warm
-  # start's, from --init-from or a curriculum stage), instead of taking
-  # every batch. PPO's first update at 8192 envs merges 164 k states into
-  # it; for the setup-3 clone, whose normaliser had seen 39 k states of
-  # other episodes, that alone took it from 57.8 % to 0 % dodged (CPU, 64
-  # balls, scripts/training_episodes.py normalizer; docs/training.md,
-  # "Starting from a clone (`distill`)"). Keep it true where the run meets
-  # states its warm start has not seen (a curriculum's next setup).
+  num_timesteps: int = 100_000  # env steps of the whole run
+  num_envs: int = 32  # envs stepped in parallel
+  episode_length: int = 300  # control steps at which an episode is cut
+  num_evals: int = 5  # 1 + the number of epochs; a checkpoint and a progress row follow each epoch
+  num_eval_envs: int = 32  # episodes of each of Brax's evaluations
+  learning_rate: float = 3e-4  # Adam's
+  entropy_cost: float = 1e-3  # weight of the entropy bonus
+  discounting: float = 0.97  # discount factor gamma
+  unroll_length: int = 20  # env steps of one unroll
+  batch_size: int = 32  # unrolls a minibatch
+  num_minibatches: int = 4  # minibatches a pass over the batch
+  num_updates_per_batch: int = 4  # passes over each batch
+  normalize_observations: bool = True  # running mean and std normalisation of the observation
+  # False: a warm start's normaliser is held for the run (docs/training.md, "Starting from a clone (`distill`)").
   update_normalizer: bool = True
-  # > 0: a warm start's (--init-from, a curriculum stage's) action std
-  # before the tanh is set to this, the same for every state (the std half
-  # of the policy's last layer: weights 0, bias to match); 0 keeps the
-  # warm start's. PPO optimises the sampled policy; a clone whose std is
-  # large beside its a_ref margin dodges far less sampled than
-  # deterministic (setup 3: 30.5 % against 60.2 % of 128 CPU balls), and
-  # PPO's first epoch (3.11 M env steps, H100) took its deterministic rate
-  # from 57.8 % to 34.4 % of 64 CPU balls (scripts/training_episodes.py
-  # sampled). Not applied on --resume.
+  # > 0: a warm start's action std (before the tanh) in every state; 0 = keep its (docs/training.md, "PPO").
   warm_start_std: float = 0.0
-  # > 0: the normalised observation is clipped to [-obs_clip, obs_clip]
-  # before the networks (0 = Brax's default, no clip). Protects the first
-  # updates from inputs whose running std is still ~0 (docs/training.md, "PPO").
-  obs_clip: float = 0.0
-  reward_scaling: float = 1.0
-  clipping_epsilon: float = 0.2
-  gae_lambda: float = 0.95
-  max_grad_norm: float = 1.0
+  obs_clip: float = 0.0  # > 0: the normalised observation is clipped to [-obs_clip, obs_clip] (0 = no clip)
+  reward_scaling: float = 1.0  # factor on the reward in the loss
+  clipping_epsilon: float = 0.2  # PPO's clip of the probability ratio
+  gae_lambda: float = 0.95  # GAE's lambda
+  max_grad_norm: float = 1.0  # global-norm clip of the gradient
   init_noise_std: float = 1.0  # the policy's initial action std (before tanh)
   keep_checkpoints: int = 3  # newest checkpoints kept in the run directory
-  # Also checkpoint every env's state (training_state/envs; about 0.1 MB an env):
-  # a resume then continues bit for bit. Off at GPU scale, where it would be
-  # ~0.8 GB an epoch; a resume then keeps the optimiser and restarts episodes.
+  # Also checkpoint every env's state, for a bit-for-bit resume (docs/reliability.md, "Checkpoints and crash-resume").
   save_env_state: bool = True
-  # True: an env whose episode ended starts a fresh one (the task's reset,
-  # a new key: a new ball or command schedule); False: Brax's replay of the
-  # env's first start, so N envs see N starts in the whole run
-  # (envs.base.AutoResetWrapper).
+  # True: an ended episode restarts from the task's reset (a new key); False: Brax's replay of the env's first start.
   fresh_resets: bool = False
-  policy_hidden: tuple[int, ...] = (256, 256, 128)
-  value_hidden: tuple[int, ...] = (256, 256, 256)
+  policy_hidden: tuple[int, ...] = (256, 256, 128)  # hidden layer sizes of the policy network
+  value_hidden: tuple[int, ...] = (256, 256, 256)  # hidden layer sizes of the value network
   max_devices_per_host: int = 0  # 0 = all local devices
-  seed: int = 0
-  # False: skip Brax's separate evaluation rollouts and log the training
-  # episodes' metrics instead (``episode/...``); saves one episode of
-  # simulation per epoch.
-  run_evals: bool = True
-  # > 0: Brax's evaluation rollouts (run_evals, a stop's confirmation) last
-  # this many steps instead of episode_length; each env's first episode is
-  # counted as far as it got. The dodging configs end an episode 0.5 s after
-  # the ball's pass (env.end_after_pass), within 6.5 s for their slowest
-  # ball, so most of a 1000-step evaluation would simulate nothing counted.
-  eval_episode_length: int = 0
-  # True: when the run will evaluate (run_evals, or a stop with confirm),
-  # Brax's evaluator is built and its rollout compiled in a background
-  # thread from the start, beside the first epoch's compilation and the
-  # first epochs, instead of when the first evaluation is due (a stop's
-  # confirmation waits 70-113 s for it on an H200; compat item 7;
-  # docs/performance.md, "Compile time and the compilation cache"). False:
-  # compiled on first use, as Brax does; on a machine of few
-  # cores the two compilations share them, and a run that never needs the
-  # evaluator waits at its end for the compilation to finish: a tiny
-  # low-level run on the 2-core CPU with a stop it never reached took 112 s
-  # against 77 s with False (empty cache).
-  compile_eval_early: bool = True
+  seed: int = 0  # the run's random seed
+  run_evals: bool = True  # False: no evaluation rollouts; the training episodes' metrics are logged (episode/...)
+  eval_episode_length: int = 0  # > 0: steps of each evaluation rollout instead of episode_length
+  compile_eval_early: bool = True  # the evaluator compiles in a background thread from the start (docs/performance.md)
 
   @property
   def evaluation_length(self) -> int:
@@ -187,22 +145,11 @@ class PPOConfig:
 
 @dataclasses.dataclass(frozen=True)
 class StopConfig:
-  """Ends a run early, after the first checkpoint at which an episode metric
-  (``eval/episode_<metric>``, or ``episode/<metric>`` with ``run_evals:
-  false``) is at least ``at_least``; ``metric: ""`` never stops early.
-
-  ``confirm`` (with ``run_evals: false``): the training episodes only
-  nominate a checkpoint. Their actions are sampled, and they were played by
-  the parameters of the epoch's updates, not by the ones the run would
-  export after it (a setup-3 stage stopped at 90.3 % of its training
-  episodes, and the exported policy dodged 75.3 % of 1000 balls;
-  docs/training.md, "Curricula").
-  So when they reach ``at_least``, Brax's evaluator plays the checkpoint's
-  own parameters, deterministically, for ``ppo.num_eval_envs`` episodes;
-  its ``eval/`` columns join that progress row, and the run stops only if
-  ``eval/episode_<metric>`` reaches ``at_least`` too."""
-  metric: str = ""
-  at_least: float = 1.0
+  """Ends a run early, after the first checkpoint at which an episode metric reaches ``at_least``
+  (docs/training.md, "Curricula")."""
+  metric: str = ""  # eval/episode_<metric> (episode/<metric> with run_evals: false); "" = never stop early
+  at_least: float = 1.0  # the metric's value that stops the run
+  # With run_evals: false, a deterministic evaluation of the nominated checkpoint must reach at_least too.
   confirm: bool = True
 
   @property
@@ -214,11 +161,12 @@ class StopConfig:
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
-  task: str
-  env: dict[str, Any] = dataclasses.field(default_factory=dict)
-  ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
-  stop: StopConfig = dataclasses.field(default_factory=StopConfig)
-  run_name: str = ""
+  """A run config (train.py's YAML)."""
+  task: str  # the task's name in cassie_mjx.envs.TASKS (pd_stand, low_level, dodge)
+  env: dict[str, Any] = dataclasses.field(default_factory=dict)  # the task's config, checked against its dataclass
+  ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)  # PPO's hyper-parameters
+  stop: StopConfig = dataclasses.field(default_factory=StopConfig)  # when the run may end early
+  run_name: str = ""  # runs/<run_name>-<time> ("" = the config file's stem)
 
   def __post_init__(self):
     envs.get(self.task)  # unknown task -> error naming the choices

@@ -63,8 +63,8 @@ def _mjx_light_forward(sys: mjx.Model, data: mjx.Data) -> mjx.Data:
 @dataclasses.dataclass(frozen=True)
 class CoreConfig:
   """Physics and control-rate settings common to all Cassie tasks."""
-  scene: scene.SceneConfig = dataclasses.field(default_factory=scene.SceneConfig)
-  ctrl_dt: float = 1.0 / 30.0
+  scene: scene.SceneConfig = dataclasses.field(default_factory=scene.SceneConfig)  # the physics
+  ctrl_dt: float = 1.0 / 30.0  # s, control period, run as round(ctrl_dt / scene.timestep) physics steps
 
   def __post_init__(self):
     if not self.ctrl_dt > 0:

@@ -115,77 +115,30 @@ def steer_ball(vel, ball, target, dt: float, a_max: float, speed_up: float = 0.0
 
 @dataclasses.dataclass(frozen=True)
 class DodgeConfig:
+  # π_L's task: what its actions and commands mean comes from its folder's task.yaml (low_level.MEANING_KEYS).
   low_level: low_level.LowLevelConfig = dataclasses.field(default_factory=low_level.LowLevelConfig)
-  # A folder, or a shipped policy's name; default: the manifest's π_L
-  # (cassie_mjx.shipped.default_low_level).
+  # π_L: a folder or a shipped policy's name; default the manifest's (cassie_mjx.shipped.default_low_level).
   low_level_policy: str = dataclasses.field(default_factory=shipped.default_low_level)
-  # Whose physics the scene is. "trained": π_L's own, from its folder's
-  # task.yaml (cone, solver, timestep, model reduction; the ball is this
-  # task's); a different setting in low_level.core.scene is refused.
-  # "own": low_level.core.scene as this config sets it, so π_L runs on
-  # physics it was not trained on (sim-to-sim; measure it first with
-  # eval_low_level --scene: docs/low_level.md, "Evaluation"). Only the PD
-  # gains (scene.kp, kd), which
-  # change what π_L's actions do, must still match.
+  # "trained": π_L's own physics (task.yaml) with this task's ball; "own": low_level.core.scene as set here.
   low_level_physics: str = "trained"
-  ball_setup: BallSetup = dataclasses.field(default_factory=BallSetup)
+  ball_setup: BallSetup = dataclasses.field(default_factory=BallSetup)  # where the ball starts, how fast it rolls
   adversary: Adversary = dataclasses.field(default_factory=Adversary)  # a ball that re-aims at Cassie
-  fix_vy: bool = True
-  a_dist_scale: float = 10.0
-  a_dist_min: float = 1.0
-  squared_distance: bool = False
+  fix_vy: bool = True  # v_y = 0 whatever π_H outputs (setups 1 and 2)
+  a_dist_scale: float = 10.0  # m: a_dist is this times its output
+  a_dist_min: float = 1.0  # m: a_dist is clipped below at this
+  squared_distance: bool = False  # True: d is the squared ball-pelvis distance (as the report writes it)
   pass_margin: float = 0.5  # the ball has passed when this far beyond the pelvis (m)
-  # Optional terms beyond the report (0 = the report's reward). Measured in
-  # the CPU quickstart: the 0/1 agreement reward can rise while the dodge
-  # rate falls, because it pays for consistency, not for dodging.
-  dodge_bonus: float = 0.0  # added once, when the ball has passed untouched
+  dodge_bonus: float = 0.0  # added once, when the ball has passed untouched (0 = the report's reward)
   collision_penalty: float = 0.0  # subtracted once, at the contact that ends the episode
-  # > 0: the episode ends this many seconds after the ball has passed
-  # untouched (0 = the report's: it runs on to ppo.episode_length). What
-  # follows a pass teaches nothing about dodging; with 1000-step episodes it
-  # is most of every episode. Pair it with dodge_bonus ~ 1 / (1 - discount),
-  # the value the report's reward gives to surviving on.
-  end_after_pass: float = 0.0
-  # Beyond the report (0 = its rule): a hop is requested when the raw a_ref
-  # output reaches this value (a_ref is reported, rewarded and kept in the
-  # history shifted by it, so "a_ref >= 0" keeps its meaning). PPO's initial
-  # tanh-Gaussian policy (std 1) requests a hop at every other step under
-  # the report's rule, so Cassie hops back to back; at 0.95 it requests one
-  # at 3 % of steps, single hops at random times: exploration of *when*.
-  jump_threshold: float = 0.0
-  # The per-step reward: "agreement" (the report's 0/1 table) or "alive"
-  # (1 at every step; an ablation: the table without its cost for hop
-  # requests that disagree with a_dist, which then only the log shows).
-  step_reward: str = "agreement"
-  # Beyond the report (0 = off): a guide to the hop's timing. Paid once per
-  # hop, when it starts: this weight x exp(-((tau - t_mid) / hop_timing_width)^2),
-  # tau the time until the ball's centre is HOP_LEAD in front of the pelvis
-  # (from its distance and speed along its path), t_mid the time from a
-  # hop's start to the middle of its flight (mid_flight_time). So a hop that
-  # would have the ball under the soles at mid-flight earns the weight, one
-  # a few control steps early or late part of it. Neither the report's table
-  # nor the contact tells a hop 0.3 s late from one 1 s late; on an H100
-  # PPO on the table alone settles on hops 0.46 s late (docs/dodging.md,
-  # "Reward").
-  hop_timing: float = 0.0
-  hop_timing_width: float = 0.3  # s
-  # Beyond the report (0 = off): weight of a penalty on |a_dist - a_dist at
-  # its first crossing of d| (m), paid at every step after that crossing, so
-  # that π_H keeps a_dist where it met d through the jump phase (the
-  # report's a_dist keeps moving there; docs/evaluation.md, "a_dist in the
-  # jump phase").
+  end_after_pass: float = 0.0  # s after an untouched pass at which the episode ends (0 = the report's: never)
+  jump_threshold: float = 0.0  # raw a_ref that requests a hop (0 = the report's rule; docs/dodging.md, "Action")
+  step_reward: str = "agreement"  # "agreement" (the report's 0/1 table) or "alive" (1 every step; an ablation)
+  hop_timing: float = 0.0  # weight of a once-a-hop guide to its timing, 0 = off (docs/dodging.md, "Reward")
+  hop_timing_width: float = 0.3  # s, the width w of hop_timing's kernel
+  # Weight of a penalty on |a_dist - a_dist at its first crossing of d| (m) after that crossing, 0 = off.
   a_dist_steady: float = 0.0
-  # Beyond the report (off = its observation): three more inputs, the ball
-  # in the frame of its own path (ball_path_features): the horizontal
-  # distance to the pelvis, the closing speed and the pelvis's signed
-  # offset from the ball's line of travel. The scripted π_H's hop time is
-  # linear in the first two and its sideways side is the third's sign; in
-  # world coordinates an MLP has to build both from products of inputs, and
-  # a clone of it hops several control steps early or late
-  # (scripts/hop_timing.py measures the spread).
+  # True: 3 more inputs, the ball in the frame of its own path (docs/dodging.md, "Observation").
   ball_path_obs: bool = False
-  # Randomisation of π_H's own loop (0 = off), beside π_L's model ranges,
-  # sensor noise and pushes (low_level.randomization, obs_noise, push_*).
   ball_obs_noise: float = 0.0  # std of Gaussian noise on the observed ball position (m) and velocity (m/s)
   action_delay: float = 0.0  # share of episodes whose π_H actions act one control step late
 

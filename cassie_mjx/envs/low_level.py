@@ -57,49 +57,39 @@ def both_feet_up(feet_z: jax.Array) -> jax.Array:
 
 @dataclasses.dataclass(frozen=True)
 class RewardScales:
-  motor_pos: float = 0.3
-  pelvis_height: float = 0.2
-  pelvis_vel: float = 0.2
-  pelvis_pos: float = 0.1
-  orientation: float = 0.15
-  feet_height: float = 0.3
-  stance_width: float = 0.2
-  # 1 while the reference is in flight and both soles are > 5 cm up. Added
-  # after measuring that a 12 M-step policy trained without it (and with
-  # feet_height 0.15) keeps both feet on the floor through every hop: the
-  # tracking terms paid too little for the risk of leaving the ground.
-  flight: float = 0.5
-  # While the reference is in flight: the lower foot site's height above its
-  # standing height, as a fraction of the reference peak (clipped to [0, 1]).
-  # Linear, so it still pays for every centimetre where the sharp feet_height
-  # kernel is flat: added after a 28.7 M-step policy trained without it hopped
-  # 0.13 m (sole clearance) against the reference's 0.38 m.
-  clearance: float = 1.0
-  torque: float = -0.02
-  action_rate: float = -0.02
-  impact: float = -0.05
+  """Weights of π_L's reward terms (:meth:`LowLevel._reward_terms`; docs/low_level.md, "Environment
+  (`cassie_mjx/envs/low_level.py`)")."""
+  motor_pos: float = 0.3  # exp(-4 |q - q_ref|^2) over the 10 motors
+  pelvis_height: float = 0.2  # exp(-40 dz^2) against the reference height
+  pelvis_vel: float = 0.2  # exp(-3 |dv_xy|^2 - dv_z^2) against the reference velocity
+  pelvis_pos: float = 0.1  # exp(-3 |dp_xy|^2) against the hop's origin plus the reference's travel
+  orientation: float = 0.15  # exp(-10 |g_xy|^2 - 3 yaw^2)
+  feet_height: float = 0.3  # exp(-40 sum dz_foot^2) against the reference foot-site height
+  stance_width: float = 0.2  # exp(-100 sum dy_foot^2), foot sites' sideways offsets against +-jump.stance_half_width
+  flight: float = 0.5  # 1 while the reference is in flight and both foot sites are > 5 cm up
+  clearance: float = 1.0  # in flight: the lower foot site's rise over the reference's, clipped to [0, 1]
+  torque: float = -0.02  # mean (motor force / limit)^2
+  action_rate: float = -0.02  # |a - a_prev|^2
+  impact: float = -0.05  # sum (downward foot-site speed)^2 of the foot sites below 5 cm
 
 
 @dataclasses.dataclass(frozen=True)
 class LowLevelConfig:
-  core: base.CoreConfig = dataclasses.field(default_factory=base.CoreConfig)
-  jump: reference.JumpConfig = dataclasses.field(default_factory=reference.JumpConfig)
-  reward: RewardScales = dataclasses.field(default_factory=RewardScales)
+  core: base.CoreConfig = dataclasses.field(default_factory=base.CoreConfig)  # physics and control rate
+  jump: reference.JumpConfig = dataclasses.field(default_factory=reference.JumpConfig)  # the reference hop
+  reward: RewardScales = dataclasses.field(default_factory=RewardScales)  # reward weights
+  # Domain randomisation of the physics, per env (docs/model.md, "Domain randomisation (`cassie_mjx/randomize.py`)")
   randomization: randomize.DomainRandomization = dataclasses.field(
       default_factory=randomize.DomainRandomization)
-  action_scale: float = 0.3
+  action_scale: float = 0.3  # rad of PD target per unit of residual action
   command_range: float = 1.0  # |vx|, |vy| <= this (m/s)
   stand_gap: tuple[float, float] = (1.0, 5.0)  # seconds of standing between hops
   zero_velocity_prob: float = 0.2  # share of hops commanded in place
   push_force: float = 20.0  # N, random horizontal pushes on the pelvis
   push_prob: float = 0.01  # per control step
-  obs_noise: float = 0.01
-  fall_height: float = 0.55
-  # Share of training episodes (``reset``) that start at a random phase of a
-  # random hop, on the reference pose and velocity, so that landings are
-  # practised from the start (reference-state initialisation). Evaluation and
-  # the dodging env start standing (``reset_standing``).
-  start_mid_hop: float = 0.0
+  obs_noise: float = 0.01  # std of Gaussian noise on the sensors
+  fall_height: float = 0.55  # m: a pelvis below this is a fall (as is a tilt beyond about 60 degrees)
+  start_mid_hop: float = 0.0  # share of training resets at a random phase of a random hop (evaluation: never)
 
   def __post_init__(self):
     if not self.action_scale > 0:

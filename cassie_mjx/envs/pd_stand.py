@@ -21,21 +21,21 @@ from cassie_mjx.envs import base
 
 @dataclasses.dataclass(frozen=True)
 class RewardScales:
-  alive: float = 1.0
-  height: float = 1.0
-  upright: float = 0.5
-  action_rate: float = -0.01
+  """Weights of PDStand's reward terms; the reward is their weighted sum times the control period."""
+  alive: float = 1.0  # the constant 1 of every step
+  height: float = 1.0  # exp(-20 (z - target_height)^2), z the pelvis height (m)
+  upright: float = 0.5  # the pelvis's up axis along world up (1 upright)
+  action_rate: float = -0.01  # |a - a_prev|^2 (a penalty)
 
 
 @dataclasses.dataclass(frozen=True)
 class PDStandConfig:
-  core: base.CoreConfig = dataclasses.field(default_factory=base.CoreConfig)
-  action_scale: float = 0.3
-  # Ball spawn: distance (m) along +x in [lo, hi], speed (m/s) towards Cassie.
-  ball_distance: tuple[float, float] = (3.5, 10.0)
-  ball_speed: tuple[float, float] = (1.75, 1.75)
-  target_height: float = 0.95
-  reward: RewardScales = dataclasses.field(default_factory=RewardScales)
+  core: base.CoreConfig = dataclasses.field(default_factory=base.CoreConfig)  # physics and control rate
+  action_scale: float = 0.3  # rad of motor target per unit of action, around the neutral standing pose
+  ball_distance: tuple[float, float] = (3.5, 10.0)  # m, the ball's start along +x, U[lo, hi]
+  ball_speed: tuple[float, float] = (1.75, 1.75)  # m/s towards Cassie, U[lo, hi]
+  target_height: float = 0.95  # m, the pelvis height the height term pays for
+  reward: RewardScales = dataclasses.field(default_factory=RewardScales)  # reward weights
 
   def __post_init__(self):
     for name in ("ball_distance", "ball_speed"):
