@@ -280,3 +280,42 @@ def test_a_config_is_found_by_path_or_by_the_name_of_a_shipped_one(tmp_path, mon
     config.config_file("nope")
   with pytest.raises(config.ConfigError, match="config file not found: elsewhere/quickstart_cpu.yaml"):
     config.config_file("elsewhere/quickstart_cpu.yaml")
+
+
+def test_every_config_field_has_one_line_of_doc():
+  """Each field of a config dataclass is documented where it stands: a
+  trailing comment on its line, or comment lines right above it, at most
+  2 (the reasoning behind a field belongs in docs/)."""
+  import ast  # pylint: disable=import-outside-toplevel
+  import inspect  # pylint: disable=import-outside-toplevel
+  import io  # pylint: disable=import-outside-toplevel
+  import textwrap  # pylint: disable=import-outside-toplevel
+  import tokenize  # pylint: disable=import-outside-toplevel
+
+  from cassie_mjx import curriculum, distill, policy, reference, training  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.envs import base, dodge, low_level  # pylint: disable=import-outside-toplevel
+  classes = [scene.BallConfig, scene.SceneConfig, base.CoreConfig, pd_stand.RewardScales, pd_stand.PDStandConfig,
+             low_level.RewardScales, low_level.LowLevelConfig, dodge.BallSetup, dodge.Adversary, dodge.DodgeConfig,
+             randomize.DomainRandomization, reference.JumpConfig, training.PPOConfig, training.StopConfig,
+             training.TrainConfig, curriculum.Stage, curriculum.Curriculum, distill.Options, policy.PolicySpec]
+  bad = []
+  for cls in classes:
+    src = textwrap.dedent(inspect.getsource(cls))
+    lines = src.splitlines()
+    comments = {t.start[0] for t in tokenize.generate_tokens(io.StringIO(src).readline) if t.type == tokenize.COMMENT}
+    names = {f.name for f in dataclasses.fields(cls)}
+    seen = set()
+    for node in ast.parse(src).body[0].body:
+      if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and node.target.id in names):
+        continue
+      seen.add(node.target.id)
+      above = 0
+      while node.lineno - above - 2 >= 0 and lines[node.lineno - above - 2].lstrip().startswith("#"):
+        above += 1
+      trailing = any(n in comments for n in range(node.lineno, node.end_lineno + 1))
+      if above > 2:
+        bad.append(f"{cls.__qualname__}.{node.target.id}: {above} comment lines above (at most 2)")
+      elif not (above or trailing):
+        bad.append(f"{cls.__qualname__}.{node.target.id}: no doc line")
+    assert seen == names, f"{cls.__qualname__}: fields not found in its source: {sorted(names - seen)}"
+  assert not bad, "\n".join(bad)
