@@ -213,13 +213,11 @@ def episode_stats(traj: dict, idx) -> dict:
 
 # -- the whole evaluation -----------------------------------------------------------
 def report_protocol(cfg: dodge.DodgeConfig) -> dodge.DodgeConfig:
-  """``cfg`` with the report's reward and episodes: every term beyond the
-  report off (``dodge_bonus``, ``collision_penalty``, ``hop_timing``,
-  ``a_dist_steady``), the
-  0/1 agreement step reward, and episodes that run to their length
-  (``end_after_pass`` 0). The ball, π_L and the action's meaning stay."""
-  return dataclasses.replace(cfg, dodge_bonus=0.0, collision_penalty=0.0, hop_timing=0.0, a_dist_steady=0.0,
-                             step_reward="agreement", end_after_pass=0.0)
+  """``cfg`` with the report's reward and episodes: the default
+  :class:`~cassie_mjx.envs.dodge.RewardScales` (the 0/1 agreement alone,
+  every term beyond the report's weight 0) and episodes that run to their
+  length (``end_after_pass`` 0). The ball, π_L and the action's meaning stay."""
+  return dataclasses.replace(cfg, reward=dodge.RewardScales(), end_after_pass=0.0)
 
 
 def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, out=None,

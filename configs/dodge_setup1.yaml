@@ -30,11 +30,12 @@ env:
                    # after the episode's end (scene.SceneConfig.pelvis_floor)
                    pelvis_floor: false}}
   # Beyond the report's reward (docs/dodging.md, "Reward"): the recipe the
-  # shipped π_H policies were trained with. Set all four to 0 for the
-  # report's reward alone.
-  hop_timing: 10.0        # a bonus for a hop timed to have the ball under the soles at mid-flight
-  hop_timing_width: 0.15  # s
-  dodge_bonus: 33.0       # once, when the ball has passed untouched (~ 1 / (1 - discounting))
+  # shipped π_H policies were trained with. Set reward.hop_timing,
+  # reward.dodge and end_after_pass to 0 for the report's reward and episodes.
+  reward:
+    hop_timing: 10.0      # a bonus for a hop timed to have the ball under the soles at mid-flight
+    dodge: 33.0           # once, when the ball has passed untouched (~ 1 / (1 - discounting))
+  hop_timing_width: 0.15  # s, the width of the hop_timing term's kernel
   end_after_pass: 0.5     # s after a pass, the episode ends
 ppo:
   obs_clip: 5.0          # normalised observations clipped to [-5, 5] (docs/training.md, "PPO")

@@ -81,20 +81,34 @@ def test_reward_table_and_latch(env, fns):
 
 def test_optional_dodge_and_collision_terms(pi_low):
   terms = dodge.reward_terms(jnp.array(0.5), jnp.array(2.0), jnp.array(3.0), jnp.array(True), jnp.array(False))
-  assert {k: float(v) for k, v in terms.items()} == {"agreement": 1.0, "dodge": 1.0, "collision": 0.0,
-                                                    "hop_timing": 0.0, "a_dist_steady": 0.0}
+  assert {k: float(v) for k, v in terms.items()} == {"agreement": 1.0, "alive": 1.0, "dodge": 1.0,
+                                                    "collision": 0.0, "hop_timing": 0.0, "a_dist_steady": 0.0}
+  assert list(terms) == [f.name for f in dataclasses.fields(dodge.RewardScales)]  # one weight per term
   report = dodge.DodgeConfig(low_level_policy=pi_low)
-  shaped = dodge.DodgeConfig(low_level_policy=pi_low, dodge_bonus=10.0, collision_penalty=5.0)
+  shaped = dodge.DodgeConfig(low_level_policy=pi_low, reward=dodge.RewardScales(dodge=10.0, collision=-5.0))
   assert float(dodge.total_reward(terms, report)) == 1.0  # the report's reward by default
   assert float(dodge.total_reward(terms, shaped)) == 11.0
   hit = dodge.reward_terms(jnp.array(-1.0), jnp.array(0.3), jnp.array(1.0), jnp.array(False), jnp.array(True))
   assert float(dodge.total_reward(hit, shaped)) == -5.0  # stood while d <= a_dist, and was hit
-  alive = dodge.DodgeConfig(low_level_policy=pi_low, step_reward="alive")
+  alive = dodge.DodgeConfig(low_level_policy=pi_low, reward=dodge.RewardScales(agreement=0.0, alive=1.0))
   assert float(dodge.total_reward(hit, alive)) == 1.0  # 1 per step alive, agreement or not
-  with pytest.raises(ValueError, match="step_reward must be 'agreement'"):
-    dodge.DodgeConfig(low_level_policy=pi_low, step_reward="dodge")
-  with pytest.raises(ValueError, match="dodge_bonus and collision_penalty must be >= 0"):
-    dodge.DodgeConfig(low_level_policy=pi_low, collision_penalty=-1.0)
+  with pytest.raises(ValueError, match=r"reward.collision must be a penalty weight: <= 0 \(0 = off\), got 5.0"):
+    dodge.DodgeConfig(low_level_policy=pi_low, reward=dodge.RewardScales(collision=5.0))
+  with pytest.raises(ValueError, match=r"reward.dodge must be a reward weight: >= 0"):
+    dodge.DodgeConfig(low_level_policy=pi_low, reward=dodge.RewardScales(dodge=-1.0))
+  # The config file's form, and the loose keys the weights once were are unknown keys.
+  data = {"low_level_policy": pi_low, "reward": {"dodge": 10.0, "collision": -5.0}}
+  assert config.from_dict(dodge.DodgeConfig, data).reward == shaped.reward
+  with pytest.raises(config.ConfigError, match="env: reward.collision must be a penalty weight"):
+    config.from_dict(dodge.DodgeConfig, {"low_level_policy": pi_low, "reward": {"collision": 5.0}}, "env")
+  with pytest.raises(config.ConfigError, match="unknown key env.dodge_bonus"):
+    config.from_dict(dodge.DodgeConfig, {"low_level_policy": pi_low, "dodge_bonus": 10.0}, "env")
+  # sum(scale * term), to the bit the weighted sum written out.
+  t = dodge.reward_terms(jnp.array(0.5), jnp.array(2.0), jnp.array(3.0), True, True, jnp.array(0.37), jnp.array(0.81))
+  w = dodge.RewardScales(dodge=33.0, collision=-5.0, hop_timing=10.0, a_dist_steady=-0.05)
+  got = dodge.total_reward(t, dodge.DodgeConfig(low_level_policy=pi_low, reward=w))
+  assert float(got) == float(t["agreement"] + 33.0 * t["dodge"] - 5.0 * t["collision"] + 10.0 * t["hop_timing"]
+                             - 0.05 * t["a_dist_steady"])
 
 
 def test_hop_timing_scores_a_hop_by_when_the_ball_will_be_under_it(env, fns, pi_low):
@@ -110,10 +124,10 @@ def test_hop_timing_scores_a_hop_by_when_the_ball_will_be_under_it(env, fns, pi_
   assert float(f(right - 0.6, 2.0, t_mid, 0.3)) == pytest.approx(np.exp(-1.0), rel=1e-5)  # 0.3 s early
   assert float(f(right, 0.0, t_mid, 0.3)) == 0.0  # a ball that does not come
   terms = dodge.reward_terms(jnp.array(-1.0), jnp.array(2.0), jnp.array(1.0), False, False, jnp.array(0.25))
-  guided = dodge.DodgeConfig(low_level_policy=pi_low, hop_timing=2.0)
+  guided = dodge.DodgeConfig(low_level_policy=pi_low, reward=dodge.RewardScales(hop_timing=2.0))
   assert float(dodge.total_reward(terms, guided)) == pytest.approx(1.5)
   assert float(dodge.total_reward(terms, dodge.DodgeConfig(low_level_policy=pi_low))) == 1.0  # off by default
-  with pytest.raises(ValueError, match="hop_timing >= 0 and hop_timing_width > 0"):
+  with pytest.raises(ValueError, match=r"hop_timing_width must be > 0 \(s\), got 0.0"):
     dodge.DodgeConfig(low_level_policy=pi_low, hop_timing_width=0.0)
 
   # In the env (ball 1.2 m away at 4 m/s: tau = 0.275 s): standing scores
@@ -420,13 +434,14 @@ def test_setup_configs_validate(pi_low):
     assert scene.BallConfig().friction[2] > 0
     assert ball.kinematic and not scene.BallConfig().kinematic  # the setups' ball moves without DoFs
     # Setups 2 and 3 inherit setup 1's recipe (`base: dodge_setup1.yaml`) ...
-    assert (env_cfg.hop_timing, env_cfg.hop_timing_width, env_cfg.dodge_bonus, env_cfg.end_after_pass) == \
-        (10.0, 0.15, 33.0, 0.5)
+    assert env_cfg.reward == dodge.RewardScales(hop_timing=10.0, dodge=33.0)
+    assert (env_cfg.hop_timing_width, env_cfg.end_after_pass) == (0.15, 0.5)
     assert cfg.run_name == f"dodge_setup{n}" and cfg.ppo.num_envs == 8192
     # ... and the evaluation strips it back to the report's reward and episodes.
     report = eval_dodge.report_protocol(env_cfg)
-    assert (report.hop_timing, report.dodge_bonus, report.collision_penalty, report.end_after_pass,
-            report.step_reward) == (0.0, 0.0, 0.0, 0.0, "agreement")
+    assert report.reward == dodge.RewardScales() and report.end_after_pass == 0.0
+    assert dataclasses.asdict(report.reward) == {"agreement": 1.0, "alive": 0.0, "dodge": 0.0, "collision": 0.0,
+                                                 "hop_timing": 0.0, "a_dist_steady": 0.0}
     assert report.ball_setup == env_cfg.ball_setup and report.low_level == env_cfg.low_level
   assert env_cfg.ball_setup.speed_up_to_distance and env_cfg.ball_setup.angle[1] > 6.28
 
@@ -523,10 +538,10 @@ def test_a_dist_steady_measures_a_dist_from_its_first_crossing_on(env, fns, pi_l
   assert float(s2.metrics["reward/a_dist_steady"]) == pytest.approx(5.0)
   assert float(s2.reward) == 1.0  # weight 0 (the default): logged, not paid
   terms = dodge.reward_terms(jnp.array(1.0), jnp.array(2.0), jnp.array(5.0), False, False, 0.0, 5.0)
-  steady = dodge.DodgeConfig(low_level_policy=pi_low, a_dist_steady=0.1)
+  steady = dodge.DodgeConfig(low_level_policy=pi_low, reward=dodge.RewardScales(a_dist_steady=-0.1))
   assert float(dodge.total_reward(terms, steady)) == pytest.approx(0.5)
-  with pytest.raises(ValueError, match="a_dist_steady must be >= 0"):
-    dodge.DodgeConfig(low_level_policy=pi_low, a_dist_steady=-0.1)
+  with pytest.raises(ValueError, match="reward.a_dist_steady must be a penalty weight: <= 0"):
+    dodge.DodgeConfig(low_level_policy=pi_low, reward=dodge.RewardScales(a_dist_steady=0.1))
 
 
 def test_an_adversarial_ball_turns_toward_the_pelvis_within_its_lateral_acceleration(env, pi_low):

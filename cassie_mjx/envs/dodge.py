@@ -12,12 +12,15 @@ Action a_H in [-1, 1]^4 = [a_ref, v_x, v_y, a_dist]:
   ``fix_vy``: setups 1 and 2);
 * a_dist = 10 m x output, clipped below at 1 m.
 
-Reward (0 or 1): 1 when the hop decision agrees with the threshold, i.e.
-``(a_ref >= 0) == (d <= a_dist)``, d the ball-pelvis distance (Euclidean; or
-squared with ``squared_distance``). Optional, off by default: ``dodge_bonus``
-once when the ball passes untouched, ``-collision_penalty`` at a contact,
-``hop_timing`` at each hop's start for how well it is timed to the ball
-(:func:`reward_terms`; each term is logged as ``reward/<name>``).
+Reward: sum(scale * term) over named terms (:func:`reward_terms`, weights
+:class:`RewardScales`; each term is logged as ``reward/<name>``). The default
+is the report's (0 or 1): ``agreement``, 1 when the hop decision agrees with
+the threshold, i.e. ``(a_ref >= 0) == (d <= a_dist)``, d the ball-pelvis
+distance (Euclidean; or squared with ``squared_distance``). Optional, weight
+0 by default: ``alive`` (1 every step), ``dodge`` once when the ball passes
+untouched, ``collision`` at a contact, ``hop_timing`` at each hop's start for
+how well it is timed to the ball, ``a_dist_steady`` for a_dist moving after
+it first meets d.
 
 Observation: ball position relative to the pelvis, ball velocity, Cassie's
 observable state (the low-level sensors), π_L's mode and phase, and 1 s
@@ -114,6 +117,22 @@ def steer_ball(vel, ball, target, dt: float, a_max: float, speed_up: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
+class RewardScales:
+  """Weights of π_H's reward terms (:func:`reward_terms`; docs/dodging.md, "Reward"); the reward is
+  sum(scale * term). The defaults are the report's reward, the agreement alone; penalties weigh <= 0."""
+  agreement: float = 1.0  # 1 when (a_ref >= 0) == (d <= a_dist): the report's 0/1 table
+  alive: float = 0.0  # the constant 1 of every step (agreement 0, alive 1: the ablation of a 1-per-step reward)
+  dodge: float = 0.0  # 1 once, when the ball has passed untouched
+  collision: float = 0.0  # 1 once, at the contact that ends the episode (a penalty: <= 0)
+  hop_timing: float = 0.0  # at a hop's start, 0..1 for how well it is timed to the ball (width: hop_timing_width)
+  a_dist_steady: float = 0.0  # |a_dist - a_dist at its first crossing of d| (m), after it (a penalty: <= 0)
+
+
+# Each term's allowed sign: +1 a reward (weight >= 0), -1 a penalty (weight <= 0).
+REWARD_SIGNS = {"agreement": 1, "alive": 1, "dodge": 1, "collision": -1, "hop_timing": 1, "a_dist_steady": -1}
+
+
+@dataclasses.dataclass(frozen=True)
 class DodgeConfig:
   # π_L's task: what its actions and commands mean comes from its folder's task.yaml (low_level.MEANING_KEYS).
   low_level: low_level.LowLevelConfig = dataclasses.field(default_factory=low_level.LowLevelConfig)
@@ -128,15 +147,10 @@ class DodgeConfig:
   a_dist_min: float = 1.0  # m: a_dist is clipped below at this
   squared_distance: bool = False  # True: d is the squared ball-pelvis distance (as the report writes it)
   pass_margin: float = 0.5  # the ball has passed when this far beyond the pelvis (m)
-  dodge_bonus: float = 0.0  # added once, when the ball has passed untouched (0 = the report's reward)
-  collision_penalty: float = 0.0  # subtracted once, at the contact that ends the episode
+  reward: RewardScales = dataclasses.field(default_factory=RewardScales)  # reward weights (default: the report's)
   end_after_pass: float = 0.0  # s after an untouched pass at which the episode ends (0 = the report's: never)
   jump_threshold: float = 0.0  # raw a_ref that requests a hop (0 = the report's rule; docs/dodging.md, "Action")
-  step_reward: str = "agreement"  # "agreement" (the report's 0/1 table) or "alive" (1 every step; an ablation)
-  hop_timing: float = 0.0  # weight of a once-a-hop guide to its timing, 0 = off (docs/dodging.md, "Reward")
-  hop_timing_width: float = 0.3  # s, the width w of hop_timing's kernel
-  # Weight of a penalty on |a_dist - a_dist at its first crossing of d| (m) after that crossing, 0 = off.
-  a_dist_steady: float = 0.0
+  hop_timing_width: float = 0.3  # s, the width w of the hop_timing term's kernel (docs/dodging.md, "Reward")
   # True: 3 more inputs, the ball in the frame of its own path (docs/dodging.md, "Observation").
   ball_path_obs: bool = False
   ball_obs_noise: float = 0.0  # std of Gaussian noise on the observed ball position (m) and velocity (m/s)
@@ -157,20 +171,17 @@ class DodgeConfig:
     check_low_level_match(self, trained)
     if not self.low_level.core.scene.with_ball:
       raise ValueError("low_level.core.scene.with_ball: the dodging task needs its ball (set it true)")
-    if self.step_reward not in ("agreement", "alive"):
-      raise ValueError(f"step_reward must be 'agreement' (the report's) or 'alive', got {self.step_reward!r}")
+    for name, sign in REWARD_SIGNS.items():
+      w = getattr(self.reward, name)
+      if w * sign < 0:
+        kind = "a reward weight: >= 0" if sign > 0 else "a penalty weight: <= 0"
+        raise ValueError(f"reward.{name} must be {kind} (0 = off), got {w}")
     if not -1.0 < self.jump_threshold < 1.0:
       raise ValueError(f"jump_threshold must be in (-1, 1) (the a_ref output's range), got {self.jump_threshold}")
     if self.end_after_pass < 0:
       raise ValueError(f"end_after_pass must be >= 0 seconds (0 = never), got {self.end_after_pass}")
-    if self.a_dist_steady < 0:
-      raise ValueError(f"a_dist_steady must be >= 0 (a penalty weight; 0 = off), got {self.a_dist_steady}")
-    if self.dodge_bonus < 0 or self.collision_penalty < 0:
-      raise ValueError(f"dodge_bonus and collision_penalty must be >= 0, got {self.dodge_bonus}, "
-                       f"{self.collision_penalty}")
-    if self.hop_timing < 0 or not self.hop_timing_width > 0:
-      raise ValueError(f"need hop_timing >= 0 and hop_timing_width > 0 (s), got "
-                       f"{self.hop_timing}, {self.hop_timing_width}")
+    if not self.hop_timing_width > 0:
+      raise ValueError(f"hop_timing_width must be > 0 (s), got {self.hop_timing_width}")
     if self.adversary.active and not self.low_level.core.scene.ball.kinematic:
       raise ValueError("adversary: a steering ball needs low_level.core.scene.ball.kinematic: true")
     if self.ball_obs_noise < 0:
@@ -254,14 +265,14 @@ def check_low_level_match(config: "DodgeConfig", trained=None) -> None:
 
 
 def reward_terms(a_ref, d, a_dist, passed, hit, timing=0.0, steady=0.0) -> dict:
-  """The dodging reward as named terms (each logged as ``reward/<name>``):
-  ``agreement`` is the report's 0/1 table, 1 when ``(a_ref >= 0) == (d <=
-  a_dist)``; ``dodge`` and ``collision`` are the optional events, weighted
-  by ``dodge_bonus`` and ``-collision_penalty``; ``hop_timing`` (0..1 at a
-  hop's start, see :func:`hop_timing_score`) is weighted by ``hop_timing``;
-  ``a_dist_steady`` (m, a_dist's distance from its value at the first
-  crossing, after it) by ``-a_dist_steady``."""
-  return {"agreement": jnp.where((a_ref >= 0.0) == (d <= a_dist), 1.0, 0.0),
+  """The dodging reward as named terms, one per :class:`RewardScales` weight
+  (each logged as ``reward/<name>``): ``agreement`` is the report's 0/1
+  table, 1 when ``(a_ref >= 0) == (d <= a_dist)``; ``alive`` is 1;
+  ``dodge`` and ``collision`` are the events (the ball ``passed``
+  untouched, a ``hit``); ``hop_timing`` is ``timing`` (0..1 at a hop's
+  start, see :func:`hop_timing_score`); ``a_dist_steady`` is ``steady`` (m,
+  a_dist's distance from its value at the first crossing, after it)."""
+  return {"agreement": jnp.where((a_ref >= 0.0) == (d <= a_dist), 1.0, 0.0), "alive": jnp.ones(()),
           "dodge": jnp.asarray(passed, jnp.float32), "collision": jnp.asarray(hit, jnp.float32),
           "hop_timing": jnp.asarray(timing, jnp.float32), "a_dist_steady": jnp.asarray(steady, jnp.float32)}
 
@@ -306,9 +317,9 @@ def hop_timing_score(along, speed_along, t_mid, width, lead=HOP_LEAD):
 
 
 def total_reward(terms: dict, cfg: "DodgeConfig"):
-  step = terms["agreement"] if cfg.step_reward == "agreement" else 1.0
-  return (step + cfg.dodge_bonus * terms["dodge"] - cfg.collision_penalty * terms["collision"]
-          + cfg.hop_timing * terms["hop_timing"] - cfg.a_dist_steady * terms["a_dist_steady"])
+  """sum(scale * term) over :func:`reward_terms`' terms, the scales ``cfg.reward``."""
+  scales = dataclasses.asdict(cfg.reward)
+  return sum(scales[k] * v for k, v in terms.items())
 
 
 class Dodge(base.CassieEnv):
@@ -388,8 +399,7 @@ class Dodge(base.CassieEnv):
             "crossed": jnp.zeros(()), "a_dist_cross": jnp.zeros(()), "passed": jnp.zeros(()), "ball_dir": -jnp.array(
                 [jnp.cos(angle), jnp.sin(angle), 0.0]), "r0": r0, "speed": speed}
     metrics = {k: jnp.zeros(()) for k in ("dodged", "collision", "fall", "jumps", "a_dist_first", "vy_abs",
-                                          "diverged", "reward/agreement", "reward/dodge", "reward/collision",
-                                          "reward/hop_timing", "reward/a_dist_steady")}
+                                          "diverged", *(f"reward/{t}" for t in dataclasses.asdict(self.config.reward)))}
     return base.State(data, self._obs(info, rel, vel), jnp.zeros(()), jnp.zeros(()), metrics, info)
 
   def observed_ball(self, data, noise_key):

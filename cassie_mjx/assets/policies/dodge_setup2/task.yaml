@@ -124,11 +124,13 @@ env:
   a_dist_min: 1.0
   squared_distance: false
   pass_margin: 0.5
-  dodge_bonus: 33.0
-  collision_penalty: 0.0
+  reward:
+    agreement: 1.0
+    alive: 0.0
+    dodge: 33.0
+    collision: 0.0
+    hop_timing: 10.0
   end_after_pass: 0.5
   jump_threshold: 0.0
-  step_reward: agreement
-  hop_timing: 10.0
   hop_timing_width: 0.15
   ball_path_obs: true
