@@ -3,7 +3,8 @@
 Layout (one concept, one place):
 
 * ``cassie_mjx.model.build_cassie`` -- the robot (generates assets/cassie.xml)
-* ``cassie_mjx.scene``              -- floor, ball, contact pairs, solver options
+* ``cassie_mjx.scene``              -- floor, contact pairs, solver options
+* ``cassie_mjx.ball``               -- the ball: its config, body and pairs, state, touches and path
 * ``cassie_mjx.robot``              -- state layout and sensor functions
 * ``cassie_mjx.envs``               -- the tasks (one module each, config beside it)
 * ``cassie_mjx.randomize``          -- domain randomisation for Brax's wrappers
@@ -17,7 +18,7 @@ of the layers below it only, with no import cycles, and imports the
 package's modules at its top (``tests/test_layers.py`` holds the exact
 assignment and checks it):
 
-* simulation -- the robot and its world (``model``, ``scene``, ``robot``,
+* simulation -- the robot and its world (``model``, ``scene``, ``ball``, ``robot``,
   ``reference``, ``randomize``), configs as data (``config``), the frozen
   policy format and the shipped policies (``policy``, ``shipped``), the
   workarounds and the compilation cache (``compat``, ``cache``);

@@ -57,7 +57,7 @@ with_ball=false``; the ``cassie`` and dodge rows need their ball). Without
 ``--scene`` the dodge rows run the shipped π_L's physics; with it, that
 scene, on which the shipped π_L then runs (``DodgeConfig.low_level_physics:
 own``, e.g. the reduced model of π_L's training configs). ``--ball kinematic`` gives the dodge rows the
-kinematic ball (``scene.BallConfig.kinematic``: a mocap body at constant
+kinematic ball (``ball.BallConfig.kinematic``: a mocap body at constant
 velocity, no degrees of freedom) instead of the free, rolling one.
 ``--config FILE`` (with ``--set KEY=VALUE`` edits, as train.py takes them)
 builds the rows of the config's task instead: ``dodge`` / ``ppo_dodge`` or
@@ -88,6 +88,7 @@ import time
 import jax
 import jax.numpy as jnp
 
+from cassie_mjx import ball as ballmod  # ``ball``: dodge_env's argument (--ball)
 from cassie_mjx import cache, compat
 from cassie_mjx import config as cfgmod
 from cassie_mjx import envs as registry
@@ -225,9 +226,9 @@ BALLS = ("physics", "kinematic")
 def dodge_env(scene_cfg=None, ball: str = "physics"):
   # The shipped π_L's physics, or with --scene that scene's
   # (DodgeConfig.low_level_physics: own; the PD gains stay π_L's).
-  kb = scene.BallConfig()
+  kb = ballmod.BallConfig()
   if ball == "kinematic":
-    kb = scene.BallConfig(friction=scene.BallConfig().friction[:2] + (0.0,), kinematic=True)
+    kb = ballmod.BallConfig(friction=ballmod.BallConfig().friction[:2] + (0.0,), kinematic=True)
   sc = dataclasses.replace(scene_cfg or scene.SceneConfig(), ball=kb)
   cfg = dodge.DodgeConfig(low_level=low_level.LowLevelConfig(core=base.CoreConfig(scene=sc)),
                           low_level_physics="own" if scene_cfg is not None else "trained")

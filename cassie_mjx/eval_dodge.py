@@ -45,7 +45,7 @@ import numpy as np
 
 from cassie_mjx import config as cfgmod
 from cassie_mjx import policy as policy_io
-from cassie_mjx import randomize, render, robot, shipped, training
+from cassie_mjx import ball, randomize, render, shipped, training
 from cassie_mjx.envs import dodge
 # The baselines: the task's scripted π_H and never-jump controller, which
 # are eval_dodge's names too.
@@ -144,8 +144,8 @@ def rollout(env: dodge.Dodge, actors, controller, balls, T: int, seed: int = 0,
   n = len(controller)
   keys = jax.random.split(jax.random.PRNGKey(seed), n)
 
-  def one(key, ctrl, ball):
-    s = env.reset_to(key, ball[0], ball[1], ball[2])
+  def one(key, ctrl, start):
+    s = env.reset_to(key, start[0], start[1], start[2])
 
     def body(carry, _):
       s, alive = carry
@@ -155,7 +155,7 @@ def rollout(env: dodge.Dodge, actors, controller, balls, T: int, seed: int = 0,
       live = alive > 0  # after the end: zeros (where, not a product: a fallen robot may go NaN)
       out = {"alive": alive, "reward": jnp.where(live, s2.reward, 0.0), "a_ref": a_ref, "a_dist": a_dist,
              "d": env._distance(s2.pipeline_state),  # pylint: disable=protected-access
-             "qpos": s2.pipeline_state.qpos, "ball": robot.ball_pos(env.layout, s2.pipeline_state),
+             "qpos": s2.pipeline_state.qpos, "ball": ball.ball_pos(env.layout, s2.pipeline_state),
              "mocap_pos": s2.pipeline_state.mocap_pos,  # a kinematic ball's, for the renders
              **{k: jnp.where(live, v, 0.0) for k, v in s2.metrics.items()}}
       return (s2, alive * (1.0 - s2.done)), out

@@ -50,7 +50,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cassie_mjx import cache, compat
+from cassie_mjx import ball, cache, compat
 from cassie_mjx import policy as policy_io
 from cassie_mjx import randomize, reference, render, robot, scene, training
 from cassie_mjx.envs import low_level
@@ -237,7 +237,7 @@ def _plot(env, traj, v_cmd, v_ach, path, sps):
   ax[0].plot(t, traj["feet"][0, :, 1], label="right sole")
   ax[0].plot(ref_t, env.ref.pelvis_z, "k--", lw=1, label="reference pelvis")
   ax[0].plot(ref_t, env.ref.foot_z - reference.FOOT_SITE_REST, "k:", lw=1, label="reference sole")
-  ax[0].axhline(2 * scene.BallConfig().radius + 0.05, color="r", lw=0.8, label="ball + 5 cm")
+  ax[0].axhline(2 * ball.BallConfig().radius + 0.05, color="r", lw=0.8, label="ball + 5 cm")
   ax[0].set_xlabel("time (s)"); ax[0].set_ylabel("height (m)"); ax[0].legend(fontsize=7)
   ax[0].set_title("one hop (episode 0)")
   ax[1].scatter(v_cmd[:, 0], v_ach[:, 0], s=8, label="vx")

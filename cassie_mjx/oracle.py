@@ -43,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cassie_mjx import compat, randomize, shipped
+from cassie_mjx import ball, compat, randomize, shipped
 from cassie_mjx import policy as policy_io
 from cassie_mjx import eval_dodge
 from cassie_mjx.envs import dodge
@@ -72,7 +72,7 @@ def plan_action(env: dodge.Dodge, plan, obs):
   ball (its true position and velocity: the oracle runs without noise)."""
   lead, toward, lateral = plan[0], plan[1], plan[2]
   p, v = obs[0:2], obs[3:5]
-  dist, closing, _ = dodge.ball_path_features(p, v)
+  dist, closing, _ = ball.ball_path_features(p, v)
   trigger = lead + closing * env.t_mid
   a_ref = jnp.where(dist <= trigger, 1.0, -1.0)
   heading = v / (jnp.linalg.norm(v) + 1e-6)
@@ -93,8 +93,8 @@ def _runner(env: dodge.Dodge, T: int, randomization: bool):
   """``run(keys, plans, balls, model_keys)`` -> per episode (dodged,
   collision, fall), each ever during its T steps."""
 
-  def one(key, plan, ball):
-    s = env.reset_to(key, ball[0], ball[1], ball[2])
+  def one(key, plan, start):
+    s = env.reset_to(key, start[0], start[1], start[2])
 
     def body(carry, _):
       s, alive, ev = carry

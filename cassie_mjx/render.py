@@ -31,7 +31,7 @@ def _renderer(model, height, width):
 def frames(model: mujoco.MjModel, qpos: np.ndarray, camera: str = "track", height: int = 360,
            width: int = 480, every: int = 1, mocap_pos: np.ndarray | None = None) -> list[np.ndarray]:
   """RGB frames of a (T, nq) qpos trajectory; ``mocap_pos`` (T, nmocap, 3):
-  where the mocap bodies are (a kinematic ball: ``scene.BallConfig.kinematic``)."""
+  where the mocap bodies are (a kinematic ball: ``ball.BallConfig.kinematic``)."""
   if mocap_pos is not None and len(mocap_pos) != len(qpos):
     raise ValueError(f"mocap_pos has {len(mocap_pos)} entries, qpos {len(qpos)}")
   data = mujoco.MjData(model)

@@ -10,6 +10,9 @@ pelvis orientation (IMU quaternion), pelvis angular velocity (gyro, pelvis
 frame), a pelvis linear-velocity estimate (pelvis frame), the 10 motor
 encoders (positions, velocities) and the passive joint encoders (shin spring,
 tarsus, heel spring). Global position is *not* sensed.
+
+The ball's state and its touches of Cassie are functions of the same
+``(layout, data)`` in :mod:`cassie_mjx.ball`.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from cassie_mjx import scene
+from cassie_mjx import ball, scene
 
 MOTOR_NAMES = tuple(f"{s}_{j}" for s in ("left", "right")
                     for j in ("hip_roll", "hip_yaw", "hip_pitch", "knee", "foot"))
@@ -53,14 +56,15 @@ class Layout:
   motor_range: np.ndarray  # (10, 2) joint limits, rad
   foot_sites: np.ndarray
   imu_site: int
+  # The ball's fields, read by ball.layout_fields; cassie_mjx.ball's functions read them.
   ball_qpos: int  # first of 7; -1 in a scene without the ball (scene.with_ball) or with a kinematic one
   ball_qvel: int  # first of 6; -1 without the ball or with a kinematic one
-  ball_mocap: int  # the kinematic ball's index into mocap_pos (scene.BallConfig.kinematic); else -1
+  ball_mocap: int  # the kinematic ball's index into mocap_pos (ball.BallConfig.kinematic); else -1
   ball_geom: int  # -1 without the ball
   ball_radius: float
   ball_touch_geoms: np.ndarray  # Cassie geoms whose contact with the ball counts
   home_qpos: np.ndarray
-  # No ball-Cassie contact pairs (scene.BallConfig.touch = "geometry"): a
+  # No ball-Cassie contact pairs (ball.BallConfig.touch = "geometry"): a
   # touch is found from the ball's distance to those geoms, capsules or
   # spheres of these (radius, half-length) sizes.
   ball_touch_geometry: bool = False
@@ -79,30 +83,7 @@ class Layout:
     J = mujoco.mjtObj.mjOBJ_JOINT
     motors = _ids(model, J, MOTOR_NAMES)
     passive = _ids(model, J, PASSIVE_NAMES)
-    ball_j = mujoco.mj_name2id(model, J, "ball")
-    ball_g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ball")
-    ball_b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "ball")
-    mocap = int(model.body_mocapid[ball_b]) if ball_b >= 0 else -1
-    if (ball_g >= 0) != (ball_j >= 0 or mocap >= 0):
-      raise ValueError("model needs a ball geom with either a ball joint or a mocap ball body, or neither")
-    if mocap >= 0 and model.nuserdata < 3:
-      raise ValueError(f"a kinematic ball keeps its velocity in userdata[0:3]; the model has nuserdata={model.nuserdata}")
-    floor = _ids(model, mujoco.mjtObj.mjOBJ_GEOM, ["floor"])[0]
-    touch = set()
-    for g1, g2 in zip(model.pair_geom1, model.pair_geom2):
-      if ball_g >= 0 and ball_g in (g1, g2) and floor not in (g1, g2):
-        touch.add(int(g2 if g1 == ball_g else g1))
-    by_geometry = ball_g >= 0 and not touch
-    if by_geometry:
-      touch = set(int(g) for g in _ids(model, mujoco.mjtObj.mjOBJ_GEOM, list(scene.BALL_TOUCH_GEOMS)))
-    size = []
-    for g in sorted(touch):
-      kind = int(model.geom_type[g])
-      if by_geometry and kind not in (int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_SPHERE)):
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g)
-        raise ValueError(f"ball touches by geometry need capsules and spheres; geom {name!r} is "
-                         f"{mujoco.mjtGeom(kind).name}")
-      size.append((model.geom_size[g, 0], model.geom_size[g, 1] if kind == int(mujoco.mjtGeom.mjGEOM_CAPSULE) else 0.0))
+    ball_fields = ball.layout_fields(model)
     key = _ids(model, mujoco.mjtObj.mjOBJ_KEY, ["home"])[0]
     return cls(
         motor_qpos=model.jnt_qposadr[motors], motor_qvel=model.jnt_dofadr[motors],
@@ -110,13 +91,7 @@ class Layout:
         motor_range=model.jnt_range[motors].copy(),
         foot_sites=_ids(model, mujoco.mjtObj.mjOBJ_SITE, ["left_foot", "right_foot"]),
         imu_site=int(_ids(model, mujoco.mjtObj.mjOBJ_SITE, ["imu"])[0]),
-        ball_qpos=int(model.jnt_qposadr[ball_j]) if ball_j >= 0 else -1,
-        ball_qvel=int(model.jnt_dofadr[ball_j]) if ball_j >= 0 else -1,
-        ball_mocap=mocap,
-        ball_geom=int(ball_g), ball_radius=float(model.geom_size[ball_g, 0]) if ball_g >= 0 else 0.0,
-        ball_touch_geoms=np.asarray(sorted(touch), dtype=int),
-        home_qpos=model.key_qpos[key].copy(),
-        ball_touch_geometry=bool(by_geometry), ball_touch_size=np.asarray(size, float).reshape(-1, 2),
+        home_qpos=model.key_qpos[key].copy(), **ball_fields,
     )
 
 
@@ -272,121 +247,3 @@ def pelvis_pos(lay: Layout, d) -> jax.Array:
 def feet_pos(lay: Layout, d) -> jax.Array:
   """(2, 3) world positions of the left and right foot sites."""
   return d.site_xpos[lay.foot_sites]
-
-
-def need_ball(lay: Layout) -> None:
-  """Raises a clear error on a layout whose scene has no ball."""
-  if not lay.has_ball:
-    raise ValueError("this scene has no ball (scene.with_ball: false); the task needs one")
-
-
-def ball_pos(lay: Layout, d) -> jax.Array:
-  need_ball(lay)
-  if lay.kinematic_ball:
-    return d.mocap_pos[lay.ball_mocap]
-  return d.qpos[lay.ball_qpos:lay.ball_qpos + 3]
-
-
-def ball_vel(lay: Layout, d) -> jax.Array:
-  need_ball(lay)
-  if lay.kinematic_ball:
-    return d.userdata[0:3]
-  return d.qvel[lay.ball_qvel:lay.ball_qvel + 3]
-
-
-def set_ball(lay: Layout, d, pos, vel):
-  """``d`` with the ball's centre at ``pos`` moving at ``vel`` (world
-  frame, m and m/s). A free ball gets the spin of rolling without slipping
-  (omega = z x v / radius); a kinematic one keeps ``vel`` in userdata.
-  Works on ``mjx.Data`` (returns a new one) and on ``mujoco.MjData``
-  (written in place, in its own float64)."""
-  need_ball(lay)
-  xp = np if isinstance(d, mujoco.MjData) else jnp
-  pos, vel = xp.asarray(pos, d.qpos.dtype), xp.asarray(vel, d.qpos.dtype)
-
-  def put(a, i, x):  # a with a[i:i + len(x)] = x
-    return xp.concatenate([a[:i], x, a[i + x.shape[0]:]])
-
-  if lay.kinematic_ball:
-    fields = {"mocap_pos": put(d.mocap_pos.reshape(-1), 3 * lay.ball_mocap, pos).reshape(-1, 3),
-              "userdata": put(d.userdata, 0, vel)}
-  else:
-    omega = xp.stack([-vel[1], vel[0], xp.zeros_like(vel[2])]) / lay.ball_radius
-    fields = {"qpos": put(d.qpos, lay.ball_qpos, xp.concatenate([pos, xp.asarray([1.0, 0.0, 0.0, 0.0], pos.dtype)])),
-              "qvel": put(d.qvel, lay.ball_qvel, xp.concatenate([vel, omega]))}
-  if xp is np:
-    for k, v in fields.items():
-      getattr(d, k)[:] = v
-    return d
-  return d.replace(**fields)
-
-
-def roll_ball(lay: Layout, d, dt: float):
-  """A kinematic ball moved on by one physics step of ``dt`` seconds (the
-  physics moves a free ball itself: ``d`` unchanged). Called after every
-  ``mjx.step`` / ``mujoco.mj_step``, so that the ball's position always
-  belongs to the same time as the robot's."""
-  if not lay.kinematic_ball:
-    return d
-  if isinstance(d, mujoco.MjData):
-    d.mocap_pos[lay.ball_mocap] += dt * d.userdata[0:3]
-    return d
-  return d.replace(mocap_pos=d.mocap_pos.at[lay.ball_mocap].add(dt * d.userdata[0:3]))
-
-
-def ball_pelvis_distance(lay: Layout, d, squared: bool = False) -> jax.Array:
-  diff = ball_pos(lay, d) - pelvis_pos(lay, d)
-  d2 = jnp.sum(diff * diff)
-  return d2 if squared else jnp.sqrt(d2)
-
-
-def _contact(d):
-  impl = getattr(d, "_impl", None)
-  return impl.contact if impl is not None and hasattr(impl, "contact") else d.contact
-
-
-def ball_clearances(lay: Layout, d) -> jax.Array:
-  """Signed distances (m) from the ball's sphere to each of
-  ``lay.ball_touch_geoms`` (capsules and spheres), from the geom poses in
-  ``d`` (an mjx.Data or a C ``mujoco.MjData``): negative where they
-  overlap. The closed form of MuJoCo's sphere-capsule and sphere-sphere
-  collision; ``scene.BallConfig.touch = "geometry"`` finds touches with it."""
-  g = np.asarray(lay.ball_touch_geoms)
-  xpos = jnp.asarray(d.geom_xpos)
-  p, c = xpos[g], xpos[lay.ball_geom]
-  axis = jnp.reshape(jnp.asarray(d.geom_xmat)[g], (-1, 3, 3))[:, :, 2]  # a capsule's axis: its frame's z
-  half = jnp.asarray(lay.ball_touch_size[:, 1])
-  t = jnp.clip(jnp.sum((c - p) * axis, axis=-1), -half, half)
-  return jnp.linalg.norm(c - (p + t[:, None] * axis), axis=-1) - lay.ball_radius - jnp.asarray(lay.ball_touch_size[:, 0])
-
-
-def _ball_cassie_contacts(lay: Layout, d):
-  """(mask, dist) over the contact list: mask selects the ball-Cassie pairs;
-  in a scene that finds touches by geometry, the distances to the touch geoms."""
-  if lay.ball_touch_geometry:
-    dist = ball_clearances(lay, d)
-    return jnp.ones(dist.shape, bool), dist
-  c = _contact(d)
-  g1, g2 = c.geom1, c.geom2
-  other = jnp.where(g1 == lay.ball_geom, g2, g1)
-  involves_ball = (g1 == lay.ball_geom) | (g2 == lay.ball_geom)
-  return involves_ball & jnp.isin(other, jnp.asarray(lay.ball_touch_geoms)), c.dist
-
-
-def ball_contact(lay: Layout, d) -> jax.Array:
-  """True when the ball touches any part of Cassie (the report's termination).
-
-  Reads the contact list that the last physics step computed; only the
-  ball-Cassie pairs of the scene are considered (none in a scene without
-  the ball, where this is always false). With ``scene.BallConfig.touch =
-  "geometry"``, the same from :func:`ball_clearances` of the poses that
-  step computed its contacts from.
-  """
-  mask, dist = _ball_cassie_contacts(lay, d)
-  return jnp.any(mask & (dist < 0.0))
-
-
-def min_ball_clearance(lay: Layout, d) -> jax.Array:
-  """Smallest signed distance between the ball and Cassie's collision geoms."""
-  mask, dist = _ball_cassie_contacts(lay, d)
-  return jnp.min(jnp.where(mask, dist, jnp.inf))

@@ -1,8 +1,10 @@
 """The simulated world: Cassie, a floor and the ball.
 
-This is the one place where the ball, the floor and the contact pairs are
-defined. ``make_model(SceneConfig(...))`` returns a compiled ``mujoco.MjModel``
-that MJX, C MuJoCo (sim-to-sim checks) and the renderer all share.
+This is the one place where the scene is assembled: the floor and the
+contact pairs are defined here, the ball's body, geom and pairs in
+:mod:`cassie_mjx.ball`, which ``make_spec`` calls.
+``make_model(SceneConfig(...))`` returns a compiled ``mujoco.MjModel`` that
+MJX, C MuJoCo (sim-to-sim checks) and the renderer all share.
 
 Contacts are explicit ``<pair>`` elements only (every geom has contype =
 conaffinity = 0), so MJX evaluates exactly these pairs and nothing else:
@@ -17,7 +19,7 @@ conaffinity = 0), so MJX evaluates exactly these pairs and nothing else:
                                    (condim 1: the episode ends at first touch,
                                    only the detection matters; condim 3
                                    with elliptic cones, which MJX needs;
-                                   none with ``BallConfig(touch="geometry")``,
+                                   none with ``ball.BallConfig(touch="geometry")``,
                                    which finds the touches in closed form)
 * left foot - right foot, left tarsus - right tarsus (condim 3; the legs
                                    cannot pass through each other at the feet)
@@ -29,9 +31,9 @@ conaffinity = 0), so MJX evaluates exactly these pairs and nothing else:
                                    the training configs set, leaves it out)
 
 ``SceneConfig(with_ball=False)`` leaves the ball and its pairs out, for
-tasks that never use it. ``BallConfig(kinematic=True)`` makes the ball a
+tasks that never use it. ``ball.BallConfig(kinematic=True)`` makes the ball a
 mocap body that moves in a straight line at the velocity it was given
-(``cassie_mjx.robot.set_ball``, ``roll_ball``): no degrees of freedom and no
+(``cassie_mjx.ball.set_ball``, ``roll_ball``): no degrees of freedom and no
 floor contact, while MJX's collision still finds its touches of Cassie.
 """
 
@@ -44,48 +46,10 @@ import typing
 import mujoco
 import numpy as np
 
-from cassie_mjx import config
+from cassie_mjx import ball, config
 from cassie_mjx.model import build_cassie
 
 CASSIE_XML = pathlib.Path(__file__).resolve().parent / "assets" / "cassie.xml"
-
-# Collision capsules of one leg that the ball can touch (see build_cassie).
-LEG_COLLISION_GEOMS = ("shin", "tarsus_upper", "tarsus_lower", "foot")
-# Every Cassie geom a touch of the ball counts on.
-BALL_TOUCH_GEOMS = tuple(f"{side}_{g}" for side in ("left", "right") for g in LEG_COLLISION_GEOMS) + (
-    "pelvis_collision",)
-BALL_TOUCH = ("contacts", "geometry")
-
-
-@dataclasses.dataclass(frozen=True)
-class BallConfig:
-  """The ball Cassie has to dodge. Default: a 0.28 m, 0.6 kg playground ball, too wide to roll between the feet
-  of the home stance, so Cassie must lift its soles above 0.33 m (ball + 5 cm) or step out of its path
-  (docs/model.md, "The ball (`scene.BallConfig`)")."""
-  radius: float = 0.14  # m
-  mass: float = 0.6  # kg, hollow-sphere inertia
-  friction: tuple[float, float, float] = (0.8, 0.005, 0.002)  # floor-ball friction: sliding, torsional, rolling (m)
-  rgba: tuple[float, float, float, float] = (0.95, 0.95, 0.2, 1.0)  # colour in renders
-  kinematic: bool = False  # True: a mocap body moved at constant velocity (docs/model.md, "A kinematic ball")
-  # "contacts" (MJX's contact pairs) or "geometry" (closed-form distances) (docs/model.md, "Touches by geometry")
-  touch: str = "contacts"
-
-  def __post_init__(self):
-    if self.touch not in BALL_TOUCH:
-      raise ValueError(f"ball.touch must be one of {', '.join(BALL_TOUCH)}, got {self.touch!r}")
-    if not self.radius > 0:
-      raise ValueError(f"ball.radius must be > 0 m, got {self.radius}")
-    if not self.mass > 0:
-      raise ValueError(f"ball.mass must be > 0 kg, got {self.mass}")
-    if len(self.friction) != 3 or min(self.friction) < 0:
-      raise ValueError(f"ball.friction must be 3 non-negative numbers, got {self.friction}")
-    if not isinstance(self.kinematic, bool):
-      raise ValueError(f"ball.kinematic must be true or false, got {self.kinematic!r}")
-    if self.kinematic and self.friction[2] != 0:
-      raise ValueError(f"ball.kinematic: true keeps the ball's speed, which a rolling ball does only "
-                       f"without rolling friction; set ball.friction's third entry to 0 (got "
-                       f"{list(self.friction)})")
-
 
 PLANTAR_LINKAGES = ("closed", "lumped")
 ACHILLES_RODS = ("body", "distance")
@@ -124,7 +88,7 @@ class SceneConfig:
   # Joint PD stiffness per leg [hip roll, hip yaw, hip pitch, knee, foot], output side; both legs alike.
   kp: tuple[float, ...] = build_cassie.DEFAULT_KP
   kd: tuple[float, ...] = build_cassie.DEFAULT_KD  # joint PD damping, in kp's order
-  ball: BallConfig = dataclasses.field(default_factory=BallConfig)  # the ball to dodge
+  ball: ball.BallConfig = dataclasses.field(default_factory=ball.BallConfig)  # the ball to dodge
   ball_park: tuple[float, float] = (20.0, 0.0)  # (x, y) m, where the ball rests when no task places it
   with_ball: bool = True  # False: no ball at all (docs/model.md, "A scene without the ball")
   # The foot's crank and plantar rod: "closed" (full model) or "lumped" (docs/model.md, "A reduced model").
@@ -213,7 +177,7 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
                           material="grid", contype=0, conaffinity=0)
 
   if cfg.with_ball:
-    _add_ball(spec, cfg)
+    ball.add_ball(spec, cfg.ball, cfg.ball_park)
   skip = ()
   if cfg.plantar_linkage == "lumped":
     skip += _lump_plantar_linkage(spec)
@@ -233,12 +197,7 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
   for side in ("left", "right"):
     pair("floor", f"{side}_foot", 3, (ff, ff, 0.005, 0.0001, 0.0001))
   if cfg.with_ball:
-    bf = cfg.ball.friction
-    if not cfg.ball.kinematic:
-      pair("floor", "ball", 6, (bf[0], bf[0], bf[1], bf[2], bf[2]))
-    if cfg.ball.touch == "contacts":
-      for g in BALL_TOUCH_GEOMS:
-        pair("ball", g, touch_dim)
+    ball.add_ball_pairs(spec, cfg.ball, touch_dim)
   if cfg.pelvis_floor:
     pair("floor", "pelvis_collision", 3, (ff, ff, 0.005, 0.0001, 0.0001))
   pair("left_foot", "right_foot", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
@@ -323,27 +282,6 @@ def _achilles_rod_as_distance(spec: mujoco.MjSpec) -> tuple[str, ...]:
   return ("achilles_rod",)
 
 
-def _add_ball(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
-  """The ball, a free body resting at ``ball_park``; added last, so that its
-  7 qpos and 6 qvel entries come after the robot's. A kinematic ball is a
-  mocap body instead (no qpos or qvel), its velocity in ``userdata[0:3]``."""
-  ball = spec.worldbody.add_body(name="ball", pos=[cfg.ball_park[0], cfg.ball_park[1], cfg.ball.radius])
-  if cfg.ball.kinematic:
-    ball.mocap = True
-    spec.nuserdata = 3
-  else:
-    ball.add_freejoint(name="ball")
-  r, m = cfg.ball.radius, cfg.ball.mass
-  # Hollow sphere (a football is a thin shell): I = 2/3 m r^2.
-  ball.add_geom(name="ball", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0],
-                rgba=list(cfg.ball.rgba), contype=0, conaffinity=0, group=1)
-  ball.mass = m
-  ball.ipos = [0.0, 0.0, 0.0]
-  ball.iquat = [1.0, 0.0, 0.0, 0.0]
-  ball.inertia = [2.0 / 3.0 * m * r * r] * 3
-  ball.explicitinertial = True
-
-
 def make_model(cfg: SceneConfig = SceneConfig()) -> mujoco.MjModel:
   """Compiles the scene. Raises ``ValueError`` naming the bad option."""
   model = make_spec(cfg).compile()
@@ -414,11 +352,3 @@ def foot_contact_rows(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
                    and {int(data.contact[data.efc_id[i]].geom1), int(data.contact[data.efc_id[i]].geom2)} & feet],
                   dtype=int)
 
-
-def ball_contact_pair_ids(model: mujoco.MjModel) -> np.ndarray:
-  """Indices (into model.pair_*) of the ball-Cassie pairs."""
-  ball = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ball")
-  floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-  g1, g2 = model.pair_geom1, model.pair_geom2
-  hit = ((g1 == ball) & (g2 != floor)) | ((g2 == ball) & (g1 != floor))
-  return np.nonzero(hit)[0]

@@ -39,9 +39,9 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from cassie_mjx import cache, compat, eval_dodge
+from cassie_mjx import ball, cache, compat, eval_dodge
 from cassie_mjx import policy as policy_io
-from cassie_mjx import randomize, robot, shipped
+from cassie_mjx import randomize, shipped
 from cassie_mjx.envs import dodge, low_level
 
 
@@ -63,7 +63,7 @@ def _c_data(m: mujoco.MjModel, data) -> mujoco.MjData:
   d.qpos[:] = np.asarray(data.qpos)
   d.qvel[:] = np.asarray(data.qvel)
   d.ctrl[:] = np.asarray(data.ctrl)
-  d.mocap_pos[:] = np.asarray(data.mocap_pos)  # a kinematic ball (scene.BallConfig.kinematic)
+  d.mocap_pos[:] = np.asarray(data.mocap_pos)  # a kinematic ball (ball.BallConfig.kinematic)
   d.userdata[:] = np.asarray(data.userdata)
   mujoco.mj_forward(m, d)
   return d
@@ -81,7 +81,7 @@ def _c_period(env, d: mujoco.MjData, plan: dict, watch=None) -> bool:
   seen = False
   for _ in range(env.n_substeps):
     mujoco.mj_step(m, d)
-    robot.roll_ball(env.layout, d, m.opt.timestep)
+    ball.roll_ball(env.layout, d, m.opt.timestep)
     seen = seen or (watch is not None and bool(watch(d)))
   return seen
 

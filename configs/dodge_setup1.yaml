@@ -23,7 +23,7 @@ env:
   # touch: geometry finds its touches of Cassie in closed form instead of
   # through 9 contact pairs, which leave every physics step's collision and
   # solver: π_H's env step 1.5x as fast on the 2-core CPU, the same touches
-  # (scene.BallConfig.touch; docs/model.md, "Touches by geometry").
+  # (ball.BallConfig.touch; docs/model.md, "Touches by geometry").
   low_level:
     core: {scene: {ball: {friction: [0.8, 0.005, 0.0], kinematic: true, touch: geometry},
                    # no floor-pelvis pair: it only holds up a robot that has fallen,

@@ -16,7 +16,7 @@ env:
   low_level:
     randomization: {enabled: false}
     # The ball's touches of Cassie in closed form, not through 9 contact
-    # pairs (scene.BallConfig.touch; docs/model.md): the same learning
+    # pairs (ball.BallConfig.touch; docs/model.md): the same learning
     # curve, 9 % more env steps/s here.
     # No floor-pelvis pair: it only holds up a fallen robot, after the
     # episode's end (scene.SceneConfig.pelvis_floor).

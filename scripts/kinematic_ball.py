@@ -3,7 +3,7 @@
     python scripts/kinematic_ball.py [--setup 1] [--episodes 64] [--steps 200] [--json FILE]
                                      [--compare ball|reduced]
 
-``scene.BallConfig.kinematic`` replaces the free, rolling ball (6 degrees of
+``ball.BallConfig.kinematic`` replaces the free, rolling ball (6 degrees of
 freedom and a condim-6 floor contact in every physics step) by a mocap body
 moved at its spawn velocity; MJX's collision still finds its touches of
 Cassie. The setup configs roll the ball without rolling friction, so before

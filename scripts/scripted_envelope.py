@@ -16,11 +16,11 @@ import json
 
 import numpy as np
 
-from cassie_mjx import eval_dodge, scene
+from cassie_mjx import ball, eval_dodge
 from cassie_mjx.envs import dodge
 
 SPEEDS = (1.2, 1.35, 1.5, 1.6, 1.7, 1.85, 2.1, 2.5, 3.5, 5.0)
-SLIDE, TORSION, SCENE_ROLLING = scene.BallConfig().friction  # the scene's ball
+SLIDE, TORSION, SCENE_ROLLING = ball.BallConfig().friction  # the scene's ball
 ROLLING = (SCENE_ROLLING, 0.0005, 0.0)
 
 

@@ -5,7 +5,7 @@ import pathlib
 
 import pytest
 
-from cassie_mjx import config, randomize, scene
+from cassie_mjx import ball, config, randomize, scene
 from cassie_mjx.envs import pd_stand
 
 
@@ -294,7 +294,7 @@ def test_every_config_field_has_one_line_of_doc():
 
   from cassie_mjx import curriculum, distill, policy, reference, training  # pylint: disable=import-outside-toplevel
   from cassie_mjx.envs import base, dodge, low_level  # pylint: disable=import-outside-toplevel
-  classes = [scene.BallConfig, scene.SceneConfig, base.CoreConfig, pd_stand.RewardScales, pd_stand.PDStandConfig,
+  classes = [ball.BallConfig, scene.SceneConfig, base.CoreConfig, pd_stand.RewardScales, pd_stand.PDStandConfig,
              low_level.RewardScales, low_level.LowLevelConfig, dodge.BallSetup, dodge.Adversary, dodge.DodgeConfig,
              randomize.DomainRandomization, reference.JumpConfig, training.PPOConfig, training.StopConfig,
              training.TrainConfig, curriculum.Stage, curriculum.Curriculum, distill.Options, policy.PolicySpec]

@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from cassie_mjx import config, eval_dodge, policy, reference, robot, scene, shipped
+from cassie_mjx import ball, config, eval_dodge, policy, reference, robot, scene, shipped
 from cassie_mjx.envs import dodge, low_level
 
 
@@ -125,8 +125,8 @@ def test_hop_timing_scores_a_hop_by_when_the_ball_will_be_under_it(env, fns, pi_
   s1 = step(s, hop)
   assert float(s1.metrics["jumps"]) == 1.0
   lay, data = env.layout, s.pipeline_state
-  rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
-  want = f(jnp.dot(rel, s.info["ball_dir"]), jnp.dot(robot.ball_vel(lay, data), s.info["ball_dir"]), t_mid, 0.3)
+  rel = ball.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
+  want = f(jnp.dot(rel, s.info["ball_dir"]), jnp.dot(ball.ball_vel(lay, data), s.info["ball_dir"]), t_mid, 0.3)
   assert float(s1.metrics["reward/hop_timing"]) == pytest.approx(float(want), rel=1e-5) and float(want) > 0.0
   assert float(step(s1, hop).metrics["reward/hop_timing"]) == 0.0  # the hop in progress is not scored again
 
@@ -166,14 +166,14 @@ def test_histories_update_every_third_step(env, fns):
 def test_ball_path_features_in_the_balls_own_frame():
   # Ball 3 m ahead, 0.5 m to +y, rolling at 2 m/s along -x: it closes at
   # 2 m/s x cos, and the pelvis is 0.5 m to the left of its heading (-y).
-  d, c, lat = np.asarray(dodge.ball_path_features(jnp.array([3.0, 0.5]), jnp.array([-2.0, 0.0])))
+  d, c, lat = np.asarray(ball.ball_path_features(jnp.array([3.0, 0.5]), jnp.array([-2.0, 0.0])))
   assert d == pytest.approx(np.hypot(3.0, 0.5)) and c == pytest.approx(2.0 * 3.0 / np.hypot(3.0, 0.5))
   assert lat == pytest.approx(0.5, abs=1e-5)
   # Mirrored across the path: the offset changes sign; rolling away: no closing speed.
-  assert float(dodge.ball_path_features(jnp.array([3.0, -0.5]), jnp.array([-2.0, 0.0]))[2]) == pytest.approx(-0.5)
-  assert float(dodge.ball_path_features(jnp.array([3.0, 0.0]), jnp.array([2.0, 0.0]))[1]) == 0.0
+  assert float(ball.ball_path_features(jnp.array([3.0, -0.5]), jnp.array([-2.0, 0.0]))[2]) == pytest.approx(-0.5)
+  assert float(ball.ball_path_features(jnp.array([3.0, 0.0]), jnp.array([2.0, 0.0]))[1]) == 0.0
   # A ball at rest: no heading, no offset, finite.
-  np.testing.assert_allclose(np.asarray(dodge.ball_path_features(jnp.array([3.0, 4.0]), jnp.zeros(2))),
+  np.testing.assert_allclose(np.asarray(ball.ball_path_features(jnp.array([3.0, 4.0]), jnp.zeros(2))),
                              [5.0, 0.0, 0.0], atol=1e-5)
 
 
@@ -186,7 +186,7 @@ def test_ball_path_obs_appends_the_features(env, fns):
   plain, s = fns[0](key), jax.jit(path_env.reset)(key)
   np.testing.assert_array_equal(np.asarray(s.obs[:env.observation_size]), np.asarray(plain.obs))
   np.testing.assert_allclose(np.asarray(s.obs[env.observation_size:]),
-                             np.asarray(dodge.ball_path_features(plain.obs[0:2], plain.obs[3:5])), rtol=1e-5)
+                             np.asarray(ball.ball_path_features(plain.obs[0:2], plain.obs[3:5])), rtol=1e-5)
 
 
 def test_contact_with_the_ball_terminates(env, fns):
@@ -213,7 +213,7 @@ def test_contact_is_watched_at_every_physics_step(env, fns):
   for _ in range(14):  # stepping on past the first contact, as no reset follows here
     s = step(s, jnp.array([-1.0, 0.0, 0.0, -1.0]))
     watched.append(float(s.metrics["collision"]) == 1.0)
-    last.append(bool(robot.ball_contact(env.layout, s.pipeline_state)))
+    last.append(bool(ball.ball_contact(env.layout, s.pipeline_state)))
   assert all(w for w, l in zip(watched, last) if l)  # the last physics step is watched too
   assert any(w and not l for w, l in zip(watched, last)), (watched, last)
 
@@ -226,11 +226,11 @@ def test_kinematic_ball_gives_the_free_balls_episode(env, fns, pi_low):
   4 m/s, its rolling friction left: 2 mm slower by then). The kinematic
   ball with its contact pairs is built here and stepped in MJX by
   tests/test_physics.py (the same touches as C MuJoCo's)."""
-  def with_ball(ball):
+  def with_ball(kb):
     return dodge.Dodge(dataclasses.replace(env.config, low_level=dataclasses.replace(
         env.config.low_level, core=dataclasses.replace(env.config.low_level.core, scene=dataclasses.replace(
-            env.config.low_level.core.scene, ball=ball)))))
-  kb = scene.BallConfig(friction=(0.8, 0.005, 0.0), kinematic=True)
+            env.config.low_level.core.scene, ball=kb)))))
+  kb = ball.BallConfig(friction=(0.8, 0.005, 0.0), kinematic=True)
   kin = with_ball(kb)
   # Stepped below: the kinematic ball without its contact pairs (touches by
   # geometry). ``kin``, with its pairs, is only built, for the models' sizes.
@@ -240,7 +240,7 @@ def test_kinematic_ball_gives_the_free_balls_episode(env, fns, pi_low):
   reset, step = fns
   sf, sg = reset(jax.random.PRNGKey(2)), jax.jit(geo.reset)(jax.random.PRNGKey(2))
   np.testing.assert_allclose(np.asarray(sg.obs), np.asarray(sf.obs), atol=2e-3)
-  p0, v0 = np.asarray(robot.ball_pos(geo.layout, sg.pipeline_state)), np.asarray(sg.obs[3:6])
+  p0, v0 = np.asarray(ball.ball_pos(geo.layout, sg.pipeline_state)), np.asarray(sg.obs[3:6])
   ends = {}
   for name, s, f in (("free", sf, step), ("geometry", sg, jax.jit(geo.step))):
     for k in range(1, 21):
@@ -249,7 +249,7 @@ def test_kinematic_ball_gives_the_free_balls_episode(env, fns, pi_low):
         ends[name] = (k, float(s.metrics["collision"]))
         break
     if name != "free":
-      np.testing.assert_allclose(np.asarray(robot.ball_pos(geo.layout, s.pipeline_state)), p0 + v0 * k * geo.dt,
+      np.testing.assert_allclose(np.asarray(ball.ball_pos(geo.layout, s.pipeline_state)), p0 + v0 * k * geo.dt,
                                  atol=1e-4)
   assert ends["free"] == ends["geometry"] and ends["free"][1] == 1.0, ends
 
@@ -414,11 +414,11 @@ def test_setup_configs_validate(pi_low):
     assert env_cfg.fix_vy == (n < 3)
     # The report's ball keeps its speed: no rolling friction in the setups,
     # the scene's other ball settings (and the scene default's 0.002 m) untouched.
-    ball = env_cfg.low_level.core.scene.ball
-    assert ball.friction[2] == 0.0 and ball.friction[:2] == scene.BallConfig().friction[:2]
-    assert (ball.radius, ball.mass) == (scene.BallConfig().radius, scene.BallConfig().mass)
-    assert scene.BallConfig().friction[2] > 0
-    assert ball.kinematic and not scene.BallConfig().kinematic  # the setups' ball moves without DoFs
+    setup_ball = env_cfg.low_level.core.scene.ball
+    assert setup_ball.friction[2] == 0.0 and setup_ball.friction[:2] == ball.BallConfig().friction[:2]
+    assert (setup_ball.radius, setup_ball.mass) == (ball.BallConfig().radius, ball.BallConfig().mass)
+    assert ball.BallConfig().friction[2] > 0
+    assert setup_ball.kinematic and not ball.BallConfig().kinematic  # the setups' ball moves without DoFs
     # Setups 2 and 3 inherit setup 1's recipe (`base: dodge_setup1.yaml`) ...
     assert (env_cfg.hop_timing, env_cfg.hop_timing_width, env_cfg.dodge_bonus, env_cfg.end_after_pass) == \
         (10.0, 0.15, 33.0, 0.5)
@@ -487,8 +487,8 @@ def test_ball_obs_noise_perturbs_only_the_observed_ball(env, fns):
   assert float(s.reward) == float(t.reward)
   lay = env.obs_layout()
   diff = np.asarray(t.obs - s.obs)
-  ball = np.concatenate([diff[slice(*lay["ball_rel"])], diff[slice(*lay["ball_vel"])]])
-  assert 0.0 < np.abs(ball).max() < 0.05 * 5  # noise within 5 sigma
+  seen = np.concatenate([diff[slice(*lay["ball_rel"])], diff[slice(*lay["ball_vel"])]])
+  assert 0.0 < np.abs(seen).max() < 0.05 * 5  # noise within 5 sigma
   np.testing.assert_array_equal(diff[slice(*lay["robot"])], 0.0)
   t2 = n_step(t, a)  # a new draw every step
   assert not np.array_equal(np.asarray(t2.obs[:3] - t.obs[:3]),
@@ -531,31 +531,31 @@ def test_a_dist_steady_measures_a_dist_from_its_first_crossing_on(env, fns, pi_l
 
 def test_an_adversarial_ball_turns_toward_the_pelvis_within_its_lateral_acceleration(env, pi_low):
   dt = 1.0 / 30.0
-  ball, vel = jnp.array([5.0, 0.0, 0.14]), jnp.array([-2.0, 0.0, 0.0])
+  pos, vel = jnp.array([5.0, 0.0, 0.14]), jnp.array([-2.0, 0.0, 0.0])
   # The pelvis 90 degrees off the ball's heading: a turn of a_max * dt / speed.
-  v = dodge.steer_ball(vel, ball, jnp.array([5.0, 3.0, 1.0]), dt, a_max=3.0)
+  v = ball.steer_ball(vel, pos, jnp.array([5.0, 3.0, 1.0]), dt, a_max=3.0)
   assert float(jnp.linalg.norm(v[:2])) == pytest.approx(2.0)
   assert float(jnp.arctan2(v[1], -v[0])) == pytest.approx(3.0 * dt / 2.0, rel=1e-5)  # turned toward +y
   # A target within reach is aimed at exactly; speed_up adds speed_up * dt.
-  v = dodge.steer_ball(vel, ball, jnp.array([0.0, 0.05, 1.0]), dt, a_max=100.0, speed_up=6.0)
+  v = ball.steer_ball(vel, pos, jnp.array([0.0, 0.05, 1.0]), dt, a_max=100.0, speed_up=6.0)
   aim = jnp.array([-5.0, 0.05]) / jnp.linalg.norm(jnp.array([-5.0, 0.05]))
   np.testing.assert_allclose(np.asarray(v[:2]), np.asarray(aim * 2.2), rtol=1e-5)
   # In the env: a kinematic ball aimed 0.6 m beside Cassie is turned toward the pelvis until it passes.
-  kb = scene.BallConfig(friction=(0.8, 0.005, 0.0), kinematic=True, touch="geometry")
+  kb = ball.BallConfig(friction=(0.8, 0.005, 0.0), kinematic=True, touch="geometry")
   cfg = dataclasses.replace(env.config, adversary=dodge.Adversary(a_max=4.0), low_level=dataclasses.replace(
       env.config.low_level, core=dataclasses.replace(env.config.low_level.core, scene=dataclasses.replace(
           env.config.low_level.core.scene, ball=kb))))
   adv = dodge.Dodge(cfg)
   s = adv.reset(jax.random.PRNGKey(0))
   lay = adv.layout
-  ball = robot.ball_pos(lay, s.pipeline_state)
-  s = s.replace(pipeline_state=robot.set_ball(lay, s.pipeline_state, ball + jnp.array([0.0, 0.6, 0.0]),
-                                              robot.ball_vel(lay, s.pipeline_state)))
-  before = robot.ball_vel(lay, s.pipeline_state)
-  after = robot.ball_vel(lay, adv.steered(s))
+  pos = ball.ball_pos(lay, s.pipeline_state)
+  s = s.replace(pipeline_state=ball.set_ball(lay, s.pipeline_state, pos + jnp.array([0.0, 0.6, 0.0]),
+                                              ball.ball_vel(lay, s.pipeline_state)))
+  before = ball.ball_vel(lay, s.pipeline_state)
+  after = ball.ball_vel(lay, adv.steered(s))
   assert float(jnp.linalg.norm(after[:2] - before[:2])) == pytest.approx(4.0 * adv.dt, rel=1e-3)
   passed = s.replace(info=dict(s.info, passed=jnp.ones(())))
-  np.testing.assert_allclose(np.asarray(robot.ball_vel(lay, adv.steered(passed))), np.asarray(before))
+  np.testing.assert_allclose(np.asarray(ball.ball_vel(lay, adv.steered(passed))), np.asarray(before))
   with pytest.raises(ValueError, match="a steering ball needs low_level.core.scene.ball.kinematic: true"):
     dodge.DodgeConfig(low_level_policy=pi_low, adversary=dodge.Adversary(a_max=1.0))
   with pytest.raises(ValueError, match="adversary.a_max must be >= 0"):

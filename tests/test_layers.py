@@ -23,8 +23,9 @@ PACKAGE = ROOT / "cassie_mjx"
 # layers before it.
 LAYERS = {
     "simulation": ("cassie_mjx", "cassie_mjx.model", "cassie_mjx.model.build_cassie", "cassie_mjx.config",
-                   "cassie_mjx.scene", "cassie_mjx.robot", "cassie_mjx.randomize", "cassie_mjx.reference",
-                   "cassie_mjx.policy", "cassie_mjx.shipped", "cassie_mjx.compat", "cassie_mjx.cache"),
+                   "cassie_mjx.ball", "cassie_mjx.scene", "cassie_mjx.robot", "cassie_mjx.randomize",
+                   "cassie_mjx.reference", "cassie_mjx.policy", "cassie_mjx.shipped", "cassie_mjx.compat",
+                   "cassie_mjx.cache"),
     "tasks": ("cassie_mjx.envs", "cassie_mjx.envs.base", "cassie_mjx.envs.pd_stand", "cassie_mjx.envs.low_level",
               "cassie_mjx.envs.dodge", "cassie_mjx.envs.scripted"),
     "learning": ("cassie_mjx.ppo", "cassie_mjx.training", "cassie_mjx.distill", "cassie_mjx.curriculum",

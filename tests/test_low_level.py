@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cassie_mjx import reference, robot, scene
+from cassie_mjx import ball, reference, robot, scene
 from cassie_mjx.envs import low_level
 
 
@@ -17,7 +17,7 @@ def ref():
 
 
 def test_hop_reference_clears_the_ball(ref):
-  ball_d = 2 * scene.BallConfig().radius
+  ball_d = 2 * ball.BallConfig().radius
   sole_peak = ref.foot_z.max() - reference.FOOT_SITE_REST
   assert sole_peak > ball_d + 0.05
   first, last = ref.flight
@@ -482,16 +482,16 @@ def test_the_ball_cannot_roll_between_the_standing_feet(ref):
   import mujoco  # pylint: disable=import-outside-toplevel
   m = scene.make_model()
   d = mujoco.MjData(m)
-  ball = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ball")
-  r = scene.BallConfig().radius
-  others = {int(g) for pair in zip(m.pair_geom1, m.pair_geom2) if ball in pair for g in pair} - {ball}
+  geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ball")
+  r = ball.BallConfig().radius
+  others = {int(g) for pair in zip(m.pair_geom1, m.pair_geom2) if geom in pair for g in pair} - {geom}
   others = [g for g in others if m.geom_bodyid[g] != 0]  # not the floor
   deepest = 1.0
   for x in np.linspace(-0.3, 0.3, 31):
     d.qpos[:] = ref.stand_qpos
     d.qpos[-7:-4] = [x, 0.0, r]
     mujoco.mj_kinematics(m, d)
-    deepest = min(deepest, min(mujoco.mj_geomDistance(m, d, g, ball, 1.0, None) for g in others))
+    deepest = min(deepest, min(mujoco.mj_geomDistance(m, d, g, geom, 1.0, None) for g in others))
   assert deepest < -0.03  # overlaps by more than 3 cm
 
 

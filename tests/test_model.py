@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from cassie_mjx import robot, scene
+from cassie_mjx import ball, robot, scene
 from cassie_mjx.model import build_cassie
 
 
@@ -28,9 +28,9 @@ def test_robot_dimensions_and_mass():
 def test_scene_dimensions(model):
   # Robot 35/32 plus the ball's free joint (7/6); 10 motors.
   assert (model.nq, model.nv, model.nu) == (42, 38, 10)
-  ball = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "ball")
-  assert model.body_mass[ball] == pytest.approx(0.6)
-  assert abs(model.body_mass.sum() - model.body_mass[ball] - 33.3) <= 0.5
+  body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "ball")
+  assert model.body_mass[body] == pytest.approx(0.6)
+  assert abs(model.body_mass.sum() - model.body_mass[body] - 33.3) <= 0.5
 
 
 def test_motor_gears_and_limits(model):
@@ -75,7 +75,7 @@ def test_contact_pairs_only(model):
            for a, b in zip(model.pair_geom1, model.pair_geom2)}
   assert ("floor", "left_foot") in names and ("ball", "floor") in names
   assert ("ball", "left_shin") in names and ("ball", "right_foot") in names
-  assert len(scene.ball_contact_pair_ids(model)) == 9
+  assert len(ball.ball_contact_pair_ids(model)) == 9
 
 
 def _pair_names(m):
@@ -106,8 +106,8 @@ def test_the_floor_pelvis_pair_cannot_act_before_a_fall(model):
     (lambda: scene.SceneConfig(timestep=0.0), "scene.timestep"),
     (lambda: scene.SceneConfig(iterations=0), "iterations"),
     (lambda: scene.SceneConfig(kp=(1.0, 2.0)), "scene.kp"),
-    (lambda: scene.BallConfig(radius=0.0), "ball.radius"),
-    (lambda: scene.BallConfig(mass=-1.0), "ball.mass"),
+    (lambda: ball.BallConfig(radius=0.0), "ball.radius"),
+    (lambda: ball.BallConfig(mass=-1.0), "ball.mass"),
     (lambda: scene.SceneConfig(cone="round"), "scene.cone must be one of"),
     (lambda: scene.SceneConfig(plantar_linkage="open"), "scene.plantar_linkage must be one of"),
     (lambda: scene.SceneConfig(achilles_rod="spring"), "scene.achilles_rod must be one of"),
@@ -119,7 +119,7 @@ def test_scene_config_errors_name_the_key(make, message):
 
 
 def test_ball_size_changes_the_model():
-  m = scene.make_model(scene.SceneConfig(ball=scene.BallConfig(radius=0.15, mass=1.0)))
+  m = scene.make_model(scene.SceneConfig(ball=ball.BallConfig(radius=0.15, mass=1.0)))
   g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ball")
   b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ball")
   assert m.geom_size[g, 0] == pytest.approx(0.15) and m.body_mass[b] == pytest.approx(1.0)
@@ -145,7 +145,7 @@ def test_elliptic_scene_gives_the_ball_touch_pairs_three_dimensions():
   pyr = scene.make_model(scene.SceneConfig())
   ell = scene.make_model(scene.SceneConfig(cone="elliptic"))
   assert pyr.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and ell.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
-  touch = scene.ball_contact_pair_ids(pyr)
+  touch = ball.ball_contact_pair_ids(pyr)
   assert np.all(pyr.pair_dim[touch] == 1) and np.all(ell.pair_dim[touch] == 3)
   others = np.setdiff1d(np.arange(pyr.npair), touch)
   np.testing.assert_array_equal(pyr.pair_dim[others], ell.pair_dim[others])
@@ -158,7 +158,7 @@ def test_scene_without_the_ball_keeps_the_robot_indices():
   full = scene.make_model(scene.SceneConfig())
   bare = scene.make_model(scene.SceneConfig(with_ball=False))
   assert (bare.nq, bare.nv, bare.nbody) == (full.nq - 7, full.nv - 6, full.nbody - 1)
-  assert scene.ball_contact_pair_ids(bare).size == 0 and bare.npair == full.npair - 10
+  assert ball.ball_contact_pair_ids(bare).size == 0 and bare.npair == full.npair - 10
   np.testing.assert_array_equal(bare.key_qpos[0], full.key_qpos[0][:bare.nq])
   lf, lb = robot.Layout.from_model(full), robot.Layout.from_model(bare)
   np.testing.assert_array_equal(lf.motor_qpos, lb.motor_qpos)
@@ -166,7 +166,7 @@ def test_scene_without_the_ball_keeps_the_robot_indices():
   assert lf.has_ball and not lb.has_ball and lb.ball_touch_geoms.size == 0
   d = mujoco.MjData(bare)
   with pytest.raises(ValueError, match="this scene has no ball"):
-    robot.ball_pos(lb, d)
+    ball.ball_pos(lb, d)
   with pytest.raises(ValueError, match="scene.with_ball must be true or false, got 'no'"):
     scene.SceneConfig(with_ball="no")
 
@@ -175,12 +175,12 @@ def test_kinematic_ball_is_a_mocap_body_without_degrees_of_freedom():
   """``ball.kinematic: true``: the ball is a mocap body (no joint, no floor
   pair), its velocity in userdata; its pairs with Cassie stay, and the
   robot's indices and home pose are those of the other scenes."""
-  ball = scene.BallConfig(friction=(0.8, 0.005, 0.0), kinematic=True)
+  kb = ball.BallConfig(friction=(0.8, 0.005, 0.0), kinematic=True)
   full = scene.make_model(scene.SceneConfig())
-  kin = scene.make_model(scene.SceneConfig(ball=ball))
+  kin = scene.make_model(scene.SceneConfig(ball=kb))
   assert (kin.nq, kin.nv, kin.nbody, kin.nmocap, kin.nuserdata) == (full.nq - 7, full.nv - 6, full.nbody, 1, 3)
   assert kin.npair == full.npair - 1  # the floor-ball pair
-  np.testing.assert_array_equal(scene.ball_contact_pair_ids(kin), scene.ball_contact_pair_ids(full) - 1)
+  np.testing.assert_array_equal(ball.ball_contact_pair_ids(kin), ball.ball_contact_pair_ids(full) - 1)
   np.testing.assert_array_equal(kin.key_qpos[0], full.key_qpos[0][:kin.nq])
   np.testing.assert_allclose(kin.key_mpos[0], [20.0, 0.0, 0.14])  # parked at ball_park
   lk, lf = robot.Layout.from_model(kin), robot.Layout.from_model(full)
@@ -189,21 +189,21 @@ def test_kinematic_ball_is_a_mocap_body_without_degrees_of_freedom():
   np.testing.assert_array_equal(lk.motor_qpos, lf.motor_qpos)
   # set_ball / ball_pos / ball_vel on C MuJoCo data (in place) and on mjx.Data.
   d = mujoco.MjData(kin)
-  robot.set_ball(lk, d, [3.0, 1.0, 0.14], [-2.0, 0.5, 0.0])
-  np.testing.assert_allclose(np.asarray(robot.ball_pos(lk, d)), [3.0, 1.0, 0.14], rtol=1e-6)
-  np.testing.assert_allclose(np.asarray(robot.ball_vel(lk, d)), [-2.0, 0.5, 0.0], rtol=1e-6)
-  robot.roll_ball(lk, d, 0.5)
+  ball.set_ball(lk, d, [3.0, 1.0, 0.14], [-2.0, 0.5, 0.0])
+  np.testing.assert_allclose(np.asarray(ball.ball_pos(lk, d)), [3.0, 1.0, 0.14], rtol=1e-6)
+  np.testing.assert_allclose(np.asarray(ball.ball_vel(lk, d)), [-2.0, 0.5, 0.0], rtol=1e-6)
+  ball.roll_ball(lk, d, 0.5)
   np.testing.assert_allclose(d.mocap_pos[0], [2.0, 1.25, 0.14], rtol=1e-6)
-  dx = robot.set_ball(lk, mjx.make_data(kin), [3.0, 1.0, 0.14], [-2.0, 0.5, 0.0])
-  np.testing.assert_allclose(np.asarray(robot.roll_ball(lk, dx, 0.5).mocap_pos[0]), [2.0, 1.25, 0.14], rtol=1e-6)
-  df = robot.set_ball(lf, mujoco.MjData(full), [3.0, 1.0, 0.14], [-2.0, 0.5, 0.0])
+  dx = ball.set_ball(lk, mjx.make_data(kin), [3.0, 1.0, 0.14], [-2.0, 0.5, 0.0])
+  np.testing.assert_allclose(np.asarray(ball.roll_ball(lk, dx, 0.5).mocap_pos[0]), [2.0, 1.25, 0.14], rtol=1e-6)
+  df = ball.set_ball(lf, mujoco.MjData(full), [3.0, 1.0, 0.14], [-2.0, 0.5, 0.0])
   np.testing.assert_allclose(df.qvel[lf.ball_qvel + 3:lf.ball_qvel + 6], np.array([-0.5, -2.0, 0.0]) / 0.14,
                              rtol=1e-6)  # a free ball rolls: omega = z x v / r
-  assert robot.roll_ball(lf, df, 0.5) is df and df.qpos[lf.ball_qpos] == pytest.approx(3.0)
+  assert ball.roll_ball(lf, df, 0.5) is df and df.qpos[lf.ball_qpos] == pytest.approx(3.0)
   with pytest.raises(ValueError, match="ball.kinematic: true keeps the ball's speed.*third entry to 0"):
-    scene.BallConfig(kinematic=True)
+    ball.BallConfig(kinematic=True)
   with pytest.raises(ValueError, match="ball.kinematic must be true or false, got 'yes'"):
-    scene.BallConfig(friction=(0.8, 0.005, 0.0), kinematic="yes")
+    ball.BallConfig(friction=(0.8, 0.005, 0.0), kinematic="yes")
 
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from cassie_mjx import robot, scene, sim2sim
+from cassie_mjx import ball, robot, scene, sim2sim
 from cassie_mjx.envs import base
 
 # Every test here runs on this batch size, so the module compiles one reset
@@ -66,7 +66,7 @@ def test_no_nan_256_envs_two_seconds_random_targets(env, batched):
 def _set_ball(state, i, lay, pos, vel):
   """The batch's env ``i`` with the ball at ``pos`` rolling at ``vel``."""
   ps = state.pipeline_state
-  one = robot.set_ball(lay, jax.tree.map(lambda x: x[i], ps), pos, vel)
+  one = ball.set_ball(lay, jax.tree.map(lambda x: x[i], ps), pos, vel)
   return state.replace(pipeline_state=jax.tree.map(lambda a, b: a.at[i].set(b), ps, one))
 
 
@@ -84,7 +84,7 @@ def ball_rollout(env, batched):
     s = batched.step(s, jnp.zeros((N, 10)))
     contact.append(np.asarray(s.metrics["ball_contact"][:3]))
     ps = s.pipeline_state
-    dist.append(np.asarray(jax.vmap(lambda d: robot.ball_pelvis_distance(lay, d))(ps))[:3])
+    dist.append(np.asarray(jax.vmap(lambda d: ball.ball_pelvis_distance(lay, d))(ps))[:3])
     traj.append((np.asarray(ps.qpos[2, lay.ball_qpos:lay.ball_qpos + 3]),
                  np.asarray(ps.qvel[2, lay.ball_qvel:lay.ball_qvel + 6])))
   return np.array(contact), np.array(dist), traj
@@ -148,7 +148,7 @@ def test_light_reset_data_steps_like_a_forward_one(env, batched):
     c = sim2sim._c_data(m, d)  # mj_forward at env i's state
     for field in ("xpos", "xquat", "site_xpos", "geom_xpos"):
       np.testing.assert_allclose(getattr(d, field), getattr(c, field), atol=1e-5, err_msg=field)
-    con = robot._contact(d)
+    con = ball._contact(d)
     mjx_active = sorted((int(g1), int(g2), float(x)) for g1, g2, x in zip(con.geom1, con.geom2, con.dist) if x < 0)
     c_active = sorted((int(k.geom1), int(k.geom2), float(k.dist)) for k in c.contact[:c.ncon])
     assert len(c_active) >= 2, c_active  # both feet on the floor
@@ -330,21 +330,21 @@ def test_kinematic_ball_moves_and_touches_like_a_free_one_without_rolling_fricti
   stay within 1 mm of each other until the first touch, which both see
   within one physics step of the other; MJX's kinematic ball is where C
   MuJoCo's is, and sees the touch at the same step."""
-  ball = scene.BallConfig(friction=(0.8, 0.005, 0.0))
+  rolling = ball.BallConfig(friction=(0.8, 0.005, 0.0))
   n = 240  # 0.5 s
   runs = {}
   for kinematic in (False, True):
-    m = scene.make_model(scene.SceneConfig(ball=scene.BallConfig(friction=ball.friction, kinematic=kinematic)))
+    m = scene.make_model(scene.SceneConfig(ball=ball.BallConfig(friction=rolling.friction, kinematic=kinematic)))
     lay = robot.Layout.from_model(m)
     d = robot.home_hold(m)
-    robot.set_ball(lay, d, [1.2, 0.0, lay.ball_radius], [-3.0, 0.0, 0.0])
+    ball.set_ball(lay, d, [1.2, 0.0, lay.ball_radius], [-3.0, 0.0, 0.0])
     mujoco.mj_forward(m, d)
     pos, touch = [], []
     for _ in range(n):
       mujoco.mj_step(m, d)
-      robot.roll_ball(lay, d, m.opt.timestep)
-      pos.append(np.asarray(robot.ball_pos(lay, d)).copy())
-      touch.append(bool(robot.ball_contact(lay, d)))
+      ball.roll_ball(lay, d, m.opt.timestep)
+      pos.append(np.asarray(ball.ball_pos(lay, d)).copy())
+      touch.append(bool(ball.ball_contact(lay, d)))
     runs[kinematic] = np.array(pos), np.array(touch), m, lay
   (pf, tf, _, _), (pk, tk, m, lay) = runs[False], runs[True]
   assert tf.any() and tk.any(), "the ball should reach the legs within 0.5 s"
@@ -355,24 +355,24 @@ def test_kinematic_ball_moves_and_touches_like_a_free_one_without_rolling_fricti
 
   # MJX, the same kinematic scene and start.
   d = robot.home_hold(m)
-  robot.set_ball(lay, d, [1.2, 0.0, lay.ball_radius], [-3.0, 0.0, 0.0])
+  ball.set_ball(lay, d, [1.2, 0.0, lay.ball_radius], [-3.0, 0.0, 0.0])
   mujoco.mj_forward(m, d)
   mx, dx = mjx.put_model(m), mjx.put_data(m, d)
-  step = jax.jit(lambda dx: robot.roll_ball(lay, _STEP(mx, dx), float(m.opt.timestep)))
+  step = jax.jit(lambda dx: ball.roll_ball(lay, _STEP(mx, dx), float(m.opt.timestep)))
   touch_x = []
   for _ in range(first_k + 1):
     dx = step(dx)
-    touch_x.append(bool(robot.ball_contact(lay, dx)))
+    touch_x.append(bool(ball.ball_contact(lay, dx)))
   assert int(np.argmax(touch_x)) == first_k and any(touch_x)
   np.testing.assert_allclose(np.asarray(dx.mocap_pos[0]), pk[first_k], atol=1e-4)
 
 
 def test_ball_touches_by_geometry_match_mujocos_contacts():
-  """scene.BallConfig(touch="geometry"): the ball-Cassie pairs leave the
-  model, and robot.ball_clearances gives the distances MuJoCo's collision
+  """ball.BallConfig(touch="geometry"): the ball-Cassie pairs leave the
+  model, and ball.ball_clearances gives the distances MuJoCo's collision
   gives for them (C MuJoCo, 300 ball positions around the legs and pelvis,
   about a third of them touching): the same touches, the same distances."""
-  cfg = scene.SceneConfig(cone="elliptic", ball=scene.BallConfig(kinematic=True, friction=(0.8, 0.005, 0.0)))
+  cfg = scene.SceneConfig(cone="elliptic", ball=ball.BallConfig(kinematic=True, friction=(0.8, 0.005, 0.0)))
   m = scene.make_model(cfg)
   mg = scene.make_model(dataclasses.replace(cfg, ball=dataclasses.replace(cfg.ball, touch="geometry")))
   lay, lg = robot.Layout.from_model(m), robot.Layout.from_model(mg)
@@ -387,8 +387,8 @@ def test_ball_touches_by_geometry_match_mujocos_contacts():
     dg.qpos[:], dg.mocap_pos[:] = d.qpos, d.mocap_pos
     mujoco.mj_forward(m, d)
     mujoco.mj_forward(mg, dg)
-    geo = np.asarray(robot.ball_clearances(lg, dg))
-    assert bool(robot.ball_contact(lay, d)) == bool(robot.ball_contact(lg, dg)) == bool(np.any(geo < 0))
+    geo = np.asarray(ball.ball_clearances(lg, dg))
+    assert bool(ball.ball_contact(lay, d)) == bool(ball.ball_contact(lg, dg)) == bool(np.any(geo < 0))
     touches += bool(np.any(geo < 0))
     for c in d.contact[:d.ncon]:
       if lay.ball_geom in (c.geom1, c.geom2):
@@ -397,4 +397,4 @@ def test_ball_touches_by_geometry_match_mujocos_contacts():
         compared += 1
   assert 50 < touches < 250 and compared > touches
   with pytest.raises(ValueError, match="ball.touch must be one of contacts, geometry"):
-    scene.BallConfig(touch="mesh")
+    ball.BallConfig(touch="mesh")

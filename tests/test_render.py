@@ -6,9 +6,9 @@ import os
 import numpy as np
 import pytest
 
-from cassie_mjx import render, robot, scene
+from cassie_mjx import ball, render, robot, scene
 
-KINEMATIC = scene.SceneConfig(ball=scene.BallConfig(friction=(0.8, 0.005, 0.0), kinematic=True))
+KINEMATIC = scene.SceneConfig(ball=ball.BallConfig(friction=(0.8, 0.005, 0.0), kinematic=True))
 
 
 def test_frames_refuse_mocap_positions_of_another_length():

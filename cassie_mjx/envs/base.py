@@ -36,6 +36,7 @@ from brax.envs import base as brax_base
 from brax.envs.wrappers import training as brax_training
 from mujoco import mjx
 
+from cassie_mjx import ball as ballmod  # ``ball``: init_data's argument
 from cassie_mjx import robot, scene
 
 State = brax_base.State
@@ -111,7 +112,7 @@ class CassieEnv(brax_base.Env):
   def init_data(self, qpos: jax.Array, qvel: jax.Array, ball=None) -> mjx.Data:
     """mjx.Data at (qpos, qvel) with what a reset's observation reads: the
     kinematics (body and site poses) and the contact list. ``ball``: an
-    optional (position, velocity) of the ball (``robot.set_ball``).
+    optional (position, velocity) of the ball (``ball.set_ball``).
 
     The dynamics (mass matrix, constraints, the solve) are left out on
     purpose: ``mjx.step`` recomputes all of them from qpos, qvel and ctrl
@@ -125,7 +126,7 @@ class CassieEnv(brax_base.Env):
     data = mjx.make_data(self.sys)
     data = data.replace(qpos=qpos, qvel=qvel, ctrl=qpos[self.layout.motor_qpos])
     if ball is not None:
-      data = robot.set_ball(self.layout, data, *ball)
+      data = ballmod.set_ball(self.layout, data, *ball)
     return _mjx_light_forward(self.sys, data)
 
   def physics_step(self, data: mjx.Data, motor_targets: jax.Array,
@@ -156,7 +157,7 @@ class CassieEnv(brax_base.Env):
 
     def body(_, carry):
       d, seen = carry
-      d = robot.roll_ball(lay, _mjx_step(self.sys, d), dt)
+      d = ballmod.roll_ball(lay, _mjx_step(self.sys, d), dt)
       return d, (seen | watch(d)) if watch is not None else seen
 
     return jax.lax.fori_loop(0, self.n_substeps, body, (data, jnp.zeros((), bool)))
@@ -167,7 +168,7 @@ class CassieEnv(brax_base.Env):
     termination); tasks watch it after every physics step
     (``physics_step_watching(..., watch=self.ball_touch)``). Reads an
     mjx.Data or a C ``mujoco.MjData`` alike."""
-    return robot.ball_contact(self.layout, data)
+    return ballmod.ball_contact(self.layout, data)
 
   def diverged(self, data: mjx.Data) -> jax.Array:
     """Non-finite or exploding physics (|qvel| > ``MAX_QVEL``) in this env."""

@@ -45,9 +45,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from cassie_mjx import policy as policy_io
-from cassie_mjx import robot
+from cassie_mjx import ball, robot
 from cassie_mjx import scene, shipped
-from cassie_mjx.envs import base, low_level, pd_stand
+from cassie_mjx.envs import base, low_level
 
 HIST = 10
 HIST_EVERY = 3
@@ -94,23 +94,6 @@ class Adversary:
   @property
   def active(self) -> bool:
     return self.a_max > 0 or self.speed_up > 0
-
-
-def steer_ball(vel, ball, target, dt: float, a_max: float, speed_up: float = 0.0):
-  """The ball's velocity ``vel`` (3,) one control step of ``dt`` later:
-  its horizontal heading turned toward ``target`` by at most
-  ``a_max * dt / speed`` radians (a lateral acceleration of at most
-  ``a_max``), its speed raised by ``speed_up * dt``."""
-  v = vel[:2]
-  speed = jnp.linalg.norm(v)
-  heading = v / jnp.maximum(speed, 1e-6)
-  to = target[:2] - ball[:2]
-  aim = to / jnp.maximum(jnp.linalg.norm(to), 1e-6)
-  angle = jnp.arctan2(heading[0] * aim[1] - heading[1] * aim[0], heading @ aim)
-  turn = jnp.clip(angle, -a_max * dt / jnp.maximum(speed, 1e-3), a_max * dt / jnp.maximum(speed, 1e-3))
-  c, s = jnp.cos(turn), jnp.sin(turn)
-  new = jnp.array([c * heading[0] - s * heading[1], s * heading[0] + c * heading[1]]) * (speed + speed_up * dt)
-  return jnp.concatenate([new, vel[2:]])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -282,19 +265,6 @@ def mid_flight_time(ref, dt: float) -> float:
   return float(flight.mean() + 1) * dt if flight.size else 0.5 * ref.n * dt
 
 
-def ball_path_features(rel, vel):
-  """(distance, closing speed, lateral offset) of a ball at horizontal
-  position ``rel`` from the pelvis, moving at ``vel``: |rel|, the speed at
-  which that distance shrinks (>= 0), and the pelvis's signed distance from
-  the ball's line of travel (> 0: to the left of the ball's heading; 0 for a
-  ball at rest)."""
-  dist = jnp.linalg.norm(rel)
-  closing = jnp.maximum(-jnp.dot(vel, rel) / (dist + 1e-6), 0.0)
-  heading = vel / (jnp.linalg.norm(vel) + 1e-6)
-  lateral = heading[1] * rel[0] - heading[0] * rel[1]
-  return jnp.stack([dist, closing, lateral])
-
-
 def hop_timing_score(along, speed_along, t_mid, width, lead=HOP_LEAD):
   """exp(-((tau - t_mid) / width)^2), tau = (-along - lead) / speed_along:
   the time until the ball (``along``: its signed distance along its path
@@ -353,7 +323,7 @@ class Dodge(base.CassieEnv):
     return 4
 
   def _distance(self, data):
-    return robot.ball_pelvis_distance(self.layout, data, squared=self.config.squared_distance)
+    return ball.ball_pelvis_distance(self.layout, data, squared=self.config.squared_distance)
 
   def sample_ball(self, rng: jax.Array):
     """(r_0, speed, angle) of one episode's ball, drawn from ``ball_setup``."""
@@ -377,7 +347,7 @@ class Dodge(base.CassieEnv):
     rng, k_ll = jax.random.split(rng)
     k_delay, k_noise = jax.random.split(jax.random.fold_in(rng, 1))
     r0, speed, angle = (jnp.asarray(x, jnp.float32) for x in (r0, speed, angle))
-    ll_state = self.ll.reset_standing(k_ll, place_ball=lambda q: pd_stand.ball_start(lay, q[0:2], r0, speed, angle))
+    ll_state = self.ll.reset_standing(k_ll, place_ball=lambda q: ball.ball_start(lay, q[0:2], r0, speed, angle))
     data = ll_state.pipeline_state
     ll_obs = ll_state.obs  # the ball is not part of π_L's observation
     rel, vel = self.observed_ball(data, k_noise)
@@ -397,8 +367,8 @@ class Dodge(base.CassieEnv):
     sees them: with ``ball_obs_noise`` > 0, each plus Gaussian noise of
     that std (drawn with ``noise_key``)."""
     lay = self.layout
-    rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
-    vel = robot.ball_vel(lay, data)
+    rel = ball.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
+    vel = ball.ball_vel(lay, data)
     sd = self.config.ball_obs_noise
     if sd > 0:
       k_p, k_v = jax.random.split(noise_key)
@@ -425,13 +395,13 @@ class Dodge(base.CassieEnv):
 
   def steered(self, state: base.State):
     """``state``'s physics with the adversarial ball's velocity turned
-    toward the pelvis (:class:`Adversary`, :func:`steer_ball`) until it has
+    toward the pelvis (:class:`Adversary`, ``ball.steer_ball``) until it has
     passed."""
     lay, adv, data = self.layout, self.config.adversary, state.pipeline_state
-    ball, vel = robot.ball_pos(lay, data), robot.ball_vel(lay, data)
+    pos, vel = ball.ball_pos(lay, data), ball.ball_vel(lay, data)
     target = robot.pelvis_pos(lay, data) + adv.predict * data.qvel[0:3]
-    new = steer_ball(vel, ball, target, self.dt, adv.a_max, adv.speed_up)
-    return robot.set_ball(lay, data, ball, jnp.where(state.info["passed"] > 0, vel, new))
+    new = ball.steer_ball(vel, pos, target, self.dt, adv.a_max, adv.speed_up)
+    return ball.set_ball(lay, data, pos, jnp.where(state.info["passed"] > 0, vel, new))
 
   def plan_step(self, state: base.State, action: jax.Array) -> dict:
     """The part of :meth:`step` before the physics: π_H's action decoded,
@@ -462,14 +432,14 @@ class Dodge(base.CassieEnv):
 
     d = self._distance(data)
     fall = self.ll.fallen(data, self.ll.config.fall_height)
-    rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
+    rel = ball.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
     beyond = jnp.dot(rel, info["ball_dir"]) > cfg.pass_margin
     newly_passed = beyond & (info["passed"] == 0) & ~hit  # passed: control steps since the pass + 1
     first_cross = (d <= a_dist) & (info["crossed"] == 0)
     # Scored from the ball's state before this period's physics: when the hop was asked for.
-    rel0 = robot.ball_pos(lay, state.pipeline_state) - robot.pelvis_pos(lay, state.pipeline_state)
+    rel0 = ball.ball_pos(lay, state.pipeline_state) - robot.pelvis_pos(lay, state.pipeline_state)
     timing = jnp.where(started, hop_timing_score(
-        jnp.dot(rel0, info["ball_dir"]), jnp.dot(robot.ball_vel(lay, state.pipeline_state), info["ball_dir"]),
+        jnp.dot(rel0, info["ball_dir"]), jnp.dot(ball.ball_vel(lay, state.pipeline_state), info["ball_dir"]),
         self.t_mid, cfg.hop_timing_width), 0.0)
     steady = jnp.where(info["crossed"] > 0, jnp.abs(a_dist - info["a_dist_cross"]), 0.0)
     terms = reward_terms(a_ref, d, a_dist, newly_passed, hit, timing, steady)
@@ -512,5 +482,5 @@ class Dodge(base.CassieEnv):
     ll = info["ll"]
     sensors = info["ll_obs"][:41]
     mode = jnp.stack([ll["mode"].astype(jnp.float32), ll["phase"].astype(jnp.float32) / self.ll.n_jump])
-    extra = [ball_path_features(rel[:2], vel[:2])] if self.config.ball_path_obs else []
+    extra = [ball.ball_path_features(rel[:2], vel[:2])] if self.config.ball_path_obs else []
     return jnp.concatenate([rel, vel, sensors, mode, info["h_ref"], info["h_ball"], info["h_dist"], *extra])

@@ -15,7 +15,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from cassie_mjx import robot
+from cassie_mjx import ball, robot
 from cassie_mjx.envs import base
 
 
@@ -46,18 +46,6 @@ class PDStandConfig:
       raise ValueError(f"action_scale must be > 0 rad, got {self.action_scale}")
 
 
-def ball_start(lay: robot.Layout, pelvis_xy, distance, speed, angle=0.0):
-  """The ball's start (position, velocity; world frame): on the floor at
-  ``distance`` from the pelvis in the direction ``angle`` (rad, 0 = +x),
-  rolling at ``speed`` towards the pelvis. For ``base.CassieEnv.init_data``'s
-  ``ball`` (``robot.set_ball`` adds a free ball's spin)."""
-  robot.need_ball(lay)
-  direction = jnp.array([jnp.cos(angle), jnp.sin(angle)])
-  pos = pelvis_xy + distance * direction
-  vel = -speed * direction
-  return jnp.array([pos[0], pos[1], lay.ball_radius]), jnp.array([vel[0], vel[1], 0.0])
-
-
 class PDStand(base.CassieEnv):
   """See the module docstring."""
 
@@ -74,7 +62,7 @@ class PDStand(base.CassieEnv):
     qvel = jnp.zeros(self.mj_model.nv)
     dist = jax.random.uniform(k_d, (), minval=cfg.ball_distance[0], maxval=cfg.ball_distance[1])
     speed = jax.random.uniform(k_s, (), minval=cfg.ball_speed[0], maxval=cfg.ball_speed[1])
-    data = self.init_data(qpos, qvel, ball=ball_start(lay, qpos[0:2], dist, speed))
+    data = self.init_data(qpos, qvel, ball=ball.ball_start(lay, qpos[0:2], dist, speed))
     info = {"last_action": jnp.zeros(10), "rng": rng}
     metrics = {f"reward/{k}": jnp.zeros(()) for k in dataclasses.asdict(cfg.reward)}
     metrics["ball_contact"] = jnp.zeros(())
@@ -110,5 +98,5 @@ class PDStand(base.CassieEnv):
 
   def _obs(self, data):
     lay = self.layout
-    rel = robot.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
-    return jnp.concatenate([robot.proprioception(lay, data), rel, robot.ball_vel(lay, data)])
+    rel = ball.ball_pos(lay, data) - robot.pelvis_pos(lay, data)
+    return jnp.concatenate([robot.proprioception(lay, data), rel, ball.ball_vel(lay, data)])

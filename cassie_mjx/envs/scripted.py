@@ -15,6 +15,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from cassie_mjx import ball
 from cassie_mjx.envs import dodge
 
 # Where the scripted hop wants the ball at the middle of the reference's
@@ -95,7 +96,7 @@ def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "
 
   def act(obs):
     p, v = obs[0:2], obs[3:5]
-    dist, closing, lateral = dodge.ball_path_features(p, v)
+    dist, closing, lateral = ball.ball_path_features(p, v)
     trigger = reach + closing * t_mid
     if ramp > 0:
       a_ref = jnp.clip((trigger - dist) / ramp, -1.0, 1.0)
