@@ -132,6 +132,24 @@ def scripted_options(setup: int, low_level_policy, side: str | None = None,
 
 
 # -- rollout -----------------------------------------------------------------------
+def episode_keys(seed: int, n: int) -> jax.Array:
+  """The reset keys of episodes 0..n-1 of a rollout with ``seed`` (episode
+  i's key does not depend on n)."""
+  return jax.random.split(jax.random.PRNGKey(seed), n)
+
+
+def model_keys(seed: int, n: int) -> jax.Array:
+  """The keys of randomised models 0..n-1 of a rollout with ``seed``."""
+  return jax.random.split(jax.random.PRNGKey(seed + 2), n)
+
+
+def draw_balls(env: dodge.Dodge, n: int, seed: int) -> np.ndarray:
+  """(n, 3) balls (r_0, speed, angle) from the setup's ranges: the main
+  episodes of :func:`evaluate` with ``seed``."""
+  sample = jax.jit(jax.vmap(env.sample_ball))
+  return np.stack([np.asarray(x) for x in sample(jax.random.split(jax.random.PRNGKey(seed + 1), n))], 1)
+
+
 def rollout(env: dodge.Dodge, actors, controller, balls, T: int, seed: int = 0,
             randomization: bool = False, model_index=None) -> dict:
   """One batched rollout. ``controller`` (n,) indexes ``actors``; ``balls``
@@ -142,7 +160,7 @@ def rollout(env: dodge.Dodge, actors, controller, balls, T: int, seed: int = 0,
   ``model_index`` (n,): episodes with equal entries share a randomised
   model (default: each its own)."""
   n = len(controller)
-  keys = jax.random.split(jax.random.PRNGKey(seed), n)
+  keys = episode_keys(seed, n)
 
   def one(key, ctrl, start):
     s = env.reset_to(key, start[0], start[1], start[2])
@@ -165,8 +183,7 @@ def rollout(env: dodge.Dodge, actors, controller, balls, T: int, seed: int = 0,
 
   dr = env.config.low_level.randomization if randomization else None
   idx = np.arange(n) if model_index is None else np.asarray(model_index)
-  model_keys = jax.random.split(jax.random.PRNGKey(seed + 2), int(idx.max()) + 1)[idx]
-  f = randomize.vmap_models(env, one, dr, model_keys)
+  f = randomize.vmap_models(env, one, dr, model_keys(seed, int(idx.max()) + 1)[idx])
   traj = f(keys, jnp.asarray(controller, jnp.int32), jnp.asarray(balls, jnp.float32))
   return jax.tree.map(np.asarray, traj)
 
@@ -251,8 +268,7 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   T = int(episode_length or 1000)
 
   # Main episodes: balls from the setup's ranges, the same for every controller.
-  sample = jax.jit(jax.vmap(env.sample_ball))
-  main = np.stack([np.asarray(x) for x in sample(jax.random.split(jax.random.PRNGKey(seed + 1), episodes))], 1)
+  main = draw_balls(env, episodes, seed)
   groups, ctrl, balls = {}, [], []
 
   def add(name, c, b):

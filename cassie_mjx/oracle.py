@@ -12,7 +12,7 @@ as dodgeable when any plan dodges it. A plan knows the ball's future path
 
 * ``lead`` (m): when to hop. The hop starts once the ball will be ``lead``
   metres from the pelvis at mid-flight (the scripted π_H's trigger,
-  :func:`cassie_mjx.eval_dodge.scripted_policy`, with its ``lead`` free);
+  :func:`cassie_mjx.envs.scripted.hop_frame`, with its ``lead`` free);
 * ``toward``: the hop velocity along the ball's path, toward the ball, as a
   fraction of π_L's command range;
 * ``lateral``: the hop velocity across the path (+: to the path's left), as
@@ -43,10 +43,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cassie_mjx import ball, compat, randomize, shipped
+from cassie_mjx import compat, randomize, shipped
 from cassie_mjx import policy as policy_io
 from cassie_mjx import eval_dodge
-from cassie_mjx.envs import dodge
+from cassie_mjx.envs import dodge, scripted
 
 LEADS = (-0.4, -0.2, 0.0, 0.1, 0.2, 0.4, 0.6, 0.9, 1.2)
 TOWARD = (-1.0, -0.5, 0.0, 0.5, 1.0)
@@ -71,14 +71,9 @@ def plan_action(env: dodge.Dodge, plan, obs):
   """π_H's action for one plan (lead, toward, lateral) from the observed
   ball (its true position and velocity: the oracle runs without noise)."""
   lead, toward, lateral = plan[0], plan[1], plan[2]
-  p, v = obs[0:2], obs[3:5]
-  dist, closing, _ = ball.ball_path_features(p, v)
-  trigger = lead + closing * env.t_mid
+  dist, _, trigger, heading, left, a_dist = scripted.hop_frame(env, obs, lead)
   a_ref = jnp.where(dist <= trigger, 1.0, -1.0)
-  heading = v / (jnp.linalg.norm(v) + 1e-6)
-  left = jnp.array([-heading[1], heading[0]])
   vel = -toward * heading + lateral * left
-  a_dist = jnp.clip(trigger / env.config.a_dist_scale, 0.0, 1.0)
   return jnp.concatenate([a_ref[None], vel, a_dist[None]])
 
 
@@ -107,29 +102,9 @@ def _runner(env: dodge.Dodge, T: int, randomization: bool):
     return ev > 0
 
   dr = env.config.low_level.randomization if randomization else None
-  fn = randomize.make_randomization_fn(dr, env.mj_model) if dr is not None else None
-  if fn is None:
-    f = jax.jit(jax.vmap(one))
-    return lambda keys, plans, balls, _model_keys: np.asarray(f(keys, jnp.asarray(plans), jnp.asarray(balls)))
-  compiled = {}
-
-  def run(keys, plans, balls, model_keys):
-    # Each chunk's models are data to one compiled function (the same
-    # shapes every chunk), swapped into env.sys while it traces, as
-    # randomize.vmap_models does for a single call.
-    original = env.sys
-    sys_v, in_axes = fn(original, jnp.asarray(model_keys))
-    if "f" not in compiled:
-      def on_model(sys, *args):
-        env.sys = sys
-        return one(*args)
-      compiled["f"] = jax.jit(jax.vmap(on_model, in_axes=(in_axes, 0, 0, 0)))
-    try:
-      return np.asarray(compiled["f"](sys_v, keys, jnp.asarray(plans), jnp.asarray(balls)))
-    finally:
-      env.sys = original
-
-  return run
+  run = randomize.vmap_over_models(env, one, dr)  # every chunk on its own models, one compilation
+  return lambda keys, plans, balls, model_keys: np.asarray(
+      run(jnp.asarray(model_keys), keys, jnp.asarray(plans), jnp.asarray(balls)))
 
 
 def _pi_high_dir(setup: int, policy) -> pathlib.Path:
@@ -161,11 +136,10 @@ def oracle(setup: int, policy=None, balls: int = 1000, seed: int = 0, randomizat
   plans = plan_grid(cfg.fix_vy, leads, toward, lateral)
   env = dodge.Dodge(cfg)
   K = len(plans)
-  sample = jax.jit(jax.vmap(env.sample_ball))
-  drawn = np.stack([np.asarray(x) for x in sample(jax.random.split(jax.random.PRNGKey(seed + 1), balls))], 1)
+  drawn = eval_dodge.draw_balls(env, balls, seed)  # eval.py's main episodes: their balls, keys and models
   T = int(episode_length or episode_steps(env, drawn))
-  ep_keys = np.asarray(jax.random.split(jax.random.PRNGKey(seed), balls))  # eval.py's main episodes' keys
-  model_keys = np.asarray(jax.random.split(jax.random.PRNGKey(seed + 2), balls))  # and their models
+  ep_keys = np.asarray(eval_dodge.episode_keys(seed, balls))
+  model_keys = np.asarray(eval_dodge.model_keys(seed, balls))
   run = _runner(env, T, randomization)
 
   ball_of = np.repeat(np.arange(balls), K)

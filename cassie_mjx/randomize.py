@@ -125,20 +125,33 @@ def vmap_models(env, one, cfg: DomainRandomization | None, model_keys: jax.Array
   env's own. Only tracing ``env`` itself in another thread during a
   ``run`` is left unguarded.
   """
+  run = vmap_over_models(env, one, cfg)
+  return lambda *args: run(model_keys, *args)
+
+
+def vmap_over_models(env, one, cfg: DomainRandomization | None):
+  """:func:`vmap_models` with the models' keys given at every call:
+  ``run(model_keys, *args)``. Calls of equal shapes share one compilation
+  (the models are data to it), so a long evaluation can run in chunks,
+  each on its own models (:mod:`cassie_mjx.oracle`)."""
   fn = make_randomization_fn(cfg, env.mj_model) if cfg is not None else None
   if fn is None:
-    return jax.jit(jax.vmap(one))
-  sys_v, in_axes = fn(env.sys, model_keys)
+    f = jax.jit(jax.vmap(one))
+    return lambda _model_keys, *args: f(*args)
+  compiled = {}
 
   def on_model(sys, *args):
     env.sys = sys
     return one(*args)
 
-  def run(*args):
+  def run(model_keys, *args):
     with _SWAP_LOCK:
       original = env.sys
       try:
-        return jax.jit(jax.vmap(on_model, in_axes=(in_axes,) + (0,) * len(args)))(sys_v, *args)
+        sys_v, in_axes = fn(original, model_keys)
+        if len(args) not in compiled:
+          compiled[len(args)] = jax.jit(jax.vmap(on_model, in_axes=(in_axes,) + (0,) * len(args)))
+        return compiled[len(args)](sys_v, *args)
       finally:
         env.sys = original
 

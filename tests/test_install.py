@@ -1,6 +1,7 @@
 """A non-editable install works from outside the repository: the package,
 its configs and its shipped policies are package data, and both CLIs run."""
 
+import json
 import os
 import pathlib
 import subprocess
@@ -43,7 +44,6 @@ def test_the_installed_package_runs_both_clis_and_loads_configs_and_policies_by_
       "                  'pi_low': str(env_cfg.low_level_policy), 'action': a.tolist()}))\n")
   r = _run(installed, tmp_path, sys.executable, "-c", code)
   assert r.returncode == 0, r.stderr[-2000:]
-  import json  # pylint: disable=import-outside-toplevel
   out = json.loads(r.stdout.strip().splitlines()[-1])
   assert pathlib.Path(out["package"]).is_relative_to(installed)  # not the repository's checkout
   assert (out["run_name"], out["envs"]) == ("dodge_setup3_scratch", 32768)

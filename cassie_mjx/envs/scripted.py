@@ -58,6 +58,22 @@ def check_scripted(side: str = "away", ramp: float = 0.0, toward: float = 0.0, n
     raise ValueError(f"{name['toward']} must be in [-1, 1] (a fraction of π_L's command range), got {toward}")
 
 
+def hop_frame(env, obs, lead):
+  """What a hop rule reads from π_H's observation of the ball: (distance,
+  lateral offset, trigger, heading, left, a_dist). The trigger is the
+  distance at which a hop started now has the ball ``lead`` metres from the
+  pelvis at mid-flight (``lead + closing speed * env.t_mid``); heading is
+  the ball's direction of travel, left its perpendicular; a_dist the
+  action output that sets a_dist to the trigger."""
+  p, v = obs[0:2], obs[3:5]
+  dist, closing, lateral = ball.ball_path_features(p, v)
+  trigger = lead + closing * env.t_mid
+  heading = v / (jnp.linalg.norm(v) + 1e-6)
+  left = jnp.array([-heading[1], heading[0]])
+  a_dist = jnp.clip(trigger / env.config.a_dist_scale, 0.0, 1.0)
+  return dist, lateral, trigger, heading, left, a_dist
+
+
 def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "away", ramp: float = 0.0,
                     preferred_deg: float = PREFERRED_HOP_DEG, toward: float = 0.0):
   """Hops so that the ball reaches Cassie at the middle of the hop's flight.
@@ -89,22 +105,16 @@ def scripted_policy(env: dodge.Dodge, lead: float = SCRIPTED_LEAD, side: str = "
   passes under the soles (:data:`SETUP12_TOWARD`).
   """
   check_scripted(side, ramp, toward)
-  t_mid = env.t_mid
   reach = float(lead)
   preferred = jnp.array([np.cos(np.radians(preferred_deg)), np.sin(np.radians(preferred_deg))])
   cfg = env.config
 
   def act(obs):
-    p, v = obs[0:2], obs[3:5]
-    dist, closing, lateral = ball.ball_path_features(p, v)
-    trigger = reach + closing * t_mid
+    dist, lateral, trigger, heading, left, a_dist = hop_frame(env, obs, reach)
     if ramp > 0:
       a_ref = jnp.clip((trigger - dist) / ramp, -1.0, 1.0)
     else:
       a_ref = jnp.where(dist <= trigger, 1.0, -1.0)
-    a_dist = jnp.clip(trigger / cfg.a_dist_scale, 0.0, 1.0)
-    heading = v / (jnp.linalg.norm(v) + 1e-6)
-    left = jnp.array([-heading[1], heading[0]])  # perpendicular to the path
     if side == "away":  # away from the ball's lateral offset (> 0: the pelvis is to the path's left)
       left = jnp.where(lateral < 0, -left, left)
     elif side == "right":
