@@ -143,9 +143,18 @@ def model_keys(seed: int, n: int) -> jax.Array:
   return jax.random.split(jax.random.PRNGKey(seed + 2), n)
 
 
+# The columns of a ball row: r_0 (m), speed (m/s), angle (rad), the object's length and diameter (m).
+BALL_COLUMNS = 5
+
+
+def ball_rows(env: dodge.Dodge, r0, speed, angle, n: int = 1) -> np.ndarray:
+  """(n, :data:`BALL_COLUMNS`) rows of one ball start with the scene's object size."""
+  return np.tile([r0, speed, angle, *env.nominal_size()], (n, 1))
+
+
 def draw_balls(env: dodge.Dodge, n: int, seed: int) -> np.ndarray:
-  """(n, 3) balls (r_0, speed, angle) from the setup's ranges: the main
-  episodes of :func:`evaluate` with ``seed``."""
+  """(n, :data:`BALL_COLUMNS`) balls (r_0, speed, angle, length, diameter)
+  from the setup's ranges: the main episodes of :func:`evaluate` with ``seed``."""
   sample = jax.jit(jax.vmap(env.sample_ball))
   return np.stack([np.asarray(x) for x in sample(jax.random.split(jax.random.PRNGKey(seed + 1), n))], 1)
 
@@ -157,13 +166,14 @@ def rollout(env: dodge.Dodge, actors, controller, balls, T: int, seed: int = 0,
   after an episode's end are masked by ``alive``. ``randomization``: each
   episode on its own model drawn from the config's domain randomisation
   (``env.low_level.randomization``), as in training; off: the nominal model.
+  ``balls`` rows are :data:`BALL_COLUMNS` long (:func:`ball_rows`, :func:`draw_balls`).
   ``model_index`` (n,): episodes with equal entries share a randomised
   model (default: each its own)."""
   n = len(controller)
   keys = episode_keys(seed, n)
 
   def one(key, ctrl, start):
-    s = env.reset_to(key, start[0], start[1], start[2])
+    s = env.reset_to(key, *(start[i] for i in range(BALL_COLUMNS)))
 
     def body(carry, _):
       s, alive = carry
@@ -175,6 +185,7 @@ def rollout(env: dodge.Dodge, actors, controller, balls, T: int, seed: int = 0,
              "d": env._distance(s2.pipeline_state),  # pylint: disable=protected-access
              "qpos": s2.pipeline_state.qpos, "ball": ball.ball_pos(env.layout, s2.pipeline_state),
              "mocap_pos": s2.pipeline_state.mocap_pos,  # a kinematic ball's, for the renders
+             "mocap_quat": s2.pipeline_state.mocap_quat,
              **{k: jnp.where(live, v, 0.0) for k, v in s2.metrics.items()}}
       return (s2, alive * (1.0 - s2.done)), out
 
@@ -280,17 +291,18 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
     add(name, c, main)
   angle0 = float(cfg.ball_setup.angle[0])
   for i, (r0, sp, _) in enumerate(TABLE1):
-    add(f"table1_{i + 1}", 0, np.tile([r0, sp, angle0], (table_episodes, 1)))
+    add(f"table1_{i + 1}", 0, ball_rows(env, r0, sp, angle0, table_episodes))
   for sp in SWEEP_SPEEDS:
-    add(f"sweep_{sp}", 0, np.tile([10.0, sp, angle0], (table_episodes, 1)))
+    add(f"sweep_{sp}", 0, ball_rows(env, 10.0, sp, angle0, table_episodes))
   if setup == 3:
     for th in FIG4_ANGLES:
-      add(f"theta_{th:.3f}", 0, np.tile([6.0, 3.0, th], (1, 1)))
+      add(f"theta_{th:.3f}", 0, ball_rows(env, 6.0, 3.0, th))
   # Under randomisation every controller meets the same models too.
   model = np.arange(len(ctrl))
   for name in controllers:
     model[groups[name]] = np.arange(episodes)
-  traj = rollout(env, actors, np.asarray(ctrl), np.asarray(balls), T, seed, randomization, model)
+  balls = np.asarray(balls)
+  traj = rollout(env, actors, np.asarray(ctrl), balls, T, seed, randomization, model)
 
   results = {"policy": str(policy_dir), "setup": setup, "episodes": episodes, "seed": seed,
              "episode_length": T, "device": str(jax.devices()[0]),
@@ -328,7 +340,7 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
     else:
       files = _plots(env, traj, groups, main, setup, out, T)
     if render:
-      files += _render(env, traj, groups, setup, out)
+      files += _render(env, traj, groups, setup, out, balls)
     _index(results, files, out)
   return results
 
@@ -408,6 +420,9 @@ def _plots(env, traj, groups, main, setup, out: pathlib.Path, T: int) -> list[st
   if setup == 3:
     dims.append(("theta_rad", main[:, 2]))
   pairs = [(0, 1)] + ([(2, 1)] if setup == 3 else [])
+  if env.sized_per_episode:  # a cylinder drawn its own size: length x speed, and diameter x speed
+    dims += [("length_m", main[:, 3]), ("diameter_m", main[:, 4])]
+    pairs += [(len(dims) - 2, 1), (len(dims) - 1, 1)]
   for a_i, b_i in pairs:
     if np.ptp(dims[b_i][1]) < 1e-3:  # e.g. setup 1's one speed: a curve over the other variable
       xa = dims[a_i][1]
@@ -458,21 +473,28 @@ def _first_hop(traj, i) -> int:
   return int(hops[0]) if hops.size else int(np.argmin(np.where(traj["alive"][i] > 0, traj["d"][i], np.inf)))
 
 
-def _render(env, traj, groups, setup, out: pathlib.Path) -> list[str]:
+def _render(env, traj, groups, setup, out: pathlib.Path, balls=None) -> list[str]:
+  """The strip, GIF and (setup 3) direction figure of learned episodes;
+  ``balls``: the rollout's ball rows, whose object size each render's
+  model takes (:meth:`~cassie_mjx.envs.dodge.Dodge.episode_model`)."""
   files = []
   try:
     i = groups["learned"][0]
     t0 = _first_hop(traj, i)
     T = traj["qpos"].shape[1]
     idx = [min(max(t0 + k, 0), T - 1) for k in (0, 8, 14, 20, 30)]
-    mocap = traj["mocap_pos"]
-    render.strip(env.mj_model, traj["qpos"][i], idx, out / "fig3_strip.png", height=240, width=240,
-                 mocap_pos=mocap[i])
+    mocap, turn = traj["mocap_pos"], traj["mocap_quat"]
+
+    def model(j):
+      return env.mj_model if balls is None else env.episode_model(balls[j][3], balls[j][4])
+
+    render.strip(model(i), traj["qpos"][i], idx, out / "fig3_strip.png", height=240, width=240,
+                 mocap_pos=mocap[i], mocap_quat=turn[i])
     files.append("fig3_strip.png")
     alive = int(traj["alive"][i].sum())
     lo, hi = max(t0 - 30, 0), min(t0 + 60, max(alive, 1))
-    render.render_video(env.mj_model, traj["qpos"][i, lo:hi], out / "episode.gif", fps=30, height=240, width=320,
-                        mocap_pos=mocap[i, lo:hi])
+    render.render_video(model(i), traj["qpos"][i, lo:hi], out / "episode.gif", fps=30, height=240, width=320,
+                        mocap_pos=mocap[i, lo:hi], mocap_quat=turn[i, lo:hi])
     files.append("episode.gif")
     if setup == 3:
       frames_idx = [groups[k][0] for k in groups if k.startswith("theta_")]
@@ -480,8 +502,8 @@ def _render(env, traj, groups, setup, out: pathlib.Path) -> list[str]:
       imgs = []
       for j in frames_idx:
         t = min(_first_hop(traj, j) + 14, T - 1)
-        imgs += render.frames(env.mj_model, traj["qpos"][j, t:t + 1], height=240, width=240,
-                              mocap_pos=mocap[j, t:t + 1])
+        imgs += render.frames(model(j), traj["qpos"][j, t:t + 1], height=240, width=240,
+                              mocap_pos=mocap[j, t:t + 1], mocap_quat=turn[j, t:t + 1])
       imageio.imwrite(out / "fig4_directions.png", np.concatenate(imgs, axis=1))
       files.append("fig4_directions.png")
   except RuntimeError as e:  # no offscreen GL: say so, keep the rest

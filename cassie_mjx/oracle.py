@@ -78,7 +78,7 @@ def plan_action(env: dodge.Dodge, plan, obs):
 
 
 def episode_steps(env: dodge.Dodge, balls: np.ndarray) -> int:
-  """Control steps until the slowest ball of ``balls`` (r_0, speed, angle)
+  """Control steps until the slowest ball of ``balls`` (rows of r_0, speed, ...)
   reaches the pelvis, plus :data:`MARGIN_STEPS`."""
   arrive = float(np.max(balls[:, 0] / np.maximum(balls[:, 1], 1e-3)))
   return int(np.ceil(arrive / env.dt)) + MARGIN_STEPS
@@ -89,7 +89,7 @@ def _runner(env: dodge.Dodge, T: int, randomization: bool):
   collision, fall), each ever during its T steps."""
 
   def one(key, plan, start):
-    s = env.reset_to(key, start[0], start[1], start[2])
+    s = env.reset_to(key, *(start[i] for i in range(eval_dodge.BALL_COLUMNS)))
 
     def body(carry, _):
       s, alive, ev = carry

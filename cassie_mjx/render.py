@@ -29,11 +29,14 @@ def _renderer(model, height, width):
 
 
 def frames(model: mujoco.MjModel, qpos: np.ndarray, camera: str = "track", height: int = 360,
-           width: int = 480, every: int = 1, mocap_pos: np.ndarray | None = None) -> list[np.ndarray]:
-  """RGB frames of a (T, nq) qpos trajectory; ``mocap_pos`` (T, nmocap, 3):
-  where the mocap bodies are (a kinematic ball: ``ball.BallConfig.kinematic``)."""
-  if mocap_pos is not None and len(mocap_pos) != len(qpos):
-    raise ValueError(f"mocap_pos has {len(mocap_pos)} entries, qpos {len(qpos)}")
+           width: int = 480, every: int = 1, mocap_pos: np.ndarray | None = None,
+           mocap_quat: np.ndarray | None = None) -> list[np.ndarray]:
+  """RGB frames of a (T, nq) qpos trajectory; ``mocap_pos`` (T, nmocap, 3)
+  and ``mocap_quat`` (T, nmocap, 4): where the mocap bodies are and how
+  they turn (a kinematic ball: ``ball.BallConfig.kinematic``)."""
+  for name, x in (("mocap_pos", mocap_pos), ("mocap_quat", mocap_quat)):
+    if x is not None and len(x) != len(qpos):
+      raise ValueError(f"{name} has {len(x)} entries, qpos {len(qpos)}")
   data = mujoco.MjData(model)
   r = _renderer(model, height, width)
   out = []
@@ -42,6 +45,8 @@ def frames(model: mujoco.MjModel, qpos: np.ndarray, camera: str = "track", heigh
       data.qpos[:] = qpos[t]
       if mocap_pos is not None:
         data.mocap_pos[:] = mocap_pos[t]
+      if mocap_quat is not None:
+        data.mocap_quat[:] = mocap_quat[t]
       mujoco.mj_forward(model, data)
       r.update_scene(data, camera=camera)
       out.append(r.render().copy())
@@ -62,11 +67,13 @@ def render_video(model, qpos, path, fps: float = 30.0, camera: str = "track", **
   return path
 
 
-def strip(model, qpos, indices, path, camera: str = "track", mocap_pos=None, **kw) -> pathlib.Path:
+def strip(model, qpos, indices, path, camera: str = "track", mocap_pos=None, mocap_quat=None,
+          **kw) -> pathlib.Path:
   """A horizontal strip of frames at the given time indices (PNG)."""
   import imageio.v2 as imageio  # pylint: disable=import-outside-toplevel
   idx = list(indices)
-  imgs = frames(model, np.asarray(qpos)[idx], camera=camera,
-                mocap_pos=None if mocap_pos is None else np.asarray(mocap_pos)[idx], **kw)
+  pick = lambda x: None if x is None else np.asarray(x)[idx]
+  imgs = frames(model, np.asarray(qpos)[idx], camera=camera, mocap_pos=pick(mocap_pos),
+                mocap_quat=pick(mocap_quat), **kw)
   imageio.imwrite(path, np.concatenate(imgs, axis=1))
   return pathlib.Path(path)

@@ -61,7 +61,7 @@ class Layout:
   ball_qvel: int  # first of 6; -1 without the ball or with a kinematic one
   ball_mocap: int  # the kinematic ball's index into mocap_pos (ball.BallConfig.kinematic); else -1
   ball_geom: int  # -1 without the ball
-  ball_radius: float
+  ball_radius: float  # the model's (a cylinder's episode keeps its own in userdata: ball.ball_size)
   ball_touch_geoms: np.ndarray  # Cassie geoms whose contact with the ball counts
   home_qpos: np.ndarray
   # No ball-Cassie contact pairs (ball.BallConfig.touch = "geometry"): a
@@ -69,6 +69,9 @@ class Layout:
   # spheres of these (radius, half-length) sizes.
   ball_touch_geometry: bool = False
   ball_touch_size: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
+  ball_body: int = -1  # the ball's body; -1 without the ball
+  ball_cylinder: bool = False  # the object is a cylinder (ball.BallConfig.shape)
+  ball_half_length: float = 0.0  # m, the model's cylinder half-length; 0 for a sphere
 
   @property
   def has_ball(self) -> bool:

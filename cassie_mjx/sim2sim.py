@@ -64,17 +64,19 @@ def _c_data(m: mujoco.MjModel, data) -> mujoco.MjData:
   d.qvel[:] = np.asarray(data.qvel)
   d.ctrl[:] = np.asarray(data.ctrl)
   d.mocap_pos[:] = np.asarray(data.mocap_pos)  # a kinematic ball (ball.BallConfig.kinematic)
+  d.mocap_quat[:] = np.asarray(data.mocap_quat)
   d.userdata[:] = np.asarray(data.userdata)
   mujoco.mj_forward(m, d)
   return d
 
 
-def _c_period(env, d: mujoco.MjData, plan: dict, watch=None) -> bool:
+def _c_period(env, d: mujoco.MjData, plan: dict, watch=None, m: mujoco.MjModel | None = None) -> bool:
   """One control period in C MuJoCo, as :meth:`CassieEnv.physics_step_watching`
   runs it in MJX: ``plan``'s PD targets (clipped to the ranges) and push
   held for ``n_substeps`` calls of ``mj_step``; returns whether
-  ``watch(d)`` held after any of them."""
-  m = env.mj_model
+  ``watch(d)`` held after any of them. ``m``: the model (default
+  ``env.mj_model``; an episode's own object size: ``Dodge.episode_model``)."""
+  m = env.mj_model if m is None else m
   d.ctrl[:] = np.clip(np.asarray(plan["targets"]), m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1])
   d.xfrc_applied[:] = 0.0
   d.xfrc_applied[env._pelvis_body] = np.asarray(plan["push"])  # pylint: disable=protected-access
@@ -190,8 +192,8 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
     return np.asarray(dodged) > 0, np.asarray(hit) > 0, np.asarray(fell) > 0
 
   # MJX: the env's own step, batched; an episode stops counting at its end.
-  def mjx_episode(key, r0, sp, ang):
-    s = env.reset_to(key, r0, sp, ang)
+  def mjx_episode(key, *start):
+    s = env.reset_to(key, *start)
 
     def body(carry, _):
       s, over = carry
@@ -207,14 +209,14 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
   # C MuJoCo: the same task code around mujoco.mj_step, contact read after every step.
   plan = jax.jit(lambda s: env.plan_step(s, act(s.obs)))
   complete = jax.jit(env.complete_step)
-  m = env.mj_model
   c_out = np.zeros((3, episodes), bool)
   for i in range(episodes):
     s = reset(keys[i], *(b[i] for b in balls))
+    m = env.episode_model(balls[3][i], balls[4][i])  # the episode's object size (a cylinder's)
     d = _c_data(m, s.pipeline_state)
     for _ in range(T):
       p = plan(s)
-      hit = _c_period(env, d, p["ll"], watch=env.ball_touch)
+      hit = _c_period(env, d, p["ll"], watch=env.ball_touch, m=m)
       s = complete(s, p, mjx.put_data(m, d), jnp.asarray(hit))
       for k, name in enumerate(("dodged", "collision", "fall")):
         c_out[k, i] |= float(s.metrics[name]) > 0

@@ -112,7 +112,7 @@ class CassieEnv(brax_base.Env):
   def init_data(self, qpos: jax.Array, qvel: jax.Array, ball=None) -> mjx.Data:
     """mjx.Data at (qpos, qvel) with what a reset's observation reads: the
     kinematics (body and site poses) and the contact list. ``ball``: an
-    optional (position, velocity) of the ball (``ball.set_ball``).
+    optional (position, velocity[, size]) of the ball (``ball.set_ball``).
 
     The dynamics (mass matrix, constraints, the solve) are left out on
     purpose: ``mjx.step`` recomputes all of them from qpos, qvel and ctrl
@@ -142,11 +142,14 @@ class CassieEnv(brax_base.Env):
 
   def physics_step_watching(self, data: mjx.Data, motor_targets: jax.Array,
                             push: jax.Array | None = None,
-                            watch: Callable[[mjx.Data], jax.Array] | None = None):
+                            watch: Callable[[mjx.Data], jax.Array] | None = None, sys=None):
     """:meth:`physics_step` that also returns whether ``watch(data)`` (a
     boolean) held after any of its physics steps: ``(data, seen)``. Events
     shorter than a control period (a foot grazing the ball for 10 ms) are
-    seen here, not only in the period's last physics step."""
+    seen here, not only in the period's last physics step. ``sys``: the
+    model to step (default ``self.sys``; a task whose object has its own
+    size each episode passes ``ball.sized_model``'s)."""
+    sys = self.sys if sys is None else sys
     ctrl = jnp.clip(motor_targets, self._ctrl_lo, self._ctrl_hi)
     data = data.replace(ctrl=ctrl)
     if push is not None:
@@ -157,7 +160,7 @@ class CassieEnv(brax_base.Env):
 
     def body(_, carry):
       d, seen = carry
-      d = ballmod.roll_ball(lay, _mjx_step(self.sys, d), dt)
+      d = ballmod.roll_ball(lay, _mjx_step(sys, d), dt)
       return d, (seen | watch(d)) if watch is not None else seen
 
     return jax.lax.fori_loop(0, self.n_substeps, body, (data, jnp.zeros((), bool)))

@@ -65,12 +65,19 @@ class BallSetup:
   speed: tuple[float, float] = (1.75, 1.75)  # m/s
   speed_up_to_distance: bool = False  # setup 3: speed ~ U[lo, r_0]
   angle: tuple[float, float] = (0.0, 0.0)  # direction of the ball from Cassie (rad)
+  length: tuple[float, float] | None = None  # m, a cylinder's length per episode (null: the scene's)
+  diameter: tuple[float, float] | None = None  # m, a cylinder's diameter per episode (null: the scene's)
 
   def __post_init__(self):
-    for name in ("distance", "speed", "angle"):
+    for name in ("distance", "speed", "angle", "length", "diameter"):
+      if getattr(self, name) is None:
+        continue
       lo, hi = getattr(self, name)
       if lo > hi:
         raise ValueError(f"ball_setup.{name} must be [low, high] with low <= high, got {[lo, hi]}")
+    for name in ("length", "diameter"):
+      if getattr(self, name) is not None and not getattr(self, name)[0] > 0:
+        raise ValueError(f"ball_setup.{name} must be [low, high] with 0 < low, got {list(getattr(self, name))}")
     if self.distance[0] <= 0.5:
       raise ValueError(f"ball_setup.distance must start beyond 0.5 m, got {list(self.distance)}")
     if self.speed[0] < 0:
@@ -136,6 +143,8 @@ class DodgeConfig:
   hop_timing_width: float = 0.3  # s, the width w of the hop_timing term's kernel (docs/dodging.md, "Reward")
   # True: 3 more inputs, the ball in the frame of its own path (docs/dodging.md, "Observation").
   ball_path_obs: bool = False
+  # True: 5 more inputs, the object's length, radius and axis, one layout for a ball and a cylinder.
+  object_obs: bool = False
   ball_obs_noise: float = 0.0  # std of Gaussian noise on the observed ball position (m) and velocity (m/s)
   action_delay: float = 0.0  # share of episodes whose π_H actions act one control step late
 
@@ -165,6 +174,11 @@ class DodgeConfig:
       raise ValueError(f"end_after_pass must be >= 0 seconds (0 = never), got {self.end_after_pass}")
     if not self.hop_timing_width > 0:
       raise ValueError(f"hop_timing_width must be > 0 (s), got {self.hop_timing_width}")
+    shape = self.low_level.core.scene.ball.shape
+    for name in ("length", "diameter"):
+      if getattr(self.ball_setup, name) is not None and shape != "cylinder":
+        raise ValueError(f"ball_setup.{name}: a per-episode {name} is a cylinder's "
+                         f"(low_level.core.scene.ball.shape: cylinder), the scene's object is a {shape}")
     if self.adversary.active and not self.low_level.core.scene.ball.kinematic:
       raise ValueError("adversary: a steering ball needs low_level.core.scene.ball.kinematic: true")
     if self.ball_obs_noise < 0:
@@ -336,29 +350,62 @@ class Dodge(base.CassieEnv):
   def _distance(self, data):
     return ball.ball_pelvis_distance(self.layout, data, squared=self.config.squared_distance)
 
+  @property
+  def sized_per_episode(self) -> bool:
+    """The object's size is drawn per episode (``ball_setup.length`` or
+    ``diameter``): the physics steps the model of each episode's size."""
+    su = self.config.ball_setup
+    return su.length is not None or su.diameter is not None
+
+  def nominal_size(self) -> tuple[float, float]:
+    """(length, diameter) of the scene's object (m; a sphere's length 0)."""
+    return 2.0 * self.layout.ball_half_length, 2.0 * self.layout.ball_radius
+
+  def episode_model(self, length, diameter):
+    """A copy of the C model (``mj_model``) with the object of one
+    episode's size (renders and C MuJoCo replays); ``mj_model`` itself for
+    a sphere."""
+    if not self.layout.ball_cylinder:
+      return self.mj_model
+    return ball.resize(self.layout, copy.deepcopy(self.mj_model), 0.5 * float(diameter), 0.5 * float(length))
+
   def sample_ball(self, rng: jax.Array):
-    """(r_0, speed, angle) of one episode's ball, drawn from ``ball_setup``."""
+    """(r_0, speed, angle, length, diameter) of one episode's object, drawn
+    from ``ball_setup`` (length and diameter: the scene's where it draws none)."""
     su = self.config.ball_setup
     k_r, k_s, k_a = jax.random.split(rng, 3)
+    k_l, k_d = jax.random.split(jax.random.fold_in(rng, 3))
     r0 = jax.random.uniform(k_r, (), minval=su.distance[0], maxval=su.distance[1])
     hi = r0 if su.speed_up_to_distance else su.speed[1]
     speed = jax.random.uniform(k_s, (), minval=su.speed[0], maxval=jnp.maximum(hi, su.speed[0]))
     angle = jax.random.uniform(k_a, (), minval=su.angle[0], maxval=su.angle[1])
-    return r0, speed, angle
+    nominal = self.nominal_size()
+    size = [jnp.asarray(n, jnp.float32) if rg is None else jax.random.uniform(k, (), minval=rg[0], maxval=rg[1])
+            for rg, k, n in ((su.length, k_l, nominal[0]), (su.diameter, k_d, nominal[1]))]
+    return r0, speed, angle, size[0], size[1]
 
   def reset(self, rng: jax.Array) -> base.State:
     rng, k_ball = jax.random.split(rng)
     return self.reset_to(rng, *self.sample_ball(k_ball))
 
-  def reset_to(self, rng: jax.Array, r0, speed, angle) -> base.State:
+  def reset_to(self, rng: jax.Array, r0, speed, angle, length=None, diameter=None) -> base.State:
     """An episode with the ball at distance ``r0`` (m) in direction ``angle``
     (rad, 0 = +x) rolling at ``speed`` (m/s) towards Cassie (evaluation grids
-    use this; ``reset`` draws the three from ``ball_setup``)."""
+    use this; ``reset`` draws them from ``ball_setup``). ``length``,
+    ``diameter``: a cylinder's size this episode (m; default the scene's)."""
     lay = self.layout
     rng, k_ll = jax.random.split(rng)
     k_delay, k_noise = jax.random.split(jax.random.fold_in(rng, 1))
     r0, speed, angle = (jnp.asarray(x, jnp.float32) for x in (r0, speed, angle))
-    ll_state = self.ll.reset_standing(k_ll, place_ball=lambda q: ball.ball_start(lay, q[0:2], r0, speed, angle))
+    nominal = self.nominal_size()
+    length, diameter = (jnp.asarray(n if x is None else x, jnp.float32) for x, n in zip((length, diameter), nominal))
+    size = (0.5 * diameter, 0.5 * length)
+
+    def place(q):
+      pos, vel = ball.ball_start(lay, q[0:2], r0, speed, angle, radius=size[0])
+      return pos, vel, jnp.stack(size)
+
+    ll_state = self.ll.reset_standing(k_ll, place_ball=place)
     data = ll_state.pipeline_state
     ll_obs = ll_state.obs  # the ball is not part of π_L's observation
     rel, vel = self.observed_ball(data, k_noise)
@@ -370,7 +417,7 @@ class Dodge(base.CassieEnv):
                 [jnp.cos(angle), jnp.sin(angle), 0.0]), "r0": r0, "speed": speed}
     metrics = {k: jnp.zeros(()) for k in ("dodged", "collision", "fall", "jumps", "a_dist_first", "vy_abs",
                                           "diverged", *(f"reward/{t}" for t in dataclasses.asdict(self.config.reward)))}
-    return base.State(data, self._obs(info, rel, vel), jnp.zeros(()), jnp.zeros(()), metrics, info)
+    return base.State(data, self._obs(info, rel, vel, data), jnp.zeros(()), jnp.zeros(()), metrics, info)
 
   def observed_ball(self, data, noise_key):
     """The ball's position relative to the pelvis and its velocity as π_H
@@ -399,8 +446,9 @@ class Dodge(base.CassieEnv):
   def step(self, state: base.State, action: jax.Array) -> base.State:
     plan = self.plan_step(state, action)
     data = self.steered(state) if self.config.adversary.active else state.pipeline_state
+    sys = ball.sized_model(self.layout, self.sys, data) if self.sized_per_episode else None
     data, hit = self.ll.physics_step_watching(data, plan["ll"]["targets"], plan["ll"]["push"],
-                                              watch=self.ball_touch)
+                                              watch=self.ball_touch, sys=sys)
     return self.complete_step(state, plan, data, hit)
 
   def steered(self, state: base.State):
@@ -479,18 +527,22 @@ class Dodge(base.CassieEnv):
     }
     over = (cfg.end_after_pass > 0) & ((info["passed"] - 1.0) * self.dt >= cfg.end_after_pass)
     done = (hit | fall | over).astype(jnp.float32)
-    return self.finish_step(state, data, self._obs(info, seen_rel, seen_vel), reward, done, metrics, info)
+    return self.finish_step(state, data, self._obs(info, seen_rel, seen_vel, data), reward, done, metrics, info)
 
   def obs_layout(self) -> dict[str, tuple[int, int]]:
     sizes = [("ball_rel", 3), ("ball_vel", 3), ("robot", 41), ("ll_mode", 2), ("h_ref", HIST),
-             ("h_ball", 3 * HIST), ("h_dist", HIST)] + ([("ball_path", 3)] if self.config.ball_path_obs else [])
+             ("h_ball", 3 * HIST), ("h_dist", HIST)] + ([("ball_path", 3)] if self.config.ball_path_obs else []) + (
+                 [("object", len(ball.OBJECT_FEATURES))] if self.config.object_obs else [])
     return base.slices(sizes)
 
-  def _obs(self, info, rel, vel):
+  def _obs(self, info, rel, vel, data):
     """π_H's observation from the observed ball (``rel``, ``vel``:
-    :meth:`observed_ball`) and ``info``."""
+    :meth:`observed_ball`), ``info`` and the physics ``data`` (the object's
+    geometry, ``ball.object_features``)."""
     ll = info["ll"]
     sensors = info["ll_obs"][:41]
     mode = jnp.stack([ll["mode"].astype(jnp.float32), ll["phase"].astype(jnp.float32) / self.ll.n_jump])
     extra = [ball.ball_path_features(rel[:2], vel[:2])] if self.config.ball_path_obs else []
+    if self.config.object_obs:
+      extra.append(ball.object_features(self.layout, data))
     return jnp.concatenate([rel, vel, sensors, mode, info["h_ref"], info["h_ball"], info["h_dist"], *extra])
