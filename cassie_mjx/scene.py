@@ -9,9 +9,10 @@ MJX, C MuJoCo (sim-to-sim checks) and the renderer all share.
 Contacts are explicit ``<pair>`` elements only (every geom has contype =
 conaffinity = 0), so MJX evaluates exactly these pairs and nothing else:
 
-* floor - left/right foot         (condim 3; feet are the only robot parts that
-                                   touch the floor in an episode: a fall ends it
-                                   before a shin or the pelvis would)
+* floor - left/right foot         (condim 3, ``SceneConfig.foot_condim``; feet are
+                                   the only robot parts that touch the floor in an
+                                   episode: a fall ends it before a shin or the
+                                   pelvis would)
 * floor - ball                    (condim 6: sliding, torsional and rolling
                                    friction, so the ball rolls and slows down;
                                    not with a kinematic ball, which needs no floor)
@@ -22,7 +23,8 @@ conaffinity = 0), so MJX evaluates exactly these pairs and nothing else:
                                    none with ``ball.BallConfig(touch="geometry")``,
                                    which finds the touches in closed form)
 * left foot - right foot, left tarsus - right tarsus (condim 3; the legs
-                                   cannot pass through each other at the feet)
+                                   cannot pass through each other at the feet;
+                                   ``SceneConfig(leg_pairs=False)`` leaves them out)
 * floor - pelvis sphere           (condim 3; holds a fallen robot up, for
                                    pictures: the sphere is 0.37 m above the
                                    floor at the lowest pelvis that is not a
@@ -55,6 +57,13 @@ PLANTAR_LINKAGES = ("closed", "lumped")
 ACHILLES_RODS = ("body", "distance")
 CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
 INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
+SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}  # MJX has no PGS
+JACOBIANS = {"auto": mujoco.mjtJacobian.mjJAC_AUTO, "dense": mujoco.mjtJacobian.mjJAC_DENSE,
+             "sparse": mujoco.mjtJacobian.mjJAC_SPARSE}
+# The foot-floor pairs' contact dimensions: sliding friction (3), plus
+# torsional (4), plus rolling (6); frictionless feet (1) cannot stand
+# (docs/performance.md, "Speed levers").
+FOOT_CONDIMS = (3, 4, 6)
 
 
 # The reduced model: both loops' passive bodies folded away, 22 instead of
@@ -101,6 +110,10 @@ class SceneConfig:
   integrator: str = "euler"
   # False: no floor-pelvis pair, which only holds a fallen robot up (docs/model.md, "Contacts").
   pelvis_floor: bool = True
+  solver: str = "newton"  # constraint solver: "newton" or "cg" (docs/performance.md, "Speed levers")
+  jacobian: str = "auto"  # constraint Jacobian: "auto" (dense below 60 DoF off a TPU), "dense" or "sparse"
+  foot_condim: int = 3  # contact dimension of the foot-floor pairs: 3, 4 or 6 (docs/performance.md, "Speed levers")
+  leg_pairs: bool = True  # False: no foot-foot and tarsus-tarsus pairs (docs/performance.md, "Speed levers")
 
   def __post_init__(self):
     if not 0 < self.timestep <= 0.01:
@@ -129,6 +142,15 @@ class SceneConfig:
       raise ValueError(f"scene.integrator must be one of {list(INTEGRATORS)}, got {self.integrator!r}")
     if self.achilles_rod not in ACHILLES_RODS:
       raise ValueError(f"scene.achilles_rod must be one of {list(ACHILLES_RODS)}, got {self.achilles_rod!r}")
+    if self.solver not in SOLVERS:
+      raise ValueError(f"scene.solver must be one of {list(SOLVERS)}, got {self.solver!r}")
+    if self.jacobian not in JACOBIANS:
+      raise ValueError(f"scene.jacobian must be one of {list(JACOBIANS)}, got {self.jacobian!r}")
+    if self.foot_condim not in FOOT_CONDIMS:
+      raise ValueError(f"scene.foot_condim must be one of {list(FOOT_CONDIMS)} (1, frictionless, lets the feet "
+                       f"slide), got {self.foot_condim!r}")
+    if not isinstance(self.leg_pairs, bool):
+      raise ValueError(f"scene.leg_pairs must be true or false, got {self.leg_pairs!r}")
 
 
 SceneConfig.PRESETS.update(
@@ -161,6 +183,8 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
   spec.option.ls_iterations = cfg.ls_iterations
   spec.option.cone = CONES[cfg.cone]
   spec.option.integrator = INTEGRATORS[cfg.integrator]
+  spec.option.solver = SOLVERS[cfg.solver]
+  spec.option.jacobian = JACOBIANS[cfg.jacobian]
 
   tex = spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
                          builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
@@ -195,13 +219,14 @@ def make_spec(cfg: SceneConfig = SceneConfig()) -> mujoco.MjSpec:
   touch_dim = 1 if cfg.cone == "pyramidal" else 3
   ff = cfg.floor_friction
   for side in ("left", "right"):
-    pair("floor", f"{side}_foot", 3, (ff, ff, 0.005, 0.0001, 0.0001))
+    pair("floor", f"{side}_foot", cfg.foot_condim, (ff, ff, 0.005, 0.0001, 0.0001))
   if cfg.with_ball:
     ball.add_ball_pairs(spec, cfg.ball, touch_dim)
   if cfg.pelvis_floor:
     pair("floor", "pelvis_collision", 3, (ff, ff, 0.005, 0.0001, 0.0001))
-  pair("left_foot", "right_foot", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
-  pair("left_tarsus_lower", "right_tarsus_lower", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
+  if cfg.leg_pairs:
+    pair("left_foot", "right_foot", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
+    pair("left_tarsus_lower", "right_tarsus_lower", 3, (0.5, 0.5, 0.005, 0.0001, 0.0001))
 
   park = [cfg.ball_park[0], cfg.ball_park[1], cfg.ball.radius]
   free_ball = cfg.with_ball and not cfg.ball.kinematic

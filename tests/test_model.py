@@ -78,10 +78,15 @@ def test_contact_pairs_only(model):
   assert len(ball.ball_contact_pair_ids(model)) == 9
 
 
-def _pair_names(m):
-  return {tuple(sorted((mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, a),
+def _pair_list(m):
+  """The geom names of each pair, in the model's order."""
+  return [tuple(sorted((mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, a),
                         mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, b))))
-          for a, b in zip(m.pair_geom1, m.pair_geom2)}
+          for a, b in zip(m.pair_geom1, m.pair_geom2)]
+
+
+def _pair_names(m):
+  return set(_pair_list(m))
 
 
 def test_the_floor_pelvis_pair_cannot_act_before_a_fall(model):
@@ -102,6 +107,63 @@ def test_the_floor_pelvis_pair_cannot_act_before_a_fall(model):
   assert clearance > 0.35 and clearance > 5.0 * low_level.LowLevelConfig().core.ctrl_dt
 
 
+def _model_arrays(m):
+  """Every array of a compiled model and of its options, by name."""
+  out = {f"opt.{k}": np.asarray(getattr(m.opt, k)) for k in dir(m.opt)
+         if not k.startswith("_") and isinstance(getattr(m.opt, k), (int, float, np.ndarray))}
+  out.update((k, getattr(m, k)) for k in dir(m) if not k.startswith("_") and isinstance(getattr(m, k), np.ndarray))
+  return out
+
+
+def _changed(a, b):
+  """Names of the arrays that differ between two models' :func:`_model_arrays`."""
+  a, b = _model_arrays(a), _model_arrays(b)
+  return {k for k in a if a[k].shape != b[k].shape or a[k].tobytes() != b[k].tobytes()}
+
+
+def test_speed_lever_switches_change_only_their_model_fields(model):
+  """The solver switches of SceneConfig (docs/performance.md, "Speed
+  levers"): by default MuJoCo's Newton solver, the automatic Jacobian and
+  15 pairs, the foot-floor pairs of condim 3; each switch changes
+  exactly its own fields of the compiled model."""
+  foot = scene.foot_floor_pair_ids(model)
+  assert model.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON and model.opt.jacobian == mujoco.mjtJacobian.mjJAC_AUTO
+  assert model.npair == 15 and list(model.pair_dim[foot]) == [3, 3]
+  for kw, fields in [({"solver": "cg"}, {"opt.solver"}), ({"jacobian": "dense"}, {"opt.jacobian"}),
+                     ({"jacobian": "sparse"}, {"opt.jacobian"}), ({"foot_condim": 4}, {"pair_dim"}),
+                     ({"foot_condim": 6}, {"pair_dim"})]:
+    m = scene.make_model(scene.SceneConfig(**kw))
+    assert _changed(model, m) == fields, kw
+  assert scene.make_model(scene.SceneConfig(solver="cg")).opt.solver == mujoco.mjtSolver.mjSOL_CG
+  assert scene.make_model(scene.SceneConfig(jacobian="sparse")).opt.jacobian == mujoco.mjtJacobian.mjJAC_SPARSE
+  m = scene.make_model(scene.SceneConfig(foot_condim=6))
+  assert list(m.pair_dim[foot]) == [6, 6] and (np.delete(m.pair_dim, foot) == np.delete(model.pair_dim, foot)).all()
+  no_legs = scene.make_model(scene.SceneConfig(leg_pairs=False))
+  assert _pair_names(model) - _pair_names(no_legs) == {("left_foot", "right_foot"),
+                                                       ("left_tarsus_lower", "right_tarsus_lower")}
+  legs = [i for i, names in enumerate(_pair_list(model)) if names not in _pair_list(no_legs)]
+  arrays, fewer = _model_arrays(model), _model_arrays(no_legs)
+  for k in {k for k in _changed(model, no_legs) if k.startswith("pair_")}:
+    assert (np.delete(arrays[k], legs, axis=0) == fewer[k]).all(), k  # the other pairs as they were, in order
+  assert {k for k in _changed(model, no_legs) if not k.startswith(("pair_", "name"))} == set()
+
+
+def test_mjx_takes_every_foot_condim_with_both_cones():
+  """MJX takes the foot-floor pairs at every allowed condim with either
+  cone (it has no condim 1 with elliptic ones), with the CG solver and the
+  sparse Jacobian: each model goes through ``mjx.put_model`` with those
+  options, and the feet's 4 contacts (2 a capsule foot) get 2 (condim - 1)
+  pyramid rows or condim elliptic rows each."""
+  per_contact = {"pyramidal": lambda dim: 2 * (dim - 1), "elliptic": lambda dim: dim}
+  for cone, rows in per_contact.items():
+    nefc = {}
+    for dim in scene.FOOT_CONDIMS:
+      mx = mjx.put_model(scene.make_model(scene.SceneConfig(cone=cone, foot_condim=dim, solver="cg", jacobian="sparse")))
+      assert mx.opt.solver == mjx.SolverType.CG and mx.opt.jacobian == mjx.JacobianType.SPARSE
+      nefc[dim] = mjx.make_data(mx)._impl.efc_J.shape[0]  # pylint: disable=protected-access
+    assert {dim: n - nefc[3] for dim, n in nefc.items()} == {dim: 4 * (rows(dim) - rows(3)) for dim in nefc}, cone
+
+
 @pytest.mark.parametrize("make, message", [
     (lambda: scene.SceneConfig(timestep=0.0), "scene.timestep"),
     (lambda: scene.SceneConfig(iterations=0), "iterations"),
@@ -112,6 +174,10 @@ def test_the_floor_pelvis_pair_cannot_act_before_a_fall(model):
     (lambda: scene.SceneConfig(plantar_linkage="open"), "scene.plantar_linkage must be one of"),
     (lambda: scene.SceneConfig(achilles_rod="spring"), "scene.achilles_rod must be one of"),
     (lambda: scene.SceneConfig(integrator="rk4"), r"scene.integrator must be one of \['euler', 'implicitfast'\], got 'rk4'"),
+    (lambda: scene.SceneConfig(solver="pgs"), r"scene.solver must be one of \['newton', 'cg'\], got 'pgs'"),
+    (lambda: scene.SceneConfig(jacobian="band"), r"scene.jacobian must be one of \['auto', 'dense', 'sparse'\]"),
+    (lambda: scene.SceneConfig(foot_condim=1), r"scene.foot_condim must be one of \[3, 4, 6\] \(1, frictionless"),
+    (lambda: scene.SceneConfig(leg_pairs="no"), "scene.leg_pairs must be true or false"),
 ])
 def test_scene_config_errors_name_the_key(make, message):
   with pytest.raises(ValueError, match=message):
