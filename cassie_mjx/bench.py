@@ -59,6 +59,18 @@ scene, on which the shipped π_L then runs (``DodgeConfig.low_level_physics:
 own``, e.g. the reduced model of π_L's training configs). ``--ball kinematic`` gives the dodge rows the
 kinematic ball (``ball.BallConfig.kinematic``: a mocap body at constant
 velocity, no degrees of freedom) instead of the free, rolling one.
+``--lever NAME:KEY=VALUE[,KEY=VALUE...]`` (repeatable) adds, after each
+row of ``--tasks``, that row again with those scene settings
+(``SceneConfig`` fields, checked as ``--scene``'s) laid on the row's own
+scene, labelled ``TASK:NAME`` (``label`` and ``lever`` in the JSON;
+``ratio_vs_baseline``: its env steps/s over its row's at that batch size;
+``levers`` records the settings), so that several levers are timed in one
+process beside their baseline and the anchor. A dodge row's lever runs its
+baseline's π_L physics with the lever (``low_level_physics: own``, as
+``--scene`` gives it); with ``--config`` a lever goes through the config:
+``env.low_level_physics=own`` and every physics field of π_L's scene stated
+under ``env.low_level.core.scene`` (``env.core.scene`` for a low-level
+config), the lever's fields in place of their values (:func:`lever_settings`).
 ``--config FILE`` (with ``--set KEY=VALUE`` edits, as train.py takes them)
 builds the rows of the config's task instead: ``dodge`` / ``ppo_dodge`` or
 ``low_level`` / ``ppo_low_level`` as ``train.py FILE`` would train them (the
@@ -82,6 +94,7 @@ import itertools
 import json
 import pathlib
 import platform
+import re
 import sys
 import time
 
@@ -236,15 +249,50 @@ def dodge_env(scene_cfg=None, ball: str = "physics"):
   return env, env.n_substeps, env.dt
 
 
-def scene_overrides(items) -> dict:
-  """``--scene KEY=VALUE`` items as SceneConfig fields
-  (:func:`cassie_mjx.scene.parse_overrides`), the ball's keys refused:
-  these rows park it. Raises ``config.ConfigError`` naming the bad item."""
+def scene_overrides(items, flag: str = "--scene") -> dict:
+  """``--scene KEY=VALUE`` items (or a lever's, ``flag`` naming it in
+  errors) as SceneConfig fields (:func:`cassie_mjx.scene.parse_overrides`),
+  the ball's keys refused: these rows park it. Raises
+  ``config.ConfigError`` naming the bad item."""
   for item in items:
     key = item.split("=", 1)[0].strip()
     if "=" in item and key.split(".")[0] in ("ball", "ball_park"):
-      raise cfgmod.ConfigError(f"--scene {key}: the ball is not a setting of these rows (they park it)")
-  return scene.parse_overrides(items)
+      raise cfgmod.ConfigError(f"{flag} {key}: the ball is not a setting of these rows (they park it)")
+  return scene.parse_overrides(items, flag)
+
+
+def parse_lever(text: str) -> tuple[str, dict]:
+  """``--lever NAME:KEY=VALUE[,KEY=VALUE...]`` as (NAME, {field: value}),
+  the items parsed and checked as ``--scene``'s (:func:`scene_overrides`;
+  a comma splits items only before the next ``KEY=``, so ``kp=[...]``
+  keeps its commas). Raises ``config.ConfigError`` naming the bad part."""
+  name, sep, rest = text.partition(":")
+  name = name.strip()
+  if not sep or not re.fullmatch(r"[A-Za-z0-9_.+-]+", name) or not rest.strip():
+    raise cfgmod.ConfigError(f"--lever {text!r}: expected NAME:KEY=VALUE[,KEY=VALUE...] "
+                             "(NAME of letters, digits and _ . + -)")
+  items = [i.strip() for i in re.split(r",(?=\s*[A-Za-z_][\w.]*\s*=)", rest)]
+  return name, scene_overrides(items, flag=f"--lever {name}")
+
+
+def row_scene(env) -> scene.SceneConfig:
+  """The scene a Cassie row's env runs (a dodge env's: π_L's, as resolved)."""
+  cfg = env.config
+  return (cfg.low_level if isinstance(cfg, dodge.DodgeConfig) else cfg).core.scene
+
+
+def lever_settings(task: str, env, lever: dict) -> list[str]:
+  """``--set`` items that give a ``--config`` row of ``task`` the scene
+  ``env`` runs with ``lever``'s fields laid on it: for a dodge config
+  ``env.low_level_physics=own`` and every physics field of that scene
+  under ``env.low_level.core.scene`` (with ``own``, fields the config does
+  not state would fall back to SceneConfig's defaults, the full model, not
+  π_L's); for a low-level config the same fields under ``env.core.scene``."""
+  sc = dataclasses.replace(row_scene(env), **lever)
+  prefix, items = ("env.low_level.core.scene", ["env.low_level_physics=own"]) if task == "dodge" else \
+      ("env.core.scene", [])
+  keys = [f.name for f in dataclasses.fields(sc) if f.name not in dodge.TASK_SCENE or f.name in lever]
+  return items + [f"{prefix}.{k}={json.dumps(getattr(sc, k))}" for k in keys]
 
 
 TASKS = {"cassie": cassie_env, "low_level": low_level_env, "dodge": dodge_env}
@@ -259,6 +307,14 @@ def task_tables(ball: str = "physics"):
   """(TASKS, PPO_TASKS) with the dodge rows' ball set (``--ball``)."""
   make = functools.partial(dodge_env, ball=ball)
   return dict(TASKS, dodge=make), dict(PPO_TASKS, ppo_dodge=(make,) + PPO_TASKS["ppo_dodge"][1:])
+
+
+def task_row(t: str, scene_cfg, tables) -> tuple:
+  """Row ``t`` (an env row: env, substeps, ctrl dt; a PPO row: those, the
+  networks' hidden sizes and None, None) on ``scene_cfg`` (None: the
+  task's own), from ``tables`` (:func:`task_tables`)."""
+  task_fns, ppo_fns = tables
+  return task_fns[t](scene_cfg) if t in task_fns else ppo_fns[t][0](scene_cfg) + ppo_fns[t][1:] + (None, None)
 
 
 def config_rows(path, overrides=()) -> tuple[str, tuple, tuple]:
@@ -377,9 +433,9 @@ def markdown_table(results: dict) -> str:
 
 
 def _label(row: dict) -> str:
-  """A row's name in a table or a plot's legend: its kind, and where files
-  were merged (:func:`merge_results`) and two of them have that kind, the
-  file it came from."""
+  """A row's name in a table or a plot's legend: its kind (a lever's row:
+  ``TASK:NAME``), and where files were merged (:func:`merge_results`) and
+  two of them have that kind, the file it came from."""
   return row.get("label", row["env"])
 
 
@@ -402,14 +458,14 @@ def merge_results(files: list[tuple[str, dict]]) -> dict:
   def joined(key):
     values = list(dict.fromkeys(str(r[key]) for _, r in files if r.get(key)))
     return " + ".join(values) if values else None
-  owners: dict[str, set] = {}  # row kind -> the files (by position) that have it
+  owners: dict[str, set] = {}  # row kind (a lever's row: its label) -> the files (by position) that have it
   for i, (_, res) in enumerate(files):
     for r in res["rows"]:
-      owners.setdefault(r["env"], set()).add(i)
+      owners.setdefault(_label(r), set()).add(i)
   rows = []
   for path, res in files:
     stem = pathlib.Path(path).stem
-    rows += [dict(r, label=f"{r['env']} ({stem})") if len(owners[r["env"]]) > 1 else dict(r) for r in res["rows"]]
+    rows += [dict(r, label=f"{_label(r)} ({stem})") if len(owners[_label(r)]) > 1 else dict(r) for r in res["rows"]]
   return {"device": joined("device"), "jax": joined("jax"), "config": joined("config"), "rows": rows}
 
 
@@ -449,21 +505,36 @@ def device_name() -> str:
   return f"{dev.platform}:{getattr(dev, 'device_kind', '')}"
 
 
-def _memory_only(args, sizes, envs, overrides) -> dict:
+def _results_head(args, overrides, levers) -> dict:
+  """What a results file records about its run, before its rows."""
+  return {"device": device_name(), "jax": jax.__version__, "scene": overrides, "levers": levers, "ball": args.ball,
+          "config": args.config, "config_set": list(args.overrides), "compile_threads": args.compile_threads}
+
+
+def _named(r: dict, key: str) -> dict:
+  """A row's result named by its key: ``env`` the task, and for a lever's
+  row (key ``TASK:NAME``) ``lever`` NAME and ``label`` the key."""
+  task, _, lever = key.partition(":")
+  r["env"] = task
+  if lever:
+    r.update(lever=lever, label=key)
+  return r
+
+
+def _memory_only(args, sizes, envs, overrides, levers) -> dict:
   """``--compile-only``: each env row's compile time and program memory."""
-  results = {"device": device_name(), "jax": jax.__version__, "scene": overrides, "ball": args.ball,
-             "config": args.config, "config_set": list(args.overrides), "compile_only": True,
-             "compile_threads": args.compile_threads, "rows": []}
+  results = dict(_results_head(args, overrides, levers), compile_only=True, rows=[])
+  width = max([13, *map(len, envs)])
   print(f"device {results['device']}  jax {jax.__version__}  (compile only: memory, no timing)", flush=True)
-  print(f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'MiB':>8s} {'KiB/env':>8s}")
+  print(f"{'env':{width}s} {'envs':>6s} {'compile s':>9s} {'MiB':>8s} {'KiB/env':>8s}")
   jobs = [(n, name) for n in sizes for name in envs]
   prepare = lambda job: _prepare_env(envs[job[1]][0], job[0], args.steps, label=f"{job[1]} {job[0]}")  # noqa: E731
   for (n, name), prepared in prepared_in_order(jobs, prepare, args.compile_threads):
     _, substeps, dt = envs[name]
     r = _run_env(prepared, n, args.steps, 1, substeps, dt, compile_only=True)
-    r.update(env=name, substeps=substeps, ctrl_dt=dt)
+    _named(r, name).update(substeps=substeps, ctrl_dt=dt)
     b = r["program_bytes"]
-    print(f"{name:13s} {n:6d} {r['compile_s']:9.1f} {'' if b is None else f'{b / 2**20:8.0f}':>8s} "
+    print(f"{name:{width}s} {n:6d} {r['compile_s']:9.1f} {'' if b is None else f'{b / 2**20:8.0f}':>8s} "
           f"{'' if b is None else f'{b / 2**10 / n:8.1f}':>8s}", flush=True)
     results["rows"].append(r)
   if args.json:
@@ -488,6 +559,10 @@ def main(argv=None) -> dict:
                  help="a physics setting of the Cassie rows (cassie_mjx.scene.SceneConfig), e.g. --scene "
                       "ls_iterations=3 (repeatable; the anchor is unchanged; the dodge rows then run the "
                       "shipped π_L on that physics)")
+  p.add_argument("--lever", action="append", default=[], metavar="NAME:KEY=VALUE[,KEY=VALUE...]",
+                 help="more rows of the same --tasks with these scene settings laid on each row's own scene, "
+                      "labelled TASK:NAME (repeatable), e.g. --lever cg:solver=cg; with --config through "
+                      "the config (a dodge config's π_L physics as env.low_level_physics=own)")
   p.add_argument("--ball", choices=BALLS, default="physics",
                  help="the dodge rows' ball: the free one that rolls or the kinematic one (the shipped π_H's)")
   p.add_argument("--config", default=None, metavar="FILE",
@@ -551,33 +626,68 @@ def main(argv=None) -> dict:
     overrides = scene_overrides(args.scene)
   except ValueError as e:
     p.error(str(e))
-  if overrides.get("with_ball") is False and [t for t in tasks if t in ("cassie", "dodge", "ppo_dodge")]:
-    p.error("--scene with_ball=false: the cassie and dodge rows roll the ball at Cassie; "
-            "time a ball-free scene with --tasks low_level or ppo_low_level")
+  levers = {}
+  for text in args.lever:
+    try:
+      name, settings = parse_lever(text)
+    except ValueError as e:
+      p.error(str(e))
+    if name in levers:
+      p.error(f"--lever {name}: named twice")
+    levers[name] = settings
+  for flag, settings in [("--scene", overrides)] + [(f"--lever {n}", v) for n, v in levers.items()]:
+    if settings.get("with_ball") is False and [t for t in tasks if t in ("cassie", "dodge", "ppo_dodge")]:
+      p.error(f"{flag} with_ball=false: the cassie and dodge rows roll the ball at Cassie; "
+              "time a ball-free scene with --tasks low_level or ppo_low_level")
   if args.ball != "physics" and not [t for t in tasks if "dodge" in t]:
     p.error(f"--ball {args.ball} applies to the dodge and ppo_dodge rows; --tasks has neither")
   scene_cfg = None
   if overrides:
     scene_cfg = scene.SceneConfig(**overrides)
-  task_fns, ppo_fns = task_tables(args.ball)
-  envs = {t: config_env if t == config_task else task_fns[t](scene_cfg) for t in tasks if t in task_fns}
+  tables = task_tables(args.ball)
+  envs = {t: config_env if t == config_task else task_row(t, scene_cfg, tables) for t in tasks if t in tables[0]}
+  trainers = {t: config_ppo if t == f"ppo_{config_task}" else task_row(t, scene_cfg, tables)
+              for t in tasks if t in tables[1]}
+  config_levers = {}  # lever -> (env row, PPO row) of the config with its settings
+
+  def lever_row(t, row, name):
+    """Row ``t`` (``row`` its baseline) with lever ``name``'s settings."""
+    if config_task is not None and t in (config_task, f"ppo_{config_task}"):
+      if name not in config_levers:
+        try:
+          config_levers[name] = config_rows(args.config, list(args.overrides) + lever_settings(
+              config_task, row[0], levers[name]))[1:]
+        except (cfgmod.ConfigError, ValueError, OSError) as e:
+          p.error(f"--lever {name}: {e}")
+      return config_levers[name][t != config_task]
+    try:
+      return task_row(t, dataclasses.replace(row_scene(row[0]), **levers[name]), tables)
+    except ValueError as e:
+      p.error(f"--lever {name}: {e}")
+
+  def with_levers(rows):
+    """``rows`` with each one's lever rows after it, keyed ``TASK:NAME``."""
+    out = {}
+    for t, row in rows.items():
+      out[t] = row
+      out.update((f"{t}:{n}", lever_row(t, row, n)) for n in levers)
+    return out
+
+  envs, trainers = with_levers(envs), with_levers(trainers)
   if args.compile_only:
-    return _memory_only(args, sizes, envs, overrides)
+    return _memory_only(args, sizes, envs, overrides, levers)
 
   device = device_name()
   print(f"device {device}  jax {jax.__version__}  python {platform.python_version()}", flush=True)
-  trainers = {t: config_ppo if t == f"ppo_{config_task}" else ppo_fns[t][0](scene_cfg) + ppo_fns[t][1:] + (None, None)
-              for t in tasks if t in ppo_fns}
   if not args.no_anchor:
     if envs:
       envs["humanoid"] = humanoid_env()
     if trainers:
       trainers["ppo_humanoid"] = humanoid_env() + PPO_ANCHOR_HIDDEN + (None, None)
-  results = {"device": device, "jax": jax.__version__, "scene": overrides, "ball": args.ball,
-             "config": args.config, "config_set": list(args.overrides), "compile_threads": args.compile_threads,
-             "rows": []}
-  header = (f"{'env':13s} {'envs':>6s} {'compile s':>9s} {'physics st/s':>13s} {'sim s/wall s':>12s} "
-            f"{'env st/s':>10s} {'ratio':>6s} {'MiB':>8s}")
+  results = dict(_results_head(args, overrides, levers), rows=[])
+  width = max([13, *map(len, list(envs) + list(trainers))])
+  header = (f"{'env':{width}s} {'envs':>6s} {'compile s':>9s} {'physics st/s':>13s} {'sim s/wall s':>12s} "
+            f"{'env st/s':>10s} {'ratio':>6s} {'MiB':>8s}" + (f" {'vs base':>7s}" if levers else ""))
 
   def prepare(job):
     n, name = job
@@ -591,12 +701,12 @@ def main(argv=None) -> dict:
     if name in envs:
       _, substeps, dt = envs[name]
       r = _run_env(prepared, n, args.steps, args.repeats, substeps, dt, label=f"{name} {n}")
-      r.update(env=name, substeps=substeps, ctrl_dt=dt)
+      _named(r, name).update(substeps=substeps, ctrl_dt=dt)
     else:
       _, substeps, dt, pol, val, _, _ = trainers[name]
       r = _run_ppo(prepared, n, args.steps, args.repeats, substeps, dt, label=f"{name} {n}",
-                   profile_dir=None if args.profile is None else f"{args.profile}/{name}_{n}")
-      r.update(env=name, substeps=substeps, ctrl_dt=dt, policy_hidden=list(pol), value_hidden=list(val))
+                   profile_dir=None if args.profile is None else f"{args.profile}/{name.replace(':', '-')}_{n}")
+      _named(r, name).update(substeps=substeps, ctrl_dt=dt, policy_hidden=list(pol), value_hidden=list(val))
     return r
 
   jobs = [(n, name) for n in sizes for name in list(envs) + list(trainers)]
@@ -608,19 +718,23 @@ def main(argv=None) -> dict:
   for n, of_size in itertools.groupby(timed, key=lambda item: item[0][0]):
     # each prepared program (its envs too) is let go once its row is timed
     row = {job[1]: run(job, prepared) for job, prepared in of_size}
-    for t in tasks:
-      anchor = row.get("ppo_humanoid" if t in PPO_TASKS else "humanoid")
+    for r in row.values():
+      if r["env"] not in tasks:
+        continue  # an anchor row
+      anchor = row.get("ppo_humanoid" if r["env"] in PPO_TASKS else "humanoid")
       if anchor is not None:
-        row[t]["ratio_vs_humanoid"] = row[t]["physics_steps_per_s"] / anchor["physics_steps_per_s"]
+        r["ratio_vs_humanoid"] = r["physics_steps_per_s"] / anchor["physics_steps_per_s"]
+      if "lever" in r:  # against its baseline row, timed in this process at this batch size
+        r["ratio_vs_baseline"] = r["env_steps_per_s"] / row[r["env"]]["env_steps_per_s"]
     peak = _peak_memory()
     for name, r in row.items():
       r["peak_bytes_so_far"] = peak  # the process-wide device peak after this batch size
-      ratio = r.get("ratio_vs_humanoid")
+      ratio, base = r.get("ratio_vs_humanoid"), r.get("ratio_vs_baseline")
       mib = r.get("program_bytes")
-      print(f"{name:13s} {n:6d} {r['compile_s']:9.1f} {r['physics_steps_per_s']:13.0f} "
+      print(f"{name:{width}s} {n:6d} {r['compile_s']:9.1f} {r['physics_steps_per_s']:13.0f} "
             f"{r['sim_s_per_wall_s']:12.2f} {r['env_steps_per_s']:10.0f} "
-            f"{'' if ratio is None else f'{ratio:6.2f}':>6s} {'' if mib is None else f'{mib / 2**20:8.0f}':>8s}",
-            flush=True)
+            f"{'' if ratio is None else f'{ratio:6.2f}':>6s} {'' if mib is None else f'{mib / 2**20:8.0f}':>8s}"
+            + (f" {'' if base is None else f'{base:7.3f}':>7s}" if levers else ""), flush=True)
       results["rows"].append(r)
     if args.json:  # after every batch size, so a cut-off run keeps its rows
       with open(args.json, "w") as f:

@@ -36,6 +36,11 @@ def test_c_mujoco_and_mjx_agree_under_the_same_policy(pi_low):
     (["--ball", "glass"], "argument --ball: invalid choice: 'glass'"),
     (["--set", "ppo.num_envs=8"], "--set edits a --config"),
     (["--compile-threads", "0"], "--compile-threads must be >= 1, got 0"),
+    (["--lever", "solver=cg"], "--lever 'solver=cg': expected NAME:KEY=VALUE[,KEY=VALUE...]"),
+    (["--lever", "cg:solver=pgs"], "--lever cg: scene.solver must be one of ['newton', 'cg'], got 'pgs'"),
+    (["--lever", "big:ball.radius=0.2"], "--lever big ball.radius: the ball is not a setting of these rows"),
+    (["--lever", "a:solver=cg", "--lever", "a:leg_pairs=false"], "--lever a: named twice"),
+    (["--lever", "bare:with_ball=false"], "--lever bare with_ball=false: the cassie and dodge rows roll the ball"),
     (["--config", QUICKSTART, "--scene", "ls_iterations=3"], "--config sets the rows' scene and ball"),
     (["--config", "/nowhere/c.yaml"], "--config /nowhere/c.yaml: "),
     (["--config", QUICKSTART, "--set", "env.a_dist_min=20"], "need a_dist_scale > a_dist_min"),
@@ -282,3 +287,62 @@ def test_bench_from_json_prints_the_table_and_redraws_the_plot(tmp_path, capsys)
   with pytest.raises(SystemExit):
     bench.main(["--from-json", str(docs / "results" / "model" / "model_reductions_timestep_integrator_cpu.json")])
   assert "--from-json " in (err := capsys.readouterr().err) and "model_reductions_timestep_integrator_cpu.json: not a results file" in err
+
+
+def test_bench_lever_rows_are_the_baseline_s_scene_with_the_lever():
+  """``--lever``: its items split at the commas before each ``KEY=``; a
+  lever's row runs its baseline row's own scene with the lever's fields
+  laid on it. For a dodge ``--config`` that goes through the config as
+  ``env.low_level_physics=own`` and π_L's physics fields stated under
+  ``env.low_level.core.scene`` (here the reduced model at 8 physics steps
+  a control period, as the baseline's, with CG and without the two leg
+  pairs); without one, through the row's scene as ``--scene`` gives it."""
+  import dataclasses  # pylint: disable=import-outside-toplevel
+
+  import mujoco  # pylint: disable=import-outside-toplevel
+  assert bench.parse_lever("stiff: kp=[1, 2, 3, 4, 5], ls_iterations=3") == (
+      "stiff", {"kp": (1.0, 2.0, 3.0, 4.0, 5.0), "ls_iterations": 3})
+  assert bench.parse_lever("r:preset=reduced")[1]["timestep"] == 1 / 240
+  _, (env, substeps, _), _ = bench.config_rows(QUICKSTART)
+  lever = {"solver": "cg", "leg_pairs": False}
+  sets = bench.lever_settings("dodge", env, lever)
+  assert sets[0] == "env.low_level_physics=own" and "env.low_level.core.scene.solver=\"cg\"" in sets
+  _, (fast, fast_substeps, _), ppo_row = bench.config_rows(QUICKSTART, sets)
+  assert fast.config.low_level_physics == "own" and ppo_row[0] is fast and (fast_substeps, substeps) == (8, 8)
+  assert bench.row_scene(fast) == dataclasses.replace(bench.row_scene(env), **lever)
+  assert fast.mj_model.opt.solver == mujoco.mjtSolver.mjSOL_CG and fast.mj_model.npair == env.mj_model.npair - 2
+  assert fast.mj_model.nv == env.mj_model.nv and fast.mj_model.opt.timestep == env.mj_model.opt.timestep
+  tables = bench.task_tables()
+  base = bench.task_row("dodge", None, tables)[0]
+  sparse = bench.task_row("dodge", dataclasses.replace(bench.row_scene(base), jacobian="sparse"), tables)[0]
+  assert sparse.config.low_level_physics == "own" and sparse.mj_model.opt.jacobian == mujoco.mjtJacobian.mjJAC_SPARSE
+  assert (sparse.mj_model.nv, sparse.mj_model.npair, sparse.n_substeps) == (base.mj_model.nv, base.mj_model.npair, 8)
+
+
+def test_bench_times_levers_beside_their_baseline(tmp_path, capsys):
+  """Two levers of a ``--config`` row timed in one process beside it (the
+  CPU quickstart's dodge row, 2 envs, 2 steps): the rows in the JSON
+  labelled ``TASK:NAME``, each with a finite, positive rate and its ratio
+  to the baseline, the levers' settings recorded; ``--from-json`` keeps the
+  labels. Both levers compile the baseline's program on a CPU (the dense
+  Jacobian is what ``auto`` picks below 60 degrees of freedom, Newton the
+  default solver), so they share its compilation through the cache."""
+  import json  # pylint: disable=import-outside-toplevel
+  out = tmp_path / "levers.json"
+  res = bench.main(["--config", QUICKSTART, "--tasks", "dodge", "--envs", "2", "--steps", "2", "--repeats", "1",
+                    "--no-anchor", "--lever", "dense:jacobian=dense", "--lever", "newton:solver=newton",
+                    "--json", str(out)])
+  saved = json.loads(out.read_text())
+  assert saved["levers"] == {"dense": {"jacobian": "dense"}, "newton": {"solver": "newton"}}
+  rows = saved["rows"]
+  assert [(r["env"], r.get("lever"), r.get("label")) for r in rows] == [
+      ("dodge", None, None), ("dodge", "dense", "dodge:dense"), ("dodge", "newton", "dodge:newton")]
+  assert [r["envs"] for r in rows] == [2, 2, 2] and rows == res["rows"]
+  for r in rows:
+    assert r["finite"] and 0 < r["env_steps_per_s"] < float("inf") and 0 < r["physics_steps_per_s"] < float("inf")
+  for r in rows[1:]:
+    assert r["ratio_vs_baseline"] == r["env_steps_per_s"] / rows[0]["env_steps_per_s"]
+  capsys.readouterr()
+  bench.main(["--from-json", str(out)])
+  table = capsys.readouterr().out
+  assert "| dodge:dense | 2 |" in table and "| dodge:newton | 2 |" in table and "| dodge | 2 |" in table
