@@ -59,7 +59,7 @@ from cassie_mjx import randomize, robot, scene, shipped
 from cassie_mjx.envs import low_level
 
 SHIPPED = (4, 6, 1e-8, "newton")
-SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}
+SOLVERS = scene.SOLVERS  # also SceneConfig.solver's (scene.solver in a config)
 
 
 def parse(text: str):
