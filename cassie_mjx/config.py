@@ -190,10 +190,21 @@ def merge(base: dict, over: dict) -> dict:
   return out
 
 
+# Where the configs sit in a source checkout: beside the package.
+SOURCE_CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "configs"
+
+
 def shipped_configs() -> pathlib.Path:
   """The folder of the shipped configs: the repository's ``configs/``,
-  installed as the package data ``cassie_mjx.configs``."""
-  return pathlib.Path(str(importlib.resources.files("cassie_mjx.configs")))
+  installed as the package data ``cassie_mjx.configs``; in a source
+  checkout run without an install (``PYTHONPATH=.``), that folder itself."""
+  try:
+    return pathlib.Path(str(importlib.resources.files("cassie_mjx.configs")))
+  except ModuleNotFoundError:
+    if (SOURCE_CONFIGS / "__init__.py").is_file():
+      return SOURCE_CONFIGS
+    raise ConfigError("the shipped configs are missing: cassie_mjx.configs is not installed and no configs/ "
+                      f"folder is at {SOURCE_CONFIGS.parent}; reinstall with pip install -e .") from None
 
 
 def config_file(name: str | pathlib.Path) -> pathlib.Path:
