@@ -6,7 +6,8 @@ writes ``RUN_DIR/curves.png`` (or ``--out``): one panel per metric group,
 env steps on the x axis — the episode outcomes (dodged, collision, fall for
 the dodging task; the logged episode metrics otherwise), the return, every
 logged reward term, and PPO's health (KL, policy std, value loss), which is
-where a run that blows up shows it first. Several run directories (e.g. the
+where a run that blows up shows it first — and the dodge rate against the
+run's wall time (``run_wall_s``: its commands summed, compilation included). Several run directories (e.g. the
 stages of a curriculum, ``RUN/1_dodge_setup1 RUN/2_...``) are drawn one
 after the other on one step axis, a dashed line at each stage boundary.
 ``train.py`` calls :func:`plot` at the end of every run.
@@ -83,6 +84,11 @@ def plot(run_dirs, out=None) -> pathlib.Path:
     if xs:
       bounds.append(offset)
     xs.extend(offset + r.get("step", i) for i, r in enumerate(rs))
+  # Wall time laid end to end the same way: a run's own seconds (run_wall_s, else wall_s) after the stage before.
+  walls = []
+  for _, rs in runs:
+    offset = walls[-1] if walls else 0.0
+    walls.extend(offset + r.get("run_wall_s", r.get("wall_s", math.nan)) for r in rs)
   terms = reward_terms(rows)
   panels = []
   for title, names, log in PANELS:
@@ -91,8 +97,10 @@ def plot(run_dirs, out=None) -> pathlib.Path:
     cols = [(n, c) for n, c in cols if c is not None]
     if cols:
       panels.append((title, cols, log))
+  dodged = _column(rows, "dodged")
+  timed = dodged is not None and any(math.isfinite(w) for w in walls)
   ncol = 2
-  nrow = math.ceil(len(panels) / ncol)
+  nrow = math.ceil((len(panels) + timed) / ncol)
   fig, axes = plt.subplots(nrow, ncol, figsize=(11, 2.8 * nrow), squeeze=False)
   for ax, (title, cols, log) in zip(axes.flat, panels):
     ys = []
@@ -114,7 +122,15 @@ def plot(run_dirs, out=None) -> pathlib.Path:
     if len(cols) > 1:
       ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
-  for ax in list(axes.flat)[len(panels):]:
+  if timed:
+    ax = list(axes.flat)[len(panels)]
+    pts = [(w / 60.0, r[dodged]) for w, r in zip(walls, rows) if dodged in r and math.isfinite(w)]
+    ax.plot(*zip(*pts), marker=".")
+    ax.set_title(f"{dodged} against wall time (compilation included)", fontsize=9)
+    ax.set_xlabel("wall time (min)", fontsize=8)
+    ax.tick_params(which="both", labelsize=7)
+    ax.grid(alpha=0.3)
+  for ax in list(axes.flat)[len(panels) + timed:]:
     ax.axis("off")
   fig.suptitle(" → ".join(d.name for d in run_dirs), fontsize=10)
   fig.tight_layout()

@@ -143,18 +143,19 @@ def model_keys(seed: int, n: int) -> jax.Array:
   return jax.random.split(jax.random.PRNGKey(seed + 2), n)
 
 
-# The columns of a ball row: r_0 (m), speed (m/s), angle (rad), the object's length and diameter (m).
-BALL_COLUMNS = 5
+# The columns of a ball row: r_0 (m), speed (m/s), angle (rad), the object's length and diameter (m),
+# an adversarial ball's a_max (m/s²): Dodge.reset_to's arguments after its key.
+BALL_COLUMNS = 6
 
 
 def ball_rows(env: dodge.Dodge, r0, speed, angle, n: int = 1) -> np.ndarray:
-  """(n, :data:`BALL_COLUMNS`) rows of one ball start with the scene's object size."""
-  return np.tile([r0, speed, angle, *env.nominal_size()], (n, 1))
+  """(n, :data:`BALL_COLUMNS`) rows of one ball start with the scene's object size and a_max."""
+  return np.tile([r0, speed, angle, *env.nominal_size(), env.config.adversary.a_max], (n, 1))
 
 
 def draw_balls(env: dodge.Dodge, n: int, seed: int) -> np.ndarray:
-  """(n, :data:`BALL_COLUMNS`) balls (r_0, speed, angle, length, diameter)
-  from the setup's ranges: the main episodes of :func:`evaluate` with ``seed``."""
+  """(n, :data:`BALL_COLUMNS`) balls (r_0, speed, angle, length, diameter,
+  a_max) from the setup's ranges: the main episodes of :func:`evaluate` with ``seed``."""
   sample = jax.jit(jax.vmap(env.sample_ball))
   return np.stack([np.asarray(x) for x in sample(jax.random.split(jax.random.PRNGKey(seed + 1), n))], 1)
 
@@ -251,14 +252,22 @@ def report_protocol(cfg: dodge.DodgeConfig) -> dodge.DodgeConfig:
 def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, out=None,
              env_config: dodge.DodgeConfig | None = None, episode_length: int | None = None,
              table_episodes: int = 16, render: bool = True, randomization: bool = False,
-             baselines=BASELINES, scripted_side: str = "away", scripted_toward: float = 0.0) -> dict:
+             baselines=BASELINES, scripted_side: str = "away", scripted_toward: float = 0.0,
+             a_max_sweep=()) -> dict:
   """See the module docstring. ``episode_length`` defaults to 1000 (the
   report's); smaller values only for quick checks. ``randomization``: every
   episode on its own domain-randomised model, drawn as in training (the
   same models for every controller); off (default): the nominal model.
   ``baselines``: a subset of :data:`BASELINES`; ``scripted_side``,
   ``scripted_toward``: the scripted π_H's ``side`` and ``toward``
-  (:func:`scripted_policy`)."""
+  (:func:`scripted_policy`). ``a_max_sweep``: adversarial balls' steering
+  bounds (m/s²); each controller meets the main balls again at each, in the
+  same rollout (the episode's a_max is state, ``Dodge.reset_to``), and
+  ``results["a_max_sweep"]`` and an a_max x speed success map say how
+  each fares."""
+  a_max_sweep = tuple(float(a) for a in a_max_sweep)
+  if any(not a >= 0 for a in a_max_sweep):
+    raise ValueError(f"a_max_sweep: steering bounds must be >= 0 m/s², got {list(a_max_sweep)}")
   unknown = [b for b in baselines if b not in BASELINES]
   if unknown:
     raise ValueError(f"unknown baseline(s) {', '.join(map(repr, unknown))}: choose from {', '.join(BASELINES)}")
@@ -270,6 +279,11 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   cfg = report_protocol(cfg)
   if not randomization:  # the nominal model: π_H's own noise and delay off too
     cfg = dataclasses.replace(cfg, ball_obs_noise=0.0, action_delay=0.0)
+  if a_max_sweep and not cfg.adversary.active:  # a steering ball whose bound each episode sets
+    cfg = dataclasses.replace(cfg, adversary=dataclasses.replace(cfg.adversary, a_max=max(max(a_max_sweep), 1e-6)))
+    configured_a_max = 0.0
+  else:
+    configured_a_max = cfg.adversary.a_max
   env = dodge.Dodge(cfg)
   obs_size = env.observation_size
   learned = policy_io.load_frozen(policy_dir, observation_size=obs_size)
@@ -280,6 +294,7 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
 
   # Main episodes: balls from the setup's ranges, the same for every controller.
   main = draw_balls(env, episodes, seed)
+  main[:, 5] = configured_a_max
   groups, ctrl, balls = {}, [], []
 
   def add(name, c, b):
@@ -289,6 +304,9 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
 
   for c, name in enumerate(controllers):
     add(name, c, main)
+  for a in a_max_sweep:
+    for c, name in enumerate(controllers):
+      add(f"a_max_{a:g}_{name}", c, np.concatenate([main[:, :5], np.full((len(main), 1), a)], 1))
   angle0 = float(cfg.ball_setup.angle[0])
   for i, (r0, sp, _) in enumerate(TABLE1):
     add(f"table1_{i + 1}", 0, ball_rows(env, r0, sp, angle0, table_episodes))
@@ -301,6 +319,8 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   model = np.arange(len(ctrl))
   for name in controllers:
     model[groups[name]] = np.arange(episodes)
+    for a in a_max_sweep:
+      model[groups[f"a_max_{a:g}_{name}"]] = np.arange(episodes)
   balls = np.asarray(balls)
   traj = rollout(env, actors, np.asarray(ctrl), balls, T, seed, randomization, model)
 
@@ -320,6 +340,9 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
   sweep = [{"speed_mps": sp, **{k: episode_stats(traj, groups[f"sweep_{sp}"])[k]
                                for k in ("a_dist_first_mean_m", "dodge_rate")}} for sp in SWEEP_SPEEDS]
   results["table1"], results["speed_sweep"] = table, sweep
+  if a_max_sweep:
+    results["a_max_sweep"] = [{"a_max": a, **{name: episode_stats(traj, groups[f"a_max_{a:g}_{name}"])["dodge_rate"]
+                                               for name in controllers}} for a in a_max_sweep]
   a = np.array([r["a_dist_first_mean_m"] for r in sweep])
   ok = np.isfinite(a)
   results["a_dist_grows_with_speed"] = (bool(np.corrcoef(np.array(SWEEP_SPEEDS)[ok], a[ok])[0, 1] > 0)
@@ -339,6 +362,8 @@ def evaluate(policy_dir, setup: int = 1, episodes: int = 1000, seed: int = 0, ou
       files, render = [], False
     else:
       files = _plots(env, traj, groups, main, setup, out, T)
+      if a_max_sweep:
+        files.append(_a_max_map(traj, groups, controllers, a_max_sweep, main, out))
     if render:
       files += _render(env, traj, groups, setup, out, balls)
     _index(results, files, out)
@@ -468,6 +493,36 @@ def _plots(env, traj, groups, main, setup, out: pathlib.Path, T: int) -> list[st
   return files
 
 
+def _a_max_map(traj, groups, controllers, a_max_sweep, main, out: pathlib.Path) -> str:
+  """Dodge rate over a_max x ball speed, one panel per controller (the main
+  balls at each a_max of the sweep, speeds in 8 bins)."""
+  import matplotlib  # pylint: disable=import-outside-toplevel
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt  # pylint: disable=import-outside-toplevel
+  speed = main[:, 1]
+  edges = np.linspace(speed.min(), speed.max() + 1e-6, 9)
+  fig, axes = plt.subplots(1, len(controllers), figsize=(4.5 * len(controllers), 3.6), squeeze=False)
+  axes = list(axes[0])
+  for ax, name in zip(axes, controllers):
+    rate = np.full((len(a_max_sweep), len(edges) - 1), np.nan)
+    for i, a in enumerate(a_max_sweep):
+      ok = traj["dodged"][groups[f"a_max_{a:g}_{name}"]].max(1) > 0
+      tot, _ = np.histogram(speed, bins=edges)
+      hit, _ = np.histogram(speed, bins=edges, weights=ok.astype(float))
+      rate[i] = np.where(tot > 0, hit / np.maximum(tot, 1), np.nan)
+    im = ax.imshow(rate, origin="lower", aspect="auto", vmin=0, vmax=1, cmap="viridis",
+                   extent=[edges[0], edges[-1], -0.5, len(a_max_sweep) - 0.5])
+    ax.set_yticks(range(len(a_max_sweep)), [f"{a:g}" for a in a_max_sweep])
+    ax.set_xlabel("speed_mps")
+    ax.set_ylabel("a_max (m/s²)")
+    ax.set_title(f"{name}: dodge rate", fontsize=9)
+  fig.colorbar(im, ax=axes, shrink=0.8)
+  name = "success_a_max_speed.png"
+  fig.savefig(out / name, dpi=110)
+  plt.close(fig)
+  return name
+
+
 def _first_hop(traj, i) -> int:
   hops = np.nonzero(traj["jumps"][i] > 0)[0]
   return int(hops[0]) if hops.size else int(np.argmin(np.where(traj["alive"][i] > 0, traj["d"][i], np.inf)))
@@ -523,6 +578,13 @@ def _index(results, files, out: pathlib.Path) -> None:
                  f"{r['mean_return']:.1f} | {r['jumps_per_episode']:.2f} | {_metres(r['a_dist_std_jump_phase_m'])} |")
   lines += ["", "## Table 1", "", (out / "table1.md").read_text(), ""]
   lines += [f"a_dist grows with speed: {results['a_dist_grows_with_speed']}", ""]
+  if results.get("a_max_sweep"):
+    names = results["controllers"]
+    lines += ["## Adversarial ball: dodged against a_max", "", "| a_max (m/s²) | " + " | ".join(names) + " |",
+              "|---|" + "---|" * len(names)]
+    lines += [f"| {row['a_max']:g} | " + " | ".join(f"{row[n]:.1%}" for n in names) + " |"
+              for row in results["a_max_sweep"]]
+    lines.append("")
   for f in files:
     lines += [f"![{f}]({f})", ""]
   (out / "index.md").write_text("\n".join(lines))

@@ -58,7 +58,7 @@ def _kind(target: pathlib.Path, pol: pathlib.Path):
 # The flags that apply to one kind of policy only (argparse dest names; each
 # defaults to None or False, so that a given one is seen).
 DODGE_FLAGS = ("setup", "low_level", "episode_length", "no_render", "baselines", "scripted_side",
-               "scripted_toward", "randomize", "overrides")
+               "scripted_toward", "randomize", "overrides", "a_max_sweep")
 LOW_LEVEL_FLAGS = ("video",)
 
 
@@ -113,6 +113,10 @@ def main(argv=None):
   ap.add_argument("--set", dest="overrides", action="append", default=None, metavar="KEY=VALUE",
                   help="dodging policies: change the env's config, e.g. --set env.adversary.a_max=4 "
                        "(repeatable; after the policy's own settings)")
+  ap.add_argument("--a-max-sweep", default=None, metavar="LIST",
+                  help="dodging policies: each controller also meets the same balls as adversarial balls "
+                       "steering with each of these a_max (m/s², comma-separated, e.g. 0,2,4,8): dodge rates "
+                       "against a_max and an a_max x speed success map")
   ap.add_argument("--randomize", action="store_true",
                   help="dodging policies: every episode on its own domain-randomised model, drawn as "
                        "in training (default: the nominal model)")
@@ -121,6 +125,10 @@ def main(argv=None):
     ap.exit(2, f"eval.py: error: --episodes must be >= 1, got {args.episodes}\n")
   if args.setup is not None and args.setup not in (1, 2, 3):
     ap.exit(2, f"eval.py: error: --setup must be 1, 2 or 3, got {args.setup}\n")
+  try:
+    a_max_sweep = [float(a) for a in args.a_max_sweep.split(",") if a.strip()] if args.a_max_sweep else []
+  except ValueError:
+    ap.exit(2, f"eval.py: error: --a-max-sweep {args.a_max_sweep!r}: expected comma-separated numbers (m/s²)\n")
   entry = shipped.get(args.target) if shipped.is_shipped(args.target) else None
   target = shipped.folder(entry.name) if entry is not None else pathlib.Path(args.target)
   if args.low_level and shipped.is_shipped(args.low_level) and shipped.get(args.low_level).role != "low_level":
@@ -179,7 +187,7 @@ def main(argv=None):
             f"(setup {setup}, π_L {env_cfg.low_level_policy})")
       res = eval_dodge.evaluate(pol, setup, episodes, args.seed, out, env_config=env_cfg,
                                 episode_length=args.episode_length, render=not args.no_render,
-                                randomization=args.randomize, **scripted,
+                                randomization=args.randomize, **scripted, a_max_sweep=a_max_sweep,
                                 baselines=() if baselines.strip() == "none" else
                                 [b.strip() for b in baselines.split(",") if b.strip()])
     else:

@@ -321,6 +321,9 @@ class _Logger:
       self.rows = [r for r in rows if int(float(r["step"])) <= start_step]
       if len(self.rows) < len(rows):
         self._write_csv()
+    # run_wall_s: seconds of the whole run, its commands summed (a resumed run goes on from its last row's).
+    last = self.rows[-1] if self.rows else {}
+    self.run_offset = float(last.get("run_wall_s") or last.get("wall_s") or 0.0)
     try:
       from tensorboardX import SummaryWriter
       self.tb = SummaryWriter(str(run_dir / "tb"))
@@ -343,7 +346,8 @@ class _Logger:
     scalars = {k: float(v) for k, v in metrics.items() if np.ndim(v) == 0}
     step = int(step)
     wall = time.time() - self.t0
-    self.rows.append({"step": step, "wall_s": round(wall, 2), **scalars})
+    self.rows.append({"step": step, "wall_s": round(wall, 2), "run_wall_s": round(self.run_offset + wall, 2),
+                      **scalars})
     self._write_csv()
     if self.tb is not None:
       for k, v in scalars.items():
@@ -383,10 +387,10 @@ class _Logger:
 
   def _write_csv(self) -> None:
     """Rewrites progress.csv atomically (columns: the union of all rows')."""
-    keys = sorted({k for r in self.rows for k in r} - {"step", "wall_s"})
+    keys = sorted({k for r in self.rows for k in r} - {"step", "wall_s", "run_wall_s"})
     tmp = self.csv_path.with_suffix(".csv.tmp")
     with open(tmp, "w", newline="") as f:
-      w = csv.DictWriter(f, fieldnames=["step", "wall_s"] + keys)
+      w = csv.DictWriter(f, fieldnames=["step", "wall_s", "run_wall_s"] + keys)
       w.writeheader()
       w.writerows(self.rows)
     tmp.replace(self.csv_path)

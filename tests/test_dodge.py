@@ -544,6 +544,25 @@ def test_a_dist_steady_measures_a_dist_from_its_first_crossing_on(env, fns, pi_l
     dodge.DodgeConfig(low_level_policy=pi_low, reward=dodge.RewardScales(a_dist_steady=0.1))
 
 
+@settings(max_examples=200, deadline=None)
+@given(vel=hnp.arrays(np.float32, 2, elements=st.floats(-9.0, 9.0, width=32)),
+       rel=hnp.arrays(np.float32, 2, elements=st.floats(-10.0, 10.0, width=32)),
+       a_max=st.floats(0.0, 20.0), speed_up=st.floats(0.0, 3.0))
+def test_the_steering_bound_holds_for_every_ball_and_target(vel, rel, a_max, speed_up):
+  """Each control step an adversarial ball's velocity changes across its
+  heading by at most a_max x dt, and along it by speed_up x dt."""
+  dt = 1.0 / 30.0
+  v = jnp.array([vel[0], vel[1], 0.0])
+  new = np.asarray(ball.steer_ball(v, jnp.zeros(3), jnp.array([rel[0], rel[1], 0.9]), dt, a_max, speed_up))
+  speed = float(np.linalg.norm(vel))
+  if speed < 1e-3:
+    return
+  assert np.linalg.norm(new[:2]) == pytest.approx(speed + speed_up * dt, rel=1e-4, abs=1e-5)
+  turn = abs(np.arctan2(vel[0] * new[1] - vel[1] * new[0], vel @ new[:2]))
+  assert turn <= a_max * dt / max(speed, 1e-3) + 1e-5  # a lateral acceleration of at most a_max
+  assert new[2] == 0.0
+
+
 def test_an_adversarial_ball_turns_toward_the_pelvis_within_its_lateral_acceleration(env, pi_low):
   dt = 1.0 / 30.0
   pos, vel = jnp.array([5.0, 0.0, 0.14]), jnp.array([-2.0, 0.0, 0.0])
@@ -571,6 +590,10 @@ def test_an_adversarial_ball_turns_toward_the_pelvis_within_its_lateral_accelera
   assert float(jnp.linalg.norm(after[:2] - before[:2])) == pytest.approx(4.0 * adv.dt, rel=1e-3)
   passed = s.replace(info=dict(s.info, passed=jnp.ones(())))
   np.testing.assert_allclose(np.asarray(ball.ball_vel(lay, adv.steered(passed))), np.asarray(before))
+  # An episode's own bound (reset_to's a_max, what eval.py's --a-max-sweep sets): 0 leaves the heading alone.
+  straight = s.replace(info=dict(s.info, a_max=jnp.zeros(())))
+  np.testing.assert_allclose(np.asarray(ball.ball_vel(lay, adv.steered(straight))), np.asarray(before), atol=1e-6)
+  assert float(adv.reset_to(jax.random.PRNGKey(0), 5.0, 2.0, 0.0, a_max=1.5).info["a_max"]) == 1.5
   with pytest.raises(ValueError, match="a steering ball needs low_level.core.scene.ball.kinematic: true"):
     dodge.DodgeConfig(low_level_policy=pi_low, adversary=dodge.Adversary(a_max=1.0))
   with pytest.raises(ValueError, match="adversary.a_max must be >= 0"):

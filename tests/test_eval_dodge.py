@@ -52,12 +52,19 @@ def test_an_evaluation_of_the_learned_policy_alone(cfg, pi_high, tmp_path):
   """``baselines=()``: only the learned π_H's episodes (a third of the
   physics on a CPU); the metrics, the index and the plots say so."""
   res = eval_dodge.evaluate(pi_high, setup=1, episodes=2, seed=0, out=tmp_path, env_config=cfg,
-                            episode_length=12, table_episodes=1, render=False, baselines=())
+                            episode_length=12, table_episodes=1, render=False, baselines=(), a_max_sweep=(0, 6))
   assert res["controllers"] == ["learned"] and res["scripted_side"] is None
   assert "scripted" not in res and "never" not in res and res["learned"]["episodes"] == 2
   index = (tmp_path / "index.md").read_text()
   assert "| learned |" in index and "| scripted |" not in index
   assert (tmp_path / "success_r0_m.png").stat().st_size > 100
+  # The a_max sweep: the same balls again at each bound, in the same rollout.
+  assert [row["a_max"] for row in res["a_max_sweep"]] == [0.0, 6.0]
+  assert all(0.0 <= row["learned"] <= 1.0 for row in res["a_max_sweep"])
+  assert "| a_max (m/s²) | learned |" in index and "| 6 |" in index
+  assert (tmp_path / "success_a_max_speed.png").stat().st_size > 100
+  with pytest.raises(ValueError, match="a_max_sweep: steering bounds must be >= 0"):
+    eval_dodge.evaluate(pi_high, setup=1, episodes=2, env_config=cfg, a_max_sweep=(-1,))
 
 
 def test_scripted_baseline_jumps_at_the_kinematic_moment(cfg):

@@ -626,7 +626,10 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
   uninterrupted = tiny_rows[1280]
   differ = {k for k in rows[-1] if rows[-1][k] != uninterrupted[k]}
   # The same epoch, timed differently (and compiled again by the new process).
-  assert differ <= {"wall_s", "training/sps", "training/compile_s"}, differ
+  assert differ <= {"wall_s", "run_wall_s", "training/sps", "training/compile_s"}, differ
+  # The run's own clock goes on across the resume: the first command's seconds, then the second's.
+  assert float(rows[1]["run_wall_s"]) == pytest.approx(float(rows[0]["run_wall_s"]) + float(rows[1]["wall_s"]),
+                                                       abs=0.02)
   assert float(rows[-1]["training/compile_s"]) > 0 and uninterrupted["training/compile_s"] == ""
   # The exported policy is the one of the last checkpoint.
   saved = ppo_ckpt.load(str(after))

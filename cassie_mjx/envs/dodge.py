@@ -370,8 +370,9 @@ class Dodge(base.CassieEnv):
     return ball.resize(self.layout, copy.deepcopy(self.mj_model), 0.5 * float(diameter), 0.5 * float(length))
 
   def sample_ball(self, rng: jax.Array):
-    """(r_0, speed, angle, length, diameter) of one episode's object, drawn
-    from ``ball_setup`` (length and diameter: the scene's where it draws none)."""
+    """(r_0, speed, angle, length, diameter, a_max) of one episode's object,
+    drawn from ``ball_setup`` (length and diameter: the scene's where it
+    draws none; a_max: ``adversary.a_max``)."""
     su = self.config.ball_setup
     k_r, k_s, k_a = jax.random.split(rng, 3)
     k_l, k_d = jax.random.split(jax.random.fold_in(rng, 3))
@@ -382,17 +383,19 @@ class Dodge(base.CassieEnv):
     nominal = self.nominal_size()
     size = [jnp.asarray(n, jnp.float32) if rg is None else jax.random.uniform(k, (), minval=rg[0], maxval=rg[1])
             for rg, k, n in ((su.length, k_l, nominal[0]), (su.diameter, k_d, nominal[1]))]
-    return r0, speed, angle, size[0], size[1]
+    return r0, speed, angle, size[0], size[1], jnp.asarray(self.config.adversary.a_max, jnp.float32)
 
   def reset(self, rng: jax.Array) -> base.State:
     rng, k_ball = jax.random.split(rng)
     return self.reset_to(rng, *self.sample_ball(k_ball))
 
-  def reset_to(self, rng: jax.Array, r0, speed, angle, length=None, diameter=None) -> base.State:
+  def reset_to(self, rng: jax.Array, r0, speed, angle, length=None, diameter=None, a_max=None) -> base.State:
     """An episode with the ball at distance ``r0`` (m) in direction ``angle``
     (rad, 0 = +x) rolling at ``speed`` (m/s) towards Cassie (evaluation grids
     use this; ``reset`` draws them from ``ball_setup``). ``length``,
-    ``diameter``: a cylinder's size this episode (m; default the scene's)."""
+    ``diameter``: a cylinder's size this episode (m; default the scene's);
+    ``a_max``: an adversarial ball's steering bound this episode (m/s²;
+    default ``adversary.a_max``; acts where the adversary is active)."""
     lay = self.layout
     rng, k_ll = jax.random.split(rng)
     k_delay, k_noise = jax.random.split(jax.random.fold_in(rng, 1))
@@ -409,7 +412,8 @@ class Dodge(base.CassieEnv):
     data = ll_state.pipeline_state
     ll_obs = ll_state.obs  # the ball is not part of π_L's observation
     rel, vel = self.observed_ball(data, k_noise)
-    info = {"rng": rng, "ll": ll_state.info, "ll_obs": ll_obs, "t": jnp.zeros((), jnp.int32),
+    a_max = jnp.asarray(self.config.adversary.a_max if a_max is None else a_max, jnp.float32)
+    info = {"rng": rng, "ll": ll_state.info, "ll_obs": ll_obs, "t": jnp.zeros((), jnp.int32), "a_max": a_max,
             "h_ref": jnp.zeros(HIST), "h_ball": jnp.tile(rel, HIST), "h_dist": jnp.zeros(HIST),
             "delayed": jax.random.bernoulli(k_delay, self.config.action_delay).astype(jnp.float32),
             "prev_action": jnp.asarray(IDLE_ACTION),
@@ -453,12 +457,12 @@ class Dodge(base.CassieEnv):
 
   def steered(self, state: base.State):
     """``state``'s physics with the adversarial ball's velocity turned
-    toward the pelvis (:class:`Adversary`, ``ball.steer_ball``) until it has
-    passed."""
+    toward the pelvis (:class:`Adversary`, ``ball.steer_ball``; the
+    episode's ``a_max``, :meth:`reset_to`) until it has passed."""
     lay, adv, data = self.layout, self.config.adversary, state.pipeline_state
     pos, vel = ball.ball_pos(lay, data), ball.ball_vel(lay, data)
     target = robot.pelvis_pos(lay, data) + adv.predict * data.qvel[0:3]
-    new = ball.steer_ball(vel, pos, target, self.dt, adv.a_max, adv.speed_up)
+    new = ball.steer_ball(vel, pos, target, self.dt, state.info["a_max"], adv.speed_up)
     return ball.set_ball(lay, data, pos, jnp.where(state.info["passed"] > 0, vel, new))
 
   def plan_step(self, state: base.State, action: jax.Array) -> dict:
