@@ -97,7 +97,8 @@ def plot(run_dirs, out=None) -> pathlib.Path:
     cols = [(n, c) for n, c in cols if c is not None]
     if cols:
       panels.append((title, cols, log))
-  dodged = _column(rows, "dodged")
+  # The deterministic evaluation's dodge rate where the run logged one (run_evals), else the training episodes'.
+  dodged = next((k for k in ("eval/episode_dodged", "episode/dodged") if any(k in r for r in rows)), None)
   timed = dodged is not None and any(math.isfinite(w) for w in walls)
   ncol = 2
   nrow = math.ceil((len(panels) + timed) / ncol)

@@ -62,11 +62,16 @@ SWEEP_SPEEDS = (1.5, 2.5, 3.5, 5.0, 6.5, 8.0, 9.5)
 FIG4_ANGLES = (0.0, np.pi / 4, np.pi / 2, np.pi, 5 * np.pi / 4)
 
 
-def setup_config(setup: int, overrides=()) -> dodge.DodgeConfig:
-  """The DodgeConfig of ball setup 1, 2 or 3 (``configs/dodge_setupN.yaml``)."""
-  if setup not in SETUP_FILES:
+def setup_config(setup: int, overrides=(), config=None) -> dodge.DodgeConfig:
+  """The DodgeConfig of ball setup 1, 2 or 3 (``configs/dodge_setupN.yaml``),
+  or of ``config`` (a dodging config's path or shipped name, e.g.
+  ``dodge_cylinder_scratch``) where given, then ``overrides``."""
+  if config is None and setup not in SETUP_FILES:
     raise ValueError(f"--setup must be 1, 2 or 3, got {setup}")
-  data = cfgmod.apply_overrides(cfgmod.load_yaml(CONFIGS / SETUP_FILES[setup]), list(overrides))
+  path = CONFIGS / SETUP_FILES[setup] if config is None else cfgmod.config_file(config)
+  data = cfgmod.apply_overrides(cfgmod.load_yaml(path), list(overrides))
+  if data.get("task") != "dodge":
+    raise ValueError(f"{path}: a dodging config (task: dodge) is needed, got task {data.get('task')!r}")
   _, env_cfg = training.resolve(data)
   return env_cfg
 

@@ -152,22 +152,23 @@ def _outcomes(dodged, hit, fell) -> dict:
           "fall_rate": float(np.mean(fell))}
 
 
-def dodge_config(policy_dir, setup: int, high_level: str = "scripted", overrides=()) -> dodge.DodgeConfig:
-  """Setup ``setup``'s config for :func:`run_dodge`: π_L ``policy_dir``, a
-  π_H folder's observation settings from its ``task.yaml``, no domain
+def dodge_config(policy_dir, setup: int, high_level: str = "scripted", overrides=(), config=None) -> dodge.DodgeConfig:
+  """Setup ``setup``'s config (or ``config``'s, a dodging config: the
+  cylinder's, say) for :func:`run_dodge`: π_L ``policy_dir``, a π_H
+  folder's observation settings from its ``task.yaml``, no domain
   randomisation or pushes, the evaluation's protocol (episodes run on
   after a pass, as in eval.py), then ``overrides``."""
   own = [] if high_level in ("scripted", "never") else [
       o for o in eval_dodge.trained_with_overrides(high_level) if not o.startswith("env.low_level_policy=")]
   cfg = eval_dodge.setup_config(setup, [*own, f"env.low_level_policy={policy_dir}",
                                         "env.low_level.randomization.enabled=false",
-                                        "env.low_level.push_prob=0.0", *overrides])
+                                        "env.low_level.push_prob=0.0", *overrides], config=config)
   return eval_dodge.report_protocol(cfg)
 
 
 def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes: int = 32,
               seconds: float = 6.7, seed: int = 0, overrides=(), scripted_side: str = "away",
-              scripted_toward: float = 0.0) -> dict:
+              scripted_toward: float = 0.0, config=None) -> dict:
   """The dodging task in both engines (module docstring). ``high_level``: a
   π_H folder, ``scripted`` or ``never`` (the evaluation's baselines), on
   :func:`dodge_config`; ``seconds``: 6.7 s (200 control steps) lets a setup-1 ball
@@ -176,7 +177,7 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
   rule in setup 3 and its hop toward the ball (``eval_dodge.scripted_policy``)."""
   eval_dodge.check_scripted(scripted_side, toward=scripted_toward,
                             names={"side": "--scripted-side", "toward": "--scripted-toward"})
-  env = dodge.Dodge(dodge_config(policy_dir, setup, high_level, overrides))
+  env = dodge.Dodge(dodge_config(policy_dir, setup, high_level, overrides, config))
   if high_level == "scripted":
     act = eval_dodge.scripted_policy(env, side=scripted_side, toward=scripted_toward)
   elif high_level == "never":
@@ -224,6 +225,7 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
         break
   agree = np.mean(np.all(np.stack(mjx_out) == c_out, axis=0))
   return {"low_level_policy": policy_io.portable_name(policy_dir), "high_level": str(high_level), "setup": setup,
+          "config": None if config is None else str(config),
           "scripted_side": scripted_side if high_level == "scripted" else None,
           "scripted_toward": scripted_toward if high_level == "scripted" else None,
           "episodes": episodes, "seconds": T * env.dt, "seed": seed, "device": str(jax.devices()[0]),
@@ -239,6 +241,11 @@ def main(argv=None):
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--setup", type=int, default=None,
                   help="dodging task with ball setup 1, 2 or 3 (default: π_L standing)")
+  ap.add_argument("--config", default=None, metavar="CONFIG",
+                  help="the dodging task of this config (a path or a shipped config's name, e.g. "
+                       "dodge_cylinder_scratch) instead of --setup's")
+  ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                  help="with --setup or --config: change the env's config, e.g. --set env.adversary.a_max=4")
   ap.add_argument("--high-level", default="scripted",
                   help="with --setup: a π_H policy folder, 'scripted' or 'never' (the eval baselines)")
   ap.add_argument("--scripted-side", default=None,
@@ -256,12 +263,17 @@ def main(argv=None):
   if args.setup is not None and args.setup not in (1, 2, 3):
     ap.error(f"--setup must be 1, 2 or 3, got {args.setup}")
   try:
-    if args.setup is None:
+    if args.setup is None and args.config is None:
+      if args.overrides:
+        ap.error("--set applies to the dodging task (--setup or --config)")
       res = run(args.policy, args.episodes, args.seconds, args.seed)
     else:
-      scripted = eval_dodge.scripted_options(args.setup, args.policy, args.scripted_side, args.scripted_toward)
-      res = run_dodge(args.policy, args.setup, args.high_level, args.episodes, args.seconds, args.seed,
-                      **scripted)
+      setup = args.setup
+      if setup is None:  # the config's ball: its closest setup gives the scripted π_H's defaults
+        setup = eval_dodge.setup_of(eval_dodge.setup_config(0, config=args.config))
+      scripted = eval_dodge.scripted_options(setup, args.policy, args.scripted_side, args.scripted_toward)
+      res = run_dodge(args.policy, setup, args.high_level, args.episodes, args.seconds, args.seed,
+                      overrides=args.overrides, config=args.config, **scripted)
   except (FileNotFoundError, ValueError) as e:
     ap.exit(2, f"sim2sim: error: {e}\n")
   print(json.dumps(res, indent=2))
