@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from cassie_mjx import ball, config, robot, scene, shipped, training
+from cassie_mjx import ball, config, robot, scene, shipped, sim2sim, training
 from cassie_mjx.envs import dodge
 
 CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "configs"
@@ -153,3 +153,13 @@ def test_bad_cylinder_settings_are_errors_that_name_the_key():
   data = config.load_yaml(CONFIGS / "dodge_cylinder_scratch.yaml")
   with pytest.raises(config.ConfigError, match="env.ball_setup: ball_setup.length must be"):
     training.resolve(config.apply_overrides(data, ["env.ball_setup.length=[2.0, 0.5]"]))
+
+
+def test_sim2sim_takes_the_task_of_a_dodging_config():
+  """``python -m cassie_mjx.sim2sim --config dodge_cylinder_scratch``: that
+  config's object and ranges, without domain randomisation or pushes."""
+  cfg = sim2sim.dodge_config(shipped.default_low_level(), 3, "scripted", config="dodge_cylinder_scratch")
+  assert cfg.low_level.core.scene.ball.shape == "cylinder" and cfg.ball_setup.length == (0.5, 2.0)
+  assert not cfg.low_level.randomization.enabled and cfg.low_level.push_prob == 0.0
+  with pytest.raises(ValueError, match="a dodging config \\(task: dodge\\) is needed"):
+    sim2sim.dodge_config(shipped.default_low_level(), 3, "scripted", config="low_level_pendulum")
