@@ -1,38 +1,34 @@
 """cassie-mjx: hierarchical RL for the Cassie biped in MuJoCo MJX.
 
-Layout (one concept, one place):
+Layout (one concept, one place; one folder a layer, one folder a task)::
 
-* ``cassie_mjx.model.build_cassie`` -- the robot (generates assets/cassie.xml)
-* ``cassie_mjx.scene``              -- floor, contact pairs, solver options
-* ``cassie_mjx.ball``               -- the ball: its config, body and pairs, state, touches and path
-* ``cassie_mjx.robot``              -- state layout and sensor functions
-* ``cassie_mjx.envs``               -- the tasks (one module each, config beside it)
-* ``cassie_mjx.randomize``          -- domain randomisation for Brax's wrappers
-* ``cassie_mjx.compat``             -- workarounds: brax 0.14.2 on jax >= 0.10, XLA's CPU
-                                       scheduler, MJX's Newton loop on a GPU
-* ``cassie_mjx.bench``              -- the benchmark command
-* ``cassie_mjx.profiling``          -- where a PPO epoch's device time goes (``bench --profile``)
+    cassie_mjx/
+      config.py compat.py cache.py shipped.py policy.py
+                   the base every layer may use: configs as data, the
+                   workarounds (brax 0.14.2 on jax >= 0.10, XLA's CPU
+                   scheduler, MJX's Newton loop on a GPU), the compilation
+                   cache, the shipped policies' manifest, the frozen policy
+                   format
+      sim/         the robot and its world: build_cassie (generates
+                   assets/cassie.xml), scene (floor, contact pairs, solver
+                   options), ball, robot (state layout, sensors), randomize
+                   (domain randomisation for Brax's wrappers), render
+      tasks/       the registry (TASKS, get, load, default_config,
+                   env_config) and base; one folder a task:
+        pd_stand/    env
+        low_level/   env, reference (the hop reference), evaluate
+        dodge/       env, scripted (the scripted π_H), evaluate, oracle
+      learning/    ppo, config (a run's config), checkpoints, run (one
+                   training run), curriculum, distill (behaviour cloning),
+                   curves (learning curves)
+      tools/       the commands and what only they use: train, evaluate,
+                   eval_low_level, bench, profiling (``bench --profile``),
+                   sim2sim, divergence, foreign, convert_torch
 
-The modules form four layers. A module imports modules of its own layer and
-of the layers below it only, with no import cycles, and imports the
-package's modules at its top (``tests/test_layers.py`` holds the exact
-assignment and checks it):
-
-* simulation -- the robot and its world (``model``, ``scene``, ``ball``, ``robot``,
-  ``reference``, ``randomize``), configs as data (``config``), the frozen
-  policy format and the shipped policies (``policy``, ``shipped``), the
-  workarounds and the compilation cache (``compat``, ``cache``);
-* tasks -- the envs (``envs``: the registry, ``base``, ``pd_stand``,
-  ``low_level``, ``dodge``) and the dodging task's scripted π_H
-  (``envs.scripted``);
-* learning -- PPO (``ppo``), one training run (``training``), behaviour
-  cloning (``distill``), curricula (``curriculum``), learning curves
-  (``curves``);
-* tools -- the commands and what only they use: training (``train``),
-  evaluation (``evaluate``, ``eval_dodge``, ``eval_low_level``), benchmarks
-  and checks (``bench``, ``profiling``, ``sim2sim``, ``divergence``,
-  ``oracle``), foreign policies (``foreign``, ``convert_torch``) and
-  rendering (``render``).
+The layers depend one way: base <- sim <- tasks <- learning <- tools. A
+module imports modules of its own layer and of the layers below it only,
+with no import cycles, and imports the package's modules at its top
+(``tests/test_layers.py`` checks it).
 
 Importing the package or any of its modules changes no global state
 (``XLA_FLAGS``, the ``jax`` namespace, MJX's functions). The workarounds that

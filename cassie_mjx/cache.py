@@ -6,7 +6,7 @@ quickstart (``python train.py``) takes 2 min 0 s with the cache off and
 quickstart over the pendulum π_L"), and a π_H training epoch at 32768 envs
 compiles in 43.9 s on an H100 (docs/performance.md, "Compile time and the
 compilation cache"). The commands ``train.py``, ``eval.py`` and
-``python -m cassie_mjx.{eval_low_level, distill, sim2sim, divergence}`` call
+``python -m cassie_mjx.{tools.eval_low_level, learning.distill, tools.sim2sim, tools.divergence}`` call
 :func:`enable` first, so the second run of the same program on the same
 machine loads it from disk instead (JAX keys each entry on the program, the
 jax/jaxlib version, the device and the XLA flags).
@@ -19,7 +19,7 @@ jax/jaxlib version, the device and the XLA flags).
   (JAX's own warning, ``jax.experimental.compilation_cache``).
 * Importing the library changes nothing; only the commands' ``__main__``
   blocks call :func:`enable`, so notebooks and tests choose for themselves.
-* ``python -m cassie_mjx.bench`` calls :func:`disable`: its compile
+* ``python -m cassie_mjx.tools.bench`` calls :func:`disable`: its compile
   columns are cold compilations, whatever the environment says.
 """
 
@@ -53,5 +53,5 @@ def enable(path: str | os.PathLike | None = None) -> str | None:
 
 def disable() -> None:
   """No persistent cache for this process, even if the environment names
-  one (``cassie_mjx.bench``: compile times must be cold)."""
+  one (``cassie_mjx.tools.bench``: compile times must be cold)."""
   jax.config.update("jax_enable_compilation_cache", False)

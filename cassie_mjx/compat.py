@@ -13,7 +13,7 @@ bounds MJX's Newton loop (item 8). ``train.py``, ``eval.py``, and every
 ``python -m cassie_mjx.X`` command and script in ``scripts/`` that runs jax
 call it first, and so do ``tests/conftest.py`` and
 ``notebooks/evaluate.ipynb``. No function of the package installs anything by itself: its PPO
-(``cassie_mjx.ppo``) calls this module's :func:`device_put_replicated`
+(``cassie_mjx.learning.ppo``) calls this module's :func:`device_put_replicated`
 directly, and MJX gives the same results without item 8, only with a host
 round trip per Newton iteration on a GPU. Code of your own that calls
 ``brax.training.agents.ppo.train`` on jax >= 0.10, runs vmapped rollouts of
@@ -49,14 +49,14 @@ brax 0.14.2 on jax >= 0.10
    asleep); orbax also refuses to write process-local ``jax.Array`` s there.
    :func:`save_ppo_checkpoint` saves host copies with orbax limited to the
    calling process (:func:`process_local_orbax_options`); with one process
-   it is ``ppo.checkpoint.save``. ``cassie_mjx.ppo`` writes and reads the
+   it is ``ppo.checkpoint.save``. ``cassie_mjx.learning.ppo`` writes and reads the
    training state the same way.
 5. Brax's checkpoint ``save`` and ``load`` hand the path to orbax, which
    refuses a relative one (``ValueError: Checkpoint path should be
    absolute``), so ``--init-from runs/<run>`` failed where
    ``--init-from /abs/runs/<run>`` worked. :func:`load_ppo_params`,
    :func:`load_ppo_policy` and :func:`save_ppo_checkpoint` resolve the path
-   first, and so does ``cassie_mjx.ppo`` for the training state.
+   first, and so does ``cassie_mjx.learning.ppo`` for the training state.
 
 XLA's CPU backend on small machines
 -----------------------------------

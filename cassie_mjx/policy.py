@@ -2,7 +2,7 @@
 
 One network description (``PolicySpec``) covers the policies this project
 trains with Brax PPO and the foreign PyTorch policies it imports
-(``cassie_mjx.convert_torch``):
+(``cassie_mjx.tools.convert_torch``):
 
 * ``kind: mlp``  -- observation normaliser, Dense layers ``hidden_0..hidden_k``
   (the last one is the output layer; Brax's layout), activation between them.
@@ -14,7 +14,10 @@ trains with Brax PPO and the foreign PyTorch policies it imports
   equations and parameter layout, a ``means`` Dense output layer.
 
 A policy on disk is a folder with ``network.json`` (the spec) and
-``params.msgpack`` (``{"normalizer": {"mean", "std"}, "params": ...}``).
+``params.msgpack`` (``{"normalizer": {"mean", "std"}, "params": ...}``) and,
+for a policy that train.py or distill exported, ``task.yaml``
+(:data:`TASK_FILE`: the task and env config it was trained on, what its
+actions mean).
 :func:`load_frozen` turns it into a jit/vmap-able function whose parameters
 are constants (closed over, never in an optimiser state) and whose output is
 under ``stop_gradient``.
@@ -47,6 +50,8 @@ ASSETS = shipped.ASSETS
 # task.yaml read the same on every machine (not the absolute path of one
 # checkout). "shipped:<key>" is accepted as the same name.
 SHIPPED = shipped.PREFIX
+
+TASK_FILE = "task.yaml"  # a policy folder's task and env config (cassie_mjx.learning.checkpoints.export_policy)
 
 
 def folder(name) -> pathlib.Path:

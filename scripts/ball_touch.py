@@ -40,8 +40,9 @@ def speed(config: str, n: int, rounds: int) -> dict:
 
 
 def outcomes(n: int, T: int, seed: int) -> dict:
-  from cassie_mjx import eval_dodge, shipped, policy as policy_io  # pylint: disable=import-outside-toplevel
-  from cassie_mjx.envs import dodge  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import shipped, policy as policy_io  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.tasks.dodge import evaluate as eval_dodge
+  from cassie_mjx.tasks.dodge import env as dodge  # pylint: disable=import-outside-toplevel
   out = {}
   for setup in shipped.SETUPS:
     name = shipped.high_level(setup)

@@ -45,10 +45,11 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from cassie_mjx import eval_low_level, randomize, robot, scene
 from cassie_mjx import policy as policy_io
 from cassie_mjx import shipped
-from cassie_mjx.envs import low_level
+from cassie_mjx.sim import randomize, robot, scene
+from cassie_mjx.tasks.low_level import env as low_level
+from cassie_mjx.tasks.low_level import evaluate as eval_low_level
 
 POLICY = shipped.default_low_level()  # --policy
 FRICTIONS = (0.3, 1.0, 2.0, 2.8, 3.0)
@@ -122,7 +123,7 @@ def stand_per_friction(cone: str, n: int, seconds: float = 10.0) -> dict:
 def stand_c(cone: str, n: int, seconds: float = 10.0, iterations=(4, 100)) -> dict:
   """C MuJoCo standing with DR and pushes off: {iterations: {mu: [fall time s or None]}}."""
   from mujoco import mjx  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import sim2sim  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.tools import sim2sim  # pylint: disable=import-outside-toplevel
   env = _env(cone, dr=False)
   act = policy_io.load_frozen(POLICY, observation_size=env.observation_size)
   no_jump, zero_v = jnp.array(False), jnp.zeros(2)

@@ -29,8 +29,9 @@ import json
 
 import numpy as np
 
-from cassie_mjx import reference, scene
-from cassie_mjx.envs import low_level
+from cassie_mjx.sim import scene
+from cassie_mjx.tasks.low_level import env as low_level
+from cassie_mjx.tasks.low_level import reference
 
 
 def static(launch: str, foot_placement: float = 1.0) -> dict:
@@ -64,8 +65,9 @@ def replay(policy_dir, launch: str, alphas, episodes: int = 16, seed: int = 0,
            recover_time: float | None = None) -> list[dict]:
   import jax  # pylint: disable=import-outside-toplevel
   import jax.numpy as jnp  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import eval_low_level as ev  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import policy as policy_io, robot  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.tasks.low_level import evaluate as ev  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import policy as policy_io  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.sim import robot
   cfg = ev.with_scene(ev.env_config_for(policy_dir),
                       scene.parse_overrides(["cone=elliptic", "with_ball=false", "preset=reduced"]))
   cfg = dataclasses.replace(cfg, jump=dataclasses.replace(cfg.jump, foot_placement=1.0, launch=launch,

@@ -18,9 +18,9 @@ import json
 
 import numpy as np
 
-from cassie_mjx import eval_dodge
 from cassie_mjx import policy as policy_io
-from cassie_mjx.envs import dodge
+from cassie_mjx.tasks.dodge import env as dodge
+from cassie_mjx.tasks.dodge import evaluate as eval_dodge
 
 SPEEDS = (2.0, 3.5, 5.0, 8.0)
 DIRECTIONS = 8

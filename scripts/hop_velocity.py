@@ -19,9 +19,9 @@ import json
 
 import numpy as np
 
-from cassie_mjx import eval_low_level
 from cassie_mjx import policy as policy_io
-from cassie_mjx.envs import low_level
+from cassie_mjx.tasks.low_level import env as low_level
+from cassie_mjx.tasks.low_level import evaluate as eval_low_level
 
 
 def measure(policy_dir, foot_placement=None, episodes: int = 48, seed: int = 0) -> dict:

@@ -18,7 +18,7 @@ rates; then the share of episodes whose outcome (dodged, hit, fell) is the
 same with both balls, and the largest difference of the ball's and the
 pelvis's positions over the steps after which both episodes still ran (by
 second: MJX's rounding differs between the two models, and the hops
-amplify it). Speed is the bench's to measure (``python -m cassie_mjx.bench
+amplify it). Speed is the bench's to measure (``python -m cassie_mjx.tools.bench
 --tasks dodge,ppo_dodge --ball kinematic``): the wall times here include
 the rollout's compilation.
 
@@ -39,9 +39,10 @@ import time
 import jax
 import numpy as np
 
-from cassie_mjx import eval_dodge, shipped
 from cassie_mjx import policy as policy_io
-from cassie_mjx.envs import dodge
+from cassie_mjx import shipped
+from cassie_mjx.tasks.dodge import env as dodge
+from cassie_mjx.tasks.dodge import evaluate as eval_dodge
 
 KINEMATIC = "env.low_level.core.scene.ball.kinematic="
 SCENE = "env.low_level.core.scene."

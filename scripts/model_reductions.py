@@ -22,7 +22,7 @@ import sys
 
 import numpy as np
 
-from cassie_mjx import robot, scene
+from cassie_mjx.sim import robot, scene
 
 # (timestep, loop time constant, integrator)
 STEPS = ((1 / 480, 0.005, "euler"), (1 / 480, 0.0084, "euler"), (1 / 360, 0.0084, "euler"),

@@ -55,7 +55,8 @@ import numpy as np
 from mujoco import mjx
 from mujoco.mjx._src import collision_driver, constraint, forward, sensor, smooth, solver
 
-from cassie_mjx import bench, scene
+from cassie_mjx.sim import scene
+from cassie_mjx.tools import bench
 
 
 # (row name, MJX functions of the stage), in mjx.forward's and mjx.step's

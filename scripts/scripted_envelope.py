@@ -16,8 +16,9 @@ import json
 
 import numpy as np
 
-from cassie_mjx import ball, eval_dodge
-from cassie_mjx.envs import dodge
+from cassie_mjx.sim import ball
+from cassie_mjx.tasks.dodge import env as dodge
+from cassie_mjx.tasks.dodge import evaluate as eval_dodge
 
 SPEEDS = (1.2, 1.35, 1.5, 1.6, 1.7, 1.85, 2.1, 2.5, 3.5, 5.0)
 SLIDE, TORSION, SCENE_ROLLING = ball.BallConfig().friction  # the scene's ball

@@ -53,10 +53,10 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from cassie_mjx import config
+from cassie_mjx import config, shipped
 from cassie_mjx import policy as policy_io
-from cassie_mjx import randomize, robot, scene, shipped
-from cassie_mjx.envs import low_level
+from cassie_mjx.sim import randomize, robot, scene
+from cassie_mjx.tasks.low_level import env as low_level
 
 SHIPPED = (4, 6, 1e-8, "newton")
 SOLVERS = scene.SOLVERS  # also SceneConfig.solver's (scene.solver in a config)
@@ -209,7 +209,7 @@ def main(argv=None):
     ap.error(str(e))
   if SHIPPED not in variants:
     variants.insert(0, SHIPPED)
-  from cassie_mjx.envs import pd_stand
+  from cassie_mjx.tasks.pd_stand import env as pd_stand
   pd_env = pd_stand.PDStand()
   print(f"device {jax.devices()[0]}  jax {jax.__version__}  mujoco {mujoco.__version__}", flush=True)
   reference = c_reference(pd_env)

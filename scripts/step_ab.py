@@ -25,11 +25,13 @@ import numpy as np
 def time_variants(config: str, variants: dict[str, list[str]], n: int, rounds: int) -> dict:
   """{name: {pairs, compile_s, median_ms, min_ms}} of the env step of
   ``config`` under each variant's overrides, timed in turn."""
-  from cassie_mjx import config as cfgmod, envs, training  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import config as cfgmod  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import tasks
+  from cassie_mjx.learning import config as run_config
   fns = {}
   for name, overrides in variants.items():
-    cfg, env_cfg = training.resolve(cfgmod.apply_overrides(cfgmod.load_yaml(config), list(overrides)))
-    env = envs.get(cfg.task)[0](env_cfg)
+    cfg, env_cfg = run_config.resolve(cfgmod.apply_overrides(cfgmod.load_yaml(config), list(overrides)))
+    env = tasks.get(cfg.task)[0](env_cfg)
     s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
     a = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (n, env.action_size))  # every env its own action
     t = time.perf_counter()

@@ -43,9 +43,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cassie_mjx import eval_dodge, randomize
 from cassie_mjx import policy as policy_io
-from cassie_mjx.envs import base, dodge
+from cassie_mjx.sim import randomize
+from cassie_mjx.tasks import base
+from cassie_mjx.tasks.dodge import env as dodge
+from cassie_mjx.tasks.dodge import evaluate as eval_dodge
 
 
 def wrappers(pol, setup: int, n: int, T: int, randomized: bool) -> dict:

@@ -45,7 +45,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from cassie_mjx.envs import pd_stand  # noqa: E402
+from cassie_mjx.tasks.pd_stand import env as pd_stand  # noqa: E402
 
 
 # CASSIE_COMPILE_LOG=FILE: append one line per XLA compilation (test id,
@@ -198,7 +198,7 @@ def tiny_run(tmp_path_factory):
   """One real train.py run (low-level quickstart, tiny sizes: two epochs of
   640 env steps), shared by the training and compatibility tests: run
   directory with checkpoints."""
-  from cassie_mjx import train
+  from cassie_mjx.tools import train
   run_dir = tmp_path_factory.mktemp("runs") / "tiny"
   train.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(run_dir)] + TINY_TRAIN)
   return run_dir
@@ -214,7 +214,7 @@ def normalizer_count(normalizer) -> int:
 def pi_low(tmp_path_factory):
   """An untrained π_L file of the right size (stands in for the shipped one)."""
   from cassie_mjx import policy
-  from cassie_mjx.envs import low_level
+  from cassie_mjx.tasks.low_level import env as low_level
   n = low_level.LowLevel().observation_size
   spec = policy.PolicySpec(observation_size=n, action_size=10, hidden=(16,))
   params = policy.make_module(spec).init(jax.random.PRNGKey(0), np.zeros(n))["params"]
@@ -239,7 +239,7 @@ def poison_step_outputs(data):
   else."""
   import jax
   import jax.numpy as jnp
-  from cassie_mjx.envs import base
+  from cassie_mjx.tasks import base
   paths, tree = jax.tree_util.tree_flatten_with_path(data)
   names = [jax.tree_util.keystr(p).rpartition(".")[2] for p, _ in paths]
   assert base.STEP_INPUTS <= set(names), base.STEP_INPUTS - set(names)  # MJX renamed a field

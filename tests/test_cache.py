@@ -55,8 +55,9 @@ def test_the_benchmark_compiles_cold_whatever_the_environment_says(tmp_path):
   assert not _entries(named)
 
 
-COMMANDS = ("train.py", "eval.py", "cassie_mjx/train.py", "cassie_mjx/evaluate.py", "cassie_mjx/eval_low_level.py", "cassie_mjx/distill.py",
-            "cassie_mjx/sim2sim.py", "cassie_mjx/divergence.py")
+COMMANDS = ("train.py", "eval.py", "cassie_mjx/tools/train.py", "cassie_mjx/tools/evaluate.py",
+            "cassie_mjx/tools/eval_low_level.py", "cassie_mjx/learning/distill.py",
+            "cassie_mjx/tools/sim2sim.py", "cassie_mjx/tools/divergence.py")
 
 
 def test_every_command_enables_the_cache_and_the_benchmark_disables_it():
@@ -75,5 +76,5 @@ def test_every_command_enables_the_cache_and_the_benchmark_disables_it():
     return block
 
   assert [c for c in COMMANDS if "cache.enable()" not in main_block(c)] == []
-  bench = main_block("cassie_mjx/bench.py")
+  bench = main_block("cassie_mjx/tools/bench.py")
   assert "cache.disable()" in bench and "cache.enable()" not in bench

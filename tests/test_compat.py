@@ -51,8 +51,8 @@ def test_brax_replication_needs_the_shim(monkeypatch):
 def trained(tiny_run):
   """(params, newest checkpoint) of the shared tiny training run."""
   from brax.training import checkpoint as brax_ckpt
-  from cassie_mjx import training
-  ckpt = training.latest_checkpoint(tiny_run)
+  from cassie_mjx.learning import checkpoints
+  ckpt = checkpoints.latest_checkpoint(tiny_run)
   return brax_ckpt.load(ckpt), ckpt
 
 
@@ -90,11 +90,12 @@ def test_checkpoint_save_of_one_process_among_several(trained, tmp_path, monkeyp
   """The save that only process 0 of a multi-host run makes (orbax limited
   to the calling process, host copies of the parameters) writes a
   checkpoint that Brax loads back unchanged."""
-  from cassie_mjx import training
+  from cassie_mjx.learning import config as run_config
+  from cassie_mjx.learning import checkpoints
   _, ckpt = trained
-  config = brax_ppo_checkpoint.network_config(  # as training.train builds it for the tiny run
+  config = brax_ppo_checkpoint.network_config(  # as training_run.train builds it for the tiny run
       observation_size=139, action_size=10, normalize_observations=True,
-      network_factory=training._network_factory(training.PPOConfig(policy_hidden=(32, 32),
+      network_factory=checkpoints._network_factory(run_config.PPOConfig(policy_hidden=(32, 32),
                                                                    value_hidden=(32, 32))))
   saved = brax_ppo_checkpoint.load(ckpt)
   monkeypatch.setattr(jax, "process_count", lambda: 2)
@@ -121,10 +122,11 @@ def test_checkpoints_load_and_save_from_relative_paths(trained, tmp_path, monkey
     np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
   assert compat.load_ppo_policy(rel) is not None
   monkeypatch.chdir(tmp_path)
-  from cassie_mjx import training
+  from cassie_mjx.learning import config as run_config
+  from cassie_mjx.learning import checkpoints
   config = brax_ppo_checkpoint.network_config(
       observation_size=139, action_size=10, normalize_observations=True,
-      network_factory=training._network_factory(training.PPOConfig(policy_hidden=(32, 32),
+      network_factory=checkpoints._network_factory(run_config.PPOConfig(policy_hidden=(32, 32),
                                                                    value_hidden=(32, 32))))
   compat.save_ppo_checkpoint("saved", 7, params, config)
   assert os.path.isfile(tmp_path / "saved" / "000000000007" / "ppo_network_config.json")

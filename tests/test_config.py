@@ -5,8 +5,9 @@ import pathlib
 
 import pytest
 
-from cassie_mjx import ball, config, randomize, scene
-from cassie_mjx.envs import pd_stand
+from cassie_mjx import config
+from cassie_mjx.sim import ball, randomize, scene
+from cassie_mjx.tasks.pd_stand import env as pd_stand
 
 
 def test_roundtrip_defaults():
@@ -165,7 +166,7 @@ _keys = st.sampled_from(["task", "run_name", "env", "ppo", "stop", "env.action_s
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.dictionaries(_keys, _values, max_size=4))
 def test_fuzzed_run_configs_fail_only_with_config_errors(edits):
-  from cassie_mjx import training
+  from cassie_mjx.learning import config as run_config
   data = {"task": "low_level"}
   for key, value in edits.items():
     node = data
@@ -174,7 +175,7 @@ def test_fuzzed_run_configs_fail_only_with_config_errors(edits):
       node = node.setdefault(p, {}) if isinstance(node.get(p, {}), dict) else node
     node[last] = value
   try:
-    training.resolve(data)
+    run_config.resolve(data)
   except config.ConfigError as e:
     assert str(e)  # names what is wrong
 
@@ -186,13 +187,16 @@ def test_every_shipped_config_resolves_and_the_ball_path_setups_keep_their_balls
   ships; each ``dodge_setupN_ball_path*.yaml`` is setup N's ball with the
   ball-path inputs (``_fast``: over the quicker-hop π_L)."""
   import pathlib  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import curriculum, eval_dodge, shipped, training  # pylint: disable=import-outside-toplevel
-  root = pathlib.Path(training.DEFAULT_CONFIG).parent
+  from cassie_mjx import shipped  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.learning import curriculum
+  from cassie_mjx.tasks.dodge import evaluate as eval_dodge
+  from cassie_mjx.learning import config as run_config
+  root = pathlib.Path(run_config.DEFAULT_CONFIG).parent
   files = sorted(root.glob("*.yaml"))
   assert len(files) >= 11
 
   def check_pi_low(data, where):
-    cfg, env_cfg = training.resolve(data)
+    cfg, env_cfg = run_config.resolve(data)
     if cfg.task == "dodge":
       assert "low_level_policy" in data["env"], where  # stated, not the code's default
       assert env_cfg.low_level_policy in shipped.low_levels(), where
@@ -212,7 +216,7 @@ def test_every_shipped_config_resolves_and_the_ball_path_setups_keep_their_balls
       setup = int(path.name[len("dodge_setup")])
       assert eval_dodge.setup_of(env_cfg) == setup, path.name
       assert env_cfg.fix_vy == (setup < 3), path.name
-      plain = training.resolve(config.load_yaml(root / f"dodge_setup{setup}.yaml"))[1]
+      plain = run_config.resolve(config.load_yaml(root / f"dodge_setup{setup}.yaml"))[1]
       assert plain.low_level_policy == "low_level_pendulum" and not plain.ball_path_obs
       if "_ball_path" in path.stem:
         assert env_cfg.ball_path_obs and env_cfg.ball_setup == plain.ball_setup, path.name
@@ -231,20 +235,23 @@ def test_each_shipped_policy_names_a_config_that_trains_it():
   from a clone of the teacher the manifest records."""
   import pathlib  # pylint: disable=import-outside-toplevel
   import yaml  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import curriculum, eval_dodge, policy, shipped, training  # pylint: disable=import-outside-toplevel
-  repo = pathlib.Path(training.DEFAULT_CONFIG).parent.parent
+  from cassie_mjx import policy, shipped  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.learning import curriculum
+  from cassie_mjx.tasks.dodge import evaluate as eval_dodge
+  from cassie_mjx.learning import config as run_config
+  repo = pathlib.Path(run_config.DEFAULT_CONFIG).parent.parent
   for entry in shipped.policies().values():
     path = repo / entry.config
     assert path.is_file() and entry.config.startswith("configs/"), entry.name
     assert entry.config in entry.train and (repo / entry.record).is_file(), entry.name
     data = config.load_yaml(path)
-    task = yaml.safe_load((policy.folder(entry.name) / training.TASK_FILE).read_text())
+    task = yaml.safe_load((policy.folder(entry.name) / policy.TASK_FILE).read_text())
     if entry.role == "low_level":
-      assert not curriculum.is_curriculum(data) and training.resolve(data)[0].task == "low_level", entry.name
+      assert not curriculum.is_curriculum(data) and run_config.resolve(data)[0].task == "low_level", entry.name
       assert task["task"] == "low_level", entry.name
       continue
     stage = curriculum.resolve(data, path.parent)[1][entry.stage - 1]
-    env_cfg = training.resolve(stage["config"])[1]
+    env_cfg = run_config.resolve(stage["config"])[1]
     assert eval_dodge.setup_of(env_cfg) == entry.setup, entry.name
     assert env_cfg.low_level_policy == entry.low_level == task["env"]["low_level_policy"], entry.name
     assert env_cfg.ball_path_obs and task["env"]["ball_path_obs"], entry.name
@@ -253,17 +260,17 @@ def test_each_shipped_policy_names_a_config_that_trains_it():
 
 
 def test_registry_load_builds_a_task_from_its_default_or_given_config():
-  from cassie_mjx import envs  # pylint: disable=import-outside-toplevel
-  assert envs.default_config("pd_stand") == pd_stand.PDStandConfig()
-  env = envs.load("pd_stand", overrides={"target_height": 0.9, "action_scale": 0.2})
+  from cassie_mjx import tasks  # pylint: disable=import-outside-toplevel
+  assert tasks.default_config("pd_stand") == pd_stand.PDStandConfig()
+  env = tasks.load("pd_stand", overrides={"target_height": 0.9, "action_scale": 0.2})
   assert isinstance(env, pd_stand.PDStand)
   assert (env.config.target_height, env.config.action_scale) == (0.9, 0.2)
   with pytest.raises(ValueError, match="PDStandConfig has no field 'target_heigth'"):
-    envs.load("pd_stand", overrides={"target_heigth": 0.9})
+    tasks.load("pd_stand", overrides={"target_heigth": 0.9})
   with pytest.raises(TypeError, match="task 'dodge' takes a DodgeConfig, got PDStandConfig"):
-    envs.load("dodge", config=pd_stand.PDStandConfig())
+    tasks.load("dodge", config=pd_stand.PDStandConfig())
   with pytest.raises(ValueError, match="unknown task 'jump'"):
-    envs.load("jump")
+    tasks.load("jump")
 
 
 def test_a_config_is_found_by_path_or_by_the_name_of_a_shipped_one(tmp_path, monkeypatch):
@@ -308,12 +315,18 @@ def test_every_config_field_has_one_line_of_doc():
   import textwrap  # pylint: disable=import-outside-toplevel
   import tokenize  # pylint: disable=import-outside-toplevel
 
-  from cassie_mjx import curriculum, distill, policy, reference, training  # pylint: disable=import-outside-toplevel
-  from cassie_mjx.envs import base, dodge, low_level  # pylint: disable=import-outside-toplevel
+  from cassie_mjx import policy  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.learning import curriculum
+  from cassie_mjx.learning import distill
+  from cassie_mjx.tasks.low_level import reference
+  from cassie_mjx.learning import config as run_config
+  from cassie_mjx.tasks import base  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.tasks.dodge import env as dodge
+  from cassie_mjx.tasks.low_level import env as low_level
   classes = [ball.BallConfig, scene.SceneConfig, base.CoreConfig, pd_stand.RewardScales, pd_stand.PDStandConfig,
              low_level.RewardScales, low_level.LowLevelConfig, dodge.BallSetup, dodge.Adversary, dodge.DodgeConfig,
-             randomize.DomainRandomization, reference.JumpConfig, training.PPOConfig, training.StopConfig,
-             training.TrainConfig, curriculum.Stage, curriculum.Curriculum, distill.Options, policy.PolicySpec]
+             randomize.DomainRandomization, reference.JumpConfig, run_config.PPOConfig, run_config.StopConfig,
+             run_config.TrainConfig, curriculum.Stage, curriculum.Curriculum, distill.Options, policy.PolicySpec]
   bad = []
   for cls in classes:
     src = textwrap.dedent(inspect.getsource(cls))

@@ -19,7 +19,8 @@ import pytest
 torch = pytest.importorskip("torch")
 nn = torch.nn
 
-from cassie_mjx import convert_torch, policy  # noqa: E402
+from cassie_mjx import policy  # noqa: E402
+from cassie_mjx.tools import convert_torch
 
 N_IN, N_OUT = 10, 3
 

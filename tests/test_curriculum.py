@@ -9,9 +9,12 @@ import numpy as np
 import pytest
 import yaml
 
-from cassie_mjx import config, curriculum, policy, train, training
+from cassie_mjx import config, policy
+from cassie_mjx.learning import checkpoints, curriculum
+from cassie_mjx.learning import config as run_config
+from cassie_mjx.tools import train
 
-CONFIGS = training.DEFAULT_CONFIG.parent
+CONFIGS = run_config.DEFAULT_CONFIG.parent
 
 def test_the_report_curriculum_is_the_reports(pi_low):
   data = config.load_yaml(CONFIGS / "dodge_report_curriculum.yaml")
@@ -56,8 +59,8 @@ def test_the_setups_evaluations_last_until_every_episode_is_decided(name, pi_low
   first episode as far as it got, so it must outlast the slowest ball of
   the setup (farthest, slowest, then ``pass_margin`` beyond the pelvis)
   plus ``end_after_pass``."""
-  from cassie_mjx import training
-  cfg, env_cfg = training.resolve(config.apply_overrides(config.load_yaml(CONFIGS / name),
+  from cassie_mjx.learning import config as run_config
+  cfg, env_cfg = run_config.resolve(config.apply_overrides(config.load_yaml(CONFIGS / name),
                                                          [f"env.low_level_policy={pi_low}"]))
   su = env_cfg.ball_setup
   latest = (su.distance[1] + env_cfg.pass_margin) / su.speed[0] + env_cfg.end_after_pass
@@ -90,7 +93,7 @@ def test_a_clone_stage_must_be_a_dodging_one():
 
 def test_dodge_config_names_a_missing_low_level_policy(tmp_path):
   with pytest.raises(config.ConfigError, match="low_level_policy: no policy folder"):
-    training.resolve({"task": "dodge", "env": {"low_level_policy": str(tmp_path / "none")}})
+    run_config.resolve({"task": "dodge", "env": {"low_level_policy": str(tmp_path / "none")}})
 
 
 def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path):
@@ -104,7 +107,7 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN, normalizer_count
   run = tmp_path / "run"
   shutil.copytree(tiny_run, run / "a")
-  (run / "a" / training.FINISHED).write_text("{}")
+  (run / "a" / checkpoints.FINISHED).write_text("{}")
   cur = tmp_path / "cur.yaml"
   stage = {"config": str(LOW_LEVEL_QUICKSTART)}
   cur.write_text(yaml.safe_dump({"run_name": "t", "stages": [dict(stage, name="a"), dict(stage, name="b"),
@@ -114,11 +117,11 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   train.main([str(cur), "--run-dir", str(run)] + TINY_TRAIN + one_epoch)
   a, b, c = run / "a", run / "b", run / "c"
   for r in (b, c):
-    assert training.is_finished(r) and "all steps" in (r / training.FINISHED).read_text()
-    assert int(training.latest_checkpoint(r).name) == 640
-  before = int(training.latest_checkpoint(a).name)
+    assert checkpoints.is_finished(r) and "all steps" in (r / checkpoints.FINISHED).read_text()
+    assert int(checkpoints.latest_checkpoint(r).name) == 640
+  before = int(checkpoints.latest_checkpoint(a).name)
   from brax.training.agents.ppo import checkpoint as ppo_ckpt
-  (na, _, _), (nb, pb, _), (nc, pc, _) = (ppo_ckpt.load(str(training.latest_checkpoint(r))) for r in (a, b, c))
+  (na, _, _), (nb, pb, _), (nc, pc, _) = (ppo_ckpt.load(str(checkpoints.latest_checkpoint(r))) for r in (a, b, c))
   # Stage b's observation statistics continue stage a's (warm start).
   assert normalizer_count(nb) == normalizer_count(na) + 640
   # Stage c starts from b's and, with update_normalizer false, keeps them
@@ -137,7 +140,7 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   (kb, sb), (kc, sc) = std_half(pb), std_half(pc)
   assert np.abs(kc).max() < 0.02 < np.abs(kb).max()
   np.testing.assert_allclose(sc, 0.2, rtol=0.05)
-  assert int(training.latest_checkpoint(a).name) == before  # a was not retrained
+  assert int(checkpoints.latest_checkpoint(a).name) == before  # a was not retrained
   assert (b / "policy" / "network.json").is_file()
   assert (run / "curves.png").is_file()  # both stages on one step axis
   stored = yaml.safe_load((run / curriculum.CURRICULUM_FILE).read_text())
@@ -149,5 +152,5 @@ def test_finished_stages_are_skipped_and_the_next_warm_starts(tiny_run, tmp_path
   assert all(v["train_s"] > 0 for v in spent["stages"].values())
   assert spent["total_s"] == pytest.approx(sum(v["train_s"] for v in spent["stages"].values()))
   train.main(["--resume", str(run)])
-  assert int(training.latest_checkpoint(b).name) == 640 and int(training.latest_checkpoint(c).name) == 640
+  assert int(checkpoints.latest_checkpoint(b).name) == 640 and int(checkpoints.latest_checkpoint(c).name) == 640
   assert curriculum.timing(run) == spent

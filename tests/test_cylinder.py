@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from cassie_mjx import ball, config, robot, scene, shipped, training
-from cassie_mjx.envs import dodge
+from cassie_mjx import config, shipped
+from cassie_mjx.learning import config as run_config
+from cassie_mjx.sim import ball, robot, scene
+from cassie_mjx.tasks.dodge import env as dodge
 
 CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "configs"
 FREE = ball.BallConfig(shape="cylinder", radius=0.1, length=1.0, mass=3.0)
@@ -98,7 +100,7 @@ def test_a_kinematic_cylinder_turns_as_it_rolls():
 @pytest.fixture(scope="module")
 def cylinder_env():
   data = config.apply_overrides(config.load_yaml(CONFIGS / "dodge_cylinder_scratch.yaml"), [])
-  _, cfg = training.resolve(data)
+  _, cfg = run_config.resolve(data)
   return dodge.Dodge(cfg)
 
 
@@ -152,4 +154,4 @@ def test_bad_cylinder_settings_are_errors_that_name_the_key():
     ball.BallConfig(shape="cylinder", length=0.0)
   data = config.load_yaml(CONFIGS / "dodge_cylinder_scratch.yaml")
   with pytest.raises(config.ConfigError, match="env.ball_setup: ball_setup.length must be"):
-    training.resolve(config.apply_overrides(data, ["env.ball_setup.length=[2.0, 0.5]"]))
+    run_config.resolve(config.apply_overrides(data, ["env.ball_setup.length=[2.0, 0.5]"]))

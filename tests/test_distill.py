@@ -1,4 +1,4 @@
-"""Behaviour cloning of the scripted π_H (cassie_mjx.distill): real MJX
+"""Behaviour cloning of the scripted π_H (cassie_mjx.learning.distill): real MJX
 rollouts of the dodging env (2 episodes of 6 steps), a real fit, a real
 Brax checkpoint that a PPO warm start and eval.py read."""
 
@@ -12,16 +12,19 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cassie_mjx import config, curriculum, distill, policy, train, training
+from cassie_mjx import config, policy
+from cassie_mjx.learning import checkpoints, curriculum, distill
+from cassie_mjx.learning import config as run_config
+from cassie_mjx.tools import train
 
-ROOT = pathlib.Path(training.__file__).resolve().parent.parent
+ROOT = pathlib.Path(cassie_mjx.__file__).resolve().parent.parent
 
 
 def _cfg(pi_low, extra=()):
   data = config.apply_overrides(config.load_yaml(ROOT / "configs" / "dodge_setup1.yaml"), [
       f"env.low_level_policy={pi_low}", "env.ball_setup.distance=[5.0,5.3]", "env.ball_setup.speed=[6,6]",
       "ppo.policy_hidden=[32]", "ppo.value_hidden=[16]", *extra])
-  return training.resolve(data)
+  return run_config.resolve(data)
 
 
 @pytest.fixture(scope="module")
@@ -40,12 +43,12 @@ def test_distill_writes_a_run_that_warm_starts_ppo_and_evaluates(distilled):
   assert summary["iterations"][1]["samples"] > summary["iterations"][0]["samples"] > 0  # DAgger aggregates
   assert json.loads((out / "distill.json").read_text())["clone_episodes"] == 2
   # --init-from finds the checkpoint, and its networks are the run's.
-  ckpt = training.init_checkpoint(out)
+  ckpt = checkpoints.init_checkpoint(out)
   from brax.training.agents.ppo import checkpoint as ppo_ckpt
   norm, pol, val = ppo_ckpt.load(str(ckpt))
   n_obs, n_act = summary["observation_size"], summary["action_size"]
   from brax.training.acme import running_statistics
-  net = training._network_factory(cfg.ppo)(n_obs, n_act, preprocess_observations_fn=running_statistics.normalize)  # pylint: disable=protected-access
+  net = checkpoints._network_factory(cfg.ppo)(n_obs, n_act, preprocess_observations_fn=running_statistics.normalize)  # pylint: disable=protected-access
   fresh = (net.policy_network.init(jax.random.PRNGKey(1)), net.value_network.init(jax.random.PRNGKey(2)))
   shapes = lambda t: jax.tree.map(jnp.shape, t)  # noqa: E731
   assert shapes((pol, val)) == shapes(fresh)
@@ -55,8 +58,8 @@ def test_distill_writes_a_run_that_warm_starts_ppo_and_evaluates(distilled):
   assert act(jnp.zeros(n_obs)).shape == (n_act,) == (4,)
   # Its observation has the three ball-path inputs, and the folder says so
   # (eval.py evaluates a bare folder on it).
-  from cassie_mjx import eval_dodge
-  from cassie_mjx.envs import dodge
+  from cassie_mjx.tasks.dodge import evaluate as eval_dodge
+  from cassie_mjx.tasks.dodge import env as dodge
   assert n_obs == dodge.Dodge(dataclasses.replace(env_cfg, ball_path_obs=False)).observation_size + 3
   assert "env.ball_path_obs=true" in eval_dodge.trained_with_overrides(out / "policy")
   assert summary["expert"] == {"side": "left", "ramp_m": 1.0, "toward": 0.25}
@@ -115,7 +118,7 @@ def test_a_curriculum_clone_stage_makes_its_clone_once(pi_low, tmp_path):
   stage = {"name": "s1", "config": config.to_dict(cfg), "clone": config.to_dict(opts)}
   init = curriculum.clone_stage(tmp_path, stage, cfg, env_cfg)
   clone = tmp_path / "s1_clone"
-  assert init == training.latest_checkpoint(clone) == training.init_checkpoint(clone)
+  assert init == checkpoints.latest_checkpoint(clone) == checkpoints.init_checkpoint(clone)
   assert json.loads((clone / "distill.json").read_text())["expert"] == {"side": "left", "ramp_m": 1.0, "toward": 0.25}
   spent = curriculum.timing(tmp_path)
   assert spent["stages"]["s1"]["clone_s"] > 0 and spent["train_s"] == 0.0
@@ -170,8 +173,8 @@ def test_a_clone_curriculum_trains_ppo_from_its_clone(pi_low, tmp_path):
   run = tmp_path / "run"
   train.main([str(cur), "--run-dir", str(run)])
   stage, clone = run / "s1", run / "s1_clone"
-  assert training.is_finished(stage) and int(training.latest_checkpoint(stage).name) == 640
-  (n0, p0, _), (n1, p1, _) = (ppo_ckpt.load(str(training.latest_checkpoint(r))) for r in (clone, stage))
+  assert checkpoints.is_finished(stage) and int(checkpoints.latest_checkpoint(stage).name) == 640
+  (n0, p0, _), (n1, p1, _) = (ppo_ckpt.load(str(checkpoints.latest_checkpoint(r))) for r in (clone, stage))
   assert normalizer_count(n1) == normalizer_count(n0) > 0  # PPO started from the clone, normaliser held
   np.testing.assert_array_equal(np.asarray(n1.mean), np.asarray(n0.mean))
   assert any(not np.array_equal(x, y) for x, y in zip(jax.tree.leaves(p0), jax.tree.leaves(p1)))  # and trained
@@ -180,4 +183,4 @@ def test_a_clone_curriculum_trains_ppo_from_its_clone(pi_low, tmp_path):
   stored = yaml.safe_load((run / curriculum.CURRICULUM_FILE).read_text())["stages"][0]
   assert stored["clone"]["side"] == "left" and stored["clone"]["envs"] == 2
   train.main(["--resume", str(run)])
-  assert curriculum.timing(run) == spent and int(training.latest_checkpoint(stage).name) == 640
+  assert curriculum.timing(run) == spent and int(checkpoints.latest_checkpoint(stage).name) == 640

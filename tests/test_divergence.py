@@ -1,10 +1,10 @@
-"""The divergence counter (cassie_mjx.divergence) counts what training sees."""
+"""The divergence counter (cassie_mjx.tools.divergence) counts what training sees."""
 
 import jax.numpy as jnp
 import pytest
 
-from cassie_mjx import divergence
-from cassie_mjx.envs import low_level
+from cassie_mjx.tasks.low_level import env as low_level
+from cassie_mjx.tools import divergence
 
 
 def test_physics_that_turns_nan_is_reset_counted_and_never_reaches_the_learner(monkeypatch):

@@ -12,8 +12,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from cassie_mjx import ball, config, eval_dodge, policy, reference, robot, scene, shipped
-from cassie_mjx.envs import dodge, low_level
+from cassie_mjx import config, policy, shipped
+from cassie_mjx.sim import ball, robot, scene
+from cassie_mjx.tasks.dodge import env as dodge
+from cassie_mjx.tasks.dodge import evaluate as eval_dodge
+from cassie_mjx.tasks.low_level import env as low_level
+from cassie_mjx.tasks.low_level import reference
 
 
 @pytest.fixture(scope="module")
@@ -220,7 +224,7 @@ def test_contact_is_watched_at_every_physics_step(env, fns):
   between the physics steps of a control period: the watched flag sees
   touches that the period's last physics step alone misses (the report ends
   the episode at any contact)."""
-  from cassie_mjx import robot  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.sim import robot  # pylint: disable=import-outside-toplevel
   reset, step = fns
   s = reset(jax.random.PRNGKey(3))
   watched, last = [], []
@@ -418,12 +422,12 @@ def test_low_level_physics_own_runs_pi_low_on_the_dodging_scene(pi_low, tmp_path
 
 
 def test_setup_configs_validate(pi_low):
-  from cassie_mjx import training
+  from cassie_mjx.learning import config as run_config
   import pathlib
-  root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
+  root = pathlib.Path(cassie_mjx.__file__).resolve().parent.parent / "configs"
   for n, setup in ((1, (1.75, 1.75)), (2, (1.75, 10.0)), (3, (1.75, 10.0))):
     data = config.apply_overrides(config.load_yaml(root / f"dodge_setup{n}.yaml"), [f"env.low_level_policy={pi_low}"])
-    cfg, env_cfg = training.resolve(data)
+    cfg, env_cfg = run_config.resolve(data)
     assert cfg.task == "dodge" and env_cfg.ball_setup.speed == setup
     assert env_cfg.fix_vy == (n < 3)
     # The report's ball keeps its speed: no rolling friction in the setups,
@@ -516,14 +520,15 @@ def test_scratch_configs_train_from_random_initialisation(pi_low):
   """The from-scratch recipe: every setup config has π_H's own randomisation
   on, π_L's domain randomisation on, fresh resets, no clone; the curriculum
   runs setups 1 -> 2 -> 3 without a clone stage."""
-  from cassie_mjx import curriculum, training
+  from cassie_mjx.learning import curriculum
+  from cassie_mjx.learning import config as run_config
   import pathlib
-  root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
+  root = pathlib.Path(cassie_mjx.__file__).resolve().parent.parent / "configs"
   name, stages = curriculum.resolve(config.load_yaml(root / "dodge_scratch_curriculum.yaml"), root)
-  assert [eval_dodge.setup_of(training.resolve(s["config"])[1]) for s in stages] == [1, 2, 3]
+  assert [eval_dodge.setup_of(run_config.resolve(s["config"])[1]) for s in stages] == [1, 2, 3]
   for st in stages:
     assert "clone" not in st
-    cfg, env_cfg = training.resolve(st["config"])
+    cfg, env_cfg = run_config.resolve(st["config"])
     assert env_cfg.ball_obs_noise > 0 and 0 < env_cfg.action_delay < 1
     assert env_cfg.low_level.randomization.enabled and cfg.ppo.fresh_resets and cfg.ppo.run_evals
     assert cfg.stop.metric == "dodged" and cfg.stop.confirms

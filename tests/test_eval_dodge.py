@@ -8,8 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cassie_mjx import eval_dodge, policy, shipped
-from cassie_mjx.envs import dodge
+from cassie_mjx import policy, shipped
+from cassie_mjx.tasks.dodge import env as dodge
+from cassie_mjx.tasks.dodge import evaluate as eval_dodge
 
 SHIPPED_PI_HIGH = policy.folder(shipped.high_level(1))
 
@@ -184,8 +185,8 @@ def test_bad_setup_is_refused():
 
 
 def _eval_cli():
-  """eval.py's CLI (eval.py is a thin wrapper of cassie_mjx.evaluate)."""
-  from cassie_mjx import evaluate  # pylint: disable=import-outside-toplevel
+  """eval.py's CLI (eval.py is a thin wrapper of cassie_mjx.tools.evaluate)."""
+  from cassie_mjx.tools import evaluate  # pylint: disable=import-outside-toplevel
   return evaluate
 
 
@@ -291,11 +292,11 @@ def test_every_shipped_pi_high_loads_for_its_setup():
   manifest setup over the π_L its manifest entry names, and its teacher's
   options are valid scripted π_H options."""
   import yaml  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import training  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.learning import config as run_config  # pylint: disable=import-outside-toplevel
   for setup in shipped.SETUPS:
     entry = shipped.get(shipped.high_level(setup))
     folder = policy.folder(entry.name)
-    _, env_cfg = training.resolve(yaml.safe_load((folder / training.TASK_FILE).read_text()))
+    _, env_cfg = run_config.resolve(yaml.safe_load((folder / policy.TASK_FILE).read_text()))
     assert eval_dodge.setup_of(env_cfg) == setup == entry.setup, entry.name
     assert env_cfg.low_level_policy == entry.low_level and env_cfg.ball_path_obs, entry.name
     adopted = eval_dodge.setup_config(setup, eval_dodge.trained_with_overrides(folder))

@@ -7,8 +7,11 @@ import jax
 import numpy as np
 import pytest
 
-from cassie_mjx import eval_low_level, policy, randomize
-from cassie_mjx.envs import low_level
+from cassie_mjx import policy
+from cassie_mjx.sim import randomize
+from cassie_mjx.tasks.low_level import env as low_level
+from cassie_mjx.tasks.low_level import evaluate as eval_low_level
+from cassie_mjx.tools import eval_low_level as eval_low_level_cli
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +66,7 @@ def test_evaluation_takes_the_action_meaning_from_the_policy_folder(random_polic
 def test_scene_option_changes_only_the_physics(random_policy):
   """``--scene KEY=VALUE`` measures a policy on other physics: it replaces
   that field of the scene and nothing of what the policy's actions mean."""
-  from cassie_mjx import scene  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.sim import scene  # pylint: disable=import-outside-toplevel
   base = eval_low_level.env_config_for(random_policy)
   cfg = eval_low_level.with_scene(base, scene.parse_overrides(["cone=elliptic", "ls_iterations=4"]))
   assert cfg.core.scene == scene.SceneConfig(cone="elliptic", ls_iterations=4)
@@ -78,7 +81,7 @@ def test_scene_option_changes_only_the_physics(random_policy):
 ])
 def test_scene_option_refuses_bad_settings(random_policy, args, message, capsys):
   with pytest.raises(SystemExit):
-    eval_low_level.main([str(random_policy)] + args)
+    eval_low_level_cli.main([str(random_policy)] + args)
   assert message in capsys.readouterr().err
 
 

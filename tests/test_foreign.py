@@ -13,7 +13,9 @@ import pytest
 torch = pytest.importorskip("torch")
 nn = torch.nn
 
-from cassie_mjx import convert_torch, foreign, policy, robot  # noqa: E402
+from cassie_mjx import policy  # noqa: E402
+from cassie_mjx.sim import robot  # noqa: E402
+from cassie_mjx.tools import convert_torch, foreign  # noqa: E402
 from conftest import ROOT  # noqa: E402
 
 PAGE = ROOT / "docs" / "pytorch_import.md"
@@ -63,7 +65,7 @@ def _torch_actions(actor, obs):
 def test_worked_example_drives_cassie_with_the_converted_network(tmp_path, monkeypatch, capsys):
   command, code = _page_blocks()
   words = shlex.split(command)
-  assert words[:3] == ["python", "-m", "cassie_mjx.convert_torch"], command
+  assert words[:3] == ["python", "-m", "cassie_mjx.tools.convert_torch"], command
   monkeypatch.chdir(tmp_path)
   actor = RoadrunnerFF(seed=0)
   actor.save(tmp_path / words[3])

@@ -76,7 +76,7 @@ def _child(code: str) -> dict:
 
 def test_importing_the_package_changes_nothing_and_install_installs_everything():
   got = _child(_IMPORT_ALL)
-  assert {"cassie_mjx.compat", "cassie_mjx.training", "cassie_mjx.envs.dodge"} <= set(got["modules"])
+  assert {"cassie_mjx.compat", "cassie_mjx.learning.run", "cassie_mjx.tasks.dodge.env"} <= set(got["modules"])
   changed = [k for k, same in got["unchanged_by_import"].items() if not same]
   assert not changed, f"importing cassie_mjx and its modules changed {changed}"
   # The commands call install() after their imports: it is in time only if
@@ -90,7 +90,7 @@ def test_importing_the_package_changes_nothing_and_install_installs_everything()
 
 # The programs that run no jax computation (files, plots, model XML,
 # torch weights, test logs) and so install nothing.
-NO_JAX = {"cassie_mjx/model/build_cassie.py", "cassie_mjx/curves.py", "cassie_mjx/convert_torch.py",
+NO_JAX = {"cassie_mjx/sim/build_cassie.py", "cassie_mjx/learning/curves.py", "cassie_mjx/tools/convert_torch.py",
           "scripts/compile_profile.py", "scripts/test_timeline.py"}
 
 
@@ -143,7 +143,7 @@ def test_every_command_installs_the_workarounds_before_it_runs():
   runs jax call compat.install() before their ``main`` (run with --help,
   which returns from ``main`` before any computation)."""
   programs = _programs()
-  assert {"train.py", "eval.py", "cassie_mjx/train.py", "cassie_mjx/bench.py"} <= set(programs)
+  assert {"train.py", "eval.py", "cassie_mjx/tools/train.py", "cassie_mjx/tools/bench.py"} <= set(programs)
   assert NO_JAX <= set(programs), NO_JAX - set(programs)  # a program left the list: update it
   run = [p for p in programs if p not in NO_JAX]
   got = _child(f"PROGRAMS = {run!r}\n" + _RUN_EACH)

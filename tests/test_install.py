@@ -35,9 +35,10 @@ def test_the_installed_package_runs_both_clis_and_loads_configs_and_policies_by_
     assert r.returncode == 0 and "usage:" in r.stdout, (exe, r.stderr[-1500:])
   code = (
       "import cassie_mjx, json, jax.numpy as jnp, numpy as np\n"
-      "from cassie_mjx import compat, config, policy, training\n"
+      "from cassie_mjx import compat, config, policy\n"
+      "from cassie_mjx.learning import config as run_config\n"
       "compat.install()\n"
-      "cfg, env_cfg = training.resolve(config.load_yaml('dodge_setup3_scratch'))\n"
+      "cfg, env_cfg = run_config.resolve(config.load_yaml('dodge_setup3_scratch'))\n"
       "act = policy.load_frozen('dodge_setup1', observation_size=102)\n"
       "a = np.asarray(act(jnp.zeros(102)))\n"
       "print(json.dumps({'package': cassie_mjx.__file__, 'run_name': cfg.run_name, 'envs': cfg.ppo.num_envs,\n"

@@ -1,13 +1,16 @@
-"""The package's modules form four layers that depend one way only.
+"""The package's folders are layers that depend one way only.
 
-simulation (the robot, the world, configs as data, the frozen policy
-format) <- tasks (the envs) <- learning (PPO, training runs, curricula,
-cloning) <- tools (the commands: evaluation, benchmarks, conversions,
-rendering). A module imports its own layer or the ones below it, the
-imports between the package's modules form no cycle, and every import of
-the package's own modules is a statement of the module itself, at its top,
-where a reader sees what the module depends on (none inside a function or
-the ``__main__`` block), except those in :data:`DEFERRED`.
+base (``cassie_mjx``'s own modules: configs as data, the workarounds, the
+compilation cache, the shipped policies, the frozen policy format) <- sim
+(``cassie_mjx/sim``: the robot and its world) <- tasks (``cassie_mjx/tasks``:
+the registry, the envs, each task's evaluation) <- learning
+(``cassie_mjx/learning``: PPO, training runs, curricula, cloning) <- tools
+(``cassie_mjx/tools``: the commands). A module imports its own layer or the
+ones below it, the imports between the package's modules form no cycle, and
+every import of the package's own modules is a statement of the module
+itself, at its top, where a reader sees what the module depends on (none
+inside a function or the ``__main__`` block), except those in
+:data:`DEFERRED`.
 
 The modules are read with ``ast``, not imported, so that the imports inside
 functions count too.
@@ -20,20 +23,14 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "cassie_mjx"
 
 # Lowest first; a module may import modules of its own layer and the
-# layers before it.
-LAYERS = {
-    "simulation": ("cassie_mjx", "cassie_mjx.model", "cassie_mjx.model.build_cassie", "cassie_mjx.config",
-                   "cassie_mjx.ball", "cassie_mjx.scene", "cassie_mjx.robot", "cassie_mjx.randomize",
-                   "cassie_mjx.reference", "cassie_mjx.policy", "cassie_mjx.shipped", "cassie_mjx.compat",
-                   "cassie_mjx.cache"),
-    "tasks": ("cassie_mjx.envs", "cassie_mjx.envs.base", "cassie_mjx.envs.pd_stand", "cassie_mjx.envs.low_level",
-              "cassie_mjx.envs.dodge", "cassie_mjx.envs.scripted"),
-    "learning": ("cassie_mjx.ppo", "cassie_mjx.training", "cassie_mjx.distill", "cassie_mjx.curriculum",
-                 "cassie_mjx.curves"),
-    "tools": ("cassie_mjx.train", "cassie_mjx.evaluate", "cassie_mjx.eval_dodge", "cassie_mjx.eval_low_level",
-              "cassie_mjx.bench", "cassie_mjx.profiling", "cassie_mjx.sim2sim", "cassie_mjx.divergence",
-              "cassie_mjx.oracle", "cassie_mjx.foreign", "cassie_mjx.convert_torch", "cassie_mjx.render"),
-}
+# layers before it. The base layer is the package's top-level modules, named
+# one by one (a new one is placed on purpose); every other layer is a folder
+# of the package, with all the modules and packages inside it.
+BASE = ("cassie_mjx", "cassie_mjx.config", "cassie_mjx.compat", "cassie_mjx.cache", "cassie_mjx.shipped",
+        "cassie_mjx.policy")
+FOLDERS = ("sim", "tasks", "learning", "tools")
+NAMES = ["base", *FOLDERS]
+
 
 # Imports of the package's own modules below the top of a module (inside
 # a function, say): (importer, imported) -> why. Only for a module whose import needs a heavy optional
@@ -103,9 +100,20 @@ def _imports_of(importer: str, source: str) -> list[tuple[str, str, int, bool]]:
   return found
 
 
+def _layer(module: str) -> int | None:
+  """The index in :data:`NAMES` of ``module``'s layer: 0 for a module of
+  :data:`BASE`, else its folder's; None for a top-level module that
+  :data:`BASE` does not name."""
+  if module in BASE:
+    return 0
+  parts = module.split(".")
+  if len(parts) > 1 and parts[1] in FOLDERS and (len(parts) > 2 or _is_package(module)):
+    return 1 + FOLDERS.index(parts[1])
+  return None
+
+
 IMPORTS = [i for m, path in MODULES.items() for i in _imports_of(m, path.read_text())]
-LAYER_OF = {m: i for i, (_, mods) in enumerate(LAYERS.items()) for m in mods}
-NAMES = list(LAYERS)
+LAYER_OF = {m: layer for m in MODULES if (layer := _layer(m)) is not None}
 
 
 def _where(importer: str, line: int) -> str:
@@ -113,11 +121,11 @@ def _where(importer: str, line: int) -> str:
 
 
 def test_every_module_has_one_layer():
-  listed = [m for mods in LAYERS.values() for m in mods]
-  assert len(listed) == len(set(listed)), "a module is in two layers"
-  unplaced, unknown = sorted(set(MODULES) - set(listed)), sorted(set(listed) - set(MODULES))
-  assert not unplaced, f"put these modules into a layer of LAYERS: {unplaced}"
-  assert not unknown, f"LAYERS names modules that do not exist: {unknown}"
+  unplaced = sorted(set(MODULES) - set(LAYER_OF))
+  assert not unplaced, (f"put these modules into a layer's folder ({', '.join(FOLDERS)}) or, for the base, "
+                        f"into BASE: {unplaced}")
+  unknown = sorted(set(BASE) - set(MODULES)) + [f for f in FOLDERS if f"cassie_mjx.{f}" not in MODULES]
+  assert not unknown, f"BASE or FOLDERS names modules or folders that do not exist: {unknown}"
 
 
 def test_imports_go_down_the_layers():
@@ -184,22 +192,30 @@ def test_the_reader_finds_every_kind_of_import():
   a module inside it)."""
   source = """
 import numpy
-import cassie_mjx.scene
-from cassie_mjx import config as cfgmod, envs
-from cassie_mjx.envs import base
-from . import low_level
+import cassie_mjx.sim.scene
+from cassie_mjx import config as cfgmod, tasks
+from cassie_mjx.tasks import base
+from . import scripted
 if __name__ == "__main__":
   from cassie_mjx import cache
 def f():
   from cassie_mjx import policy
 class C:
   def g(self):
-    import cassie_mjx.robot
+    import cassie_mjx.sim.robot
 """
-  got = {(b, line, f) for _, b, line, f in _imports_of("cassie_mjx.envs.dodge", source)}
-  assert got == {("cassie_mjx.scene", 3, False), ("cassie_mjx.config", 4, False), ("cassie_mjx.envs.base", 5, False),
-                 ("cassie_mjx.envs.low_level", 6, False), ("cassie_mjx.cache", 8, True),
-                 ("cassie_mjx.policy", 10, True), ("cassie_mjx.robot", 13, True)}
-  # From outside cassie_mjx.envs, importing one of its modules runs cassie_mjx/envs/__init__.py too.
-  got = {b for _, b, _, _ in _imports_of("cassie_mjx.training", "from cassie_mjx.envs import base\n")}
-  assert got == {"cassie_mjx.envs", "cassie_mjx.envs.base"}
+  got = {(b, line, f) for _, b, line, f in _imports_of("cassie_mjx.tasks.dodge.env", source)}
+  assert got == {("cassie_mjx.sim", 3, False), ("cassie_mjx.sim.scene", 3, False), ("cassie_mjx.config", 4, False),
+                 ("cassie_mjx.tasks.base", 5, False), ("cassie_mjx.tasks.dodge.scripted", 6, False),
+                 ("cassie_mjx.cache", 8, True), ("cassie_mjx.policy", 10, True), ("cassie_mjx.sim", 13, True),
+                 ("cassie_mjx.sim.robot", 13, True)}
+  # From outside cassie_mjx.tasks, importing one of its modules runs the __init__.py of each package above it.
+  got = {b for _, b, _, _ in _imports_of("cassie_mjx.learning.run", "from cassie_mjx.tasks.dodge import env\n")}
+  assert got == {"cassie_mjx.tasks", "cassie_mjx.tasks.dodge", "cassie_mjx.tasks.dodge.env"}
+
+
+def test_the_layers_are_the_folders():
+  """What the layer of a module rests on: the base by name, the rest by folder."""
+  assert [_layer(m) for m in ("cassie_mjx", "cassie_mjx.policy", "cassie_mjx.sim", "cassie_mjx.sim.scene",
+                              "cassie_mjx.tasks.dodge.evaluate", "cassie_mjx.learning.run",
+                              "cassie_mjx.tools.bench")] == [0, 0, 1, 1, 2, 3, 4]

@@ -7,8 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cassie_mjx import ball, reference, robot, scene
-from cassie_mjx.envs import low_level
+from cassie_mjx.sim import ball, robot, scene
+from cassie_mjx.tasks.low_level import env as low_level
+from cassie_mjx.tasks.low_level import reference
 
 
 @pytest.fixture(scope="module")
@@ -148,9 +149,10 @@ def test_pendulum_config_resolves_to_the_pendulum_reference():
   but for the floor-pelvis contact pair, which acts only after a fall
   (scene.SceneConfig.pelvis_floor)."""
   import pathlib  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import config, shipped, training  # pylint: disable=import-outside-toplevel
-  root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
-  cfg, env_cfg = training.resolve(config.load_yaml(root / "low_level_pendulum.yaml"))
+  from cassie_mjx import config, shipped  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.learning import config as run_config
+  root = pathlib.Path(cassie_mjx.__file__).resolve().parent.parent / "configs"
+  cfg, env_cfg = run_config.resolve(config.load_yaml(root / "low_level_pendulum.yaml"))
   assert cfg.task == "low_level" and cfg.run_name == "low_level_pendulum"
   assert (env_cfg.jump.launch, env_cfg.jump.foot_placement, env_cfg.jump.recover_time,
           env_cfg.jump.toe_feedforward, env_cfg.jump.load_shift,
@@ -160,7 +162,7 @@ def test_pendulum_config_resolves_to_the_pendulum_reference():
   assert 0 < p0 < reference.FOOT_HALF_LENGTH
   for name in shipped.low_levels():
     entry = shipped.get(name)
-    cfg, env_cfg = training.resolve(config.load_yaml(root.parent / entry.config))
+    cfg, env_cfg = run_config.resolve(config.load_yaml(root.parent / entry.config))
     assert cfg.run_name == name
     trained = low_level.trained_config(name)
     scene_cfg = dataclasses.replace(env_cfg.core.scene, pelvis_floor=trained.core.scene.pelvis_floor)
@@ -175,10 +177,11 @@ def test_fast_pendulum_config_leaves_the_floor_sooner_with_the_centre_of_pressur
   (setup 2's scripted π_H), still asks for a centre of pressure inside
   the sole at launch."""
   import pathlib  # pylint: disable=import-outside-toplevel
-  from cassie_mjx import config, training  # pylint: disable=import-outside-toplevel
-  root = pathlib.Path(training.__file__).resolve().parent.parent / "configs"
-  cfg, fast = training.resolve(config.load_yaml(root / "low_level_pendulum_fast.yaml"))
-  base_cfg, base = training.resolve(config.load_yaml(root / "low_level_pendulum.yaml"))
+  from cassie_mjx import config  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.learning import config as run_config
+  root = pathlib.Path(cassie_mjx.__file__).resolve().parent.parent / "configs"
+  cfg, fast = run_config.resolve(config.load_yaml(root / "low_level_pendulum_fast.yaml"))
+  base_cfg, base = run_config.resolve(config.load_yaml(root / "low_level_pendulum.yaml"))
   assert cfg.run_name == "low_level_pendulum_fast" and cfg.ppo == base_cfg.ppo and fast.reward == base.reward
   assert (fast.jump.crouch_height, fast.jump.crouch_time, fast.jump.push_time) == (0.86, 0.2, 0.167)
   assert dataclasses.replace(fast.jump, crouch_height=0.82, crouch_time=0.3, push_time=0.2) == base.jump
@@ -545,7 +548,7 @@ def test_low_level_env_without_the_ball_resets_to_the_same_robot_state(placed_re
   ``scene.achilles_rod``): the reference's whole-model poses, built on the
   full scene with the ball, are taken joint by joint, and mid-hop resets of
   a leaning hop give the same robot state and observation in every scene."""
-  from cassie_mjx.envs import base
+  from cassie_mjx.tasks import base
   del placed_ref  # built once for the module: the leaning reference both envs use
   jump = reference.JumpConfig(foot_placement=1.0)
   scenes = (scene.SceneConfig(), scene.SceneConfig(with_ball=False),

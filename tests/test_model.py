@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from cassie_mjx import ball, robot, scene
-from cassie_mjx.model import build_cassie
+from cassie_mjx.sim import ball, build_cassie, robot, scene
 
 
 @pytest.fixture(scope="module")
@@ -16,7 +15,7 @@ def model():
 
 def test_committed_xml_matches_generator():
   assert build_cassie.ASSET_PATH.read_text() == build_cassie.build_xml(), (
-      "assets/cassie.xml is stale: run python -m cassie_mjx.model.build_cassie")
+      "assets/cassie.xml is stale: run python -m cassie_mjx.sim.build_cassie")
 
 
 def test_robot_dimensions_and_mass():
@@ -96,7 +95,7 @@ def test_the_floor_pelvis_pair_cannot_act_before_a_fall(model):
   sphere's lowest point is 0.37 m above the floor, more than a pelvis
   falling at 5 m/s covers in a control period, and a fall ends the episode
   at the end of the period in which it happens."""
-  from cassie_mjx.envs import low_level
+  from cassie_mjx.tasks.low_level import env as low_level
   without = scene.make_model(scene.SceneConfig(pelvis_floor=False))
   assert _pair_names(model) - _pair_names(without) == {("floor", "pelvis_collision")}
   assert _pair_names(without) < _pair_names(model)

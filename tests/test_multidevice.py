@@ -1,4 +1,4 @@
-"""Data-parallel training (cassie_mjx.ppo's pmap path) on two host devices.
+"""Data-parallel training (cassie_mjx.learning.ppo's pmap path) on two host devices.
 
 XLA's device count is fixed when jax starts, so the two-device run is a
 ``train.py`` subprocess with ``--xla_force_host_platform_device_count=2``;
@@ -12,7 +12,7 @@ import sys
 
 from brax.training.agents.ppo import checkpoint as ppo_ckpt
 
-from cassie_mjx import training
+from cassie_mjx.learning import checkpoints
 
 
 def _rows(run_dir):
@@ -32,9 +32,9 @@ def test_two_devices_train_in_sync_and_match_one_device(tiny_run, tmp_path):
   # The trainer checks at the end that the parameters, optimiser and
   # normaliser states are identical on every device (PPO.check_replicated);
   # the run got there.
-  assert training.is_finished(run) and "all steps" in (run / training.FINISHED).read_text()
+  assert checkpoints.is_finished(run) and "all steps" in (run / checkpoints.FINISHED).read_text()
   # The observation statistics are summed over both devices' envs: 1280, not 640.
-  newest = training.latest_checkpoint(run)
+  newest = checkpoints.latest_checkpoint(run)
   assert int(newest.name) == 1280
   assert normalizer_count(ppo_ckpt.load(str(newest))[0]) == 1280
   # Learning curve: the first epoch (640 steps) matches the one-device run's

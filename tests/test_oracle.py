@@ -1,9 +1,9 @@
-"""The oracle (cassie_mjx.oracle): a ball counts as dodgeable when some hop
+"""The oracle (cassie_mjx.tasks.dodge.oracle): a ball counts as dodgeable when some hop
 plan dodges it in the real MJX physics over the shipped π_L."""
 
 import pytest
 
-from cassie_mjx import oracle
+from cassie_mjx.tasks.dodge import oracle
 
 
 def test_a_well_timed_hop_dodges_and_a_hop_that_never_comes_does_not():

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from cassie_mjx import ball, robot, scene, sim2sim
-from cassie_mjx.envs import base
+from cassie_mjx.sim import ball, robot, scene
+from cassie_mjx.tasks import base
+from cassie_mjx.tools import sim2sim
 
 # Every test here runs on this batch size, so the module compiles one reset
 # and one step (batch 1 is the dodging env's fuzz test, test_dodge.py).

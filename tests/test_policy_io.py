@@ -9,12 +9,13 @@ from brax.training.acme import running_statistics
 from brax.training.agents.ppo import networks as ppo_networks
 
 from cassie_mjx import policy as policy_io
-from cassie_mjx import training
+from cassie_mjx.learning import checkpoints
+from cassie_mjx.learning import config as run_config
 
 
 def _brax_params(obs_size, clip):
-  cfg = training.PPOConfig(policy_hidden=(16, 16), value_hidden=(16, 16), obs_clip=clip)
-  net = training._network_factory(cfg)(obs_size, 3, preprocess_observations_fn=running_statistics.normalize)  # pylint: disable=protected-access
+  cfg = run_config.PPOConfig(policy_hidden=(16, 16), value_hidden=(16, 16), obs_clip=clip)
+  net = checkpoints._network_factory(cfg)(obs_size, 3, preprocess_observations_fn=running_statistics.normalize)  # pylint: disable=protected-access
   key = jax.random.PRNGKey(0)
   norm = running_statistics.init_state(jax.ShapeDtypeStruct((obs_size,), jnp.float32))
   # One input whose running std is still tiny, as for a history slot that
@@ -48,14 +49,14 @@ def test_obs_clip_bounds_the_network_input():
   with pytest.raises(ValueError, match="obs_clip must be >= 0"):
     policy_io.PolicySpec(observation_size=2, action_size=1, hidden=(4,), obs_clip=-1.0)
   with pytest.raises(ValueError, match="ppo.obs_clip must be >= 0"):
-    training.PPOConfig(obs_clip=-1.0)
+    run_config.PPOConfig(obs_clip=-1.0)
 
 
 def test_warm_start_std_sets_the_sampled_std_and_keeps_the_mean():
   """ppo.warm_start_std: Brax's own tanh-normal sees the set std in every
   state; the deterministic action, the normaliser and the value network
   stay as they were."""
-  from cassie_mjx import ppo
+  from cassie_mjx.learning import ppo
   net, params = _brax_params(6, 0.0)
   params = (params[0], jax.tree.map(lambda x: x + 0.1, params[1]), params[2])  # the std half now varies
   new = ppo.with_constant_std(params, 0.05, 3)
@@ -71,7 +72,7 @@ def test_warm_start_std_sets_the_sampled_std_and_keeps_the_mean():
   with pytest.raises(ValueError, match="last layer 'hidden_2' has 6 outputs; a tanh-normal head over 4"):
     ppo.with_constant_std(params, 0.05, 4)
   with pytest.raises(ValueError, match=r"ppo.warm_start_std must be 0 .* or in \[0.01, 10\], got -1"):
-    training.PPOConfig(warm_start_std=-1.0)
+    run_config.PPOConfig(warm_start_std=-1.0)
 
 
 def test_the_manifest_names_every_shipped_folder_and_its_role():

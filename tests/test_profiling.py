@@ -1,4 +1,4 @@
-"""cassie_mjx.profiling: the parts of a program read from its HLO metadata,
+"""cassie_mjx.tools.profiling: the parts of a program read from its HLO metadata,
 and a device trace summed into them (a synthetic trace in the GPU's format:
 the CPU's traces carry no per-op device events)."""
 
@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from cassie_mjx import profiling
+from cassie_mjx.tools import profiling
 
 
 def _program():

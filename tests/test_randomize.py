@@ -10,8 +10,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from cassie_mjx import randomize
-from cassie_mjx.envs import base
+from cassie_mjx.sim import randomize
+from cassie_mjx.tasks import base
 from conftest import FUZZ_VALUES
 
 

@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from cassie_mjx import ball, render, robot, scene
+from cassie_mjx.sim import ball, render, robot, scene
 
 KINEMATIC = scene.SceneConfig(ball=ball.BallConfig(friction=(0.8, 0.005, 0.0), kinematic=True))
 

@@ -4,9 +4,10 @@ MJX rollout of the same policy and seeds (short horizon, tiny batch)."""
 import numpy as np
 import pytest
 
-from cassie_mjx import bench, sim2sim, training
+from cassie_mjx.learning import config as run_config
+from cassie_mjx.tools import bench, sim2sim
 
-QUICKSTART = str(training.DEFAULT_CONFIG)  # configs/quickstart_cpu.yaml, wherever pytest runs from
+QUICKSTART = str(run_config.DEFAULT_CONFIG)  # configs/quickstart_cpu.yaml, wherever pytest runs from
 
 
 def test_c_mujoco_and_mjx_agree_under_the_same_policy(pi_low):
@@ -58,7 +59,7 @@ def test_bench_config_rows_are_the_configs_env_and_ppo():
   builds them (here the setup-1 ball-path config with an edit: the touches
   by geometry and no floor-pelvis pair leave 4 pairs; π_L's physics at 8
   physics steps a control period; the config's networks and ppo settings)."""
-  task, (env, substeps, dt), ppo_row = bench.config_rows(str(training.DEFAULT_CONFIG.parent / "dodge_setup1_ball_path.yaml"),
+  task, (env, substeps, dt), ppo_row = bench.config_rows(str(run_config.DEFAULT_CONFIG.parent / "dodge_setup1_ball_path.yaml"),
                                                          ["ppo.fresh_resets=false"])
   assert task == "dodge" and env.mj_model.npair == 4 and substeps == 8 and dt == pytest.approx(1 / 30)
   assert env.config.low_level_policy == "low_level_pendulum"
@@ -70,10 +71,10 @@ def test_bench_times_a_config_s_ppo_row(tmp_path):
   """A real PPO row of ``--config`` (the CPU quickstart, 2 envs, 2 steps):
   the config's networks and update count, finite losses, the config named
   in the JSON; ``--profile``: one more epoch traced, its program's ops
-  carrying the scopes that cassie_mjx.profiling sums a GPU trace into."""
+  carrying the scopes that cassie_mjx.tools.profiling sums a GPU trace into."""
   import gzip
   import json
-  from cassie_mjx import profiling
+  from cassie_mjx.tools import profiling
   out = tmp_path / "b.json"
   # --compile-threads 2: the trainer's envs are reset and its epoch compiled
   # in a worker thread (PPO.compile_epoch), then timed here.
@@ -134,7 +135,7 @@ def test_bench_compile_only_rows_are_the_config_s_env():
   physics steps a control period, its reference) and names the config; the
   default dodge row runs the manifest's default π_L on its physics."""
   from cassie_mjx import shipped  # pylint: disable=import-outside-toplevel
-  res = bench.main(["--config", str(training.DEFAULT_CONFIG.parent / "dodge_setup1_ball_path.yaml"), "--tasks", "dodge",
+  res = bench.main(["--config", str(run_config.DEFAULT_CONFIG.parent / "dodge_setup1_ball_path.yaml"), "--tasks", "dodge",
                     "--set", "env.low_level_policy=low_level_pendulum_fast",
                     "--compile-only", "--envs", "1", "--steps", "1"])
   (row,) = res["rows"]
@@ -147,7 +148,7 @@ def test_bench_compile_only_rows_are_the_config_s_env():
 def test_bench_scene_settings_reach_the_rows_physics():
   over = bench.scene_overrides(["ls_iterations=3", "timestep=2e-3", "kp=[1, 2, 3, 4, 5]"])
   assert over == {"ls_iterations": 3, "timestep": 0.002, "kp": (1.0, 2.0, 3.0, 4.0, 5.0)}
-  from cassie_mjx import scene
+  from cassie_mjx.sim import scene
   env, substeps, _ = bench.cassie_env(scene.SceneConfig(ls_iterations=3))
   assert env.mj_model.opt.ls_iterations == 3 and env.sys.opt.ls_iterations == 3 and substeps == 16
   assert bench.cassie_env()[0].mj_model.opt.ls_iterations == scene.SceneConfig().ls_iterations == 6
@@ -170,7 +171,7 @@ def test_bench_scene_reaches_the_dodge_rows():
   runs (``low_level_physics: own``): here the reduced model at 8 physics
   steps a control period, with
   the kinematic ball of ``--ball``; the shipped π_L's PD gains stay."""
-  from cassie_mjx import scene
+  from cassie_mjx.sim import scene
   sc = scene.SceneConfig(**scene.parse_overrides(["preset=reduced"]))
   env, substeps, dt = bench.task_tables("kinematic")[0]["dodge"](sc)
   assert env.config.low_level_physics == "own" and (substeps, env.mj_model.nv) == (8, 22)
@@ -243,7 +244,7 @@ def test_bench_from_json_prints_the_table_and_redraws_the_plot(tmp_path, capsys)
   by name."""
   import json
   from PIL import Image
-  docs = training.DEFAULT_CONFIG.parent.parent / "docs"
+  docs = run_config.DEFAULT_CONFIG.parent.parent / "docs"
   src = docs / "results" / "performance" / "bench_h200_batch_curve_dodge_setup1_pendulum.json"
   rows = json.loads(src.read_text())["rows"]
   bench.main(["--from-json", str(src), "--plot", str(tmp_path / "sweep.png")])

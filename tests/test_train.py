@@ -12,7 +12,11 @@ import numpy as np
 import pytest
 import yaml
 
-from cassie_mjx import config, policy, ppo, train, training
+from cassie_mjx import config, policy
+from cassie_mjx.learning import checkpoints, ppo
+from cassie_mjx.learning import config as run_config
+from cassie_mjx.learning import run as training_run
+from cassie_mjx.tools import train
 
 @pytest.fixture(scope="module")
 def run(tiny_run):
@@ -28,8 +32,8 @@ def test_run_directory_contents(run):
   assert float(rows[0]["episode/count"]) >= 8  # episodes of 16 steps ended in each epoch
   assert "episode/reward/motor_pos" in rows[0]  # every reward term is logged
   assert "episode/jumps" in rows[0] and "training/policy_loss" in rows[0]
-  newest = training.latest_checkpoint(run)
-  from cassie_mjx import ppo
+  newest = checkpoints.latest_checkpoint(run)
+  from cassie_mjx.learning import ppo
   assert int(newest.name) == 1280 and ppo.state_saved(newest)
   assert sorted(p.name for p in (newest / ppo.STATE_DIR).iterdir() if p.is_dir()) == [ppo.ENVS_ITEM, ppo.TRAIN_ITEM]
   assert list((run / "tb").iterdir())
@@ -37,7 +41,7 @@ def test_run_directory_contents(run):
 
 
 def test_curves_cli(run, tmp_path, capsys):
-  from cassie_mjx import curves
+  from cassie_mjx.learning import curves
   out = tmp_path / "c.png"
   assert curves.main([str(run), str(run), "--out", str(out)]) == 0  # two "stages" end to end
   assert out.stat().st_size > 10_000
@@ -50,7 +54,7 @@ def test_curves_draw_each_reward_term_once():
   every epoch in one file): the reward panel holds the env's four terms,
   not the evaluator's ``_std`` columns beside them."""
   from conftest import ROOT
-  from cassie_mjx import curves
+  from cassie_mjx.learning import curves
   rows = curves.read_csv(ROOT / "docs" / "results" / "training" / "setup2_scratch_progress.csv")
   assert any("eval/episode_reward/agreement_std" in r for r in rows)
   assert curves.reward_terms(rows) == ["agreement", "collision", "dodge", "hop_timing"]
@@ -71,18 +75,18 @@ def test_a_checkpoint_counts_once_its_training_state_is_written(run, tmp_path):
   resumes from the checkpoint before (exactly); a run whose checkpoints hold
   parameters only (Brax's ppo.train) resumes from the newest."""
   import shutil
-  from cassie_mjx import ppo
+  from cassie_mjx.learning import ppo
   copy = tmp_path / "run"
   shutil.copytree(run, copy)
-  newest = training.latest_checkpoint(copy)
+  newest = checkpoints.latest_checkpoint(copy)
   state = newest / ppo.STATE_DIR
   state.rename(newest / (ppo.STATE_DIR + ".orbax-checkpoint-tmp-1"))  # as a kill in orbax's write leaves it
-  assert not ppo.state_saved(newest) and int(training.latest_checkpoint(copy).name) == 640
+  assert not ppo.state_saved(newest) and int(checkpoints.latest_checkpoint(copy).name) == 640
   shutil.rmtree(newest / (ppo.STATE_DIR + ".orbax-checkpoint-tmp-1"))
-  assert int(training.latest_checkpoint(copy).name) == 640
+  assert int(checkpoints.latest_checkpoint(copy).name) == 640
   for d in (copy / "checkpoints").iterdir():
     shutil.rmtree(d / ppo.STATE_DIR, ignore_errors=True)
-  assert training.latest_checkpoint(copy) == newest
+  assert checkpoints.latest_checkpoint(copy) == newest
 
 
 def test_a_damaged_training_state_is_reported(run, tmp_path):
@@ -93,8 +97,8 @@ def test_a_damaged_training_state_is_reported(run, tmp_path):
 
   import jax
   import jax.numpy as jnp
-  from cassie_mjx import ppo
-  src = training.latest_checkpoint(run) / ppo.STATE_DIR
+  from cassie_mjx.learning import ppo
+  src = checkpoints.latest_checkpoint(run) / ppo.STATE_DIR
   bad = tmp_path / "bad" / ppo.STATE_DIR
   shutil.copytree(src, bad)
   for f in (bad / ppo.TRAIN_ITEM / "d").iterdir():
@@ -116,10 +120,10 @@ def test_resume_from_a_training_state_in_the_npz_format_names_the_file(run, tmp_
   """A checkpoint whose training state is an npz file (the format before
   orbax) is refused with one line that names the file and its format."""
   import shutil
-  from cassie_mjx import ppo
+  from cassie_mjx.learning import ppo
   copy = tmp_path / "run"
   shutil.copytree(run, copy)
-  (copy / training.FINISHED).unlink(missing_ok=True)
+  (copy / checkpoints.FINISHED).unlink(missing_ok=True)
   for d in (copy / "checkpoints").iterdir():
     shutil.rmtree(d / ppo.STATE_DIR)
     (d / ppo.NPZ_STATE).write_bytes(b"PK")
@@ -127,7 +131,7 @@ def test_resume_from_a_training_state_in_the_npz_format_names_the_file(run, tmp_
     train.main(["--resume", str(copy)])
   assert e.value.code == 2
   err = capsys.readouterr().err.strip().splitlines()
-  npz = training.latest_checkpoint(copy) / ppo.NPZ_STATE
+  npz = checkpoints.latest_checkpoint(copy) / ppo.NPZ_STATE
   assert len(err) == 1 and f"{npz}: a training state written in the npz format" in err[0], err
 
 
@@ -135,8 +139,8 @@ def test_a_training_state_checkpoint_of_one_process_among_several(run, tmp_path,
   """Process 0 of a multi-host run writes the training state alone (orbax
   limited to that process, compat item 4): it reads back unchanged."""
   import jax
-  from cassie_mjx import ppo
-  src = training.latest_checkpoint(run) / ppo.STATE_DIR
+  from cassie_mjx.learning import ppo
+  src = checkpoints.latest_checkpoint(run) / ppo.STATE_DIR
   saved = ppo.read_arrays(src, ppo.TRAIN_ITEM)
   monkeypatch.setattr(jax, "process_count", lambda: 2)
   out = tmp_path / ppo.STATE_DIR
@@ -152,7 +156,7 @@ def test_resume_with_other_networks_is_a_one_line_error(run, tmp_path, capsys):
   import shutil
   copy = tmp_path / "run"
   shutil.copytree(run, copy)
-  (copy / training.FINISHED).unlink(missing_ok=True)
+  (copy / checkpoints.FINISHED).unlink(missing_ok=True)
   with pytest.raises(SystemExit) as e:
     train.main(["--resume", str(copy), "--set", "ppo.policy_hidden=[16]"])
   assert e.value.code == 2
@@ -166,10 +170,10 @@ def test_init_from_names_a_checkpoint_and_refuses_other_networks(run, tmp_path, 
   with one line that names the entry, before it trains. (The warm start
   itself is the curriculum's, tested in test_curriculum.py.)"""
   from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN
-  newest = training.latest_checkpoint(run)
-  assert training.init_checkpoint(run) == newest and training.init_checkpoint(newest) == newest
+  newest = checkpoints.latest_checkpoint(run)
+  assert checkpoints.init_checkpoint(run) == newest and checkpoints.init_checkpoint(newest) == newest
   with pytest.raises(config.ConfigError, match="neither a checkpoint folder"):
-    training.init_checkpoint(tmp_path)
+    checkpoints.init_checkpoint(tmp_path)
   new = tmp_path / "new"
   with pytest.raises(SystemExit) as e:
     train.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(new), "--init-from", str(run)] + TINY_TRAIN
@@ -183,7 +187,7 @@ def test_init_from_names_a_checkpoint_and_refuses_other_networks(run, tmp_path, 
     train.main(["--resume", str(run), "--init-from", str(run)])
   assert e.value.code == 2 and "use one of them" in capsys.readouterr().err
   with pytest.raises(SystemExit) as e:
-    train.main([str(training.DEFAULT_CONFIG.parent / "dodge_report_curriculum.yaml"), "--init-from", str(run)])
+    train.main([str(run_config.DEFAULT_CONFIG.parent / "dodge_report_curriculum.yaml"), "--init-from", str(run)])
   assert e.value.code == 2 and "--init-from takes a single-stage config" in capsys.readouterr().err
 
 
@@ -194,12 +198,12 @@ def test_init_from_takes_a_policy_folder_or_a_shipped_name(tmp_path, capsys):
   with what --init-from takes."""
   pendulum = policy.ASSETS / "low_level_pendulum"
   for name in ("low_level_pendulum", "shipped:low_level_pendulum", str(pendulum)):
-    assert training.init_checkpoint(name) == pendulum
+    assert checkpoints.init_checkpoint(name) == pendulum
   with pytest.raises(config.ConfigError, match="--init-from nothing_here: neither a checkpoint folder .* "
                                                "nor a shipped policy \\(low_level_pendulum, "):
-    training.init_checkpoint("nothing_here")
+    checkpoints.init_checkpoint("nothing_here")
   with pytest.raises(SystemExit) as e:
-    train.main([str(training.DEFAULT_CONFIG), "--run-dir", str(tmp_path / "new"), "--init-from",
+    train.main([str(run_config.DEFAULT_CONFIG), "--run-dir", str(tmp_path / "new"), "--init-from",
                    "low_level_pendulum"])
   assert e.value.code == 2
   err = capsys.readouterr().err.strip().splitlines()
@@ -220,8 +224,8 @@ def test_a_policy_warm_start_holds_the_folder_s_policy_and_normaliser():
   n = spec.observation_size
   fresh_norm = running_statistics.init_state(specs.Array((n,), np.dtype("float32")))
   value = {"params": {"hidden_0": {"kernel": np.ones((n, 4), np.float32)}}}
-  params = training.policy_warm_start("low_level_pendulum", (fresh_norm, None, value), obs_clip=spec.obs_clip)
-  assert params[2] is value and normalizer_count(params[0]) == training.WARM_START_COUNT
+  params = checkpoints.policy_warm_start("low_level_pendulum", (fresh_norm, None, value), obs_clip=spec.obs_clip)
+  assert params[2] is value and normalizer_count(params[0]) == checkpoints.WARM_START_COUNT
   spec2, bundle2 = policy.from_brax(params, n, spec.action_size, spec.hidden, obs_clip=spec.obs_clip)
   assert spec2 == spec
   for a, b in zip(jax.tree.leaves(bundle2), jax.tree.leaves(bundle)):
@@ -230,10 +234,10 @@ def test_a_policy_warm_start_holds_the_folder_s_policy_and_normaliser():
   np.testing.assert_allclose(np.asarray(running_statistics.normalize(x, params[0])),
                              (x - bundle["normalizer"]["mean"]) / bundle["normalizer"]["std"], rtol=1e-5, atol=1e-5)
   with pytest.raises(ValueError, match="ppo.obs_clip is 5"):
-    training.policy_warm_start("low_level_pendulum", (fresh_norm, None, value), obs_clip=5.0)
+    checkpoints.policy_warm_start("low_level_pendulum", (fresh_norm, None, value), obs_clip=5.0)
   small = running_statistics.init_state(specs.Array((n - 1,), np.dtype("float32")))
   with pytest.raises(ValueError, match=f"the policy observes {n} numbers, this run's env {n - 1}"):
-    training.policy_warm_start("low_level_pendulum", (small, None, value), obs_clip=spec.obs_clip)
+    checkpoints.policy_warm_start("low_level_pendulum", (small, None, value), obs_clip=spec.obs_clip)
 
 
 def test_truncated_policy_file_is_reported(run, tmp_path):
@@ -268,7 +272,7 @@ def test_truncated_policy_file_is_reported(run, tmp_path):
     (["configs/quickstart_cpu.yaml", "--set", "stop.confirm=maybe"], "stop.confirm: expected"),
 ])
 def test_cli_errors_are_one_line(args, message, capsys, monkeypatch):
-  monkeypatch.chdir(training.DEFAULT_CONFIG.parent.parent)
+  monkeypatch.chdir(run_config.DEFAULT_CONFIG.parent.parent)
   with pytest.raises(SystemExit) as e:
     train.main(args)
   assert e.value.code == 2
@@ -288,7 +292,7 @@ def test_malformed_yaml_is_reported_with_its_line(tmp_path, capsys):
 
 def test_resolve_rejects_bad_env_key():
   with pytest.raises(config.ConfigError, match="env: unknown key|unknown key env.wings"):
-    training.resolve({"task": "low_level", "env": {"wings": 2}})
+    run_config.resolve({"task": "low_level", "env": {"wings": 2}})
 
 
 def test_eval_cli_refuses_a_non_policy_folder(tmp_path, capsys):
@@ -299,8 +303,8 @@ def test_eval_cli_refuses_a_non_policy_folder(tmp_path, capsys):
 
 
 def _eval_cli():
-  """eval.py's CLI (eval.py is a thin wrapper of cassie_mjx.evaluate)."""
-  from cassie_mjx import evaluate  # pylint: disable=import-outside-toplevel
+  """eval.py's CLI (eval.py is a thin wrapper of cassie_mjx.tools.evaluate)."""
+  from cassie_mjx.tools import evaluate  # pylint: disable=import-outside-toplevel
   return evaluate
 
 
@@ -314,19 +318,19 @@ def test_any_checkpoint_exports_as_a_policy_folder(run, tmp_path):
   steps = sorted(d for d in (run / "checkpoints").iterdir() if d.name.isdigit())
   assert [int(d.name) for d in steps][-2:] == [640, 1280]
   obs = np.random.default_rng(0).normal(size=(5, 139)).astype(np.float32)
-  last = training.export_checkpoint(steps[-1], tmp_path / "last")
+  last = checkpoints.export_checkpoint(steps[-1], tmp_path / "last")
   assert last == tmp_path / "last" / "policy"
   np.testing.assert_allclose(_actions(last, obs), _actions(run / "policy", obs), atol=1e-6)
-  assert (last / training.TASK_FILE).read_text() == (run / "policy" / training.TASK_FILE).read_text()
-  first = training.export_checkpoint(steps[-2], tmp_path / "first")
+  assert (last / policy.TASK_FILE).read_text() == (run / "policy" / policy.TASK_FILE).read_text()
+  first = checkpoints.export_checkpoint(steps[-2], tmp_path / "first")
   assert not np.allclose(_actions(first, obs), _actions(last, obs), atol=1e-6)
   with pytest.raises(FileNotFoundError, match="not a checkpoint folder"):
-    training.export_checkpoint(run, tmp_path / "x")
+    checkpoints.export_checkpoint(run, tmp_path / "x")
   import shutil  # pylint: disable=import-outside-toplevel
   alone = tmp_path / "copied" / "checkpoints" / steps[-1].name
   shutil.copytree(steps[-1], alone)
   with pytest.raises(FileNotFoundError, match="config.yaml is missing"):
-    training.export_checkpoint(alone, tmp_path / "y")
+    checkpoints.export_checkpoint(alone, tmp_path / "y")
 
 
 @pytest.mark.parametrize("cli", ["eval.py", "eval_low_level"])
@@ -335,7 +339,8 @@ def test_eval_clis_take_a_checkpoint(cli, run, tmp_path, monkeypatch, capsys):
   for eval.py, RUN/eval_STEP) and evaluate that folder, recording the
   checkpoint. The evaluation itself is replaced here (it is tested in
   test_eval_low_level.py); the export is real."""
-  from cassie_mjx import eval_low_level  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.tasks.low_level import evaluate as eval_low_level  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.tools import eval_low_level as eval_low_level_cli  # pylint: disable=import-outside-toplevel
   seen = {}
 
   def fake_evaluate(policy_dir, *args, checkpoint=None, **kwargs):
@@ -343,12 +348,12 @@ def test_eval_clis_take_a_checkpoint(cli, run, tmp_path, monkeypatch, capsys):
     return {"policy": str(policy_dir)}
 
   monkeypatch.setattr(eval_low_level, "evaluate", fake_evaluate)
-  ckpt = training.latest_checkpoint(run)
+  ckpt = checkpoints.latest_checkpoint(run)
   out = tmp_path / "ev"
   if cli == "eval.py":
     _eval_cli().main([str(ckpt), "--episodes", "1", "--out", str(out)])
   else:
-    eval_low_level.main([str(ckpt), "--episodes", "1", "--out", str(out)])
+    eval_low_level_cli.main([str(ckpt), "--episodes", "1", "--out", str(out)])
   assert seen["policy"] == out / "policy" and str(seen["checkpoint"]) == str(ckpt) and str(seen["out"]) == str(out)
   obs = np.zeros((1, 139), np.float32)
   np.testing.assert_allclose(_actions(seen["policy"], obs), _actions(run / "policy", obs), atol=1e-6)
@@ -360,7 +365,7 @@ def test_eval_cli_puts_another_pi_low_under_a_dodging_policy(monkeypatch, capsys
   adopted from the folder), by name like the target; a π_L refuses the
   dodging flags, naming the flag. The evaluation is replaced
   (test_eval_dodge.py runs it); the config is real."""
-  from cassie_mjx import eval_dodge  # pylint: disable=import-outside-toplevel
+  from cassie_mjx.tasks.dodge import evaluate as eval_dodge  # pylint: disable=import-outside-toplevel
   seen = {}
   monkeypatch.setattr(eval_dodge, "evaluate",
                       lambda pol, setup, *a, env_config=None, **k: seen.update(setup=setup, cfg=env_config) or {})
@@ -380,7 +385,7 @@ def test_eval_cli_puts_another_pi_low_under_a_dodging_policy(monkeypatch, capsys
 
 def test_eval_cli_names_the_missing_run_config_of_a_lone_checkpoint(run, tmp_path, capsys):
   import shutil  # pylint: disable=import-outside-toplevel
-  ckpt = training.latest_checkpoint(run)
+  ckpt = checkpoints.latest_checkpoint(run)
   alone = tmp_path / "checkpoints" / ckpt.name
   shutil.copytree(ckpt, alone)
   with pytest.raises(SystemExit) as e:
@@ -390,27 +395,27 @@ def test_eval_cli_names_the_missing_run_config_of_a_lone_checkpoint(run, tmp_pat
 
 
 def test_logger_stops_at_target_and_budget(tmp_path):
-  log = training._Logger(tmp_path, total=100, start_step=10, stop=training.StopConfig("dodged", 0.9))
+  log = training_run._Logger(tmp_path, total=100, start_step=10, stop=run_config.StopConfig("dodged", 0.9))
   log(10, {"eval/episode_dodged": 0.95})  # the row of the step resumed from never stops a run
   log(15, {"eval/episode_dodged": 0.5})
-  with pytest.raises(training.TargetReached, match="dodged = 0.950 >= 0.9 at 25 steps"):
+  with pytest.raises(training_run.TargetReached, match="dodged = 0.950 >= 0.9 at 25 steps"):
     log(25, {"episode/dodged": 0.95, "training/sps": 2.0})
   log.close()
-  log = training._Logger(tmp_path / "confirm", total=100, start_step=10, stop=training.StopConfig("dodged", 0.9))
+  log = training_run._Logger(tmp_path / "confirm", total=100, start_step=10, stop=run_config.StopConfig("dodged", 0.9))
   assert not log.needs_confirmation(10, {"episode/dodged": 0.95})  # the step resumed from
   assert not log.needs_confirmation(15, {"episode/dodged": 0.85})
   assert log.needs_confirmation(15, {"episode/dodged": np.float32(0.95), "training/sps": 2.0})
   assert not log.needs_confirmation(15, {"episode/dodged": 0.95, "eval/episode_dodged": 0.5})  # evaluated already
   log(15, {"episode/dodged": 0.95, "eval/episode_dodged": 0.75})  # the evaluation has the last word
-  with pytest.raises(training.TargetReached, match=r"eval/episode_dodged = 0.920 >= 0.9 at 20 steps"):
+  with pytest.raises(training_run.TargetReached, match=r"eval/episode_dodged = 0.920 >= 0.9 at 20 steps"):
     log(20, {"episode/dodged": 0.91, "eval/episode_dodged": 0.92})
   log.close()
-  unconfirmed = training._Logger(tmp_path / "confirm", total=100, start_step=10,
-                                 stop=training.StopConfig("dodged", 0.9, confirm=False))
+  unconfirmed = training_run._Logger(tmp_path / "confirm", total=100, start_step=10,
+                                 stop=run_config.StopConfig("dodged", 0.9, confirm=False))
   assert not unconfirmed.needs_confirmation(15, {"episode/dodged": 0.95})
   unconfirmed.close()
-  log = training._Logger(tmp_path, total=100, start_step=25, time_budget=1e-3)  # resumed at 25
-  with pytest.raises(training.BudgetReached):
+  log = training_run._Logger(tmp_path, total=100, start_step=25, time_budget=1e-3)  # resumed at 25
+  with pytest.raises(training_run.BudgetReached):
     log(30, {"training/sps": 1.0})
   log.close()
   rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
@@ -422,18 +427,18 @@ def test_logger_stops_at_target_and_budget(tmp_path):
   # 40 s compiled, one more epoch (about 5 s) fits; without that it would not.
   for compile_s, stops in ((40.0, False), (0.0, True)):
     (tmp_path / str(compile_s)).mkdir()
-    log = training._Logger(tmp_path / str(compile_s), total=100, start_step=0, time_budget=60.0)
+    log = training_run._Logger(tmp_path / str(compile_s), total=100, start_step=0, time_budget=60.0)
     log.t0, log.t_last = time.time() - 50.0, time.time() - 45.0
     try:
       log(10, {"training/compile_s": compile_s} if compile_s else {})
       stopped = False
-    except training.BudgetReached:
+    except training_run.BudgetReached:
       stopped = True
     log.close()
     assert stopped == stops, compile_s
   # Resumed from an older checkpoint (the newer one was lost): the rows of
   # the epochs that will run again are dropped.
-  training._Logger(tmp_path, total=100, start_step=15).close()
+  training_run._Logger(tmp_path, total=100, start_step=15).close()
   assert [int(r["step"]) for r in csv.DictReader(open(tmp_path / "progress.csv"))] == [10, 15]
 
 
@@ -441,23 +446,23 @@ def test_default_quickstart_uses_the_shipped_pendulum_low_level_policy():
   """`python train.py` with no argument trains configs/quickstart_cpu.yaml,
   over the manifest's default π_L."""
   from cassie_mjx import shipped  # pylint: disable=import-outside-toplevel
-  from cassie_mjx.envs import dodge
-  assert training.DEFAULT_CONFIG.name == "quickstart_cpu.yaml" and training.DEFAULT_CONFIG.is_file()
-  cfg, env_cfg = training.resolve(config.load_yaml(training.DEFAULT_CONFIG))
+  from cassie_mjx.tasks.dodge import env as dodge
+  assert run_config.DEFAULT_CONFIG.name == "quickstart_cpu.yaml" and run_config.DEFAULT_CONFIG.is_file()
+  cfg, env_cfg = run_config.resolve(config.load_yaml(run_config.DEFAULT_CONFIG))
   assert cfg.task == "dodge" and env_cfg.low_level_policy == "low_level_pendulum" == shipped.default_low_level()
   assert policy.folder(env_cfg.low_level_policy) == \
-      pathlib.Path(training.__file__).resolve().parent / "assets" / "policies" / "low_level_pendulum"
+      pathlib.Path(cassie_mjx.__file__).resolve().parent / "assets" / "policies" / "low_level_pendulum"
   dodge.check_low_level_match(env_cfg)  # the shipped π_L was trained with these settings
 
 
 def test_num_envs_must_split_over_the_devices(monkeypatch):
-  p = training.PPOConfig(num_envs=32, num_eval_envs=32, batch_size=32)
+  p = run_config.PPOConfig(num_envs=32, num_eval_envs=32, batch_size=32)
   assert ppo.devices_used(p) == 1  # this CPU
   import jax
   monkeypatch.setattr(jax, "local_device_count", lambda: 3)
   with pytest.raises(config.ConfigError, match=r"ppo.num_envs \(32\) must be a multiple of the 3 devices"):
     ppo.devices_used(p)
-  assert ppo.devices_used(training.PPOConfig(num_envs=32, num_eval_envs=32, batch_size=32,
+  assert ppo.devices_used(run_config.PPOConfig(num_envs=32, num_eval_envs=32, batch_size=32,
                                                   max_devices_per_host=2)) == 2
 
 
@@ -515,8 +520,8 @@ def test_run_evals_logs_evaluations_whose_reward_is_the_weighted_terms(tiny_run,
 
 
 def test_evaluations_last_eval_episode_length_or_an_episode():
-  p = training.PPOConfig(episode_length=16)
-  assert p.evaluation_length == 16 and training.PPOConfig(episode_length=16, eval_episode_length=6).evaluation_length == 6
+  p = run_config.PPOConfig(episode_length=16)
+  assert p.evaluation_length == 16 and run_config.PPOConfig(episode_length=16, eval_episode_length=6).evaluation_length == 6
 
 
 def test_a_stop_on_training_episodes_waits_for_an_evaluation(tiny_run, tmp_path):
@@ -542,7 +547,7 @@ def test_a_stop_on_training_episodes_waits_for_an_evaluation(tiny_run, tmp_path)
   assert [int(r["step"]) for r in rows] == [640]  # stopped after the first of two epochs
   # The evaluation ran 6 steps (ppo.eval_episode_length), not the 16 of an episode.
   assert float(rows[0]["eval/episode_reward/motor_pos"]) > -1e9 and 1.0 <= float(rows[0]["eval/avg_episode_length"]) <= 6.0
-  reason = json.loads((run_dir / training.FINISHED).read_text())["reason"]
+  reason = json.loads((run_dir / checkpoints.FINISHED).read_text())["reason"]
   assert reason.startswith("eval/episode_reward/motor_pos = ") and reason.endswith(">= -1000000000.0 at 640 steps")
   first = {int(r["step"]): r for r in csv.DictReader(open(tiny_run / "progress.csv"))}[640]
   assert rows[0]["training/policy_loss"] == first["training/policy_loss"]
@@ -568,7 +573,7 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
   import numpy as np
   from brax.training.agents.ppo import checkpoint as ppo_ckpt
   from conftest import LOW_LEVEL_QUICKSTART, ROOT, TINY_TRAIN
-  from cassie_mjx import ppo
+  from cassie_mjx.learning import ppo
 
   run_dir = tmp_path / "killed"
   more = ["--set", "ppo.num_timesteps=3200", "--set", "ppo.num_evals=6",  # 5 epochs of 640 steps
@@ -580,7 +585,7 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
   try:
     deadline = time.time() + 600
     def first_whole():  # the first checkpoint with its training state finalised (it lands last)
-      c = training.latest_checkpoint(run_dir)
+      c = checkpoints.latest_checkpoint(run_dir)
       return c is not None and ppo.state_saved(c)
 
     while not first_whole() and proc.poll() is None and time.time() < deadline:
@@ -592,9 +597,9 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
     proc.kill()
     proc.wait()
   assert proc.returncode == -signal.SIGKILL
-  assert not training.is_finished(run_dir)
+  assert not checkpoints.is_finished(run_dir)
 
-  newest = training.latest_checkpoint(run_dir)
+  newest = checkpoints.latest_checkpoint(run_dir)
   assert newest is not None and int(newest.name) % 640 == 0
   ppo_ckpt.load(str(newest))  # complete: it loads
   by_step = lambda run: {int(d.name): d for d in (run / "checkpoints").iterdir() if d.name.isdigit()}  # noqa: E731
@@ -609,8 +614,8 @@ def test_sigkill_at_a_random_moment_then_resume(tiny_run, tmp_path):
     if step > 640:
       shutil.rmtree(d)
   train.main(["--resume", str(run_dir), "--set", "ppo.keep_checkpoints=1", "--time-budget", "1"])
-  after = training.latest_checkpoint(run_dir)
-  assert not training.is_finished(run_dir)  # stopped by the budget: resumable
+  after = checkpoints.latest_checkpoint(run_dir)
+  assert not checkpoints.is_finished(run_dir)  # stopped by the budget: resumable
   assert int(after.name) == 1280
   assert list(by_step(run_dir)) == [1280]  # keep_checkpoints=1
   ref = by_step(tiny_run)[1280]
@@ -644,13 +649,13 @@ def test_stops_that_process_0_decides_alone_are_refused_with_several_processes(m
   """Brax runs the progress callback on process 0 only: a time budget or a
   success target would stop process 0 and leave the others waiting."""
   import jax
-  training.check_multi_process(10.0, training.StopConfig(metric="dodged"))  # one process: fine
+  training_run.check_multi_process(10.0, run_config.StopConfig(metric="dodged"))  # one process: fine
   monkeypatch.setattr(jax, "process_count", lambda: 2)
   with pytest.raises(config.ConfigError, match=r"--time-budget needs a single process \(2 processes here\)"):
-    training.check_multi_process(10.0, training.StopConfig())
+    training_run.check_multi_process(10.0, run_config.StopConfig())
   with pytest.raises(config.ConfigError, match=r"stop.metric \('dodged'\) needs a single process"):
-    training.check_multi_process(None, training.StopConfig(metric="dodged", at_least=0.9))
-  training.check_multi_process(None, training.StopConfig())  # step budget only: fine
+    training_run.check_multi_process(None, run_config.StopConfig(metric="dodged", at_least=0.9))
+  training_run.check_multi_process(None, run_config.StopConfig())  # step budget only: fine
   with pytest.raises(SystemExit):
     train.main(["configs/dodge_report_curriculum.yaml"])  # its stages stop at success targets
   assert "stop.metric ('dodged') needs a single process" in capsys.readouterr().err
@@ -681,7 +686,7 @@ def test_epoch_inputs_are_strongly_typed():
   the next epoch call compile again: ppo._strong retypes it, same values."""
   import jax.numpy as jnp
   import numpy as np
-  from cassie_mjx import ppo
+  from cassie_mjx.learning import ppo
   weak = jnp.asarray(0.5) * 2  # weak_type=True
   tree = ppo._strong({"w": weak, "s": jnp.ones(3, jnp.float32), "i": jnp.asarray(3)})
   assert weak.weak_type and not any(x.weak_type for x in tree.values())

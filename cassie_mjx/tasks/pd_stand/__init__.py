@@ -1,0 +1,1 @@
+"""The PD standing task: ``env`` (``PDStand``, ``PDStandConfig``)."""
