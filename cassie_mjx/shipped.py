@@ -29,7 +29,7 @@ SETUPS = (1, 2, 3)
 _COMMON = ("role", "summary", "config", "train", "evaluate", "figure", "device", "record")
 _HIGH = ("setup", "low_level", "teacher")
 _OPTIONAL = ("stage",)
-TEACHER_KEYS = ("side", "toward")  # eval_dodge.scripted_policy's
+TEACHER_KEYS = ("side", "toward")  # tasks.dodge.evaluate.scripted_policy's
 
 
 @dataclasses.dataclass(frozen=True)
@@ -154,6 +154,6 @@ def low_levels() -> list[str]:
 
 
 def teacher(setup: int) -> dict:
-  """The scripted π_H options (``eval_dodge.scripted_policy``'s keywords)
+  """The scripted π_H options (``tasks.dodge.evaluate.scripted_policy``'s keywords)
   of the teacher that setup's shipped π_H was cloned from."""
   return dict(get(high_level(setup)).teacher)

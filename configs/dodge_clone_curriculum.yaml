@@ -1,10 +1,10 @@
 # The shipped π_H of all three setups (dodge_setup1, dodge_setup2,
 # dodge_setup3 in cassie_mjx/assets/policies/manifest.yaml), one stage each:
 # Brax PPO fine-tuning a DAgger clone of the scripted π_H
-# (cassie_mjx.distill), over the pendulum π_L (setup 2: its quicker hop,
+# (cassie_mjx.learning.distill), over the pendulum π_L (setup 2: its quicker hop,
 # low_level_pendulum_fast), with the ball-path observation. Each stage makes
 # its clone first (DIR/<stage>_clone/; `clone:` holds
-# cassie_mjx.distill.Options, the teacher of each shipped π_H), then trains
+# cassie_mjx.learning.distill.Options, the teacher of each shipped π_H), then trains
 # PPO from it with the clone's observation normaliser held, no domain
 # randomisation and no entropy bonus (docs/training.md, "Starting from a
 # clone (`distill`)"), and ends at its

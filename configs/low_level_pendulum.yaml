@@ -24,7 +24,7 @@ env:
     landing_feedforward: 0.0  # both at launch only: a π_L lands 85 % of 48 moving hops
                             # so, 73 % with them at landing too (docs/low_level.md)
   reward:
-    pelvis_vel: 0.6         # pelvis-velocity tracking, 3x the default (envs.low_level.RewardScales)
+    pelvis_vel: 0.6         # pelvis-velocity tracking, 3x the default (tasks.low_level.env.RewardScales)
   core:
     scene:
       cone: elliptic        # pyramidal cones soften the floor as the randomised

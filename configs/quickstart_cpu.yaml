@@ -1,5 +1,5 @@
 # A newcomer's first run on a laptop CPU (the default of `python train.py`):
-# the hierarchical system end to end at toy scale. π_H learns with PPO (Brax's parts, cassie_mjx/ppo.py)
+# the hierarchical system end to end at toy scale. π_H learns with PPO (Brax's parts, cassie_mjx/learning/ppo.py)
 # on ball setup 1 while the shipped, frozen π_L runs inside every env step.
 # Minutes on 2 cores (most of it JIT compilation); the progress bar and
 # progress.csv show the 0/1 reward of the report rising. Not a dodging

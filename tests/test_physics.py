@@ -174,7 +174,7 @@ def test_same_seed_gives_bit_identical_rollouts_on_cpu(batched):
 
 def test_programs_share_one_traced_mjx_step(env, batched):
   """The env step calls MJX through the module-level jitted functions of
-  ``envs.base``, whose traced jaxpr every later program of the process
+  ``tasks.base``, whose traced jaxpr every later program of the process
   reuses (tracing MJX's Python costs 10-30 s a program on 2 CPU cores):
   the step's jaxpr holds them as nested calls, not inlined MJX code."""
   s = jax.eval_shape(batched.reset, batched.keys(N, seed=6))

@@ -113,7 +113,7 @@ def epoch_updates(p) -> int:
 
 
 class PPO:
-  """PPO for one env and one ``training.PPOConfig``.
+  """PPO for one env and one ``cassie_mjx.learning.config.PPOConfig``.
 
   ``network_factory(observation_size, action_size,
   preprocess_observations_fn=...)`` builds Brax ``PPONetworks``;

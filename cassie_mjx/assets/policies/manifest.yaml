@@ -13,7 +13,7 @@
 #   setup      (high_level) the ball setup it dodges; one π_H per setup
 #   low_level  (high_level) the π_L it runs over, as its task.yaml names it
 #   teacher    (high_level) the options of the scripted π_H it was cloned from
-#              (eval_dodge.scripted_policy); eval.py's scripted baseline uses
+#              (tasks.dodge.evaluate.scripted_policy); eval.py's scripted baseline uses
 #              them over a shipped π_L
 #   config     the config that trains it (stage: its stage of that curriculum)
 #   train      the command that trains it (one GPU)

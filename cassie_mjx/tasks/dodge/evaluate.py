@@ -51,7 +51,7 @@ from cassie_mjx.tasks.dodge import env as dodge
 # The baselines: the task's scripted π_H and never-jump controller, which
 # are eval_dodge's names too.
 from cassie_mjx.tasks.dodge.scripted import (PREFERRED_HOP_DEG, SCRIPTED_LEAD, SETUP12_TOWARD, SIDES,  # noqa: F401
-                                      check_scripted, never_policy, scripted_policy)
+                                             check_scripted, never_policy, scripted_policy)
 
 CONFIGS = cfgmod.shipped_configs()
 SETUP_FILES = {1: "dodge_setup1.yaml", 2: "dodge_setup2.yaml", 3: "dodge_setup3.yaml"}
