@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import cassie_mjx
 from cassie_mjx import config, policy
 from cassie_mjx.learning import checkpoints, curriculum, distill
 from cassie_mjx.learning import config as run_config

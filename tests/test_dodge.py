@@ -12,6 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+import cassie_mjx
 from cassie_mjx import config, policy, shipped
 from cassie_mjx.sim import ball, robot, scene
 from cassie_mjx.tasks.dodge import env as dodge

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import cassie_mjx
 from cassie_mjx.sim import ball, robot, scene
 from cassie_mjx.tasks.low_level import env as low_level
 from cassie_mjx.tasks.low_level import reference

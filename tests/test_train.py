@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
+import cassie_mjx
 from cassie_mjx import config, policy
 from cassie_mjx.learning import checkpoints, ppo
 from cassie_mjx.learning import config as run_config
