@@ -70,7 +70,7 @@ def test_every_command_enables_the_cache_and_the_benchmark_disables_it():
     block = src.split('if __name__ == "__main__":', 1)[1]
     if "cli()" in block and "def cli(" not in src:  # a wrapper: cli comes from the package
       module = src.split("from cassie_mjx.", 1)[1].split(" import cli", 1)[0]
-      src = (ROOT / "cassie_mjx" / f"{module}.py").read_text()
+      src = (ROOT / "cassie_mjx" / f"{module.replace('.', '/')}.py").read_text()
     if "cli()" in block:
       block = src.split("def cli(", 1)[1].split("\ndef ", 1)[0]
     return block
