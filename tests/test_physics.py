@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from cassie_mjx import ball, robot, scene, sim2sim
-from cassie_mjx.envs import base
+from cassie_mjx.sim import ball, robot, scene
+from cassie_mjx.tasks import base
+from cassie_mjx.tools import sim2sim
 
 # Every test here runs on this batch size, so the module compiles one reset
 # and one step (batch 1 is the dodging env's fuzz test, test_dodge.py).
@@ -173,7 +174,7 @@ def test_same_seed_gives_bit_identical_rollouts_on_cpu(batched):
 
 def test_programs_share_one_traced_mjx_step(env, batched):
   """The env step calls MJX through the module-level jitted functions of
-  ``envs.base``, whose traced jaxpr every later program of the process
+  ``tasks.base``, whose traced jaxpr every later program of the process
   reuses (tracing MJX's Python costs 10-30 s a program on 2 CPU cores):
   the step's jaxpr holds them as nested calls, not inlined MJX code."""
   s = jax.eval_shape(batched.reset, batched.keys(N, seed=6))
