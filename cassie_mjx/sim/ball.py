@@ -199,7 +199,8 @@ def layout_fields(model: mujoco.MjModel) -> dict:
   cylinder = ball_g >= 0 and int(model.geom_type[ball_g]) == int(mujoco.mjtGeom.mjGEOM_CYLINDER)
   if ball_g >= 0 and int(model.geom_type[ball_g]) not in (int(mujoco.mjtGeom.mjGEOM_SPHERE),
                                                          int(mujoco.mjtGeom.mjGEOM_CYLINDER)):
-    raise ValueError(f"the ball geom must be a sphere or a cylinder, got {mujoco.mjtGeom(int(model.geom_type[ball_g])).name}")
+    kind = mujoco.mjtGeom(int(model.geom_type[ball_g])).name
+    raise ValueError(f"the ball geom must be a sphere or a cylinder, got {kind}")
   if cylinder and model.nuserdata < USERDATA_SIZE.stop:
     raise ValueError(f"a cylinder keeps its size in userdata[3:5]; the model has nuserdata={model.nuserdata}")
   floor = _geom_ids(model, ["floor"])[0]
@@ -224,7 +225,8 @@ def layout_fields(model: mujoco.MjModel) -> dict:
       ball_qpos=int(model.jnt_qposadr[ball_j]) if ball_j >= 0 else -1,
       ball_qvel=int(model.jnt_dofadr[ball_j]) if ball_j >= 0 else -1,
       ball_mocap=mocap,
-      ball_geom=int(ball_g), ball_body=int(ball_b), ball_radius=float(model.geom_size[ball_g, 0]) if ball_g >= 0 else 0.0,
+      ball_geom=int(ball_g), ball_body=int(ball_b),
+      ball_radius=float(model.geom_size[ball_g, 0]) if ball_g >= 0 else 0.0,
       ball_cylinder=bool(cylinder), ball_half_length=float(model.geom_size[ball_g, 1]) if cylinder else 0.0,
       ball_touch_geoms=np.asarray(sorted(touch), dtype=int),
       ball_touch_geometry=bool(by_geometry), ball_touch_size=np.asarray(size, float).reshape(-1, 2),

@@ -108,12 +108,13 @@ def main(argv=None):
                        "comma-separated from scripted,never (the default), or none")
   ap.add_argument("--scripted-side", default=None, metavar="SIDE",
                   help="dodging policies: the scripted π_H's side rule in setup 3: away, left, right or "
-                       "preferred (eval_dodge.scripted_policy; default: eval_dodge.scripted_options, "
-                       "preferred over the pendulum π_L, else away)")
+                       "preferred (tasks.dodge.scripted.scripted_policy; default: "
+                       "tasks.dodge.evaluate.scripted_options, preferred over the pendulum π_L, else away)")
   ap.add_argument("--scripted-toward", type=float, default=None, metavar="U",
                   help="dodging policies: the scripted π_H's hop velocity toward the ball along its path, "
-                       "a fraction of π_L's command range in [-1, 1] (default: eval_dodge.scripted_options, "
-                       "setups 1-2 over the pendulum π_L 0.5, else 0: in place)")
+                       "a fraction of π_L's command range in [-1, 1] (default: "
+                       "tasks.dodge.evaluate.scripted_options, setups 1-2 over the pendulum π_L 0.5, "
+                       "else 0: in place)")
   ap.add_argument("--set", dest="overrides", action="append", default=None, metavar="KEY=VALUE",
                   help="dodging policies: change the env's config, e.g. --set env.adversary.a_max=4 "
                        "(repeatable; after the policy's own settings)")

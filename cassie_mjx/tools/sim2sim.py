@@ -251,11 +251,11 @@ def main(argv=None):
   ap.add_argument("--high-level", default="scripted",
                   help="with --setup: a π_H policy folder, 'scripted' or 'never' (the eval baselines)")
   ap.add_argument("--scripted-side", default=None,
-                  help="with --setup 3 and --high-level scripted: its side rule (eval_dodge.SIDES; "
-                       "default: eval_dodge.scripted_options for the setup and π_L)")
+                  help="with --setup 3 and --high-level scripted: its side rule (tasks.dodge.scripted.SIDES; "
+                       "default: tasks.dodge.evaluate.scripted_options for the setup and π_L)")
   ap.add_argument("--scripted-toward", type=float, default=None, metavar="U",
                   help="with --high-level scripted: its hop velocity toward the ball, a fraction of "
-                       "π_L's command range in [-1, 1] (default: eval_dodge.scripted_options)")
+                       "π_L's command range in [-1, 1] (default: tasks.dodge.evaluate.scripted_options)")
   ap.add_argument("--json", default=None, help="also write the figures here")
   args = ap.parse_args(argv)
   if args.policy is None:
