@@ -30,7 +30,7 @@ def test_run_directory_contents(run):
   assert cfg["env"]["randomization"]["enabled"] is False  # resolved, defaults filled in
   rows = list(csv.DictReader(open(run / "progress.csv")))
   assert [int(r["step"]) for r in rows] == [640, 1280] and "episode/sum_reward" in rows[0]  # one row per epoch
-  assert float(rows[0]["episode/count"]) >= 8  # episodes of 16 steps ended in each epoch
+  assert float(rows[0]["episode/count"]) >= 8  # episodes of 16 steps ended in each epoch  assert {float(r["training/entropy_cost"]) for r in rows} == {pytest.approx(cfg["ppo"]["entropy_cost"])}
   assert "episode/reward/motor_pos" in rows[0]  # every reward term is logged
   assert "episode/jumps" in rows[0] and "training/policy_loss" in rows[0]
   newest = checkpoints.latest_checkpoint(run)
@@ -289,6 +289,27 @@ def test_malformed_yaml_is_reported_with_its_line(tmp_path, capsys):
   assert e.value.code == 2
   err = capsys.readouterr().err.strip().splitlines()
   assert len(err) == 1 and "malformed YAML (line" in err[0]
+
+
+def test_an_entropy_schedule_trains_on_the_compiled_epoch_of_a_constant_bonus(run, tmp_path):
+  """``ppo.entropy_cost_end``: the bonus's weight halves by the second of
+  two epochs; the weight is an input of the epoch, so this run's epoch is
+  the tiny run's compiled program (from the persistent cache)."""
+  from conftest import LOW_LEVEL_QUICKSTART, TINY_TRAIN  # pylint: disable=import-outside-toplevel
+  train.main([str(LOW_LEVEL_QUICKSTART), "--run-dir", str(tmp_path / "sched")] + TINY_TRAIN
+             + ["--set", "ppo.entropy_cost_end=0.0"])
+  rows = list(csv.DictReader(open(tmp_path / "sched" / "progress.csv")))
+  first, second = (float(r["training/entropy_cost"]) for r in rows)
+  constant = float(next(csv.DictReader(open(run / "progress.csv")))["training/entropy_cost"])
+  assert first == pytest.approx(constant) and second == pytest.approx(constant / 2)
+
+
+def test_the_entropy_schedule_is_linear_over_the_run_and_checked():
+  p = run_config.PPOConfig(num_timesteps=1000, entropy_cost=0.01, entropy_cost_end=0.001)
+  assert [p.entropy_cost_at(s) for s in (0, 500, 1000, 2000)] == pytest.approx([0.01, 0.0055, 0.001, 0.001])
+  assert run_config.PPOConfig(entropy_cost=0.01).entropy_cost_at(10**9) == 0.01  # null: constant
+  with pytest.raises(ValueError, match="ppo.entropy_cost and ppo.entropy_cost_end must be >= 0"):
+    run_config.PPOConfig(entropy_cost_end=-0.1)
 
 
 def test_resolve_rejects_bad_env_key():

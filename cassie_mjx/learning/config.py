@@ -28,7 +28,9 @@ class PPOConfig:
   num_evals: int = 5  # 1 + the number of epochs; a checkpoint and a progress row follow each epoch
   num_eval_envs: int = 32  # episodes of each of Brax's evaluations
   learning_rate: float = 3e-4  # Adam's
-  entropy_cost: float = 1e-3  # weight of the entropy bonus
+  entropy_cost: float = 1e-3  # weight of the entropy bonus (at the run's start, with entropy_cost_end)
+  # A number: the entropy bonus's weight falls linearly from entropy_cost to this over num_timesteps (null: constant).
+  entropy_cost_end: float | None = None
   discounting: float = 0.97  # discount factor gamma
   unroll_length: int = 20  # env steps of one unroll
   batch_size: int = 32  # unrolls a minibatch
@@ -58,6 +60,13 @@ class PPOConfig:
   eval_episode_length: int = 0  # > 0: steps of each evaluation rollout instead of episode_length
   compile_eval_early: bool = True  # the evaluator compiles in a background thread from the start (docs/performance.md)
 
+  def entropy_cost_at(self, step: int) -> float:
+    """The entropy bonus's weight for an epoch that starts at env step ``step``."""
+    if self.entropy_cost_end is None:
+      return self.entropy_cost
+    frac = min(max(step / self.num_timesteps, 0.0), 1.0)
+    return self.entropy_cost + (self.entropy_cost_end - self.entropy_cost) * frac
+
   @property
   def evaluation_length(self) -> int:
     """Steps of each of Brax's evaluation rollouts: ``eval_episode_length``,
@@ -72,6 +81,9 @@ class PPOConfig:
     if not 0 <= self.eval_episode_length <= self.episode_length:
       raise ValueError(f"ppo.eval_episode_length must be in [0, ppo.episode_length = {self.episode_length}] "
                        f"(0 = episode_length), got {self.eval_episode_length}")
+    if not self.entropy_cost >= 0 or (self.entropy_cost_end is not None and not self.entropy_cost_end >= 0):
+      raise ValueError(f"ppo.entropy_cost and ppo.entropy_cost_end must be >= 0, got {self.entropy_cost}, "
+                       f"{self.entropy_cost_end}")
     if not self.learning_rate > 0:
       raise ValueError(f"ppo.learning_rate must be > 0, got {self.learning_rate}")
     if not 0 < self.discounting <= 1:

@@ -152,7 +152,7 @@ class PPO:
     self.make_policy = ppo_networks.make_inference_fn(self.network)
     self.optimizer = optax.chain(optax.clip_by_global_norm(p.max_grad_norm), optax.adam(p.learning_rate))
     loss = functools.partial(
-        ppo_losses.compute_ppo_loss, ppo_network=self.network, entropy_cost=p.entropy_cost,
+        ppo_losses.compute_ppo_loss, ppo_network=self.network,
         discounting=p.discounting, reward_scaling=p.reward_scaling, gae_lambda=p.gae_lambda,
         clipping_epsilon=p.clipping_epsilon, normalize_advantage=True)
     self._grad = gradients.loss_and_pgrad(loss, pmap_axis_name=AXIS, has_aux=True)
@@ -299,7 +299,7 @@ class PPO:
     return state, "optimizer" if fresh_env else "exact"
 
   # -- training ----------------------------------------------------------------
-  def _update(self, update_normalizer, carry, _):
+  def _update(self, update_normalizer, entropy_cost, carry, _):
     from brax.training import acting
     p = self.p
     opt, net, norm, key, env_state = carry
@@ -336,7 +336,7 @@ class PPO:
       def minibatch(c, batch):
         opt, net, k = c
         k, k_loss = jax.random.split(k)
-        (_, metrics), grads = self._grad(net, norm, batch, k_loss)
+        (_, metrics), grads = self._grad(net, norm, batch, k_loss, entropy_cost=entropy_cost)
         updates, opt = self.optimizer.update(grads, opt)
         return (opt, optax.apply_updates(net, updates), k), metrics
 
@@ -353,35 +353,39 @@ class PPO:
     peaks = {k: jnp.max(done * ends[k]) for k in self._rate_keys if k in ends}
     return (opt, net, norm, key, env_state), (losses, sums, jnp.sum(done), peaks)
 
-  def _epoch_fn(self, state: LoopState, update_normalizer: jax.Array):
+  def _epoch_fn(self, state: LoopState, update_normalizer: jax.Array, entropy_cost: jax.Array):
     carry = (state.optimizer_state, state.params, state.normalizer_params, state.key, state.env_state)
-    carry, (losses, sums, ended, peaks) = jax.lax.scan(functools.partial(self._update, update_normalizer),
-                                                       carry, None, length=self.updates_per_epoch)
+    carry, (losses, sums, ended, peaks) = jax.lax.scan(
+        functools.partial(self._update, update_normalizer, entropy_cost), carry, None, length=self.updates_per_epoch)
     out = {"losses": jax.lax.pmean(jax.tree.map(jnp.mean, losses), AXIS),
            "peaks": jax.tree.map(lambda x: jax.lax.pmax(jnp.max(x), AXIS), peaks),
            "episode_sums": jax.tree.map(lambda x: jax.lax.psum(jnp.sum(x), AXIS), sums),
            "episodes": jax.lax.psum(jnp.sum(ended), AXIS)}
     return LoopState(*carry), out
 
-  def epoch(self, state: LoopState) -> tuple[LoopState, dict[str, float]]:
-    """One epoch (``steps_per_epoch`` env steps); the state passed in is
-    consumed (its buffers are donated). Returns the new state and the
-    epoch's metrics (``training/...``, ``episode/...``); the first epoch's
-    include ``training/compile_s``, the time its compilation took (or its
-    load from the persistent cache), which ``training/sps`` leaves out."""
+  def epoch(self, state: LoopState, step: int = 0) -> tuple[LoopState, dict[str, float]]:
+    """One epoch (``steps_per_epoch`` env steps) that starts at env step
+    ``step`` of the run (it sets the entropy bonus's weight,
+    ``PPOConfig.entropy_cost_at``); the state passed in is consumed (its
+    buffers are donated). Returns the new state and the epoch's metrics
+    (``training/...``, ``episode/...``); the first epoch's include
+    ``training/compile_s``, the time its compilation took (or its load from
+    the persistent cache), which ``training/sps`` leaves out."""
     state = _strong(state)
     update_normalizer = self._update_normalizer_flags()
+    entropy_cost = self.p.entropy_cost_at(step)
     # Compiled ahead of the call so that its time is known apart from the
     # run's: ``training/sps`` is then the compiled epoch's speed, and a
     # time budget estimates the next epoch without the compilation.
     self.compile_epoch(state)
     compile_s, self._compile_s_unreported = self._compile_s_unreported, None
     t = time.time()
-    state, out = self._compiled_epoch(state, update_normalizer)
+    state, out = self._compiled_epoch(state, update_normalizer, self._per_device(entropy_cost))
     out = jax.device_get(jax.tree.map(lambda x: x[0], out))
     dt = time.time() - t
     metrics = {f"training/{k}": float(v) for k, v in out["losses"].items()}
     metrics["training/sps"] = self.steps_per_epoch / max(dt, 1e-9)
+    metrics["training/entropy_cost"] = entropy_cost
     if compile_s is not None:
       metrics["training/compile_s"] = compile_s
     n = float(out["episodes"])
@@ -398,6 +402,11 @@ class PPO:
   def _update_normalizer_flags(self):
     return jnp.full((len(self.devices),), bool(self.p.update_normalizer))
 
+  def _per_device(self, x: float):
+    """A traced scalar of the epoch, one entry per device: a new value
+    (the entropy bonus's scheduled weight) needs no new compilation."""
+    return jnp.full((len(self.devices),), x, jnp.float32)
+
   def compile_epoch(self, state: LoopState) -> float:
     """Compiles the epoch for ``state``'s shapes now rather than in the
     first :meth:`epoch` (which then reports this compilation's seconds as
@@ -408,7 +417,8 @@ class PPO:
     if self._compiled_epoch is not None:
       return 0.0
     t = time.time()
-    self._compiled_epoch = self._epoch.lower(_strong(state), self._update_normalizer_flags()).compile(
+    self._compiled_epoch = self._epoch.lower(_strong(state), self._update_normalizer_flags(),
+                                             self._per_device(self.p.entropy_cost)).compile(
         compat.epoch_compiler_options())
     self._compile_s_unreported = time.time() - t
     return self._compile_s_unreported

@@ -302,7 +302,7 @@ def train(cfg: run_config.TrainConfig, env_cfg, run_dir: pathlib.Path, resume: b
     if logger is not None:
       logger.begin_epochs()
     while step < p.num_timesteps:
-      state, metrics = trainer.epoch(state)
+      state, metrics = trainer.epoch(state, step)
       step += trainer.steps_per_epoch
       params = checkpoint(step, state)
       if main_process and (p.run_evals or logger.needs_confirmation(step, metrics)):
