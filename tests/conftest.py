@@ -137,6 +137,7 @@ LONGEST_FIRST = ("test_physics",         # 480
                  "test_low_level",       # 155
                  "test_eval_dodge",      # 150
                  "test_dodge",           # 130
+                 "test_cylinder",        # 110
                  "test_distill",         # 110 (290 with CASSIE_FULL_TESTS=1)
                  "test_randomize",       # 110
                  "test_divergence",      # 88
