@@ -66,9 +66,8 @@ def test_a_free_cylinder_rolls_across_its_axis_on_the_size_of_its_episode(free_s
 def test_a_cylinder_touching_a_shin_is_a_contact_and_one_beside_it_is_not(free_scene):
   m, lay, sys, _, d0 = free_scene
   shin = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "left_shin")
-  d = mjx.forward(sys, d0)
-  p = np.asarray(d.geom_xpos[shin])
   fwd = jax.jit(lambda d: mjx.forward(ball.sized_model(lay, sys, d), d))
+  p = np.asarray(fwd(d0).geom_xpos[shin])
   # A long cylinder rolling along x, its axis along y: centred on the shin it overlaps it; 0.5 m in front it does not.
   for dx, touching in ((0.0, True), (0.5, False)):
     d = fwd(ball.set_ball(lay, d0, jnp.asarray(p + np.array([dx, 0.3, 0.0])), jnp.array([-1.0, 0.0, 0.0]),

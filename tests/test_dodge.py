@@ -599,7 +599,7 @@ def test_an_adversarial_ball_turns_toward_the_pelvis_within_its_lateral_accelera
   # An episode's own bound (reset_to's a_max, what eval.py's --a-max-sweep sets): 0 leaves the heading alone.
   straight = s.replace(info=dict(s.info, a_max=jnp.zeros(())))
   np.testing.assert_allclose(np.asarray(ball.ball_vel(lay, adv.steered(straight))), np.asarray(before), atol=1e-6)
-  assert float(adv.reset_to(jax.random.PRNGKey(0), 5.0, 2.0, 0.0, a_max=1.5).info["a_max"]) == 1.5
+  assert float(s.info["a_max"]) == 4.0  # reset's: the config's
   with pytest.raises(ValueError, match="a steering ball needs low_level.core.scene.ball.kinematic: true"):
     dodge.DodgeConfig(low_level_policy=pi_low, adversary=dodge.Adversary(a_max=1.0))
   with pytest.raises(ValueError, match="adversary.a_max must be >= 0"):

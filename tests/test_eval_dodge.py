@@ -222,6 +222,8 @@ def test_eval_cli_needs_the_setup_of_an_unshipped_dodging_policy(unshipped_pi_hi
     (["--video"], "--video applies to a low-level policy (π_L); dodge_setup1 is a dodging policy (π_H)"),
     (["--low-level", "dodge_setup3"], "--low-level dodge_setup3: a dodging policy (π_H), not a π_L"),
     (["--low-level", "no_such_policy"], "low_level_policy: no policy folder (network.json) at no_such_policy"),
+    (["--a-max-sweep", "0,fast"], "--a-max-sweep '0,fast': expected comma-separated numbers (m/s²)"),
+    (["--a-max-sweep", "0,-2"], "a_max_sweep: steering bounds must be >= 0 m/s², got [0.0, -2.0]"),
 ])
 def test_eval_cli_errors_for_dodging_policies(pi_high, extra, message, capsys):
   with pytest.raises(SystemExit) as e:
