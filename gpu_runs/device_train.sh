@@ -81,7 +81,10 @@ STOP=/tmp/runs/.$NAME.stop; rm -f "$STOP"
     fi
   done ) &
 WATCH=$!
-timeout $((SECS + 45)) python3 train.py "${ARGS[@]}" --time-budget "$SECS" "$@" 2>&1 | grep -v -i "warn" | tr '\r' '\n' | grep -v '^$' | tail -40
+# CACHE_LOG=1 (environment): JAX logs each persistent-cache hit and miss with its key (in $OUT/$NAME.log).
+[ "${CACHE_LOG:-}" = 1 ] && export JAX_DEBUG_LOG_MODULES=jax._src.compiler,jax._src.compilation_cache
+timeout $((SECS + 45)) python3 train.py "${ARGS[@]}" --time-budget "$SECS" "$@" 2>&1 | tr '\r' '\n' | grep -v '^$' \
+  | tee "$OUT/$NAME.log" | grep -v -i "warn" | tail -40
 touch "$STOP"; wait $WATCH; rm -f "$STOP"
 pack_run
 cp "$RUN/progress.csv" "$OUT/" 2>/dev/null
