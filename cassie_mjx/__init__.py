@@ -11,8 +11,9 @@ Layout (one concept, one place; one folder a layer, one folder a task)::
                    format
       sim/         the robot and its world: build_cassie (generates
                    assets/cassie.xml), scene (floor, contact pairs, solver
-                   options), ball, robot (state layout, sensors), randomize
-                   (domain randomisation for Brax's wrappers), render
+                   options), ball, robot (state layout, sensors), rotations
+                   (quaternions), randomize (domain randomisation for Brax's
+                   wrappers), render
       tasks/       the registry (TASKS, get, load, default_config,
                    env_config) and base; one folder a task:
         pd_stand/    env

@@ -14,7 +14,7 @@ from mujoco import mjx
 
 from cassie_mjx import config, shipped
 from cassie_mjx.learning import config as run_config
-from cassie_mjx.sim import ball, robot, scene
+from cassie_mjx.sim import ball, robot, rotations, scene
 from cassie_mjx.tasks.dodge import env as dodge
 from cassie_mjx.tools import sim2sim
 
@@ -94,7 +94,7 @@ def test_a_kinematic_cylinder_turns_as_it_rolls():
   # It turned by 0.15 m / 0.1 m = 1.5 rad about its own axis, which stays where it was.
   turned = 2 * np.arccos(np.clip(abs(np.dot(q0, d.mocap_quat[lay.ball_mocap])), -1, 1))
   assert turned == pytest.approx(1.5, rel=1e-4)
-  np.testing.assert_allclose(np.asarray(ball.ball_axis(lay, d)), ball.quat_axis(q0), atol=1e-6)
+  np.testing.assert_allclose(np.asarray(ball.ball_axis(lay, d)), rotations.quat_to_mat(q0)[:, 2], atol=1e-6)
 
 
 @pytest.fixture(scope="module")

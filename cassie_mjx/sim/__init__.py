@@ -1,4 +1,5 @@
 """The simulation: the robot (``build_cassie``, generating ``assets/cassie.xml``), its world
 (``scene``: floor, contact pairs, solver options), the ball (``ball``), the state layout and
-sensors (``robot``), domain randomisation (``randomize``) and offscreen rendering (``render``).
+sensors (``robot``), quaternions for JAX and NumPy (``rotations``), domain randomisation
+(``randomize``) and offscreen rendering (``render``).
 """

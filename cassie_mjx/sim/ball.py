@@ -48,6 +48,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from cassie_mjx.sim.rotations import quat_mul, quat_to_mat, xp_of
+
 # Collision capsules of one leg that the ball can touch (see build_cassie).
 LEG_COLLISION_GEOMS = ("shin", "tarsus_upper", "tarsus_lower", "foot")
 # Every Cassie geom a touch of the ball counts on.
@@ -112,7 +114,7 @@ def inertia(shape: str, mass, radius, half_length=0.0):
   """Principal moments of inertia: a hollow sphere (a football is a thin
   shell), I = 2/3 m r^2; a solid cylinder about its axis (z) m r^2 / 2, and
   m (3 r^2 + L^2) / 12 across it."""
-  xp = jnp if isinstance(radius, jax.Array) else np
+  xp = xp_of(radius)
   if shape == "sphere":
     return xp.full(3, 2.0 / 3.0 * mass * radius * radius)
   across = mass * (3.0 * radius * radius + 4.0 * half_length * half_length) / 12.0
@@ -256,40 +258,12 @@ def ball_vel(lay, d) -> jax.Array:
   return d.qvel[lay.ball_qvel:lay.ball_qvel + 3]
 
 
-def _xp(d):
-  return np if isinstance(d, (mujoco.MjData, mujoco.MjModel)) else jnp
-
-
 def ball_quat(lay, d):
   """The ball body's orientation quaternion (w, x, y, z)."""
   need_ball(lay)
   if lay.kinematic_ball:
     return d.mocap_quat[lay.ball_mocap]
   return d.qpos[lay.ball_qpos + 3:lay.ball_qpos + 7]
-
-
-def quat_axis(q):
-  """The z axis of the frame that quaternion ``q`` (w, x, y, z) turns to."""
-  xp = _xp(q) if not isinstance(q, np.ndarray) else np
-  w, x, y, z = q[0], q[1], q[2], q[3]
-  return xp.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
-
-
-def quat_mul(a, b):
-  """The Hamilton product a * b of two quaternions (w, x, y, z)."""
-  xp = np if isinstance(a, np.ndarray) and isinstance(b, np.ndarray) else jnp
-  w1, x1, y1, z1 = a[0], a[1], a[2], a[3]
-  w2, x2, y2, z2 = b[0], b[1], b[2], b[3]
-  return xp.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                   w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def quat_rotate_inverse(q, v):
-  """``v`` in the frame that quaternion ``q`` (w, x, y, z) turns to: R(q)^T v."""
-  xp = np if isinstance(q, np.ndarray) and isinstance(v, np.ndarray) else jnp
-  conj = q * xp.asarray([1.0, -1.0, -1.0, -1.0], q.dtype)
-  out = quat_mul(quat_mul(conj, xp.concatenate([xp.zeros_like(v[:1]), v])), q)
-  return out[1:]
 
 
 def lying_quat(vel, xp=jnp):
@@ -307,15 +281,15 @@ def lying_quat(vel, xp=jnp):
 def ball_axis(lay, d) -> jax.Array:
   """A cylinder's axis (a unit vector, world frame); zeros for a sphere."""
   if not lay.ball_cylinder:
-    return _xp(d).zeros(3)
-  return quat_axis(ball_quat(lay, d))
+    return xp_of(d).zeros(3)
+  return quat_to_mat(ball_quat(lay, d))[:, 2]
 
 
 def ball_size(lay, d):
   """(radius, half-length) of this episode's object (m): a cylinder's from
   ``userdata[3:5]`` (:func:`set_ball`; the model's where unset), a
   sphere's from the model (half-length 0)."""
-  xp = _xp(d)
+  xp = xp_of(d)
   if not lay.ball_cylinder:
     return xp.asarray(lay.ball_radius), xp.asarray(0.0)
   r, hl = d.userdata[USERDATA_SIZE.start], d.userdata[USERDATA_SIZE.start + 1]
@@ -326,7 +300,7 @@ def resize(lay, model, radius, half_length):
   """``model`` with a cylinder of ``radius`` and ``half_length`` (m) and
   the inertia of that size (its mass kept). An ``mjx.Model`` is returned
   changed; a C ``mujoco.MjModel`` is written in place (and returned)."""
-  xp = np if isinstance(model, mujoco.MjModel) else jnp
+  xp = xp_of(model)
   radius, half_length = xp.asarray(radius), xp.asarray(half_length)
   size = xp.stack([radius, half_length, xp.zeros_like(radius)])
   moments = inertia("cylinder", model.body_mass[lay.ball_body], radius, half_length)
@@ -358,7 +332,7 @@ def set_ball(lay, d, pos, vel, size=None):
   Works on ``mjx.Data`` (returns a new one) and on ``mujoco.MjData``
   (written in place, in its own float64)."""
   need_ball(lay)
-  xp = np if isinstance(d, mujoco.MjData) else jnp
+  xp = xp_of(d)
   pos, vel = xp.asarray(pos, d.qpos.dtype), xp.asarray(vel, d.qpos.dtype)
   size = xp.stack(ball_size(lay, d)) if size is None else xp.asarray(size, d.qpos.dtype)
   size = size.astype(d.qpos.dtype)
@@ -379,7 +353,7 @@ def set_ball(lay, d, pos, vel, size=None):
   else:
     omega = xp.stack([-vel[1], vel[0], xp.zeros_like(vel[2])]) / size[0]
     if lay.ball_cylinder:  # a free joint's angular velocity is in the body's frame
-      omega = quat_rotate_inverse(quat, omega)
+      omega = quat_to_mat(quat).T @ omega
     fields["qpos"] = put(d.qpos, lay.ball_qpos, xp.concatenate([pos, quat]))
     fields["qvel"] = put(d.qvel, lay.ball_qvel, xp.concatenate([vel, omega]))
   if xp is np:

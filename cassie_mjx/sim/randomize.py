@@ -25,7 +25,6 @@ import dataclasses
 import threading
 
 import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 

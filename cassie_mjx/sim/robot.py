@@ -25,6 +25,7 @@ import mujoco
 import numpy as np
 
 from cassie_mjx.sim import ball, scene
+from cassie_mjx.sim.rotations import quat_to_mat
 
 MOTOR_NAMES = tuple(f"{s}_{j}" for s in ("left", "right")
                     for j in ("hip_roll", "hip_yaw", "hip_pitch", "knee", "foot"))
@@ -171,23 +172,6 @@ def pd_motion(model: mujoco.MjModel, seconds: float = 1.0, substeps: int = 16, a
       mujoco.mj_step(model, d)
     out.append(d.qpos[:3].copy())
   return np.array(out)
-
-
-# ---------------------------------------------------------------------------
-# Rotations (quaternions w, x, y, z).
-# ---------------------------------------------------------------------------
-def quat_to_mat(q: jax.Array) -> jax.Array:
-  w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-  return jnp.stack([
-      jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-      jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-      jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-  ], -2)
-
-
-def yaw_of(q: jax.Array) -> jax.Array:
-  w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-  return jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
 # ---------------------------------------------------------------------------

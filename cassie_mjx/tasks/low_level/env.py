@@ -38,7 +38,7 @@ import numpy as np
 
 from cassie_mjx import config as cfgmod
 from cassie_mjx import policy as policy_io
-from cassie_mjx.sim import randomize, robot
+from cassie_mjx.sim import randomize, robot, rotations
 from cassie_mjx.tasks import base
 from cassie_mjx.tasks.low_level import reference
 
@@ -357,7 +357,7 @@ class LowLevel(base.CassieEnv):
     travel = self._r_travel[row] * info["cmd_v"] * (row < self.n_jump)
     p_ref = info["origin"] + travel
     grav = robot.gravity_in_pelvis(lay, data)
-    yaw = robot.yaw_of(robot.pelvis_quat(lay, data))
+    yaw = rotations.yaw_of(robot.pelvis_quat(lay, data))
     feet_xyz = robot.feet_pos(lay, data)
     feet = feet_xyz[:, 2]
     vfz = (feet - prev_info["foot_z"]) / self.dt
@@ -393,7 +393,7 @@ class LowLevel(base.CassieEnv):
 
   def _obs(self, data, info, noise_key):
     lay = self.layout
-    yaw = robot.yaw_of(robot.pelvis_quat(lay, data)) - info["yaw0"]
+    yaw = rotations.yaw_of(robot.pelvis_quat(lay, data)) - info["yaw0"]
     sensors = jnp.concatenate([
         robot.gravity_in_pelvis(lay, data), robot.pelvis_angvel(lay, data),
         robot.pelvis_linvel(lay, data), robot.motor_pos(lay, data), robot.motor_vel(lay, data),
