@@ -77,18 +77,15 @@ def plot(run_dirs, out=None) -> pathlib.Path:
   rows = [r for _, rs in runs for r in rs]
   if not rows:
     raise ValueError(f"{run_dirs[0]}: progress.csv has no rows yet")
-  # Each stage of a curriculum counts its steps from 0: lay them end to end.
-  xs, bounds = [], []
+  # Each stage of a curriculum counts its steps and its seconds (run_wall_s, else wall_s) from 0: lay them
+  # end to end.
+  xs, walls, bounds = [], [], []
   for _, rs in runs:
-    offset = xs[-1] if xs else 0.0
+    step0, wall0 = (xs[-1], walls[-1]) if xs else (0.0, 0.0)
     if xs:
-      bounds.append(offset)
-    xs.extend(offset + r.get("step", i) for i, r in enumerate(rs))
-  # Wall time laid end to end the same way: a run's own seconds (run_wall_s, else wall_s) after the stage before.
-  walls = []
-  for _, rs in runs:
-    offset = walls[-1] if walls else 0.0
-    walls.extend(offset + r.get("run_wall_s", r.get("wall_s", math.nan)) for r in rs)
+      bounds.append(step0)
+    xs.extend(step0 + r.get("step", i) for i, r in enumerate(rs))
+    walls.extend(wall0 + r.get("run_wall_s", r.get("wall_s", math.nan)) for r in rs)
   terms = reward_terms(rows)
   panels = []
   for title, names, log in PANELS:

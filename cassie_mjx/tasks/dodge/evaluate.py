@@ -409,6 +409,18 @@ def _write_table(table, sweep, out: pathlib.Path) -> None:
   (out / "table1.md").write_text("\n".join(lines) + "\n")
 
 
+def _dodged(traj, idx) -> np.ndarray:
+  """Per episode of ``idx``: whether its ball was dodged."""
+  return traj["dodged"][idx].max(1) > 0
+
+
+def _rate_by_bin(x, ok, edges) -> np.ndarray:
+  """The share of ``ok`` episodes among those whose ``x`` falls in each bin of ``edges`` (NaN: none there)."""
+  tot, _ = np.histogram(x, bins=edges)
+  hit, _ = np.histogram(x, bins=edges, weights=ok.astype(float))
+  return np.where(tot > 0, hit / np.maximum(tot, 1), np.nan)
+
+
 def _plots(env, traj, groups, main, setup, out: pathlib.Path, T: int) -> list[str]:
   import matplotlib  # pylint: disable=import-outside-toplevel
   matplotlib.use("Agg")
@@ -460,10 +472,7 @@ def _plots(env, traj, groups, main, setup, out: pathlib.Path, T: int) -> list[st
       centre = 0.5 * (edges[1:] + edges[:-1])
       fig, ax = plt.subplots(figsize=(6, 3.6))
       for name in shown:
-        ok = traj["dodged"][groups[name]].max(1) > 0
-        tot, _ = np.histogram(xa, bins=edges)
-        hit, _ = np.histogram(xa, bins=edges, weights=ok.astype(float))
-        ax.plot(centre, np.where(tot > 0, hit / np.maximum(tot, 1), np.nan), "o-", label=name)
+        ax.plot(centre, _rate_by_bin(xa, _dodged(traj, groups[name]), edges), "o-", label=name)
       ax.set_ylim(-0.02, 1.02)
       ax.set_xlabel(dims[a_i][0])
       ax.set_ylabel("dodge rate")
@@ -478,7 +487,7 @@ def _plots(env, traj, groups, main, setup, out: pathlib.Path, T: int) -> list[st
     fig, axes = plt.subplots(1, len(shown), figsize=(5 * len(shown), 3.6), squeeze=False)
     axes = list(axes[0])
     for ax, name in zip(axes, shown):
-      ok = traj["dodged"][groups[name]].max(1) > 0
+      ok = _dodged(traj, groups[name])
       xa, xb = dims[a_i][1], dims[b_i][1]
       ea = np.linspace(xa.min(), xa.max() + 1e-6, 9)
       eb = np.linspace(xb.min(), xb.max() + 1e-6, 9)
@@ -511,10 +520,7 @@ def _a_max_map(traj, groups, controllers, a_max_sweep, main, out: pathlib.Path) 
   for ax, name in zip(axes, controllers):
     rate = np.full((len(a_max_sweep), len(edges) - 1), np.nan)
     for i, a in enumerate(a_max_sweep):
-      ok = traj["dodged"][groups[f"a_max_{a:g}_{name}"]].max(1) > 0
-      tot, _ = np.histogram(speed, bins=edges)
-      hit, _ = np.histogram(speed, bins=edges, weights=ok.astype(float))
-      rate[i] = np.where(tot > 0, hit / np.maximum(tot, 1), np.nan)
+      rate[i] = _rate_by_bin(speed, _dodged(traj, groups[f"a_max_{a:g}_{name}"]), edges)
     im = ax.imshow(rate, origin="lower", aspect="auto", vmin=0, vmax=1, cmap="viridis",
                    extent=[edges[0], edges[-1], -0.5, len(a_max_sweep) - 0.5])
     ax.set_yticks(range(len(a_max_sweep)), [f"{a:g}" for a in a_max_sweep])
