@@ -212,8 +212,6 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
   # C MuJoCo: the same task code around mujoco.mj_step, contact read after every step.
   plan = jax.jit(lambda s: env.plan_step(s, act(s.obs)))
   complete = jax.jit(env.complete_step)
-  # An adversarial ball turns toward the pelvis before each period's physics, as in Dodge.step.
-  steer = jax.jit(lambda s: ball.ball_vel(env.layout, env.steered(s))) if env.config.adversary.active else None
   c_out = np.zeros((3, episodes), bool)
   for i in range(episodes):
     s = reset(keys[i], *(b[i] for b in balls))
@@ -221,8 +219,8 @@ def run_dodge(policy_dir, setup: int = 1, high_level: str = "scripted", episodes
     d = _c_data(m, s.pipeline_state)
     for _ in range(T):
       p = plan(s)
-      if steer is not None:  # the kinematic ball's velocity: userdata
-        d.userdata[ball.USERDATA_VEL] = np.asarray(steer(s))
+      if env.config.adversary.active:  # the plan's steered ball (Dodge.plan_step): its velocity is userdata
+        d.userdata[ball.USERDATA_VEL] = np.asarray(ball.ball_vel(env.layout, p["physics"]))
       hit = _c_period(env, d, p["ll"], watch=env.ball_touch, m=m)
       s = complete(s, p, mjx.put_data(m, d), jnp.asarray(hit))
       for k, name in enumerate(("dodged", "collision", "fall")):

@@ -450,7 +450,7 @@ class Dodge(base.CassieEnv):
 
   def step(self, state: base.State, action: jax.Array) -> base.State:
     plan = self.plan_step(state, action)
-    data = self.steered(state) if self.config.adversary.active else state.pipeline_state
+    data = plan["physics"]
     sys = ball.sized_model(self.layout, self.sys, data) if self.sized_per_episode else None
     data, hit = self.ll.physics_step_watching(data, plan["ll"]["targets"], plan["ll"]["push"],
                                               watch=self.ball_touch, sys=sys)
@@ -468,9 +468,11 @@ class Dodge(base.CassieEnv):
 
   def plan_step(self, state: base.State, action: jax.Array) -> dict:
     """The part of :meth:`step` before the physics: π_H's action decoded,
-    π_L's action, and π_L's plan (:meth:`LowLevel.plan_step`: latch, PD
-    targets, push). Split out, like the low level's, so that C MuJoCo can
-    run the physics in between (:mod:`cassie_mjx.tools.sim2sim`)."""
+    π_L's action, π_L's plan (:meth:`LowLevel.plan_step`: latch, PD
+    targets, push) and ``physics``, the state the period's physics starts
+    from (an adversarial ball turned toward the pelvis, :meth:`steered`).
+    Split out, like the low level's, so that C MuJoCo can run the physics
+    in between (:mod:`cassie_mjx.tools.sim2sim`)."""
     info = state.info
     # An episode drawn as delayed (action_delay) applies the previous step's action.
     applied = jnp.where(info["delayed"] > 0, info["prev_action"], action)
@@ -479,7 +481,8 @@ class Dodge(base.CassieEnv):
       ll_action = self.pi_low(info["ll_obs"])
     ll_in = base.State(state.pipeline_state, info["ll_obs"], jnp.zeros(()), jnp.zeros(()),
                        {}, info["ll"])
-    return {"a_ref": a_ref, "v": v, "a_dist": a_dist, "ll_in": ll_in, "action": action,
+    physics = self.steered(state) if self.config.adversary.active else state.pipeline_state
+    return {"a_ref": a_ref, "v": v, "a_dist": a_dist, "ll_in": ll_in, "action": action, "physics": physics,
             "ll": self.ll.plan_step(ll_in, ll_action, a_ref >= 0.0, v)}
 
   def complete_step(self, state: base.State, plan: dict, data, hit) -> base.State:
